@@ -1,0 +1,18 @@
+//! Pure kernels of thermoflow: camera models, rig kinematics, visibility,
+//! sampling and radiometry. Nothing here touches the file system or timely.
+//!
+//! Frames (DESIGN §3):
+//!
+//! ```text
+//!   Lidar ──world_from_lidar (rig kinematics, per scan)──► World ──room_from_world (station)──► Room
+//!     │
+//!     └──camera_from_lidar (extrinsics: X_C = R·X_L + t)──► RgbCam / TirCam   (OpenCV: x right, y down, z forward)
+//! ```
+#![warn(missing_docs)]
+
+pub mod camera;
+pub mod frames;
+pub mod radiometry;
+pub mod rig;
+pub mod sampling;
+pub mod visibility;

@@ -1,0 +1,253 @@
+//! FLIR radiometry (DESIGN §5): raw counts ↔ object temperature for the `two-path`
+//! model (Thermimage `raw2temp` without IR window) and the seed's `single-path` model.
+//! Formulas work in kelvin; °C appears only at the edges ([`Celsius`]).
+//!
+//! ```
+//! use thermoflow_operators::radiometry::*;
+//! let p = PlanckConstants { r1: 21106.77, r2: 0.012545258, b: 1501.0, f: 1.0, o: -7340.0 };
+//! let a = AtmosphereConstants { alpha1: 0.006569, alpha2: 0.01262, beta1: -0.002276, beta2: -0.00667, x: 1.9 };
+//! let s = Scene { emissivity: 0.95, reflected: Celsius(20.0).into(), atmosphere: Celsius(20.0).into(), relative_humidity: 0.5 };
+//! let m = Radiometry { planck: p, atmosphere: a, model: AtmosphereModel::TwoPath };
+//! let raw = m.temperature_to_raw(Celsius(35.0).into(), 3.0, &s).unwrap();
+//! let t = m.raw_to_temperature(raw, 3.0, &s).unwrap();
+//! assert!((Celsius::from(t).0 - 35.0).abs() < 1e-9);
+//! ```
+
+/// Absolute temperature in kelvin.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub struct Kelvin(pub f64);
+/// Temperature in degrees Celsius (files, tables, display).
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub struct Celsius(pub f64);
+
+/// 0 °C in kelvin.
+pub const ZERO_CELSIUS_K: f64 = 273.15;
+
+impl From<Celsius> for Kelvin {
+    fn from(c: Celsius) -> Self {
+        Kelvin(c.0 + ZERO_CELSIUS_K)
+    }
+}
+impl From<Kelvin> for Celsius {
+    fn from(k: Kelvin) -> Self {
+        Celsius(k.0 - ZERO_CELSIUS_K)
+    }
+}
+
+/// Planck constants of a radiometric camera (seed: R = r1, J1 = r2, J0 = o).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanckConstants {
+    /// R1.
+    pub r1: f64,
+    /// R2 (global gain J1).
+    pub r2: f64,
+    /// B.
+    pub b: f64,
+    /// F.
+    pub f: f64,
+    /// O (global offset J0).
+    pub o: f64,
+}
+
+impl PlanckConstants {
+    /// Raw signal of a black body at `t`.
+    #[inline]
+    pub fn radiance(&self, t: Kelvin) -> f64 {
+        self.r1 / (self.r2 * ((self.b / t.0).exp() - self.f)) - self.o
+    }
+
+    /// Black-body temperature of a raw signal; `None` where no finite positive temperature exists.
+    #[inline]
+    pub fn temperature(&self, s: f64) -> Option<Kelvin> {
+        let denom = self.r2 * (s + self.o);
+        if !(denom > 0.0) {
+            return None;
+        }
+        let arg = self.r1 / denom + self.f;
+        if !(arg > 1.0) || !arg.is_finite() {
+            return None;
+        }
+        let t = self.b / arg.ln();
+        (t.is_finite() && t > 0.0).then_some(Kelvin(t))
+    }
+}
+
+/// Atmospheric transmission constants (per camera, never hard-coded).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AtmosphereConstants {
+    /// α1.
+    pub alpha1: f64,
+    /// α2.
+    pub alpha2: f64,
+    /// β1.
+    pub beta1: f64,
+    /// β2.
+    pub beta2: f64,
+    /// X.
+    pub x: f64,
+}
+
+/// Which transmission formula (DESIGN §5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AtmosphereModel {
+    /// FLIR / Thermimage: τ = τ1·τ2 with each path d/2.
+    #[default]
+    TwoPath,
+    /// The seed's Eqs. 5–10: one path of length d.
+    SinglePath,
+}
+
+/// The scene parameters that apply to a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scene {
+    /// Object emissivity, (0, 1].
+    pub emissivity: f64,
+    /// Reflected apparent temperature.
+    pub reflected: Kelvin,
+    /// Atmosphere temperature.
+    pub atmosphere: Kelvin,
+    /// Relative humidity as a fraction, 0..1.
+    pub relative_humidity: f64,
+}
+
+/// A camera's radiometric model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Radiometry {
+    /// Planck constants.
+    pub planck: PlanckConstants,
+    /// Atmospheric constants.
+    pub atmosphere: AtmosphereConstants,
+    /// Transmission formula.
+    pub model: AtmosphereModel,
+}
+
+/// Water vapour content H from relative humidity (fraction) and atmosphere temperature
+/// (°C in the polynomial, as Thermimage and FLIR's tools).
+#[inline]
+pub fn water_vapour(relative_humidity: f64, atmosphere: Kelvin) -> f64 {
+    let ta = Celsius::from(atmosphere).0;
+    relative_humidity * (1.5587 + 0.06939 * ta - 0.00027816 * ta * ta + 0.00000068455 * ta * ta * ta).exp()
+}
+
+/// The per-(distance, scene) terms of the inversion, computed once and reused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transmission {
+    /// Total transmission τ.
+    pub tau: f64,
+    s_atm: f64,
+    s_refl: f64,
+    emissivity: f64,
+}
+
+impl Radiometry {
+    /// Transmission and background signals for a point at `distance_m`.
+    pub fn transmission(&self, distance_m: f64, scene: &Scene) -> Transmission {
+        let a = &self.atmosphere;
+        let h = water_vapour(scene.relative_humidity, scene.atmosphere).sqrt();
+        let path = |len: f64| {
+            let sq = len.max(0.0).sqrt();
+            a.x * (-sq * (a.alpha1 + a.beta1 * h)).exp() + (1.0 - a.x) * (-sq * (a.alpha2 + a.beta2 * h)).exp()
+        };
+        let tau = match self.model {
+            AtmosphereModel::TwoPath => {
+                let t1 = path(distance_m / 2.0);
+                t1 * t1
+            }
+            AtmosphereModel::SinglePath => path(distance_m),
+        };
+        Transmission {
+            tau,
+            s_atm: self.planck.radiance(scene.atmosphere),
+            s_refl: self.planck.radiance(scene.reflected),
+            emissivity: scene.emissivity,
+        }
+    }
+
+    /// Object temperature from a raw count with precomputed terms; `None` where undefined.
+    #[inline]
+    pub fn raw_to_temperature_with(&self, raw: f64, tr: &Transmission) -> Option<Kelvin> {
+        let (e, tau) = (tr.emissivity, tr.tau);
+        let s_obj = (raw - (1.0 - tau) * tr.s_atm - (1.0 - e) * tau * tr.s_refl) / (e * tau);
+        self.planck.temperature(s_obj)
+    }
+
+    /// Object temperature of a raw count seen at `distance_m`.
+    pub fn raw_to_temperature(&self, raw: f64, distance_m: f64, scene: &Scene) -> Option<Kelvin> {
+        self.raw_to_temperature_with(raw, &self.transmission(distance_m, scene))
+    }
+
+    /// The raw signal an object at `t` produces at `distance_m` (inverse of the above).
+    pub fn temperature_to_raw(&self, t: Kelvin, distance_m: f64, scene: &Scene) -> Option<f64> {
+        let tr = self.transmission(distance_m, scene);
+        let s_obj = self.planck.radiance(t);
+        let e = tr.emissivity;
+        let s = e * tr.tau * s_obj + (1.0 - e) * tr.tau * tr.s_refl + (1.0 - tr.tau) * tr.s_atm;
+        s.is_finite().then_some(s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model(m: AtmosphereModel) -> Radiometry {
+        Radiometry {
+            planck: PlanckConstants { r1: 21106.77, r2: 0.012545258, b: 1501.0, f: 1.0, o: -7340.0 },
+            atmosphere: AtmosphereConstants { alpha1: 0.006569, alpha2: 0.01262, beta1: -0.002276, beta2: -0.00667, x: 1.9 },
+            model: m,
+        }
+    }
+
+    /// Thermimage's raw2temp written out term by term (IRT = 1, no window).
+    fn thermimage_raw2temp(raw: f64, e: f64, od: f64, rtemp: f64, atemp: f64, rh_percent: f64) -> f64 {
+        let (r1, r2, b, f, o) = (21106.77, 0.012545258, 1501.0, 1.0, -7340.0);
+        let (ata1, ata2, atb1, atb2, atx) = (0.006569_f64, 0.01262, -0.002276, -0.00667, 1.9);
+        let h2o = (rh_percent / 100.0) * (1.5587 + 0.06939 * atemp - 0.00027816 * atemp.powi(2) + 0.00000068455 * atemp.powi(3)).exp();
+        let tau1 = atx * (-(od / 2.0).sqrt() * (ata1 + atb1 * h2o.sqrt())).exp() + (1.0 - atx) * (-(od / 2.0).sqrt() * (ata2 + atb2 * h2o.sqrt())).exp();
+        let tau2 = tau1;
+        let raw_refl1 = r1 / (r2 * ((b / (rtemp + 273.15)).exp() - f)) - o;
+        let raw_refl1_attn = (1.0 - e) / e * raw_refl1;
+        let raw_atm1 = r1 / (r2 * ((b / (atemp + 273.15)).exp() - f)) - o;
+        let raw_atm1_attn = (1.0 - tau1) / e / tau1 * raw_atm1;
+        let raw_atm2_attn = (1.0 - tau2) / e / tau1 / tau2 * raw_atm1;
+        let raw_obj = raw / e / tau1 / tau2 - raw_atm1_attn - raw_atm2_attn - raw_refl1_attn;
+        b / (r1 / (r2 * (raw_obj + o)) + f).ln() - 273.15
+    }
+
+    #[test]
+    fn matches_thermimage_formula() {
+        let m = model(AtmosphereModel::TwoPath);
+        for raw in [12000.0, 15000.0, 18000.0, 25000.0] {
+            for (e, d, rh) in [(0.95, 1.0, 50.0), (0.6, 20.0, 90.0), (0.9, 0.5, 10.0)] {
+                let scene = Scene { emissivity: e, reflected: Celsius(22.0).into(), atmosphere: Celsius(18.0).into(), relative_humidity: rh / 100.0 };
+                let ours = Celsius::from(m.raw_to_temperature(raw, d, &scene).unwrap()).0;
+                let theirs = thermimage_raw2temp(raw, e, d, 22.0, 18.0, rh);
+                assert!((ours - theirs).abs() < 1e-9, "{raw} {e} {d}: {ours} vs {theirs}");
+            }
+        }
+    }
+
+    #[test]
+    fn round_trip_both_models() {
+        for mm in [AtmosphereModel::TwoPath, AtmosphereModel::SinglePath] {
+            let m = model(mm);
+            let scene = Scene { emissivity: 0.7, reflected: Celsius(25.0).into(), atmosphere: Celsius(15.0).into(), relative_humidity: 0.8 };
+            for tc in [-20.0, 0.0, 20.0, 60.0, 120.0] {
+                for d in [0.5, 5.0, 50.0] {
+                    let raw = m.temperature_to_raw(Celsius(tc).into(), d, &scene).unwrap();
+                    let back = Celsius::from(m.raw_to_temperature(raw, d, &scene).unwrap()).0;
+                    assert!((back - tc).abs() < 1e-6, "{mm:?} {tc} {d}: {back}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn undefined_is_none_not_nan() {
+        let m = model(AtmosphereModel::TwoPath);
+        let scene = Scene { emissivity: 0.9, reflected: Celsius(20.0).into(), atmosphere: Celsius(20.0).into(), relative_humidity: 0.5 };
+        assert_eq!(m.raw_to_temperature(0.0, 2.0, &scene), None);
+        assert_eq!(m.raw_to_temperature(f64::NAN, 2.0, &scene), None);
+        assert!(m.raw_to_temperature(65535.0, 2.0, &scene).is_some());
+    }
+}
