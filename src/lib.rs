@@ -1,1 +1,20 @@
-pub fn x(){}
+//! thermoflow: a dataflow engine for tri-modal (LiDAR + RGB + thermal) building scans.
+//!
+//! Campaign I/O ([`campaign`], [`lidar`], [`ply`], [`images`]), the per-scan stages
+//! ([`process`]) wired as a timely dataflow ([`engine`]), the Parquet sinks ([`sink`],
+//! [`schema`]) and the run orchestration ([`run`]). Kernels live in `thermoflow-operators`.
+#![warn(missing_docs)]
+
+pub mod campaign;
+pub mod demo;
+pub mod engine;
+pub mod error;
+pub mod images;
+pub mod lidar;
+pub mod ply;
+pub mod process;
+pub mod run;
+pub mod schema;
+pub mod sink;
+
+pub use error::{Error, Result};

@@ -1,1 +1,106 @@
-fn main(){}
+//! The `thermoflow` command line.
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use thermoflow::run::{run, RunOptions};
+use thermoflow_datasets::synth::{self, SynthConfig};
+
+#[derive(Parser)]
+#[command(name = "thermoflow", version, about = "Dataflow engine for tri-modal (LiDAR + RGB + thermal) building scans")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Process a campaign into points and scans tables (no CAMPAIGN: the built-in demo).
+    Run {
+        /// Campaign directory (DESIGN §2).
+        campaign: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "thermoflow-out")]
+        out: PathBuf,
+        /// Timely worker threads.
+        #[arg(long, default_value_t = 1)]
+        workers: usize,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+        /// Print run.json to stdout instead of the summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a synthetic campaign with ground truth.
+    Synth {
+        /// Output directory (must not exist or be empty).
+        #[arg(long)]
+        out: PathBuf,
+        /// Rooms.
+        #[arg(long, default_value_t = 1)]
+        rooms: usize,
+        /// Random seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Scan poses per room.
+        #[arg(long, default_value_t = SynthConfig::default().poses)]
+        poses: usize,
+        /// LiDAR points per scan.
+        #[arg(long, default_value_t = SynthConfig::default().points_per_scan)]
+        points: usize,
+        /// RGB image size, WxH.
+        #[arg(long, default_value = "640x360", value_parser = parse_size)]
+        rgb_size: (u32, u32),
+        /// TIR image size, WxH.
+        #[arg(long, default_value = "464x348", value_parser = parse_size)]
+        tir_size: (u32, u32),
+    },
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once('x').ok_or_else(|| format!("expected WxH, got '{s}'"))?;
+    let p = |v: &str| v.parse::<u32>().ok().filter(|v| *v > 0).ok_or_else(|| format!("bad size '{s}'"));
+    Ok((p(w)?, p(h)?))
+}
+
+fn main() -> ExitCode {
+    match real_main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn real_main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Run { campaign, out, workers, quiet, json } => {
+            let campaign = match campaign {
+                Some(c) => c,
+                None => thermoflow::demo::ensure_demo()?,
+            };
+            let opts = RunOptions {
+                campaign,
+                out: out.clone(),
+                workers,
+                pipeline: "trimodal-360".into(),
+                params: Default::default(),
+                progress: !quiet,
+            };
+            let report = run(&opts)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                println!("{}", report.summary(&out));
+            }
+        }
+        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size } => {
+            let cfg = SynthConfig { rooms, seed, poses, points_per_scan: points, rgb_size, tir_size };
+            synth::write_campaign(&out, &cfg).with_context(|| format!("writing {}", out.display()))?;
+            println!("wrote synthetic campaign ({rooms} rooms × {poses} scans, seed {seed}) to {}", out.display());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,554 @@
+//! `thermoflow synth`: writes a campaign (DESIGN §2) rendered from [`Scene`]s by ray casting
+//! through the same camera models the pipeline uses, with the ground truth of DESIGN §7.
+//!
+//! Sensors: a LiDAR with a rectangular ±35°×±28° pattern (jittered grid, Gaussian range noise),
+//! an RGB and a TIR camera offset a few centimetres from it (parallax) with Brown-Conrady
+//! distortion. TIR counts come from the inverse two-path Planck model with the true distance
+//! camera→surface, the surface emissivity and the room's reflected temperature.
+use crate::rng::{hash_normal, mix, Rng};
+use crate::scene::{label, Scene};
+use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, RecordBatch, UInt32Array};
+use arrow_schema::{DataType, Field, Schema};
+use rayon::prelude::*;
+use std::fmt::Write as _;
+use std::io::{self, Write};
+use std::path::Path;
+use std::sync::Arc;
+use thermoflow_operators::camera::{BrownConrady, Camera, Intrinsics, LensModel, Pixel};
+use thermoflow_operators::frames::{Camera as CameraFrame, Lidar, Room, Transform, World};
+use thermoflow_operators::radiometry::{AtmosphereConstants, AtmosphereModel, Celsius, Kelvin, PlanckConstants, Radiometry, Scene as ThermalScene};
+use thermoflow_operators::rig::RigAxes;
+
+/// Bumped whenever the generator's output for a given config changes (demo cache key).
+pub const GENERATOR_VERSION: u32 = 1;
+/// Default emissivity of every surface but the board (written as the campaign default).
+pub const SURFACE_EMISSIVITY: f64 = 0.93;
+/// Emissivity of the low-emissivity board (label 7, written as `emissivity_by_label`).
+pub const BOARD_EMISSIVITY: f64 = 0.55;
+/// LiDAR range noise, standard deviation in metres.
+pub const RANGE_NOISE_M: f64 = 0.004;
+/// TIR noise, standard deviation in raw counts (≈ 0.02 K here).
+pub const TIR_NOISE_COUNTS: f64 = 3.0;
+/// RGB noise, standard deviation in 8-bit levels.
+pub const RGB_NOISE: f64 = 2.0;
+/// LiDAR half field of view across x and y of its frame, degrees.
+pub const LIDAR_HALF_FOV_DEG: [f64; 2] = [35.0, 28.0];
+/// Truth visibility tolerance (DESIGN §7), metres.
+pub const TRUTH_TOLERANCE_M: f64 = 0.02;
+/// Surface sampling step of the element truth, metres.
+pub const ELEMENT_SAMPLE_STEP_M: f64 = 0.01;
+/// Sampling step of the reference ("TLS") cloud, metres.
+pub const REFERENCE_STEP_M: f64 = 0.02;
+
+/// Generator settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthConfig {
+    /// Number of rooms.
+    pub rooms: usize,
+    /// Seed of everything random.
+    pub seed: u64,
+    /// Scan poses per room.
+    pub poses: usize,
+    /// LiDAR points per scan.
+    pub points_per_scan: usize,
+    /// RGB image size.
+    pub rgb_size: (u32, u32),
+    /// TIR image size.
+    pub tir_size: (u32, u32),
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        Self { rooms: 1, seed: 1, poses: 12, points_per_scan: 20_000, rgb_size: (640, 360), tir_size: (464, 348) }
+    }
+}
+
+impl SynthConfig {
+    /// A stable hash of the settings.
+    pub fn fingerprint(&self) -> u64 {
+        let parts = [self.rooms as u64, self.seed, self.poses as u64, self.points_per_scan as u64, self.rgb_size.0 as u64, self.rgb_size.1 as u64, self.tir_size.0 as u64, self.tir_size.1 as u64];
+        parts.iter().fold(GENERATOR_VERSION as u64, |h, p| mix(h ^ p))
+    }
+}
+
+/// One camera of the synthetic rig, as written to calibration.toml.
+#[derive(Debug, Clone)]
+pub struct SynthCamera {
+    /// The model.
+    pub camera: Camera,
+    /// Distortion coefficients as written.
+    pub distortion: Vec<f64>,
+    /// `X_C = R·X_L + t`.
+    pub camera_from_lidar: Transform<CameraFrame, Lidar>,
+}
+
+/// The synthetic rig.
+#[derive(Debug, Clone)]
+pub struct SynthRig {
+    /// Axis directions and points as written.
+    pub axes_raw: [[f64; 3]; 4],
+    /// Head kinematics.
+    pub axes: RigAxes,
+    /// RGB camera.
+    pub rgb: SynthCamera,
+    /// TIR camera.
+    pub tir: SynthCamera,
+    /// TIR radiometry (two-path).
+    pub radiometry: Radiometry,
+}
+
+fn small_rotation(rng: &mut Rng, max_deg: f64) -> [[f64; 3]; 3] {
+    let r = nalgebra::Rotation3::from_euler_angles(
+        rng.range(-max_deg, max_deg).to_radians(),
+        rng.range(-max_deg, max_deg).to_radians(),
+        rng.range(-max_deg, max_deg).to_radians(),
+    );
+    let m = r.matrix();
+    [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]]
+}
+
+impl SynthRig {
+    /// A rig with slightly random axes, extrinsics and intrinsics.
+    pub fn generate(rng: &mut Rng, cfg: &SynthConfig) -> Self {
+        let axes_raw = [
+            [0.0, 0.0, 1.0],
+            [rng.range(-0.006, 0.006), rng.range(-0.006, 0.006), -0.125],
+            [1.0, 0.0, 0.0],
+            [0.0, rng.range(-0.005, 0.005), -0.048],
+        ];
+        let axes = RigAxes::new(axes_raw[0], axes_raw[1], axes_raw[2], axes_raw[3]).expect("valid synthetic axes");
+        let mut cam = |size: (u32, u32), half_hfov_deg: f64, dist: Vec<f64>, t: [f64; 3]| {
+            let fx = (size.0 as f64 / 2.0) / half_hfov_deg.to_radians().tan();
+            let intr = Intrinsics {
+                width: size.0,
+                height: size.1,
+                fx,
+                fy: fx * rng.range(0.998, 1.002),
+                cx: (size.0 as f64 - 1.0) / 2.0 + rng.range(-2.0, 2.0),
+                cy: (size.1 as f64 - 1.0) / 2.0 + rng.range(-2.0, 2.0),
+            };
+            let lens = LensModel::BrownConrady(BrownConrady::from_slice(&dist).expect("5 coefficients"));
+            let r = small_rotation(rng, 0.8);
+            SynthCamera {
+                camera: Camera::new(intr, lens).expect("valid synthetic camera"),
+                distortion: dist,
+                camera_from_lidar: Transform::from_rotation_translation(r, t).expect("rotation"),
+            }
+        };
+        let rgb = cam(cfg.rgb_size, 33.0, vec![-0.11, 0.045, 0.0007, -0.0005, -0.008], [0.065, -0.035, 0.022]);
+        let tir = cam(cfg.tir_size, 25.5, vec![-0.21, 0.11, 0.0011, 0.0008, -0.02], [-0.063, -0.032, 0.027]);
+        let radiometry = Radiometry {
+            planck: PlanckConstants { r1: 21106.77, r2: 0.012545258, b: 1501.0, f: 1.0, o: -7340.0 },
+            atmosphere: AtmosphereConstants { alpha1: 0.006569, alpha2: 0.01262, beta1: -0.002276, beta2: -0.00667, x: 1.9 },
+            model: AtmosphereModel::TwoPath,
+        };
+        SynthRig { axes_raw, axes, rgb, tir, radiometry }
+    }
+}
+
+/// The poses of a room: the up pose, then a ring at 50° and a ring at 100° pitch.
+pub fn poses(n: usize) -> Vec<(f64, f64)> {
+    let mut out = vec![(0.0, 0.0)];
+    if n <= 1 {
+        return out;
+    }
+    let ring1 = ((n - 1) as f64 * 0.4).round().max(1.0) as usize;
+    let ring2 = n - 1 - ring1;
+    for k in 0..ring1 {
+        out.push((360.0 * k as f64 / ring1 as f64, 50.0));
+    }
+    for k in 0..ring2 {
+        out.push((360.0 * (k as f64 + 0.5) / ring2 as f64, 100.0));
+    }
+    out
+}
+
+fn rot_rows(t: &Transform<CameraFrame, Lidar>) -> ([[f64; 3]; 3], [f64; 3]) {
+    t.matrix_parts()
+}
+
+fn fmt_mat(r: &[[f64; 3]; 3]) -> String {
+    format!("[[{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}]]", r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2])
+}
+
+fn fmt_vec(v: &[f64]) -> String {
+    format!("[{}]", v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", "))
+}
+
+fn calibration_toml(rig: &SynthRig) -> String {
+    let mut s = String::from("# Synthetic rig written by thermoflow synth\nformat_version = 1\n\n[rig]\n");
+    let a = &rig.axes_raw;
+    let _ = writeln!(s, "yaw_axis = {}\nyaw_axis_point_m = {}\npitch_axis = {}\npitch_axis_point_m = {}", fmt_vec(&a[0]), fmt_vec(&a[1]), fmt_vec(&a[2]), fmt_vec(&a[3]));
+    for (name, c) in [("rgb", &rig.rgb), ("tir", &rig.tir)] {
+        let i = &c.camera.intrinsics;
+        let (r, t) = rot_rows(&c.camera_from_lidar);
+        let _ = writeln!(
+            s,
+            "\n[cameras.{name}]\nmodel = \"brown-conrady\"\nwidth = {}\nheight = {}\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\ndistortion = {}\nrotation = {}\ntranslation = {}",
+            i.width, i.height, i.fx, i.fy, i.cx, i.cy, fmt_vec(&c.distortion), fmt_mat(&r), fmt_vec(&t)
+        );
+    }
+    let p = &rig.radiometry.planck;
+    let at = &rig.radiometry.atmosphere;
+    let _ = writeln!(
+        s,
+        "\n[cameras.tir.radiometric]\nplanck_r1 = {:?}\nplanck_r2 = {:?}\nplanck_b = {:?}\nplanck_f = {:?}\nplanck_o = {:?}\natm_alpha1 = {:?}\natm_alpha2 = {:?}\natm_beta1 = {:?}\natm_beta2 = {:?}\natm_x = {:?}",
+        p.r1, p.r2, p.b, p.f, p.o, at.alpha1, at.alpha2, at.beta1, at.beta2, at.x
+    );
+    s
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d)?;
+    }
+    std::fs::write(path, bytes)
+}
+
+fn write_ply(path: &Path, xyz: &[[f32; 3]], intensity: &[f32], labels: &[i32]) -> io::Result<()> {
+    let mut b = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment thermoflow synth\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float intensity\nproperty int label\nend_header\n",
+        xyz.len()
+    )
+    .into_bytes();
+    b.reserve(xyz.len() * 20);
+    for i in 0..xyz.len() {
+        for v in xyz[i] {
+            b.extend(v.to_le_bytes());
+        }
+        b.extend(intensity[i].to_le_bytes());
+        b.extend(labels[i].to_le_bytes());
+    }
+    write_file(path, &b)
+}
+
+fn write_parquet(path: &Path, batch: RecordBatch) -> io::Result<()> {
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d)?;
+    }
+    let file = std::fs::File::create(path)?;
+    let mut w = parquet::arrow::ArrowWriter::try_new(file, batch.schema(), None).map_err(io::Error::other)?;
+    w.write(&batch).map_err(io::Error::other)?;
+    w.close().map_err(io::Error::other)?;
+    Ok(())
+}
+
+/// A scan rendered from a scene.
+struct RenderedScan {
+    xyz_lidar: Vec<[f32; 3]>,
+    intensity: Vec<f32>,
+    labels: Vec<i32>,
+    truth_temp: Vec<f32>,
+    truth_rgb: Vec<bool>,
+    truth_tir: Vec<bool>,
+    /// Element of each point, when on one.
+    element: Vec<Option<usize>>,
+    rgb: Vec<u8>,
+    tir: Vec<u16>,
+}
+
+struct ScanGeometry {
+    room_from_lidar: Transform<Room, Lidar>,
+}
+
+impl ScanGeometry {
+    fn camera_centre(&self, c: &SynthCamera) -> [f64; 3] {
+        self.room_from_lidar.apply(c.camera_from_lidar.inverse().apply([0.0; 3]))
+    }
+    fn ray_to_room(&self, c: &SynthCamera, ray_c: [f64; 3]) -> [f64; 3] {
+        self.room_from_lidar.apply_vector(c.camera_from_lidar.inverse().apply_vector(ray_c))
+    }
+    /// True when the room point is inside the camera image and the camera sees it.
+    fn truly_visible(&self, scene: &Scene, c: &SynthCamera, p_room: [f64; 3]) -> bool {
+        let p_cam = c.camera_from_lidar.apply(self.room_from_lidar.inverse().apply(p_room));
+        c.camera.project(p_cam).is_ok() && scene.sees(self.camera_centre(c), p_room, TRUTH_TOLERANCE_M)
+    }
+}
+
+fn lidar_directions(n: usize, seed: u64) -> Vec<[f64; 3]> {
+    let [hx, hy] = LIDAR_HALF_FOV_DEG;
+    let nx = ((n as f64 * hx / hy).sqrt().round() as usize).max(1);
+    let ny = n.div_ceil(nx);
+    (0..n)
+        .map(|k| {
+            let (i, j) = (k % nx, k / nx);
+            let ja = crate::rng::hash_unit(&[seed, k as u64, 1]) - 0.5;
+            let jb = crate::rng::hash_unit(&[seed, k as u64, 2]) - 0.5;
+            let a = (-hx + (i as f64 + 0.5 + 0.8 * ja) * 2.0 * hx / nx as f64).to_radians();
+            let b = (-hy + (j as f64 + 0.5 + 0.8 * jb) * 2.0 * hy / ny as f64).to_radians();
+            let v = [a.tan(), b.tan(), 1.0];
+            let norm = (v[0] * v[0] + v[1] * v[1] + 1.0).sqrt();
+            [v[0] / norm, v[1] / norm, v[2] / norm]
+        })
+        .collect()
+}
+
+fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usize, seed: u64) -> RenderedScan {
+    let origin = geo.room_from_lidar.apply([0.0; 3]);
+    let dirs = lidar_directions(n_points, seed);
+    struct P {
+        xyz: [f32; 3],
+        intensity: f32,
+        label: i32,
+        temp: f32,
+        rgb_vis: bool,
+        tir_vis: bool,
+        element: Option<usize>,
+    }
+    let pts: Vec<P> = dirs
+        .par_iter()
+        .enumerate()
+        .map(|(k, d)| {
+            let d_room = geo.room_from_lidar.apply_vector(*d);
+            let hit = scene.cast(origin, d_room).expect("synthetic rooms are closed");
+            let obj = &scene.objects[hit.object];
+            let p_true = [origin[0] + d_room[0] * hit.t, origin[1] + d_room[1] * hit.t, origin[2] + d_room[2] * hit.t];
+            let range = hit.t + RANGE_NOISE_M * hash_normal(&[seed, k as u64, 3]);
+            let c = obj.material.colour;
+            P {
+                xyz: [(d[0] * range) as f32, (d[1] * range) as f32, (d[2] * range) as f32],
+                intensity: (255.0 * (0.3 * c[0] + 0.59 * c[1] + 0.11 * c[2])) as f32,
+                label: obj.material.label,
+                temp: obj.material.temperature.at(p_true) as f32,
+                rgb_vis: geo.truly_visible(scene, &rig.rgb, p_true),
+                tir_vis: geo.truly_visible(scene, &rig.tir, p_true),
+                element: obj.element,
+            }
+        })
+        .collect();
+    let lamp = [scene.dims[0] / 2.0, scene.dims[1] / 2.0, scene.dims[2] - 0.1];
+    let rgb_cam = &rig.rgb;
+    let (rw, rh) = (rgb_cam.camera.intrinsics.width as usize, rgb_cam.camera.intrinsics.height as usize);
+    let centre = geo.camera_centre(rgb_cam);
+    let rgb: Vec<u8> = (0..rw * rh)
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            let px = Pixel { u: (i % rw) as f64, v: (i / rw) as f64 };
+            let mut out = [0u8; 3];
+            if let Ok(ray) = rgb_cam.camera.ray(px) {
+                let d = geo.ray_to_room(rgb_cam, ray);
+                if let Some(h) = scene.cast(centre, d) {
+                    let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
+                    let l = [lamp[0] - p[0], lamp[1] - p[1], lamp[2] - p[2]];
+                    let ln = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt().max(1e-9);
+                    let shade = 0.35 + 0.65 * ((h.normal[0] * l[0] + h.normal[1] * l[1] + h.normal[2] * l[2]) / ln).abs();
+                    let c = scene.objects[h.object].material.colour;
+                    for k in 0..3 {
+                        let v = 255.0 * c[k] * shade + RGB_NOISE * hash_normal(&[seed, i as u64, 10 + k as u64]);
+                        out[k] = v.round().clamp(0.0, 255.0) as u8;
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    let tir_cam = &rig.tir;
+    let (tw, th) = (tir_cam.camera.intrinsics.width as usize, tir_cam.camera.intrinsics.height as usize);
+    let centre = geo.camera_centre(tir_cam);
+    let thermal = |emissivity: f64| ThermalScene {
+        emissivity,
+        reflected: Celsius(scene.reflected_temp_c).into(),
+        atmosphere: Celsius(scene.reflected_temp_c).into(),
+        relative_humidity: scene.relative_humidity,
+    };
+    let tir: Vec<u16> = (0..tw * th)
+        .into_par_iter()
+        .map(|i| {
+            let px = Pixel { u: (i % tw) as f64, v: (i / tw) as f64 };
+            let Ok(ray) = tir_cam.camera.ray(px) else { return 0 };
+            let d = geo.ray_to_room(tir_cam, ray);
+            let Some(h) = scene.cast(centre, d) else { return 0 };
+            let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
+            let m = &scene.objects[h.object].material;
+            let t: Kelvin = Celsius(m.temperature.at(p)).into();
+            let raw = rig.radiometry.temperature_to_raw(t, h.t, &thermal(m.emissivity)).unwrap_or(0.0);
+            (raw + TIR_NOISE_COUNTS * hash_normal(&[seed, i as u64, 20])).round().clamp(0.0, 65535.0) as u16
+        })
+        .collect();
+    RenderedScan {
+        xyz_lidar: pts.iter().map(|p| p.xyz).collect(),
+        intensity: pts.iter().map(|p| p.intensity).collect(),
+        labels: pts.iter().map(|p| p.label).collect(),
+        truth_temp: pts.iter().map(|p| p.temp).collect(),
+        truth_rgb: pts.iter().map(|p| p.rgb_vis).collect(),
+        truth_tir: pts.iter().map(|p| p.tir_vis).collect(),
+        element: pts.iter().map(|p| p.element).collect(),
+        rgb,
+        tir,
+    }
+}
+
+/// Writes a whole synthetic campaign with its ground truth to `dir` (created; must be empty).
+pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
+    if cfg.rooms == 0 || cfg.poses == 0 || cfg.points_per_scan == 0 {
+        return Err(io::Error::other("rooms, poses and points must be > 0"));
+    }
+    if dir.exists() && std::fs::read_dir(dir)?.next().is_some() {
+        return Err(io::Error::other(format!("{} exists and is not empty", dir.display())));
+    }
+    let mut rng = Rng::new(cfg.seed);
+    let rig = SynthRig::generate(&mut rng, cfg);
+    write_file(
+        &dir.join("campaign.toml"),
+        format!(
+            "name = \"synthetic-seed{}\"\nformat_version = 1\n\n[thermal]\nemissivity = {SURFACE_EMISSIVITY:?}\nreflected_temp_c = 20.0\natmosphere_temp_c = 20.0\nrelative_humidity = 0.5\ndistance = \"range\"\nmodel = \"two-path\"\n\n[thermal.emissivity_by_label]\n\"{}\" = {BOARD_EMISSIVITY:?}\n",
+            cfg.seed,
+            label::BOARD
+        )
+        .as_bytes(),
+    )?;
+    write_file(&dir.join("calibration.toml"), calibration_toml(&rig).as_bytes())?;
+    let gt = dir.join("ground_truth");
+    let mut elements_csv = String::from("room,element,kind,cx,cy,cz\n");
+    let mut poses_csv = String::from("room,scan,m00,m01,m02,m03,m10,m11,m12,m13,m20,m21,m22,m23,m30,m31,m32,m33\n");
+    for r in 0..cfg.rooms {
+        let room = format!("room{r:02}");
+        let mut room_rng = Rng::new(mix(cfg.seed ^ mix(r as u64 + 1)));
+        let scene = Scene::generate(&mut room_rng, SURFACE_EMISSIVITY, BOARD_EMISSIVITY);
+        let (c, s) = (scene.heading.cos(), scene.heading.sin());
+        let station = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+        let room_from_world = Transform::<Room, World>::from_rotation_translation(station, scene.tripod).expect("rotation about z");
+        let room_dir = dir.join("rooms").join(&room);
+        write_file(
+            &room_dir.join("room.toml"),
+            format!(
+                "# synthetic room {room}\n[thermal]\nreflected_temp_c = {:?}\natmosphere_temp_c = {:?}\nrelative_humidity = {:?}\n\n[station]\nrotation = {}\ntranslation = {}\n",
+                scene.reflected_temp_c,
+                scene.reflected_temp_c,
+                scene.relative_humidity,
+                fmt_mat(&station),
+                fmt_vec(&scene.tripod)
+            )
+            .as_bytes(),
+        )?;
+        let mut geos = Vec::new();
+        let mut element_points = vec![0usize; scene.elements.len()];
+        for (k, (yaw, pitch)) in poses(cfg.poses).into_iter().enumerate() {
+            let scan = format!("s{k:03}");
+            let geo = ScanGeometry { room_from_lidar: room_from_world * rig.axes.world_from_lidar(yaw.to_radians(), pitch.to_radians()) };
+            let seed = mix(cfg.seed ^ mix((r as u64) << 32 | k as u64));
+            let rs = render_scan(&scene, &rig, &geo, cfg.points_per_scan, seed);
+            let sdir = room_dir.join("scans").join(&scan);
+            write_file(&sdir.join("pose.toml"), format!("yaw_deg = {yaw:?}\npitch_deg = {pitch:?}\n").as_bytes())?;
+            write_ply(&sdir.join("lidar.ply"), &rs.xyz_lidar, &rs.intensity, &rs.labels)?;
+            image::save_buffer(sdir.join("rgb.png"), &rs.rgb, cfg.rgb_size.0, cfg.rgb_size.1, image::ExtendedColorType::Rgb8).map_err(io::Error::other)?;
+            let tir = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(cfg.tir_size.0, cfg.tir_size.1, rs.tir).expect("buffer size");
+            tir.save(sdir.join("tir.png")).map_err(io::Error::other)?;
+            for (i, e) in rs.element.iter().enumerate() {
+                if let (Some(e), true) = (e, rs.truth_tir[i]) {
+                    element_points[*e] += 1;
+                }
+            }
+            let n = rs.truth_temp.len();
+            let schema = Arc::new(Schema::new(vec![
+                Field::new("point", DataType::UInt32, false),
+                Field::new("temperature_c", DataType::Float32, false),
+                Field::new("rgb_visible", DataType::Boolean, false),
+                Field::new("tir_visible", DataType::Boolean, false),
+            ]));
+            let cols: Vec<ArrayRef> = vec![
+                Arc::new(UInt32Array::from_iter_values(0..n as u32)),
+                Arc::new(Float32Array::from(rs.truth_temp)),
+                Arc::new(BooleanArray::from(rs.truth_rgb)),
+                Arc::new(BooleanArray::from(rs.truth_tir)),
+            ];
+            let batch = RecordBatch::try_new(schema, cols).map_err(io::Error::other)?;
+            write_parquet(&gt.join("points").join(format!("room={room}")).join(format!("scan={scan}")).join("part-0.parquet"), batch)?;
+            let m = geo.room_from_lidar.to_row_major();
+            let _ = writeln!(poses_csv, "{room},{scan},{}", m.iter().map(|v| format!("{v:?}")).collect::<Vec<_>>().join(","));
+            geos.push(geo);
+        }
+        // Elements: listed with ≥ 50 truly TIR-visible LiDAR points; centroid of the surface
+        // visible to the TIR camera in at least one scan, area-weighted.
+        let mut listed = 0;
+        for (oi, obj) in scene.objects.iter().enumerate() {
+            let Some(e) = obj.element else { continue };
+            if element_points[e] < 50 {
+                continue;
+            }
+            let samples = obj.shape.surface_samples(ELEMENT_SAMPLE_STEP_M);
+            let seen: Vec<([f64; 3], f64)> = samples
+                .into_par_iter()
+                .filter(|(p, _)| scene.cast_hits_object(p, oi) && geos.iter().any(|g| g.truly_visible(&scene, &rig.tir, *p)))
+                .collect();
+            let area: f64 = seen.iter().map(|s| s.1).sum();
+            if area <= 0.0 {
+                continue;
+            }
+            let c: Vec<f64> = (0..3).map(|k| seen.iter().map(|s| s.0[k] * s.1).sum::<f64>() / area).collect();
+            let _ = writeln!(elements_csv, "{room},{listed},{},{:?},{:?},{:?}", scene.elements[e].kind, c[0], c[1], c[2]);
+            listed += 1;
+        }
+        // Reference cloud: every surface in line of sight of the tripod's LiDAR origin.
+        let refs: Vec<[f64; 3]> = scene
+            .objects
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(oi, o)| o.shape.surface_samples(REFERENCE_STEP_M).into_iter().map(move |s| (oi, s.0)))
+            .filter(|(oi, p)| scene.cast_hits_object(p, *oi) && scene.sees(scene.tripod, *p, TRUTH_TOLERANCE_M))
+            .map(|(_, p)| p)
+            .collect();
+        let schema = Arc::new(Schema::new(vec![Field::new("x", DataType::Float64, false), Field::new("y", DataType::Float64, false), Field::new("z", DataType::Float64, false)]));
+        let cols: Vec<ArrayRef> = (0..3).map(|k| Arc::new(Float64Array::from_iter_values(refs.iter().map(|p| p[k]))) as ArrayRef).collect();
+        write_parquet(&gt.join("reference").join(format!("room={room}")).join("part-0.parquet"), RecordBatch::try_new(schema, cols).map_err(io::Error::other)?)?;
+    }
+    write_file(&gt.join("elements.csv"), elements_csv.as_bytes())?;
+    write_file(&gt.join("poses.csv"), poses_csv.as_bytes())?;
+    io::stdout().flush()
+}
+
+impl Scene {
+    /// False for surface samples buried inside another solid (e.g. a light's top face
+    /// against the ceiling): a short ray along no direction can tell, so test the nearest
+    /// surface from just in front of the sample along each axis.
+    fn cast_hits_object(&self, p: &[f64; 3], object: usize) -> bool {
+        // A sample is exposed when some axis direction leaves it into free space.
+        for k in 0..3 {
+            for s in [-1.0, 1.0] {
+                let mut o = *p;
+                o[k] += s * 2e-3;
+                let mut d = [0.0; 3];
+                d[k] = -s;
+                if let Some(h) = self.cast(o, d) {
+                    if h.object == object && h.t < 4e-3 && !self.inside_solid(o) {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+
+    fn inside_solid(&self, p: [f64; 3]) -> bool {
+        use crate::scene::Shape;
+        let [w, d, h] = self.dims;
+        if p[0] < 0.0 || p[1] < 0.0 || p[2] < 0.0 || p[0] > w || p[1] > d || p[2] > h {
+            return true;
+        }
+        self.objects.iter().any(|o| match o.shape {
+            Shape::Cuboid { min, max } => (0..3).all(|k| p[k] > min[k] && p[k] < max[k]),
+            Shape::Cylinder { axis, centre, radius, span } => {
+                let (a, b) = match axis {
+                    0 => (1, 2),
+                    1 => (0, 2),
+                    _ => (0, 1),
+                };
+                p[axis] > span[0] && p[axis] < span[1] && (p[a] - centre[0]).powi(2) + (p[b] - centre[1]).powi(2) < radius * radius
+            }
+            Shape::Rect { .. } => false,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pose_plan_starts_up() {
+        let p = poses(12);
+        assert_eq!(p.len(), 12);
+        assert_eq!(p[0], (0.0, 0.0));
+        assert!(p.iter().any(|x| x.1 == 100.0));
+    }
+}

@@ -1,0 +1,121 @@
+//! LiDAR scan input: `lidar.ply` or `lidar.parquet` (columns x, y, z, optional intensity, label).
+use crate::error::{Error, Result};
+use arrow_array::{cast::AsArray, types::*, Array, ArrayRef};
+use arrow_schema::DataType;
+use std::path::Path;
+
+/// A scan's points in the LiDAR frame, struct-of-arrays, in file order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LidarPoints {
+    /// Positions in metres, LiDAR frame.
+    pub xyz: Vec<[f64; 3]>,
+    /// Intensity, when the file has one.
+    pub intensity: Option<Vec<f32>>,
+    /// Semantic label, when the file has one.
+    pub label: Option<Vec<i32>>,
+}
+
+impl LidarPoints {
+    /// Empty, with room for `n` points.
+    pub fn with_capacity(n: usize, intensity: bool, label: bool) -> Self {
+        Self {
+            xyz: Vec::with_capacity(n),
+            intensity: intensity.then(|| Vec::with_capacity(n)),
+            label: label.then(|| Vec::with_capacity(n)),
+        }
+    }
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.xyz.len()
+    }
+    /// True without points.
+    pub fn is_empty(&self) -> bool {
+        self.xyz.is_empty()
+    }
+}
+
+/// The row limit of a scan (the `point` column is uint32).
+pub const MAX_POINTS_PER_SCAN: usize = u32::MAX as usize;
+
+/// Reads a scan file, by extension.
+pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
+    let pts = match path.extension().and_then(|e| e.to_str()) {
+        Some("ply") => crate::ply::read_ply(path)?,
+        Some("parquet") => read_parquet(path)?,
+        _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply or .parquet)")),
+    };
+    if pts.len() > MAX_POINTS_PER_SCAN {
+        return Err(Error::input(path, format!("{} points exceed the uint32 row limit", pts.len())));
+    }
+    Ok(pts)
+}
+
+fn numeric_f64(path: &Path, name: &str, a: &ArrayRef) -> Result<Vec<f64>> {
+    if a.null_count() > 0 {
+        return Err(Error::input(path, format!("column {name} has nulls")));
+    }
+    macro_rules! prim {
+        ($t:ty) => {
+            a.as_primitive::<$t>().values().iter().map(|v| *v as f64).collect()
+        };
+    }
+    Ok(match a.data_type() {
+        DataType::Float32 => prim!(Float32Type),
+        DataType::Float64 => prim!(Float64Type),
+        DataType::Int8 => prim!(Int8Type),
+        DataType::Int16 => prim!(Int16Type),
+        DataType::Int32 => prim!(Int32Type),
+        DataType::Int64 => prim!(Int64Type),
+        DataType::UInt8 => prim!(UInt8Type),
+        DataType::UInt16 => prim!(UInt16Type),
+        DataType::UInt32 => prim!(UInt32Type),
+        DataType::UInt64 => prim!(UInt64Type),
+        other => return Err(Error::input(path, format!("column {name} has non-numeric type {other}"))),
+    })
+}
+
+fn read_parquet(path: &Path) -> Result<LidarPoints> {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let file = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file).and_then(|b| b.build()).map_err(|e| Error::input(path, e))?;
+    let mut out = LidarPoints::default();
+    let mut first = true;
+    for batch in reader {
+        let batch = batch.map_err(|e| Error::input(path, e))?;
+        let col = |n: &str| batch.column_by_name(n).cloned();
+        let (Some(x), Some(y), Some(z)) = (col("x"), col("y"), col("z")) else {
+            return Err(Error::input(path, "parquet scan lacks one of the columns x, y, z"));
+        };
+        for (n, c) in [("x", &x), ("y", &y), ("z", &z)] {
+            if !matches!(c.data_type(), DataType::Float32 | DataType::Float64) {
+                return Err(Error::input(path, format!("column {n} must be float or double, is {}", c.data_type())));
+            }
+        }
+        let (x, y, z) = (numeric_f64(path, "x", &x)?, numeric_f64(path, "y", &y)?, numeric_f64(path, "z", &z)?);
+        if first {
+            out.intensity = col("intensity").map(|_| Vec::new());
+            out.label = col("label").map(|_| Vec::new());
+            first = false;
+        }
+        let base = out.xyz.len();
+        for i in 0..x.len() {
+            let p = [x[i], y[i], z[i]];
+            if !p.iter().all(|c| c.is_finite()) {
+                return Err(Error::input(path, format!("row {} has a non-finite coordinate", base + i)));
+            }
+            out.xyz.push(p);
+        }
+        if let (Some(v), Some(c)) = (out.intensity.as_mut(), col("intensity")) {
+            v.extend(numeric_f64(path, "intensity", &c)?.into_iter().map(|f| f as f32));
+        }
+        if let (Some(v), Some(c)) = (out.label.as_mut(), col("label")) {
+            for (i, f) in numeric_f64(path, "label", &c)?.into_iter().enumerate() {
+                if f.fract() != 0.0 || f.abs() > i32::MAX as f64 {
+                    return Err(Error::input(path, format!("row {} has a non-integer label {f}", base + i)));
+                }
+                v.push(f as i32);
+            }
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,361 @@
+//! The per-scan stages of the `trimodal-360` pipeline, each a thin composition of
+//! `thermoflow-operators` kernels over one scan record. The dataflow (engine.rs) wires them.
+use crate::campaign::{find_file, read_pose, CameraSetup, Campaign, Distance, Pose, RoomInfo, ScanRef};
+use crate::error::{Error, Result};
+use crate::images::{read_raw16, read_rgb};
+use crate::lidar::{read_lidar, LidarPoints};
+use crate::schema;
+use arrow_array::builder::{Float32Builder, UInt16Builder, UInt8Builder};
+use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int32Array, RecordBatch, UInt32Array};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+use thermoflow_operators::frames::{Lidar, Room, Transform};
+use thermoflow_operators::radiometry::{Celsius, Radiometry, Scene};
+use thermoflow_operators::sampling::{RawImage, RgbImage};
+use thermoflow_operators::visibility::{angular_spacing, project_visible, Projected, Visibility, VisibilityParams};
+
+/// Pipeline parameters the stages read.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StageParams {
+    /// Occlusion test of the RGB camera.
+    pub rgb_visibility: VisibilityParams,
+    /// Occlusion test of the TIR camera.
+    pub tir_visibility: VisibilityParams,
+}
+
+/// Everything a stage needs besides the scan: the campaign, its rooms and the parameters.
+#[derive(Debug)]
+pub struct RunContext {
+    /// The campaign.
+    pub campaign: Campaign,
+    /// Stage parameters.
+    pub params: StageParams,
+    /// Output directory.
+    pub out: PathBuf,
+}
+
+impl RunContext {
+    fn room(&self, name: &str) -> &RoomInfo {
+        self.campaign.rooms.iter().find(|r| r.name == name).expect("scan refs come from the campaign's rooms")
+    }
+}
+
+/// Seconds spent in each stage of one scan.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimes {
+    /// Reading and decoding pose, LiDAR and images.
+    pub load: f64,
+    /// Rig kinematics and station mapping.
+    pub register: f64,
+    /// RGB projection, occlusion and sampling.
+    pub project_rgb: f64,
+    /// TIR projection, occlusion and sampling.
+    pub project_tir: f64,
+    /// Raw counts to temperature.
+    pub planck: f64,
+    /// Building and writing the points partition.
+    pub write: f64,
+}
+
+/// A scan record flowing through the stages.
+#[derive(Debug)]
+pub struct ScanWork {
+    /// Which scan.
+    pub scan: ScanRef,
+    pose: Pose,
+    lidar: LidarPoints,
+    rgb: RgbImage,
+    tir: RawImage,
+    room_from_lidar: Option<Transform<Room, Lidar>>,
+    xyz_room: Vec<[f64; 3]>,
+    range_m: Vec<f32>,
+    rgb_cols: Option<CameraColumns<[u8; 3]>>,
+    tir_cols: Option<CameraColumns<u16>>,
+    /// Distance TIR camera → point, metres (for radiometry).
+    tir_distance: Vec<f64>,
+    emissivity: Vec<f32>,
+    temperature_c: Vec<Option<f32>>,
+    n_undefined: u64,
+    times: StageTimes,
+}
+
+#[derive(Debug)]
+struct CameraColumns<S> {
+    pixel: Vec<Option<(f32, f32)>>,
+    visible: Vec<bool>,
+    sample: Vec<Option<S>>,
+    n_occluded: u64,
+}
+
+/// A scan that could not be processed, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Skipped {
+    /// Room name.
+    pub room: String,
+    /// Scan name.
+    pub scan: String,
+    /// One-line error naming the file.
+    pub error: String,
+}
+
+/// The result of one processed scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScanSummary {
+    /// Room name.
+    pub room: String,
+    /// Scan name.
+    pub scan: String,
+    /// Yaw in degrees as read.
+    pub yaw_deg: f64,
+    /// Pitch in degrees as read.
+    pub pitch_deg: f64,
+    /// Points in the scan.
+    pub n_points: u64,
+    /// RGB-visible points.
+    pub n_rgb_visible: u64,
+    /// TIR-visible points.
+    pub n_tir_visible: u64,
+    /// Inside the RGB image but occluded.
+    pub n_rgb_occluded: u64,
+    /// Inside the TIR image but occluded.
+    pub n_tir_occluded: u64,
+    /// TIR-visible points whose raw count has no finite temperature.
+    pub n_temperature_undefined: u64,
+    /// Lowest temperature, °C (None without any).
+    pub t_min_c: Option<f32>,
+    /// Highest temperature, °C.
+    pub t_max_c: Option<f32>,
+    /// LiDAR → room frame, row-major 4×4.
+    pub lidar_to_world: Vec<f64>,
+    /// Seconds per stage.
+    pub times: StageTimes,
+}
+
+/// A scan's outcome, the record that reaches the run's final sinks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ScanOutcome {
+    /// Processed and written.
+    Done(ScanSummary),
+    /// Skipped with an error.
+    Skipped(Skipped),
+}
+
+/// The partition file of a scan's points.
+pub fn points_path(out: &Path, room: &str, scan: &str) -> PathBuf {
+    out.join("points").join(format!("room={room}")).join(format!("scan={scan}")).join("part-0.parquet")
+}
+
+/// Stage "Load scan": pose, LiDAR and both images, validated against the calibration.
+pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
+    let t0 = Instant::now();
+    let skip = |e: Error| Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() };
+    let cal = &ctx.campaign.calibration;
+    let size = |c: &CameraSetup| (c.camera.intrinsics.width, c.camera.intrinsics.height);
+    let read = || -> Result<(Pose, LidarPoints, RgbImage, RawImage)> {
+        let pose = read_pose(&scan.dir.join("pose.toml"))?;
+        let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet"])?)?;
+        let rgb = read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size(&cal.rgb))?;
+        let tir = read_raw16(&find_file(&scan.dir, "tir", &["png", "tiff", "tif"])?, size(&cal.tir))?;
+        Ok((pose, lidar, rgb, tir))
+    };
+    let (pose, lidar, rgb, tir) = read().map_err(skip)?;
+    let n = lidar.len();
+    Ok(ScanWork {
+        scan,
+        pose,
+        lidar,
+        rgb,
+        tir,
+        room_from_lidar: None,
+        xyz_room: Vec::new(),
+        range_m: Vec::new(),
+        rgb_cols: None,
+        tir_cols: None,
+        tir_distance: Vec::with_capacity(n),
+        emissivity: Vec::new(),
+        temperature_c: Vec::new(),
+        n_undefined: 0,
+        times: StageTimes { load: t0.elapsed().as_secs_f64(), ..Default::default() },
+    })
+}
+
+/// Stage "Register": rig kinematics (DESIGN §3) and the room's station transform.
+pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+    let t0 = Instant::now();
+    let room = ctx.room(&w.scan.room);
+    let world_from_lidar = ctx.campaign.calibration.rig.world_from_lidar(w.pose.yaw_rad, w.pose.pitch_rad);
+    let room_from_lidar = room.room_from_world * world_from_lidar;
+    let (r, t) = room_from_lidar.matrix_parts();
+    w.xyz_room = w.lidar.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect();
+    w.range_m = w.lidar.xyz.par_iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() as f32).collect();
+    w.room_from_lidar = Some(room_from_lidar);
+    w.times.register = t0.elapsed().as_secs_f64();
+    w
+}
+
+fn project<S: Copy + Send + Sync>(
+    setup: &CameraSetup,
+    params: &VisibilityParams,
+    points: &[[f64; 3]],
+    spacing: f64,
+    sample: impl Fn(&Projected) -> Option<S> + Sync,
+) -> (CameraColumns<S>, Vec<Projected>) {
+    let proj = project_visible(&setup.camera, setup.camera_from_lidar.matrix_parts(), points, spacing, params);
+    let pixel = proj.iter().map(|p| p.pixel.map(|px| (px.u as f32, px.v as f32))).collect();
+    let visible: Vec<bool> = proj.iter().map(|p| p.visibility == Visibility::Visible).collect();
+    let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { sample(p) } else { None }).collect();
+    let n_occluded = proj.iter().filter(|p| p.visibility == Visibility::Occluded).count() as u64;
+    (CameraColumns { pixel, visible, sample, n_occluded }, proj)
+}
+
+/// Stage "Project RGB": visibility-checked projection and nearest-pixel colour.
+pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+    let t0 = Instant::now();
+    let spacing = angular_spacing(&w.lidar.xyz);
+    let rgb = &w.rgb;
+    let (cols, _) = project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, &w.lidar.xyz, spacing, |p| rgb.nearest(p.pixel?));
+    w.rgb_cols = Some(cols);
+    w.rgb = RgbImage { width: 0, height: 0, data: Vec::new() };
+    w.times.project_rgb = t0.elapsed().as_secs_f64();
+    w
+}
+
+/// Stage "Project TIR": visibility-checked projection, nearest-pixel raw count and the
+/// radiometric distance of each point.
+pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+    let t0 = Instant::now();
+    let spacing = angular_spacing(&w.lidar.xyz);
+    let tir = &w.tir;
+    let (cols, proj) = project(&ctx.campaign.calibration.tir, &ctx.params.tir_visibility, &w.lidar.xyz, spacing, |p| tir.nearest(p.pixel?));
+    w.tir_distance = proj
+        .iter()
+        .map(|p| {
+            let c = p.point_in_camera;
+            (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
+        })
+        .collect();
+    w.tir_cols = Some(cols);
+    w.tir = RawImage { width: 0, height: 0, data: Vec::new() };
+    w.times.project_tir = t0.elapsed().as_secs_f64();
+    w
+}
+
+/// Stage "Planck": per-point emissivity (by label) and object temperature (two-path or
+/// single-path, DESIGN §5). Undefined results are null and counted.
+pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+    let t0 = Instant::now();
+    let room = ctx.room(&w.scan.room);
+    let th = &room.thermal;
+    let rad = &ctx.campaign.calibration.radiometry;
+    let model = Radiometry { planck: rad.planck, atmosphere: rad.atmosphere, model: th.model };
+    let labels = w.lidar.label.as_deref();
+    let n = w.lidar.len();
+    w.emissivity = (0..n).map(|i| th.emissivity_for(labels.map(|l| l[i])) as f32).collect();
+    let tir = w.tir_cols.as_ref().expect("project_tir runs before planck");
+    let temps: Vec<(Option<f32>, bool)> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let Some(raw) = tir.sample[i] else { return (None, false) };
+            let d = match th.distance {
+                Distance::Range => w.tir_distance[i],
+                Distance::Fixed(m) => m,
+            };
+            let scene = Scene { emissivity: w.emissivity[i] as f64, reflected: th.reflected, atmosphere: th.atmosphere, relative_humidity: th.relative_humidity };
+            match model.raw_to_temperature(raw as f64, d, &scene) {
+                Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
+                None => (None, true),
+            }
+        })
+        .collect();
+    w.n_undefined = temps.iter().filter(|t| t.1).count() as u64;
+    w.temperature_c = temps.into_iter().map(|t| t.0).collect();
+    w.times.planck = t0.elapsed().as_secs_f64();
+    w
+}
+
+/// Builds the points table of a scan (DESIGN §4).
+fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
+    let n = w.lidar.len();
+    let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
+    let tir = w.tir_cols.as_ref().expect("project_tir ran");
+    let coord = |k: usize| Arc::new(Float64Array::from_iter_values(w.xyz_room.iter().map(|p| p[k]))) as ArrayRef;
+    let uv = |cols: &[Option<(f32, f32)>], k: usize| {
+        Arc::new(cols.iter().map(|p| p.map(|p| if k == 0 { p.0 } else { p.1 })).collect::<Float32Array>()) as ArrayRef
+    };
+    let mut chans = [UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n)];
+    for s in &rgb.sample {
+        for (k, b) in chans.iter_mut().enumerate() {
+            b.append_option(s.map(|c| c[k]));
+        }
+    }
+    let [mut rb, mut gb, mut bb] = chans;
+    let mut raw = UInt16Builder::with_capacity(n);
+    raw.extend(tir.sample.iter().copied());
+    let mut temp = Float32Builder::with_capacity(n);
+    temp.extend(w.temperature_c.iter().copied());
+    let intensity: ArrayRef = match &w.lidar.intensity {
+        Some(v) => Arc::new(Float32Array::from(v.clone())),
+        None => Arc::new(Float32Array::new_null(n)),
+    };
+    let label: ArrayRef = match &w.lidar.label {
+        Some(v) => Arc::new(Int32Array::from(v.clone())),
+        None => Arc::new(Int32Array::new_null(n)),
+    };
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(UInt32Array::from_iter_values(0..n as u32)),
+        coord(0),
+        coord(1),
+        coord(2),
+        Arc::new(Float32Array::from(w.range_m.clone())),
+        intensity,
+        label,
+        uv(&rgb.pixel, 0),
+        uv(&rgb.pixel, 1),
+        Arc::new(BooleanArray::from(rgb.visible.clone())),
+        Arc::new(rb.finish()),
+        Arc::new(gb.finish()),
+        Arc::new(bb.finish()),
+        uv(&tir.pixel, 0),
+        uv(&tir.pixel, 1),
+        Arc::new(BooleanArray::from(tir.visible.clone())),
+        Arc::new(raw.finish()),
+        Arc::new(Float32Array::from(w.emissivity.clone())),
+        Arc::new(temp.finish()),
+    ];
+    RecordBatch::try_new(schema::points(), columns).map_err(|e| Error::Internal(format!("points batch: {e}")))
+}
+
+/// Stage "Write points": the scan's partition, atomically; returns the scan's summary.
+pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
+    let t0 = Instant::now();
+    let path = points_path(&ctx.out, &w.scan.room, &w.scan.scan);
+    let result = points_batch(&w).and_then(|b| crate::sink::write_parquet(&path, &schema::points(), &[b]));
+    if let Err(e) = result {
+        return ScanOutcome::Skipped(Skipped { room: w.scan.room.clone(), scan: w.scan.scan.clone(), error: e.to_string() });
+    }
+    w.times.write = t0.elapsed().as_secs_f64();
+    let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
+    let tir = w.tir_cols.as_ref().expect("project_tir ran");
+    let temps = w.temperature_c.iter().flatten();
+    let t_min = temps.clone().copied().reduce(f32::min);
+    let t_max = temps.copied().reduce(f32::max);
+    ScanOutcome::Done(ScanSummary {
+        room: w.scan.room.clone(),
+        scan: w.scan.scan.clone(),
+        yaw_deg: w.pose.yaw_deg,
+        pitch_deg: w.pose.pitch_deg,
+        n_points: w.lidar.len() as u64,
+        n_rgb_visible: rgb.visible.iter().filter(|v| **v).count() as u64,
+        n_tir_visible: tir.visible.iter().filter(|v| **v).count() as u64,
+        n_rgb_occluded: rgb.n_occluded,
+        n_tir_occluded: tir.n_occluded,
+        n_temperature_undefined: w.n_undefined,
+        t_min_c: t_min,
+        t_max_c: t_max,
+        lidar_to_world: w.room_from_lidar.expect("register ran").to_row_major().to_vec(),
+        times: w.times,
+    })
+}

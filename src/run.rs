@@ -1,0 +1,302 @@
+//! `thermoflow run`: opens a campaign, runs the dataflow, writes the run-level tables
+//! (scans, run.json) and returns the closing summary.
+use crate::campaign::Campaign;
+use crate::engine::{self, Progress};
+use crate::error::{Error, Result};
+use crate::process::{RunContext, ScanOutcome, ScanSummary, Skipped, StageParams, StageTimes};
+use crate::schema;
+use arrow_array::builder::{Float64Builder, ListBuilder};
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use serde::Serialize;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Instant, SystemTime};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Campaign directory.
+    pub campaign: PathBuf,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Timely workers.
+    pub workers: usize,
+    /// Pipeline name recorded in run.json.
+    pub pipeline: String,
+    /// Stage parameters.
+    pub params: StageParams,
+    /// Show progress on stderr.
+    pub progress: bool,
+}
+
+/// Counts and timings of a finished run (also the body of run.json).
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// Output format version (DESIGN).
+    pub format_version: u32,
+    /// thermoflow version.
+    pub thermoflow_version: String,
+    /// Campaign directory.
+    pub campaign: String,
+    /// Campaign name.
+    pub campaign_name: String,
+    /// Pipeline.
+    pub pipeline: String,
+    /// Timely workers.
+    pub workers: usize,
+    /// UTC start time, RFC 3339.
+    pub start_time: String,
+    /// UTC end time, RFC 3339.
+    pub end_time: String,
+    /// Wall-clock seconds.
+    pub wall_seconds: f64,
+    /// Seconds per stage summed over scans (CPU-side, overlapping across workers).
+    pub stage_seconds: StageTimes,
+    /// Counts.
+    pub counts: Counts,
+    /// Scans not processed, each with its error.
+    pub skipped: Vec<Skipped>,
+}
+
+/// Run-level counts.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Counts {
+    /// Rooms in the campaign.
+    pub rooms: u64,
+    /// Scans found.
+    pub scans: u64,
+    /// Scans written.
+    pub scans_processed: u64,
+    /// Scans skipped.
+    pub scans_skipped: u64,
+    /// Points written.
+    pub points: u64,
+    /// RGB-visible points.
+    pub rgb_visible: u64,
+    /// TIR-visible points.
+    pub tir_visible: u64,
+    /// Inside the RGB image but occluded.
+    pub rgb_occluded: u64,
+    /// Inside the TIR image but occluded.
+    pub tir_occluded: u64,
+    /// Null temperatures by reason.
+    pub null_temperature: NullTemperature,
+    /// Lowest temperature, °C.
+    pub temperature_min_c: Option<f32>,
+    /// Highest temperature, °C.
+    pub temperature_max_c: Option<f32>,
+}
+
+/// Why temperatures are null.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct NullTemperature {
+    /// Not TIR-visible (outside, behind or occluded).
+    pub not_tir_visible: u64,
+    /// Visible, but the raw count has no finite positive temperature.
+    pub formula_undefined: u64,
+}
+
+fn add_times(a: &mut StageTimes, b: &StageTimes) {
+    a.load += b.load;
+    a.register += b.register;
+    a.project_rgb += b.project_rgb;
+    a.project_tir += b.project_tir;
+    a.planck += b.planck;
+    a.write += b.write;
+}
+
+/// Formats a system time as RFC 3339 UTC (seconds precision).
+pub fn rfc3339(t: SystemTime) -> String {
+    let secs = t.duration_since(SystemTime::UNIX_EPOCH).map(|d| d.as_secs() as i64).unwrap_or(0);
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+fn scans_batch(done: &[&ScanSummary]) -> Result<RecordBatch> {
+    let mut m = ListBuilder::new(Float64Builder::new()).with_field(Arc::new(arrow_schema::Field::new_list_field(arrow_schema::DataType::Float64, false)));
+    for s in done {
+        m.values().append_slice(&s.lidar_to_world);
+        m.append(true);
+    }
+    let cols: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from_iter_values(done.iter().map(|s| s.room.as_str()))),
+        Arc::new(StringArray::from_iter_values(done.iter().map(|s| s.scan.as_str()))),
+        Arc::new(Float64Array::from_iter_values(done.iter().map(|s| s.yaw_deg))),
+        Arc::new(Float64Array::from_iter_values(done.iter().map(|s| s.pitch_deg))),
+        Arc::new(UInt64Array::from_iter_values(done.iter().map(|s| s.n_points))),
+        Arc::new(UInt64Array::from_iter_values(done.iter().map(|s| s.n_rgb_visible))),
+        Arc::new(UInt64Array::from_iter_values(done.iter().map(|s| s.n_tir_visible))),
+        Arc::new(m.finish()),
+    ];
+    RecordBatch::try_new(schema::scans(), cols).map_err(|e| Error::Internal(format!("scans batch: {e}")))
+}
+
+/// Removes points partitions of `out` that this run did not write (removed or skipped scans).
+fn remove_stale_partitions(out: &Path, done: &[&ScanSummary]) -> Result<()> {
+    let points = out.join("points");
+    let Ok(rooms) = std::fs::read_dir(&points) else { return Ok(()) };
+    for room in rooms.flatten() {
+        let rname = room.file_name().to_string_lossy().into_owned();
+        let Some(r) = rname.strip_prefix("room=") else { continue };
+        let Ok(scans) = std::fs::read_dir(room.path()) else { continue };
+        for scan in scans.flatten() {
+            let sname = scan.file_name().to_string_lossy().into_owned();
+            let Some(s) = sname.strip_prefix("scan=") else { continue };
+            if !done.iter().any(|d| d.room == r && d.scan == s) {
+                std::fs::remove_dir_all(scan.path()).map_err(|e| Error::output(scan.path(), e))?;
+            }
+        }
+        let _ = std::fs::remove_dir(room.path()); // only succeeds when empty
+    }
+    Ok(())
+}
+
+fn progress_printer(rx: crossbeam::channel::Receiver<Progress>, campaign: &Campaign, enabled: bool) -> std::thread::JoinHandle<()> {
+    let totals: Vec<(String, u64)> = campaign.rooms.iter().map(|r| (r.name.clone(), r.scans.len() as u64)).collect();
+    let all: u64 = totals.iter().map(|t| t.1).sum();
+    std::thread::spawn(move || {
+        if !enabled {
+            for _ in rx {}
+            return;
+        }
+        if std::io::stderr().is_terminal() {
+            let multi = indicatif::MultiProgress::new();
+            let style = indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} scans {msg}")
+                .expect("static template")
+                .progress_chars("=> ");
+            let bars: Vec<(String, indicatif::ProgressBar)> = totals
+                .iter()
+                .map(|(name, n)| {
+                    let b = multi.add(indicatif::ProgressBar::new(*n).with_style(style.clone()).with_prefix(name.clone()));
+                    (name.clone(), b)
+                })
+                .collect();
+            for p in rx {
+                if let Some((_, b)) = bars.iter().find(|(n, _)| *n == p.room) {
+                    b.inc(1);
+                    b.set_message(p.line.split_once(": ").map(|x| x.1.to_string()).unwrap_or_default());
+                }
+            }
+            for (_, b) in bars {
+                b.finish();
+            }
+        } else {
+            for (i, p) in rx.into_iter().enumerate() {
+                eprintln!("[{}/{all}] {}", i + 1, p.line);
+            }
+        }
+    })
+}
+
+/// Runs a campaign end to end.
+pub fn run(opts: &RunOptions) -> Result<RunReport> {
+    let start = SystemTime::now();
+    let t0 = Instant::now();
+    let campaign = Campaign::open(&opts.campaign)?;
+    std::fs::create_dir_all(&opts.out).map_err(|e| Error::output(&opts.out, e))?;
+    let scans: Vec<_> = campaign.scans().cloned().collect();
+    let (tx, rx) = crossbeam::channel::bounded(1024);
+    let printer = progress_printer(rx, &campaign, opts.progress);
+    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone() });
+    let outcomes = engine::run_scans(ctx, scans.clone(), opts.workers, tx);
+    let _ = printer.join();
+    let outcomes = outcomes?;
+    let done: Vec<&ScanSummary> = outcomes.iter().filter_map(|o| if let ScanOutcome::Done(s) = o { Some(s) } else { None }).collect();
+    let skipped: Vec<Skipped> = outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
+    crate::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
+    remove_stale_partitions(&opts.out, &done)?;
+    let mut counts = Counts { rooms: campaign.rooms.len() as u64, scans: scans.len() as u64, ..Default::default() };
+    let mut stage = StageTimes::default();
+    for s in &done {
+        counts.scans_processed += 1;
+        counts.points += s.n_points;
+        counts.rgb_visible += s.n_rgb_visible;
+        counts.tir_visible += s.n_tir_visible;
+        counts.rgb_occluded += s.n_rgb_occluded;
+        counts.tir_occluded += s.n_tir_occluded;
+        counts.null_temperature.not_tir_visible += s.n_points - s.n_tir_visible;
+        counts.null_temperature.formula_undefined += s.n_temperature_undefined;
+        counts.temperature_min_c = [counts.temperature_min_c, s.t_min_c].into_iter().flatten().reduce(f32::min);
+        counts.temperature_max_c = [counts.temperature_max_c, s.t_max_c].into_iter().flatten().reduce(f32::max);
+        add_times(&mut stage, &s.times);
+    }
+    counts.scans_skipped = skipped.len() as u64;
+    let report = RunReport {
+        format_version: crate::campaign::FORMAT_VERSION,
+        thermoflow_version: env!("CARGO_PKG_VERSION").to_string(),
+        campaign: opts.campaign.display().to_string(),
+        campaign_name: campaign.name.clone(),
+        pipeline: opts.pipeline.clone(),
+        workers: opts.workers,
+        start_time: rfc3339(start),
+        end_time: rfc3339(SystemTime::now()),
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        stage_seconds: stage,
+        counts,
+        skipped,
+    };
+    let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::Internal(e.to_string()))?;
+    let path = opts.out.join("run.json");
+    crate::sink::write_atomic(&path, |f| std::io::Write::write_all(f, &json).map_err(|e| Error::output(&path, e)))?;
+    Ok(report)
+}
+
+impl RunReport {
+    /// The closing summary printed after a run.
+    pub fn summary(&self, out: &Path) -> String {
+        let c = &self.counts;
+        let pct = |k: u64| 100.0 * k as f64 / c.points.max(1) as f64;
+        let temp = match (c.temperature_min_c, c.temperature_max_c) {
+            (Some(a), Some(b)) => format!("{a:.1} … {b:.1} °C"),
+            _ => "none".into(),
+        };
+        let mut s = format!(
+            "thermoflow {}: campaign '{}' ({} rooms, {} scans) → {}\n",
+            self.thermoflow_version,
+            self.campaign_name,
+            c.rooms,
+            c.scans,
+            out.display()
+        );
+        s += &format!("  points       {} (rgb visible {:.1}%, tir visible {:.1}%)\n", c.points, pct(c.rgb_visible), pct(c.tir_visible));
+        s += &format!(
+            "  temperature  {temp} (null: {} not tir-visible, {} undefined)\n",
+            c.null_temperature.not_tir_visible, c.null_temperature.formula_undefined
+        );
+        s += &format!("  scans        {} processed, {} skipped\n", c.scans_processed, c.scans_skipped);
+        for k in &self.skipped {
+            s += &format!("    skipped {}/{}: {}\n", k.room, k.scan, k.error);
+        }
+        s += &format!(
+            "  time         {:.2} s, {:.0} points/s, {} worker{}",
+            self.wall_seconds,
+            c.points as f64 / self.wall_seconds.max(1e-9),
+            self.workers,
+            if self.workers == 1 { "" } else { "s" }
+        );
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rfc3339_known_dates() {
+        assert_eq!(rfc3339(SystemTime::UNIX_EPOCH), "1970-01-01T00:00:00Z");
+        let t = SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_797_208_496);
+        assert_eq!(rfc3339(t), "2026-12-14T00:34:56Z");
+    }
+}
