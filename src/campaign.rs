@@ -305,7 +305,10 @@ fn camera_setup(path: &Path, which: &str, c: &CameraFile) -> Result<CameraSetup>
 pub fn read_calibration(path: &Path) -> Result<Calibration> {
     let f: CalibrationFile = read_toml(path)?;
     if f.format_version != FORMAT_VERSION {
-        return Err(Error::input(path, format!("format_version {} is not supported (this build reads {FORMAT_VERSION})", f.format_version)));
+        return Err(Error::input(
+            path,
+            format!("format_version {} is not supported (this build reads {FORMAT_VERSION})", f.format_version),
+        ));
     }
     let r = &f.rig;
     let rig = RigAxes::new(r.yaw_axis, r.yaw_axis_point_m, r.pitch_axis, r.pitch_axis_point_m)
@@ -313,7 +316,18 @@ pub fn read_calibration(path: &Path) -> Result<Calibration> {
     let rgb = camera_setup(path, "rgb", &f.cameras.rgb)?;
     let tir = camera_setup(path, "tir", &f.cameras.tir)?;
     let rad = f.cameras.tir.radiometric.ok_or_else(|| Error::input(path, "cameras.tir.radiometric is missing"))?;
-    let all = [rad.planck_r1, rad.planck_r2, rad.planck_b, rad.planck_f, rad.planck_o, rad.atm_alpha1, rad.atm_alpha2, rad.atm_beta1, rad.atm_beta2, rad.atm_x];
+    let all = [
+        rad.planck_r1,
+        rad.planck_r2,
+        rad.planck_b,
+        rad.planck_f,
+        rad.planck_o,
+        rad.atm_alpha1,
+        rad.atm_alpha2,
+        rad.atm_beta1,
+        rad.atm_beta2,
+        rad.atm_x,
+    ];
     if !all.iter().all(|v| v.is_finite()) || rad.planck_r1 <= 0.0 || rad.planck_r2 <= 0.0 || rad.planck_b <= 0.0 {
         return Err(Error::input(path, "cameras.tir.radiometric: constants must be finite, R1, R2, B > 0"));
     }
@@ -323,7 +337,13 @@ pub fn read_calibration(path: &Path) -> Result<Calibration> {
         tir,
         radiometry: TirRadiometry {
             planck: PlanckConstants { r1: rad.planck_r1, r2: rad.planck_r2, b: rad.planck_b, f: rad.planck_f, o: rad.planck_o },
-            atmosphere: AtmosphereConstants { alpha1: rad.atm_alpha1, alpha2: rad.atm_alpha2, beta1: rad.atm_beta1, beta2: rad.atm_beta2, x: rad.atm_x },
+            atmosphere: AtmosphereConstants {
+                alpha1: rad.atm_alpha1,
+                alpha2: rad.atm_alpha2,
+                beta1: rad.atm_beta1,
+                beta2: rad.atm_beta2,
+                x: rad.atm_x,
+            },
         },
     })
 }
@@ -427,7 +447,10 @@ impl Campaign {
         let cpath = root.join("campaign.toml");
         let cf: CampaignFile = read_toml(&cpath)?;
         if cf.format_version != FORMAT_VERSION {
-            return Err(Error::input(&cpath, format!("format_version {} is not supported (this build reads {FORMAT_VERSION})", cf.format_version)));
+            return Err(Error::input(
+                &cpath,
+                format!("format_version {} is not supported (this build reads {FORMAT_VERSION})", cf.format_version),
+            ));
         }
         resolve_thermal(&cpath, &cf.thermal)?;
         let calibration = read_calibration(&root.join("calibration.toml"))?;

@@ -139,15 +139,9 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
 pub fn read_ply(path: &Path) -> Result<LidarPoints> {
     let data = std::fs::read(path).map_err(|e| Error::input(path, e))?;
     let header = parse_header(path, &data)?;
-    let vi = header
-        .elements
-        .iter()
-        .position(|e| e.name == "vertex")
-        .ok_or_else(|| Error::input(path, "PLY has no 'vertex' element"))?;
+    let vi = header.elements.iter().position(|e| e.name == "vertex").ok_or_else(|| Error::input(path, "PLY has no 'vertex' element"))?;
     let vertex = &header.elements[vi];
-    let find = |n: &str| {
-        vertex.properties.iter().position(|p| matches!(p, Property::Scalar { name, .. } if name == n))
-    };
+    let find = |n: &str| vertex.properties.iter().position(|p| matches!(p, Property::Scalar { name, .. } if name == n));
     let (Some(ix), Some(iy), Some(iz)) = (find("x"), find("y"), find("z")) else {
         return Err(Error::input(path, "vertex element lacks one of the properties x, y, z"));
     };
@@ -340,7 +334,8 @@ mod tests {
 
     #[test]
     fn nan_coordinates_are_errors() {
-        let f = write(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\nnan 0 0\n");
+        let f =
+            write(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\nnan 0 0\n");
         let e = read_ply(f.path()).unwrap_err().to_string();
         assert!(e.contains("non-finite"), "{e}");
     }

@@ -263,7 +263,12 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
                 Distance::Range => w.tir_distance[i],
                 Distance::Fixed(m) => m,
             };
-            let scene = Scene { emissivity: w.emissivity[i] as f64, reflected: th.reflected, atmosphere: th.atmosphere, relative_humidity: th.relative_humidity };
+            let scene = Scene {
+                emissivity: w.emissivity[i] as f64,
+                reflected: th.reflected,
+                atmosphere: th.atmosphere,
+                relative_humidity: th.relative_humidity,
+            };
             match model.raw_to_temperature(raw as f64, d, &scene) {
                 Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
                 None => (None, true),

@@ -124,7 +124,8 @@ pub fn rfc3339(t: SystemTime) -> String {
 }
 
 fn scans_batch(done: &[&ScanSummary]) -> Result<RecordBatch> {
-    let mut m = ListBuilder::new(Float64Builder::new()).with_field(Arc::new(arrow_schema::Field::new_list_field(arrow_schema::DataType::Float64, false)));
+    let mut m = ListBuilder::new(Float64Builder::new())
+        .with_field(Arc::new(arrow_schema::Field::new_list_field(arrow_schema::DataType::Float64, false)));
     for s in done {
         m.values().append_slice(&s.lidar_to_world);
         m.append(true);
@@ -213,7 +214,8 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let _ = printer.join();
     let outcomes = outcomes?;
     let done: Vec<&ScanSummary> = outcomes.iter().filter_map(|o| if let ScanOutcome::Done(s) = o { Some(s) } else { None }).collect();
-    let skipped: Vec<Skipped> = outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
+    let skipped: Vec<Skipped> =
+        outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
     crate::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
     remove_stale_partitions(&opts.out, &done)?;
     let mut counts = Counts { rooms: campaign.rooms.len() as u64, scans: scans.len() as u64, ..Default::default() };

@@ -356,13 +356,26 @@ impl Scene {
         let mut objects = Vec::new();
         let mut elements = Vec::new();
         let mat = |label: i32, colour: [f64; 3], temperature: TempField| Material { label, emissivity, colour, temperature };
-        let wall_field = |offset: f64| TempField::Linear { base: wall_t + offset, gradient: [0.05, -0.04, 0.45], origin: [w / 2.0, d / 2.0, h / 2.0] };
+        let wall_field =
+            |offset: f64| TempField::Linear { base: wall_t + offset, gradient: [0.05, -0.04, 0.45], origin: [w / 2.0, d / 2.0, h / 2.0] };
         // Shell: floor, ceiling, four walls (the y = 0 wall is an outside wall, a little colder).
-        objects.push(Object { shape: Shape::Rect { axis: 2, pos: 0.0, lo: [0.0, 0.0], hi: [w, d] }, material: mat(label::FLOOR, [0.45, 0.33, 0.22], wall_field(-0.8)), element: None });
-        objects.push(Object { shape: Shape::Rect { axis: 2, pos: h, lo: [0.0, 0.0], hi: [w, d] }, material: mat(label::CEILING, [0.92, 0.92, 0.9], wall_field(0.3)), element: None });
+        objects.push(Object {
+            shape: Shape::Rect { axis: 2, pos: 0.0, lo: [0.0, 0.0], hi: [w, d] },
+            material: mat(label::FLOOR, [0.45, 0.33, 0.22], wall_field(-0.8)),
+            element: None,
+        });
+        objects.push(Object {
+            shape: Shape::Rect { axis: 2, pos: h, lo: [0.0, 0.0], hi: [w, d] },
+            material: mat(label::CEILING, [0.92, 0.92, 0.9], wall_field(0.3)),
+            element: None,
+        });
         for (axis, pos, off) in [(1, 0.0, -1.2), (1, d, 0.2), (0, 0.0, 0.0), (0, w, 0.1)] {
             let hi = if axis == 1 { [w, h] } else { [d, h] };
-            objects.push(Object { shape: Shape::Rect { axis, pos, lo: [0.0, 0.0], hi }, material: mat(label::WALL, [0.8, 0.78, 0.74], wall_field(off)), element: None });
+            objects.push(Object {
+                shape: Shape::Rect { axis, pos, lo: [0.0, 0.0], hi },
+                material: mat(label::WALL, [0.8, 0.78, 0.74], wall_field(off)),
+                element: None,
+            });
         }
         let far_from_tripod = |x: f64, y: f64, r: f64| ((x - tripod[0]).powi(2) + (y - tripod[1]).powi(2)).sqrt() > r;
         // Column: free-standing, between the tripod and a wall.
@@ -384,7 +397,9 @@ impl Scene {
             let cabinet = rng.unit() < 0.4;
             let (sx, sy, sz) = if cabinet { (0.5, 0.45, rng.range(1.6, 2.0)) } else { (rng.range(1.2, 1.6), 0.7, 0.75) };
             let (x, y) = (rng.range(0.3, w - 0.3 - sx), rng.range(0.3, d - 0.3 - sy));
-            if !far_from_tripod(x + sx / 2.0, y + sy / 2.0, 1.2) || ((x + sx / 2.0 - cx).abs() < sx / 2.0 + 0.4 && (y + sy / 2.0 - cy).abs() < sy / 2.0 + 0.4) {
+            if !far_from_tripod(x + sx / 2.0, y + sy / 2.0, 1.2)
+                || ((x + sx / 2.0 - cx).abs() < sx / 2.0 + 0.4 && (y + sy / 2.0 - cy).abs() < sy / 2.0 + 0.4)
+            {
                 continue;
             }
             objects.push(Object {
@@ -407,16 +422,17 @@ impl Scene {
             if rng.unit() < 0.25 {
                 continue;
             }
-            let (sx, sy, t, what) = if light {
-                (0.6, 0.6, rng.range(33.0, 45.0), "light")
-            } else {
-                (1.2, 0.6, wall_t - rng.range(4.0, 6.0), "cooling_panel")
-            };
+            let (sx, sy, t, what) =
+                if light { (0.6, 0.6, rng.range(33.0, 45.0), "light") } else { (1.2, 0.6, wall_t - rng.range(4.0, 6.0), "cooling_panel") };
             let thick = if light { 0.05 } else { 0.04 };
             elements.push(ElementInfo { kind: if light { "hot" } else { "cold" }, what });
             objects.push(Object {
                 shape: Shape::Cuboid { min: [x - sx / 2.0, y - sy / 2.0, h - 0.01 - thick], max: [x + sx / 2.0, y + sy / 2.0, h - 0.01] },
-                material: mat(if light { label::LIGHT } else { label::COOLING_PANEL }, if light { [0.98, 0.96, 0.85] } else { [0.9, 0.9, 0.92] }, TempField::Const(t)),
+                material: mat(
+                    if light { label::LIGHT } else { label::COOLING_PANEL },
+                    if light { [0.98, 0.96, 0.85] } else { [0.9, 0.9, 0.92] },
+                    TempField::Const(t),
+                ),
                 element: Some(elements.len() - 1),
             });
         }
@@ -441,7 +457,12 @@ impl Scene {
         let by = rng.range(0.8, d - 2.0);
         objects.push(Object {
             shape: Shape::Cuboid { min: [0.0, by, 1.0], max: [0.02, by + 1.2, 1.9] },
-            material: Material { label: label::BOARD, emissivity: board_emissivity, colour: [0.2, 0.35, 0.25], temperature: TempField::Const(wall_t + 0.6) },
+            material: Material {
+                label: label::BOARD,
+                emissivity: board_emissivity,
+                colour: [0.2, 0.35, 0.25],
+                temperature: TempField::Const(wall_t + 0.6),
+            },
             element: None,
         });
         Scene {

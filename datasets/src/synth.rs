@@ -16,7 +16,9 @@ use std::path::Path;
 use std::sync::Arc;
 use thermoflow_operators::camera::{BrownConrady, Camera, Intrinsics, LensModel, Pixel};
 use thermoflow_operators::frames::{Camera as CameraFrame, Lidar, Room, Transform, World};
-use thermoflow_operators::radiometry::{AtmosphereConstants, AtmosphereModel, Celsius, Kelvin, PlanckConstants, Radiometry, Scene as ThermalScene};
+use thermoflow_operators::radiometry::{
+    AtmosphereConstants, AtmosphereModel, Celsius, Kelvin, PlanckConstants, Radiometry, Scene as ThermalScene,
+};
 use thermoflow_operators::rig::RigAxes;
 
 /// Bumped whenever the generator's output for a given config changes (demo cache key).
@@ -66,7 +68,16 @@ impl Default for SynthConfig {
 impl SynthConfig {
     /// A stable hash of the settings.
     pub fn fingerprint(&self) -> u64 {
-        let parts = [self.rooms as u64, self.seed, self.poses as u64, self.points_per_scan as u64, self.rgb_size.0 as u64, self.rgb_size.1 as u64, self.tir_size.0 as u64, self.tir_size.1 as u64];
+        let parts = [
+            self.rooms as u64,
+            self.seed,
+            self.poses as u64,
+            self.points_per_scan as u64,
+            self.rgb_size.0 as u64,
+            self.rgb_size.1 as u64,
+            self.tir_size.0 as u64,
+            self.tir_size.1 as u64,
+        ];
         parts.iter().fold(GENERATOR_VERSION as u64, |h, p| mix(h ^ p))
     }
 }
@@ -168,7 +179,10 @@ fn rot_rows(t: &Transform<CameraFrame, Lidar>) -> ([[f64; 3]; 3], [f64; 3]) {
 }
 
 fn fmt_mat(r: &[[f64; 3]; 3]) -> String {
-    format!("[[{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}]]", r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2])
+    format!(
+        "[[{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}]]",
+        r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2]
+    )
 }
 
 fn fmt_vec(v: &[f64]) -> String {
@@ -178,7 +192,14 @@ fn fmt_vec(v: &[f64]) -> String {
 fn calibration_toml(rig: &SynthRig) -> String {
     let mut s = String::from("# Synthetic rig written by thermoflow synth\nformat_version = 1\n\n[rig]\n");
     let a = &rig.axes_raw;
-    let _ = writeln!(s, "yaw_axis = {}\nyaw_axis_point_m = {}\npitch_axis = {}\npitch_axis_point_m = {}", fmt_vec(&a[0]), fmt_vec(&a[1]), fmt_vec(&a[2]), fmt_vec(&a[3]));
+    let _ = writeln!(
+        s,
+        "yaw_axis = {}\nyaw_axis_point_m = {}\npitch_axis = {}\npitch_axis_point_m = {}",
+        fmt_vec(&a[0]),
+        fmt_vec(&a[1]),
+        fmt_vec(&a[2]),
+        fmt_vec(&a[3])
+    );
     for (name, c) in [("rgb", &rig.rgb), ("tir", &rig.tir)] {
         let i = &c.camera.intrinsics;
         let (r, t) = rot_rows(&c.camera_from_lidar);
@@ -431,8 +452,10 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
             let sdir = room_dir.join("scans").join(&scan);
             write_file(&sdir.join("pose.toml"), format!("yaw_deg = {yaw:?}\npitch_deg = {pitch:?}\n").as_bytes())?;
             write_ply(&sdir.join("lidar.ply"), &rs.xyz_lidar, &rs.intensity, &rs.labels)?;
-            image::save_buffer(sdir.join("rgb.png"), &rs.rgb, cfg.rgb_size.0, cfg.rgb_size.1, image::ExtendedColorType::Rgb8).map_err(io::Error::other)?;
-            let tir = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(cfg.tir_size.0, cfg.tir_size.1, rs.tir).expect("buffer size");
+            image::save_buffer(sdir.join("rgb.png"), &rs.rgb, cfg.rgb_size.0, cfg.rgb_size.1, image::ExtendedColorType::Rgb8)
+                .map_err(io::Error::other)?;
+            let tir =
+                image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(cfg.tir_size.0, cfg.tir_size.1, rs.tir).expect("buffer size");
             tir.save(sdir.join("tir.png")).map_err(io::Error::other)?;
             for (i, e) in rs.element.iter().enumerate() {
                 if let (Some(e), true) = (e, rs.truth_tir[i]) {
@@ -488,9 +511,16 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
             .filter(|(oi, p)| scene.cast_hits_object(p, *oi) && scene.sees(scene.tripod, *p, TRUTH_TOLERANCE_M))
             .map(|(_, p)| p)
             .collect();
-        let schema = Arc::new(Schema::new(vec![Field::new("x", DataType::Float64, false), Field::new("y", DataType::Float64, false), Field::new("z", DataType::Float64, false)]));
+        let schema = Arc::new(Schema::new(vec![
+            Field::new("x", DataType::Float64, false),
+            Field::new("y", DataType::Float64, false),
+            Field::new("z", DataType::Float64, false),
+        ]));
         let cols: Vec<ArrayRef> = (0..3).map(|k| Arc::new(Float64Array::from_iter_values(refs.iter().map(|p| p[k]))) as ArrayRef).collect();
-        write_parquet(&gt.join("reference").join(format!("room={room}")).join("part-0.parquet"), RecordBatch::try_new(schema, cols).map_err(io::Error::other)?)?;
+        write_parquet(
+            &gt.join("reference").join(format!("room={room}")).join("part-0.parquet"),
+            RecordBatch::try_new(schema, cols).map_err(io::Error::other)?,
+        )?;
     }
     write_file(&gt.join("elements.csv"), elements_csv.as_bytes())?;
     write_file(&gt.join("poses.csv"), poses_csv.as_bytes())?;

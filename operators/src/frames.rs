@@ -136,10 +136,18 @@ mod tests {
 
     #[test]
     fn rejects_non_orthonormal() {
-        assert!(Transform::<World, Lidar>::from_rotation_translation([[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]).is_none());
+        assert!(
+            Transform::<World, Lidar>::from_rotation_translation([[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]).is_none()
+        );
         // A reflection has orthonormal columns but det = -1.
-        assert!(Transform::<World, Lidar>::from_rotation_translation([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]).is_none());
-        assert!(Transform::<World, Lidar>::from_rotation_translation([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [f64::NAN, 0.0, 0.0]).is_none());
+        assert!(
+            Transform::<World, Lidar>::from_rotation_translation([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]).is_none()
+        );
+        assert!(Transform::<World, Lidar>::from_rotation_translation(
+            [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            [f64::NAN, 0.0, 0.0]
+        )
+        .is_none());
     }
 
     #[test]

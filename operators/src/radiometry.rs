@@ -203,7 +203,8 @@ mod tests {
         let (r1, r2, b, f, o) = (21106.77, 0.012545258, 1501.0, 1.0, -7340.0);
         let (ata1, ata2, atb1, atb2, atx) = (0.006569_f64, 0.01262, -0.002276, -0.00667, 1.9);
         let h2o = (rh_percent / 100.0) * (1.5587 + 0.06939 * atemp - 0.00027816 * atemp.powi(2) + 0.00000068455 * atemp.powi(3)).exp();
-        let tau1 = atx * (-(od / 2.0).sqrt() * (ata1 + atb1 * h2o.sqrt())).exp() + (1.0 - atx) * (-(od / 2.0).sqrt() * (ata2 + atb2 * h2o.sqrt())).exp();
+        let tau1 = atx * (-(od / 2.0).sqrt() * (ata1 + atb1 * h2o.sqrt())).exp()
+            + (1.0 - atx) * (-(od / 2.0).sqrt() * (ata2 + atb2 * h2o.sqrt())).exp();
         let tau2 = tau1;
         let raw_refl1 = r1 / (r2 * ((b / (rtemp + 273.15)).exp() - f)) - o;
         let raw_refl1_attn = (1.0 - e) / e * raw_refl1;
@@ -219,7 +220,12 @@ mod tests {
         let m = model(AtmosphereModel::TwoPath);
         for raw in [12000.0, 15000.0, 18000.0, 25000.0] {
             for (e, d, rh) in [(0.95, 1.0, 50.0), (0.6, 20.0, 90.0), (0.9, 0.5, 10.0)] {
-                let scene = Scene { emissivity: e, reflected: Celsius(22.0).into(), atmosphere: Celsius(18.0).into(), relative_humidity: rh / 100.0 };
+                let scene = Scene {
+                    emissivity: e,
+                    reflected: Celsius(22.0).into(),
+                    atmosphere: Celsius(18.0).into(),
+                    relative_humidity: rh / 100.0,
+                };
                 let ours = Celsius::from(m.raw_to_temperature(raw, d, &scene).unwrap()).0;
                 let theirs = thermimage_raw2temp(raw, e, d, 22.0, 18.0, rh);
                 assert!((ours - theirs).abs() < 1e-9, "{raw} {e} {d}: {ours} vs {theirs}");
@@ -231,7 +237,8 @@ mod tests {
     fn round_trip_both_models() {
         for mm in [AtmosphereModel::TwoPath, AtmosphereModel::SinglePath] {
             let m = model(mm);
-            let scene = Scene { emissivity: 0.7, reflected: Celsius(25.0).into(), atmosphere: Celsius(15.0).into(), relative_humidity: 0.8 };
+            let scene =
+                Scene { emissivity: 0.7, reflected: Celsius(25.0).into(), atmosphere: Celsius(15.0).into(), relative_humidity: 0.8 };
             for tc in [-20.0, 0.0, 20.0, 60.0, 120.0] {
                 for d in [0.5, 5.0, 50.0] {
                     let raw = m.temperature_to_raw(Celsius(tc).into(), d, &scene).unwrap();

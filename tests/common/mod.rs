@@ -1,0 +1,80 @@
+//! Shared helpers of the end-to-end tests: a small synthetic campaign made once per test
+//! binary, copies to damage, and the CLI.
+#![allow(dead_code)]
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+use thermoflow_datasets::synth::{write_campaign, SynthConfig};
+
+/// A small but complete campaign: 2 rooms × 3 scans × 4000 points, small images.
+pub fn small_config() -> SynthConfig {
+    SynthConfig { rooms: 2, seed: 11, poses: 3, points_per_scan: 4000, rgb_size: (320, 180), tir_size: (232, 174) }
+}
+
+/// The shared pristine campaign (do not modify; use [`copy_campaign`]).
+pub fn campaign() -> &'static Path {
+    static DIR: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    &DIR.get_or_init(|| {
+        let t = tempfile::tempdir().unwrap();
+        let p = t.path().join("campaign");
+        write_campaign(&p, &small_config()).unwrap();
+        (t, p)
+    })
+    .1
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
+}
+
+/// A private copy of the campaign under `dir`.
+pub fn copy_campaign(dir: &Path) -> PathBuf {
+    let p = dir.join("campaign");
+    copy_dir(campaign(), &p);
+    p
+}
+
+/// Runs the thermoflow binary.
+pub fn thermoflow(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_thermoflow"))
+        .args(args)
+        .env("THERMOFLOW_CACHE", std::env::temp_dir().join("thermoflow-test-cache"))
+        .output()
+        .unwrap()
+}
+
+/// Runs `thermoflow run CAMPAIGN --out OUT --quiet` plus extra args.
+pub fn run(campaign: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["run", campaign.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"];
+    args.extend_from_slice(extra);
+    thermoflow(&args)
+}
+
+/// Every file under `dir`, relative, sorted.
+pub fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    fn walk(base: &Path, d: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let e = e.unwrap();
+            if e.file_type().unwrap().is_dir() {
+                walk(base, &e.path(), out);
+            } else {
+                out.push(e.path().strip_prefix(base).unwrap().to_path_buf());
+            }
+        }
+    }
+    if dir.exists() {
+        walk(dir, dir, &mut out);
+    }
+    out.sort();
+    out
+}

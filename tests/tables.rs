@@ -1,0 +1,127 @@
+//! The output tables: exact DESIGN §4 schemas, values that mean what their columns say, and
+//! identical bytes for any number of workers.
+mod common;
+use arrow_array::cast::AsArray;
+use arrow_array::types::Float32Type;
+use arrow_array::{Array, RecordBatch};
+use arrow_schema::DataType;
+use common::*;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use std::path::Path;
+
+fn read(path: &Path) -> (arrow_schema::SchemaRef, Vec<RecordBatch>) {
+    let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
+    let schema = b.schema().clone();
+    (schema, b.build().unwrap().map(|r| r.unwrap()).collect())
+}
+
+fn assert_schema(schema: &arrow_schema::Schema, expect: &[(&str, DataType, bool)]) {
+    let got: Vec<(String, DataType, bool)> =
+        schema.fields().iter().map(|f| (f.name().clone(), f.data_type().clone(), f.is_nullable())).collect();
+    let want: Vec<(String, DataType, bool)> = expect.iter().map(|(n, t, nl)| (n.to_string(), t.clone(), *nl)).collect();
+    assert_eq!(got, want);
+}
+
+#[test]
+fn schemas_match_design_section_4() {
+    use DataType::*;
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("out");
+    let o = run(campaign(), &out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (schema, batches) = read(&out.join("points/room=room00/scan=s000/part-0.parquet"));
+    assert_schema(
+        &schema,
+        &[
+            ("point", UInt32, false),
+            ("x", Float64, false),
+            ("y", Float64, false),
+            ("z", Float64, false),
+            ("range_m", Float32, false),
+            ("intensity", Float32, true),
+            ("label", Int32, true),
+            ("rgb_u", Float32, true),
+            ("rgb_v", Float32, true),
+            ("rgb_visible", Boolean, false),
+            ("r", UInt8, true),
+            ("g", UInt8, true),
+            ("b", UInt8, true),
+            ("tir_u", Float32, true),
+            ("tir_v", Float32, true),
+            ("tir_visible", Boolean, false),
+            ("tir_raw", UInt16, true),
+            ("emissivity", Float32, false),
+            ("temperature_c", Float32, true),
+        ],
+    );
+    let rows: usize = batches.iter().map(|b| b.num_rows()).sum();
+    assert_eq!(rows, small_config().points_per_scan);
+    // Nulls exactly where the contract says; no NaN anywhere.
+    for b in &batches {
+        let vis = b.column_by_name("tir_visible").unwrap().as_boolean();
+        let temp = b.column_by_name("temperature_c").unwrap().as_primitive::<Float32Type>();
+        let raw = b.column_by_name("tir_raw").unwrap();
+        let u = b.column_by_name("tir_u").unwrap().as_primitive::<Float32Type>();
+        for i in 0..b.num_rows() {
+            assert_eq!(raw.is_valid(i), vis.value(i));
+            if vis.value(i) {
+                assert!(u.is_valid(i));
+            }
+            if temp.is_valid(i) {
+                assert!(vis.value(i) && temp.value(i).is_finite());
+            }
+        }
+        for c in b.columns() {
+            if let Some(f) = c.as_primitive_opt::<Float32Type>() {
+                assert!(f.iter().flatten().all(|v| v.is_finite()));
+            }
+        }
+    }
+    let (schema, batches) = read(&out.join("scans/part-0.parquet"));
+    assert_schema(
+        &schema,
+        &[
+            ("room", Utf8, false),
+            ("scan", Utf8, false),
+            ("yaw_deg", Float64, false),
+            ("pitch_deg", Float64, false),
+            ("n_points", UInt64, false),
+            ("n_rgb_visible", UInt64, false),
+            ("n_tir_visible", UInt64, false),
+            ("lidar_to_world", List(std::sync::Arc::new(arrow_schema::Field::new_list_field(Float64, false))), false),
+        ],
+    );
+    assert_eq!(batches.iter().map(|b| b.num_rows()).sum::<usize>(), 6);
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(report["format_version"], 1);
+    assert_eq!(report["counts"]["scans_processed"], 6);
+    assert!(report["skipped"].as_array().unwrap().is_empty());
+}
+
+#[test]
+fn worker_counts_give_identical_tables() {
+    let t = tempfile::tempdir().unwrap();
+    let (o1, o2) = (t.path().join("w1"), t.path().join("w2"));
+    assert!(run(campaign(), &o1, &["--workers", "1"]).status.success());
+    assert!(run(campaign(), &o2, &["--workers", "2"]).status.success());
+    let (f1, f2) = (files(&o1), files(&o2));
+    assert_eq!(f1, f2);
+    let tables: Vec<_> = f1.iter().filter(|f| f.extension().is_some_and(|e| e == "parquet")).collect();
+    assert_eq!(tables.len(), 7);
+    for f in tables {
+        assert_eq!(std::fs::read(o1.join(f)).unwrap(), std::fs::read(o2.join(f)).unwrap(), "{} differs", f.display());
+    }
+}
+
+#[test]
+fn stale_partitions_of_removed_scans_go() {
+    let t = tempfile::tempdir().unwrap();
+    let c = copy_campaign(t.path());
+    let out = t.path().join("out");
+    assert!(run(&c, &out, &[]).status.success());
+    assert!(out.join("points/room=room01/scan=s002").exists());
+    std::fs::remove_dir_all(c.join("rooms/room01/scans/s002")).unwrap();
+    assert!(run(&c, &out, &[]).status.success());
+    assert!(!out.join("points/room=room01/scan=s002").exists());
+    assert!(out.join("points/room=room01/scan=s001").exists());
+}
