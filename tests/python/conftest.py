@@ -1,0 +1,32 @@
+"""Fixtures of the Python peer checks: the thermoflow binary, a synthetic campaign and a run."""
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SHARED = ROOT.parent / "shared"
+
+
+def thermoflow(*args, check=True):
+    exe = os.environ.get("THERMOFLOW_BIN", str(ROOT / "target" / "debug" / "thermoflow"))
+    p = subprocess.run([exe, *map(str, args)], capture_output=True, text=True)
+    if check and p.returncode != 0:
+        raise AssertionError(f"thermoflow {' '.join(map(str, args))} failed:\n{p.stderr}")
+    return p
+
+
+@pytest.fixture(scope="session")
+def campaign(tmp_path_factory):
+    d = tmp_path_factory.mktemp("synth") / "campaign"
+    thermoflow("synth", "--out", d, "--rooms", 2, "--seed", 5, "--poses", 4, "--points", 6000,
+               "--rgb-size", "320x180", "--tir-size", "232x174")
+    return d
+
+
+@pytest.fixture(scope="session")
+def run_out(campaign, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "out"
+    thermoflow("run", campaign, "--out", out, "--workers", 2, "--quiet")
+    return out
