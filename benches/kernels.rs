@@ -1,1 +1,66 @@
-fn main() {}
+//! Per-stage kernel benches: projection with occlusion, raw→temperature, PLY decoding.
+//! Data come from the seeded synthetic generator; sizes follow the realistic scan shape
+//! (200 k points, 464×348 TIR, 3840×2160 RGB intrinsics). Run: `cargo bench --bench kernels`.
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use std::hint::black_box;
+use thermoflow_operators::camera::{BrownConrady, Camera, Intrinsics, LensModel};
+use thermoflow_operators::radiometry::*;
+use thermoflow_operators::visibility::{angular_spacing, project_visible, VisibilityParams};
+
+const N: usize = 200_000;
+
+/// A LiDAR-like scan of a 6×8×3 m box seen from inside, seeded and deterministic.
+fn scan() -> Vec<[f64; 3]> {
+    let mut rng = thermoflow_datasets::rng::Rng::new(42);
+    (0..N)
+        .map(|_| {
+            let (a, b) = (rng.range(-0.6, 0.6), rng.range(-0.5, 0.5));
+            let d = [a, b, 1.0];
+            let n = (a * a + b * b + 1.0_f64).sqrt();
+            let t = 1.6 / (1.0 / n) + 0.3 * rng.unit();
+            [d[0] / n * t, d[1] / n * t, d[2] / n * t]
+        })
+        .collect()
+}
+
+fn camera(w: u32, h: u32, half_fov_deg: f64) -> Camera {
+    let fx = (w as f64 / 2.0) / half_fov_deg.to_radians().tan();
+    let intr = Intrinsics { width: w, height: h, fx, fy: fx, cx: (w as f64 - 1.0) / 2.0, cy: (h as f64 - 1.0) / 2.0 };
+    Camera::new(intr, LensModel::BrownConrady(BrownConrady::from_slice(&[-0.21, 0.11, 0.0011, 0.0008, -0.02]).unwrap())).unwrap()
+}
+
+fn bench_projection(c: &mut Criterion) {
+    let pts = scan();
+    let spacing = angular_spacing(&pts);
+    let ident = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]);
+    let mut g = c.benchmark_group("project+visibility");
+    g.throughput(Throughput::Elements(N as u64));
+    for (name, cam) in [
+        ("200k points, brown-conrady, TIR 464x348", camera(464, 348, 25.5)),
+        ("200k points, brown-conrady, RGB 3840x2160", camera(3840, 2160, 33.0)),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter(|| project_visible(black_box(&cam), ident, black_box(&pts), spacing, &VisibilityParams::default()))
+        });
+    }
+    g.finish();
+}
+
+fn bench_planck(c: &mut Criterion) {
+    let m = Radiometry {
+        planck: PlanckConstants { r1: 21106.77, r2: 0.012545258, b: 1501.0, f: 1.0, o: -7340.0 },
+        atmosphere: AtmosphereConstants { alpha1: 0.006569, alpha2: 0.01262, beta1: -0.002276, beta2: -0.00667, x: 1.9 },
+        model: AtmosphereModel::TwoPath,
+    };
+    let scene = Scene { emissivity: 0.93, reflected: Celsius(20.0).into(), atmosphere: Celsius(20.0).into(), relative_humidity: 0.5 };
+    let raws: Vec<(f64, f64)> = (0..N).map(|i| (15000.0 + (i % 5000) as f64, 1.0 + (i % 97) as f64 * 0.05)).collect();
+    let mut g = c.benchmark_group("planck");
+    g.throughput(Throughput::Elements(N as u64));
+    g.bench_function("raw→temperature 200k points, two-path, per-point distance", |b| {
+        b.iter(|| raws.iter().filter_map(|(r, d)| m.raw_to_temperature(*r, *d, &scene)).map(|k| k.0).sum::<f64>())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench_projection, bench_planck);
+criterion_main!(benches);

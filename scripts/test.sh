@@ -11,7 +11,9 @@ cargo clippy --workspace --all-targets -- -D warnings
 echo "== cargo test"
 cargo test --workspace
 echo "== python peer checks"
-cargo build --bin thermoflow
+# `cargo test` built the binary for the integration tests; a separate `cargo build` would
+# rebuild dependencies without the dev-dependency features (minutes in CI).
+test -x target/debug/thermoflow
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv

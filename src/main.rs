@@ -22,6 +22,9 @@ enum Command {
         /// Output directory.
         #[arg(long, default_value = "thermoflow-out")]
         out: PathBuf,
+        /// Pipeline spec (default: the built-in trimodal-360, pipelines/trimodal-360.toml).
+        #[arg(long)]
+        pipeline: Option<PathBuf>,
         /// Timely worker threads.
         #[arg(long, default_value_t = 1)]
         workers: usize,
@@ -31,6 +34,18 @@ enum Command {
         /// Print run.json to stdout instead of the summary.
         #[arg(long)]
         json: bool,
+    },
+    /// Metrics of a run against a synthetic campaign's ground truth (DESIGN §7).
+    Eval {
+        /// The run's output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// The campaign with a ground_truth folder.
+        #[arg(long)]
+        truth: PathBuf,
+        /// Also write the metrics as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Write a synthetic campaign with ground truth.
     Synth {
@@ -76,24 +91,30 @@ fn main() -> ExitCode {
 
 fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Run { campaign, out, workers, quiet, json } => {
+        Command::Run { campaign, out, pipeline, workers, quiet, json } => {
+            let pipeline = match pipeline {
+                Some(p) => thermoflow::pipeline::read_pipeline(&p)?,
+                None => thermoflow::pipeline::Pipeline::default(),
+            };
             let campaign = match campaign {
                 Some(c) => c,
                 None => thermoflow::demo::ensure_demo()?,
             };
-            let opts = RunOptions {
-                campaign,
-                out: out.clone(),
-                workers,
-                pipeline: "trimodal-360".into(),
-                params: Default::default(),
-                progress: !quiet,
-            };
+            let opts =
+                RunOptions { campaign, out: out.clone(), workers, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
             let report = run(&opts)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 println!("{}", report.summary(&out));
+            }
+        }
+        Command::Eval { out, truth, json } => {
+            let report = thermoflow::eval::evaluate(&out, &truth)?;
+            println!("{}", report.text());
+            if let Some(path) = json {
+                let body = serde_json::to_vec_pretty(&report)?;
+                std::fs::write(&path, body).with_context(|| format!("{}: cannot write", path.display()))?;
             }
         }
         Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size } => {

@@ -12,6 +12,7 @@
 
 pub mod camera;
 pub mod frames;
+pub mod metrics;
 pub mod radiometry;
 pub mod rig;
 pub mod sampling;

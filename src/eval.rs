@@ -1,0 +1,220 @@
+//! `thermoflow eval`: metrics of a run's tables against a synthetic campaign's ground truth
+//! (DESIGN §7): visibility per camera, temperature MAE, pose errors, overlap ratio.
+use crate::error::{Error, Result};
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Float64Type, Int32Type, UInt32Type};
+use arrow_array::{Array, RecordBatch};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+use thermoflow_operators::metrics::{overlap_ratio, pose_error, BinaryCounts};
+
+/// Overlap-ratio distances (DESIGN §7), metres.
+pub const OVERLAP_LAMBDAS_M: [f64; 3] = [0.05, 0.10, 0.15];
+
+/// Visibility figures of one camera.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct VisibilityMetrics {
+    /// Share of points whose flag equals the truth.
+    pub accuracy: f64,
+    /// Of the points called visible, the share truly visible.
+    pub precision: f64,
+    /// Of the truly visible points, the share called visible.
+    pub recall: f64,
+    /// Points compared.
+    pub points: u64,
+}
+
+impl From<BinaryCounts> for VisibilityMetrics {
+    fn from(c: BinaryCounts) -> Self {
+        VisibilityMetrics { accuracy: c.accuracy(), precision: c.precision(), recall: c.recall(), points: c.tp + c.fp + c.tn + c.fn_ }
+    }
+}
+
+/// All metrics of a run.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct EvalReport {
+    /// Scans compared.
+    pub scans: u64,
+    /// RGB visibility.
+    pub rgb_visibility: VisibilityMetrics,
+    /// TIR visibility.
+    pub tir_visibility: VisibilityMetrics,
+    /// Mean |T − T_true| over points with a temperature, K.
+    pub temperature_mae_k: f64,
+    /// The same per input label.
+    pub temperature_mae_k_by_label: BTreeMap<i32, f64>,
+    /// Points with a temperature.
+    pub temperature_points: u64,
+    /// Mean rotation error over scans, degrees.
+    pub mrre_deg: f64,
+    /// Mean translation error over scans, metres.
+    pub mrte_m: f64,
+    /// Overlap ratio per λ (keys "0.05", "0.10", "0.15"), over all rooms' reference points.
+    pub overlap_ratio: BTreeMap<String, f64>,
+}
+
+fn read_batches(path: &Path) -> Result<Vec<RecordBatch>> {
+    let f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
+    let r = ParquetRecordBatchReaderBuilder::try_new(f).and_then(|b| b.build()).map_err(|e| Error::input(path, e))?;
+    r.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::input(path, e))
+}
+
+fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a dyn Array> {
+    b.column_by_name(name).map(|c| c.as_ref()).ok_or_else(|| Error::input(path, format!("missing column {name}")))
+}
+
+fn partitions(dir: &Path, prefix: &str) -> Result<Vec<(String, std::path::PathBuf)>> {
+    let mut out = Vec::new();
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::input(dir, e))?;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(v) = name.strip_prefix(prefix) {
+            out.push((v.to_string(), e.path()));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Computes the metrics of the run in `out` against `truth`'s ground_truth folder.
+pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
+    let gt = truth.join("ground_truth");
+    if !gt.is_dir() {
+        return Err(Error::input(&gt, "no ground truth (only synthetic campaigns have one)"));
+    }
+    let mut report = EvalReport::default();
+    let (mut rgb, mut tir) = (BinaryCounts::default(), BinaryCounts::default());
+    let (mut abs_sum, mut n_temp) = (0.0f64, 0u64);
+    let mut by_label: BTreeMap<i32, (f64, u64)> = BTreeMap::new();
+    let mut clouds: BTreeMap<String, Vec<[f64; 3]>> = BTreeMap::new();
+    for (room, rdir) in partitions(&out.join("points"), "room=")? {
+        for (scan, sdir) in partitions(&rdir, "scan=")? {
+            let ours_path = sdir.join("part-0.parquet");
+            let truth_path = gt.join("points").join(format!("room={room}")).join(format!("scan={scan}")).join("part-0.parquet");
+            let ours = read_batches(&ours_path)?;
+            let theirs = read_batches(&truth_path)?;
+            let mut t_temp = Vec::new();
+            let (mut t_rgb, mut t_tir) = (Vec::new(), Vec::new());
+            for b in &theirs {
+                t_temp.extend(column(&truth_path, b, "temperature_c")?.as_primitive::<Float32Type>().values().iter().copied());
+                t_rgb.extend(column(&truth_path, b, "rgb_visible")?.as_boolean().iter().map(|v| v.unwrap_or(false)));
+                t_tir.extend(column(&truth_path, b, "tir_visible")?.as_boolean().iter().map(|v| v.unwrap_or(false)));
+            }
+            let cloud = clouds.entry(room.clone()).or_default();
+            for b in &ours {
+                let point = column(&ours_path, b, "point")?.as_primitive::<UInt32Type>();
+                let xyz: Vec<_> = ["x", "y", "z"]
+                    .iter()
+                    .map(|c| column(&ours_path, b, c).map(|a| a.as_primitive::<Float64Type>()))
+                    .collect::<Result<_>>()?;
+                let rv = column(&ours_path, b, "rgb_visible")?.as_boolean();
+                let tv = column(&ours_path, b, "tir_visible")?.as_boolean();
+                let temp = column(&ours_path, b, "temperature_c")?.as_primitive::<Float32Type>();
+                let label = column(&ours_path, b, "label")?.as_primitive::<Int32Type>();
+                for i in 0..b.num_rows() {
+                    let p = point.value(i) as usize;
+                    if p >= t_temp.len() {
+                        return Err(Error::input(&truth_path, format!("has no row for point {p}")));
+                    }
+                    cloud.push([xyz[0].value(i), xyz[1].value(i), xyz[2].value(i)]);
+                    rgb.add(rv.value(i), t_rgb[p]);
+                    tir.add(tv.value(i), t_tir[p]);
+                    if temp.is_valid(i) {
+                        let e = (temp.value(i) as f64 - t_temp[p] as f64).abs();
+                        abs_sum += e;
+                        n_temp += 1;
+                        if label.is_valid(i) {
+                            let s = by_label.entry(label.value(i)).or_default();
+                            s.0 += e;
+                            s.1 += 1;
+                        }
+                    }
+                }
+            }
+            report.scans += 1;
+        }
+    }
+    report.rgb_visibility = rgb.into();
+    report.tir_visibility = tir.into();
+    report.temperature_points = n_temp;
+    report.temperature_mae_k = abs_sum / n_temp.max(1) as f64;
+    report.temperature_mae_k_by_label = by_label.into_iter().map(|(k, (s, n))| (k, s / n.max(1) as f64)).collect();
+    // Poses.
+    let poses_path = gt.join("poses.csv");
+    let text = std::fs::read_to_string(&poses_path).map_err(|e| Error::input(&poses_path, e))?;
+    let mut truth_poses = BTreeMap::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let m: Vec<f64> = f.iter().skip(2).filter_map(|v| v.parse().ok()).collect();
+        if f.len() != 18 || m.len() != 16 {
+            return Err(Error::input(&poses_path, format!("line {}: expected room,scan and 16 numbers", i + 1)));
+        }
+        truth_poses.insert((f[0].to_string(), f[1].to_string()), <[f64; 16]>::try_from(m).expect("16 values"));
+    }
+    let scans_path = out.join("scans").join("part-0.parquet");
+    let (mut rre, mut rte, mut n_pose) = (0.0, 0.0, 0u64);
+    for b in read_batches(&scans_path)? {
+        let room = column(&scans_path, &b, "room")?.as_string::<i32>();
+        let scan = column(&scans_path, &b, "scan")?.as_string::<i32>();
+        let m = column(&scans_path, &b, "lidar_to_world")?.as_list::<i32>();
+        for i in 0..b.num_rows() {
+            let vals = m.value(i);
+            let vals = vals.as_primitive::<Float64Type>();
+            let Ok(est) = <[f64; 16]>::try_from(vals.values().to_vec()) else { continue };
+            if let Some(t) = truth_poses.get(&(room.value(i).to_string(), scan.value(i).to_string())) {
+                let (r, tr) = pose_error(&est, t);
+                rre += r;
+                rte += tr;
+                n_pose += 1;
+            }
+        }
+    }
+    report.mrre_deg = rre / n_pose.max(1) as f64;
+    report.mrte_m = rte / n_pose.max(1) as f64;
+    // Overlap ratio against the reference ("TLS") cloud.
+    let mut hits = [0.0f64; 3];
+    let mut n_ref = 0usize;
+    for (room, cloud) in &clouds {
+        let ref_path = gt.join("reference").join(format!("room={room}")).join("part-0.parquet");
+        let mut reference = Vec::new();
+        for b in read_batches(&ref_path)? {
+            let c: Vec<_> =
+                ["x", "y", "z"].iter().map(|n| column(&ref_path, &b, n).map(|a| a.as_primitive::<Float64Type>())).collect::<Result<_>>()?;
+            reference.extend((0..b.num_rows()).map(|i| [c[0].value(i), c[1].value(i), c[2].value(i)]));
+        }
+        let or = overlap_ratio(&reference, cloud, &OVERLAP_LAMBDAS_M);
+        for k in 0..3 {
+            hits[k] += or[k] * reference.len() as f64;
+        }
+        n_ref += reference.len();
+    }
+    report.overlap_ratio = OVERLAP_LAMBDAS_M.iter().zip(hits).map(|(l, h)| (format!("{l:.2}"), h / n_ref.max(1) as f64)).collect();
+    Ok(report)
+}
+
+impl EvalReport {
+    /// Human-readable lines.
+    pub fn text(&self) -> String {
+        let v = |n: &str, m: &VisibilityMetrics| {
+            format!(
+                "  {n} visibility  accuracy {:.4}, precision {:.4}, recall {:.4} ({} points)\n",
+                m.accuracy, m.precision, m.recall, m.points
+            )
+        };
+        let mut s = format!("scans compared   {}\n", self.scans);
+        s += &v("rgb", &self.rgb_visibility);
+        s += &v("tir", &self.tir_visibility);
+        s += &format!("  temperature MAE {:.4} K over {} points\n", self.temperature_mae_k, self.temperature_points);
+        for (l, m) in &self.temperature_mae_k_by_label {
+            s += &format!("    label {l:>2}: {m:.4} K\n");
+        }
+        s += &format!("  poses           mRRE {:.4}°, mRTE {:.4} m\n", self.mrre_deg, self.mrte_m);
+        s += &format!(
+            "  overlap ratio   {}",
+            self.overlap_ratio.iter().map(|(k, v)| format!("OR({k}) = {v:.3}")).collect::<Vec<_>>().join(", ")
+        );
+        s
+    }
+}

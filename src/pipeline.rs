@@ -1,0 +1,106 @@
+//! Pipeline specs (`pipelines/*.toml`): parsed with serde, then validated into
+//! [`StageParams`] before any dataflow is built. Errors name the file and the dotted key.
+use crate::error::{Error, Result};
+use crate::process::StageParams;
+use serde::Deserialize;
+use std::path::Path;
+use thermoflow_operators::visibility::VisibilityParams;
+
+/// The default pipeline's name.
+pub const DEFAULT_PIPELINE: &str = "trimodal-360";
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpecFile {
+    name: Option<String>,
+    #[serde(default)]
+    visibility: VisibilitySections,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VisibilitySections {
+    rgb: Option<VisibilityFile>,
+    tir: Option<VisibilityFile>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VisibilityFile {
+    splat_scale: Option<f64>,
+    max_splat_px: Option<f64>,
+    abs_tolerance_m: Option<f64>,
+    rel_tolerance: Option<f64>,
+    spacing_tolerance: Option<f64>,
+}
+
+/// A validated pipeline.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pipeline {
+    /// Name recorded in run.json.
+    pub name: String,
+    /// Stage parameters.
+    pub params: StageParams,
+}
+
+impl Default for Pipeline {
+    fn default() -> Self {
+        Pipeline { name: DEFAULT_PIPELINE.into(), params: StageParams::default() }
+    }
+}
+
+fn visibility(path: &Path, key: &str, f: Option<VisibilityFile>) -> Result<VisibilityParams> {
+    let d = VisibilityParams::default();
+    let Some(f) = f else { return Ok(d) };
+    let check = |name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64| -> Result<f64> {
+        let v = v.unwrap_or(default);
+        if v.is_finite() && v >= lo && v <= hi {
+            Ok(v)
+        } else {
+            Err(Error::input(path, format!("{key}.{name} = {v} is out of range [{lo}, {hi}]")))
+        }
+    };
+    Ok(VisibilityParams {
+        splat_scale: check("splat_scale", f.splat_scale, d.splat_scale, 0.0, 10.0)?,
+        max_splat_px: check("max_splat_px", f.max_splat_px, d.max_splat_px, 0.5, 64.0)?,
+        abs_tolerance_m: check("abs_tolerance_m", f.abs_tolerance_m, d.abs_tolerance_m, 0.0, 10.0)?,
+        rel_tolerance: check("rel_tolerance", f.rel_tolerance, d.rel_tolerance, 0.0, 1.0)?,
+        spacing_tolerance: check("spacing_tolerance", f.spacing_tolerance, d.spacing_tolerance, 0.0, 100.0)?,
+    })
+}
+
+/// Reads and validates a pipeline spec.
+pub fn read_pipeline(path: &Path) -> Result<Pipeline> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let f: SpecFile = toml::from_str(&text).map_err(|e| Error::input(path, format!("invalid pipeline spec: {}", e.message())))?;
+    Ok(Pipeline {
+        name: f.name.unwrap_or_else(|| path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
+        params: StageParams {
+            rgb_visibility: visibility(path, "visibility.rgb", f.visibility.rgb)?,
+            tir_visibility: visibility(path, "visibility.tir", f.visibility.tir)?,
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_spec_equals_the_defaults() {
+        let p = read_pipeline(&Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360.toml")).unwrap();
+        assert_eq!(p, Pipeline::default());
+    }
+
+    #[test]
+    fn errors_name_file_and_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("p.toml");
+        std::fs::write(&f, "[visibility.tir]\nrel_tolerance = 3.0\n").unwrap();
+        let e = read_pipeline(&f).unwrap_err().to_string();
+        assert!(e.contains("p.toml") && e.contains("visibility.tir.rel_tolerance"), "{e}");
+        std::fs::write(&f, "[visibility.tir]\nsplat = 1.0\n").unwrap();
+        let e = read_pipeline(&f).unwrap_err().to_string();
+        assert!(e.contains("p.toml") && e.contains("splat"), "{e}");
+    }
+}
