@@ -3,9 +3,9 @@ use crate::error::{Error, Result};
 use std::path::PathBuf;
 use thermoflow_datasets::synth::{self, SynthConfig};
 
-/// The demo's generator settings (2 rooms, 8 poses each).
+/// The demo's generator settings (2 rooms × 12 poses × 40 k points).
 pub fn config() -> SynthConfig {
-    SynthConfig { rooms: 2, seed: 7, poses: 8, ..SynthConfig::default() }
+    SynthConfig { rooms: 2, seed: 7, poses: 12, points_per_scan: 40_000, ..SynthConfig::default() }
 }
 
 /// The cache folder: `$THERMOFLOW_CACHE`, else `$XDG_CACHE_HOME/thermoflow`, else

@@ -1,5 +1,5 @@
 //! OpenCV's Brown-Conrady model: radial (k1 k2 k3, rational k4 k5 k6) and tangential (p1 p2).
-use super::{first_turning_point, CameraError, Normalized, NotConverged, UNDISTORT_MAX_ITERATIONS, UNDISTORT_TOLERANCE};
+use super::{first_turning_point, CameraError, Normalized, NotConverged, UNDISTORT_MAX_ITERATIONS, UNDISTORT_STOP, UNDISTORT_TOLERANCE};
 
 /// Radial search bound for the turning point (normalised radius; ≈ 84° off axis).
 const MAX_SEARCH_RADIUS: f64 = 10.0;
@@ -95,7 +95,7 @@ impl BrownConrady {
             let f = self.distort(n);
             let (ex, ey) = (f.x - d.x, f.y - d.y);
             residual = ex.hypot(ey);
-            if residual < UNDISTORT_TOLERANCE {
+            if residual < UNDISTORT_STOP {
                 break;
             }
             let j = self.distort_jacobian(n);

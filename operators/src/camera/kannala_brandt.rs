@@ -1,5 +1,5 @@
 //! OpenCV's fisheye model: θ_d = θ(1 + k1θ² + k2θ⁴ + k3θ⁶ + k4θ⁸), θ = atan(r).
-use super::{first_turning_point, CameraError, Normalized, NotConverged, UNDISTORT_MAX_ITERATIONS, UNDISTORT_TOLERANCE};
+use super::{first_turning_point, CameraError, Normalized, NotConverged, UNDISTORT_MAX_ITERATIONS, UNDISTORT_STOP, UNDISTORT_TOLERANCE};
 
 /// Coefficients k1..k4.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -50,6 +50,21 @@ impl KannalaBrandt {
         Normalized { x: n.x * s, y: n.y * s }
     }
 
+    /// Jacobian of [`Self::distort`] with respect to (x, y), row-major.
+    pub fn distort_jacobian(&self, n: Normalized) -> [[f64; 2]; 2] {
+        let r = n.x.hypot(n.y);
+        if r < 1e-9 {
+            // s(r) = θ_d(atan r)/r → 1 + (k1 − 1/3)·r² + …: the Jacobian tends to the identity.
+            return [[1.0, 0.0], [0.0, 1.0]];
+        }
+        let t = r.atan();
+        let s = self.theta_d(t) / r;
+        // ds/dr = (θ_d'(θ)·dθ/dr·r − θ_d) / r², dθ/dr = 1/(1 + r²)
+        let ds = (self.theta_d_derivative(t) / (1.0 + r * r) * r - self.theta_d(t)) / (r * r);
+        let (ux, uy) = (n.x / r, n.y / r);
+        [[s + ds * n.x * ux, ds * n.x * uy], [ds * n.y * ux, s + ds * n.y * uy]]
+    }
+
     /// Inverse: solve θ_d(θ) = ‖d‖ by Newton, then scale by tan θ / θ_d.
     pub fn undistort(&self, d: Normalized, max_theta: f64) -> Result<Normalized, NotConverged> {
         let rd = d.x.hypot(d.y);
@@ -61,7 +76,7 @@ impl KannalaBrandt {
         for _ in 0..UNDISTORT_MAX_ITERATIONS {
             let e = self.theta_d(t) - rd;
             residual = e.abs();
-            if residual < UNDISTORT_TOLERANCE {
+            if residual < UNDISTORT_STOP {
                 break;
             }
             let der = self.theta_d_derivative(t);

@@ -18,8 +18,11 @@ pub use kannala_brandt::KannalaBrandt;
 
 /// Points closer than this along the optical axis are "behind" (DESIGN §3).
 pub const MIN_DEPTH_M: f64 = 0.05;
-/// Convergence tolerance of the inverse models, in normalised image units.
+/// The inverse models accept a solution whose residual is below this (normalised image units).
 pub const UNDISTORT_TOLERANCE: f64 = 1e-12;
+/// The inverse models iterate until the residual is below this (machine precision of
+/// normalised coordinates), so a 3000 px focal length still round-trips to ≪ 1e-9 px.
+pub const UNDISTORT_STOP: f64 = 1e-15;
 /// Iteration limit of the inverse models.
 pub const UNDISTORT_MAX_ITERATIONS: usize = 50;
 
@@ -164,6 +167,34 @@ impl Camera {
         Ok(Pixel { u: i.fx * d.x + i.cx, v: i.fy * d.y + i.cy })
     }
 
+    /// Jacobian ∂(distorted)/∂(normalised) of the lens model, row-major.
+    #[inline]
+    pub fn distort_jacobian(&self, n: Normalized) -> [[f64; 2]; 2] {
+        match &self.lens {
+            LensModel::Pinhole => [[1.0, 0.0], [0.0, 1.0]],
+            LensModel::BrownConrady(bc) => bc.distort_jacobian(n),
+            LensModel::KannalaBrandt(kb) => kb.distort_jacobian(n),
+        }
+    }
+
+    /// [`Self::project_unbounded`] with the analytic Jacobian ∂(u, v)/∂X_C (2×3, row-major).
+    pub fn project_with_jacobian(&self, p: [f64; 3]) -> Result<(Pixel, [[f64; 3]; 2]), ProjectionReject> {
+        let px = self.project_unbounded(p)?;
+        let (x, y, z) = (p[0], p[1], p[2]);
+        let n = Normalized { x: x / z, y: y / z };
+        // ∂n/∂X = [[1/z, 0, −x/z²], [0, 1/z, −y/z²]]
+        let dn = [[1.0 / z, 0.0, -x / (z * z)], [0.0, 1.0 / z, -y / (z * z)]];
+        let jd = self.distort_jacobian(n);
+        let f = [self.intrinsics.fx, self.intrinsics.fy];
+        let mut j = [[0.0; 3]; 2];
+        for r in 0..2 {
+            for c in 0..3 {
+                j[r][c] = f[r] * (jd[r][0] * dn[0][c] + jd[r][1] * dn[1][c]);
+            }
+        }
+        Ok((px, j))
+    }
+
     /// True when the pixel lies inside the image: −0.5 ≤ u < width − 0.5, same for v.
     #[inline]
     pub fn contains(&self, px: Pixel) -> bool {
@@ -268,5 +299,68 @@ mod tests {
         assert!(r.is_finite() && r > 0.5, "turning point {r}");
         assert_eq!(cam.project_unbounded([r * 1.01, 0.0, 1.0]), Err(ProjectionReject::BeyondTurningPoint));
         assert!(cam.project_unbounded([r * 0.99, 0.0, 1.0]).is_ok());
+    }
+}
+
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn camera_strategy() -> impl Strategy<Value = Camera> {
+        (
+            200.0..3000.0f64,
+            0.95..1.05f64,
+            prop::array::uniform8(-0.3..0.3f64),
+            prop::array::uniform4(-0.05..0.05f64),
+            0..3usize,
+        )
+            .prop_map(|(fx, aspect, k, kb, which)| {
+                let intr = Intrinsics { width: 1280, height: 960, fx, fy: fx * aspect, cx: 639.5 + k[7] * 10.0, cy: 479.5 - k[6] * 10.0 };
+                let lens = match which {
+                    0 => LensModel::Pinhole,
+                    1 => LensModel::BrownConrady(
+                        BrownConrady::from_slice(&[k[0], k[1] * 0.3, k[2] * 0.01, k[3] * 0.01, k[4] * 0.1, k[5] * 0.1, 0.0, 0.0]).unwrap(),
+                    ),
+                    _ => LensModel::KannalaBrandt(KannalaBrandt::from_slice(&kb).unwrap()),
+                };
+                Camera::new(intr, lens).unwrap()
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        /// pixel → ray → pixel returns the pixel (≤ 1e-9 px) wherever the inverse converges
+        /// inside the monotone part of the distortion.
+        #[test]
+        fn unproject_project_round_trip(cam in camera_strategy(), u in 0.0..1280.0f64, v in 0.0..960.0f64) {
+            let px = Pixel { u, v };
+            if let Ok(n) = cam.undistort(px) {
+                let back = cam.project_unbounded([n.x, n.y, 1.0]);
+                prop_assert!(back.is_ok(), "ray {n:?} rejected: {back:?}");
+                let back = back.unwrap();
+                prop_assert!((back.u - u).abs() <= 1e-9 && (back.v - v).abs() <= 1e-9, "{px:?} -> {back:?}");
+            }
+        }
+
+        /// The analytic Jacobian matches central finite differences.
+        #[test]
+        fn jacobian_matches_finite_differences(cam in camera_strategy(), x in -0.8..0.8f64, y in -0.6..0.6f64, z in 0.5..20.0f64) {
+            let p = [x * z, y * z, z];
+            let Ok((_, j)) = cam.project_with_jacobian(p) else { return Ok(()) };
+            for c in 0..3 {
+                let h = 1e-6 * z;
+                let (mut a, mut b) = (p, p);
+                a[c] += h;
+                b[c] -= h;
+                let (Ok(pa), Ok(pb)) = (cam.project_unbounded(a), cam.project_unbounded(b)) else { continue };
+                let num = [(pa.u - pb.u) / (2.0 * h), (pa.v - pb.v) / (2.0 * h)];
+                for r in 0..2 {
+                    let scale = j[r][c].abs().max(1.0);
+                    prop_assert!((num[r] - j[r][c]).abs() / scale < 1e-5, "d{r}/d{c}: {} vs {}", j[r][c], num[r]);
+                }
+            }
+        }
     }
 }
