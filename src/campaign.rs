@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use thermoflow_operators::camera::{BrownConrady, Camera, Intrinsics, KannalaBrandt, LensModel};
+use thermoflow_operators::camera::{Camera, Intrinsics, LensModel};
 use thermoflow_operators::frames::{Camera as CameraFrame, Lidar, Room, Transform, World};
 use thermoflow_operators::radiometry::{AtmosphereConstants, AtmosphereModel, Celsius, Kelvin, PlanckConstants};
 use thermoflow_operators::rig::RigAxes;
@@ -283,17 +283,7 @@ pub struct Calibration {
 
 fn camera_setup(path: &Path, which: &str, c: &CameraFile) -> Result<CameraSetup> {
     let bad = |why: String| Error::input(path, format!("cameras.{which}: {why}"));
-    let lens = match c.model.as_str() {
-        "pinhole" => {
-            if c.distortion.iter().any(|v| *v != 0.0) {
-                return Err(bad("a pinhole camera takes no distortion coefficients".into()));
-            }
-            LensModel::Pinhole
-        }
-        "brown-conrady" => LensModel::BrownConrady(BrownConrady::from_slice(&c.distortion).map_err(|e| bad(e.to_string()))?),
-        "kannala-brandt" => LensModel::KannalaBrandt(KannalaBrandt::from_slice(&c.distortion).map_err(|e| bad(e.to_string()))?),
-        m => return Err(bad(format!("unknown model \"{m}\" (pinhole, brown-conrady, kannala-brandt)"))),
-    };
+    let lens = LensModel::from_name(&c.model, &c.distortion).map_err(|e| bad(e.to_string()))?;
     let intr = Intrinsics { width: c.width, height: c.height, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy };
     let camera = Camera::new(intr, lens).map_err(|e| bad(e.to_string()))?;
     let camera_from_lidar = Transform::from_rotation_translation(c.rotation, c.translation)

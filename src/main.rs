@@ -35,6 +35,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Camera-model tools.
+    #[command(subcommand)]
+    Camera(CameraCommand),
     /// Metrics of a run against a synthetic campaign's ground truth (DESIGN §7).
     Eval {
         /// The run's output directory.
@@ -73,6 +76,15 @@ enum Command {
     },
 }
 
+#[derive(Subcommand)]
+enum CameraCommand {
+    /// Project points and undistort pixels given in a JSON batch; prints JSON results.
+    Batch {
+        /// The batch file (see `thermoflow::camera_tool`).
+        input: PathBuf,
+    },
+}
+
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s.split_once('x').ok_or_else(|| format!("expected WxH, got '{s}'"))?;
     let p = |v: &str| v.parse::<u32>().ok().filter(|v| *v > 0).ok_or_else(|| format!("bad size '{s}'"));
@@ -108,6 +120,10 @@ fn real_main() -> anyhow::Result<()> {
             } else {
                 println!("{}", report.summary(&out));
             }
+        }
+        Command::Camera(CameraCommand::Batch { input }) => {
+            let results = thermoflow::camera_tool::batch(&input)?;
+            println!("{}", serde_json::to_string(&serde_json::json!({ "cases": results }))?);
         }
         Command::Eval { out, truth, json } => {
             let report = thermoflow::eval::evaluate(&out, &truth)?;

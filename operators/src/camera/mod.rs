@@ -83,6 +83,20 @@ pub enum LensModel {
     KannalaBrandt(KannalaBrandt),
 }
 
+impl LensModel {
+    /// From a model name as written in calibration files (`pinhole`, `brown-conrady`,
+    /// `kannala-brandt`) and its coefficients in OpenCV order.
+    pub fn from_name(model: &str, distortion: &[f64]) -> Result<Self, CameraError> {
+        match model {
+            "pinhole" if distortion.iter().all(|v| *v == 0.0) => Ok(LensModel::Pinhole),
+            "pinhole" => Err(CameraError::Distortion("a pinhole camera takes no distortion coefficients".into())),
+            "brown-conrady" => Ok(LensModel::BrownConrady(BrownConrady::from_slice(distortion)?)),
+            "kannala-brandt" => Ok(LensModel::KannalaBrandt(KannalaBrandt::from_slice(distortion)?)),
+            m => Err(CameraError::Distortion(format!("unknown model \"{m}\" (pinhole, brown-conrady, kannala-brandt)"))),
+        }
+    }
+}
+
 /// The inverse model did not converge.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NotConverged {
@@ -308,14 +322,8 @@ mod properties {
     use proptest::prelude::*;
 
     fn camera_strategy() -> impl Strategy<Value = Camera> {
-        (
-            200.0..3000.0f64,
-            0.95..1.05f64,
-            prop::array::uniform8(-0.3..0.3f64),
-            prop::array::uniform4(-0.05..0.05f64),
-            0..3usize,
-        )
-            .prop_map(|(fx, aspect, k, kb, which)| {
+        (200.0..3000.0f64, 0.95..1.05f64, prop::array::uniform8(-0.3..0.3f64), prop::array::uniform4(-0.05..0.05f64), 0..3usize).prop_map(
+            |(fx, aspect, k, kb, which)| {
                 let intr = Intrinsics { width: 1280, height: 960, fx, fy: fx * aspect, cx: 639.5 + k[7] * 10.0, cy: 479.5 - k[6] * 10.0 };
                 let lens = match which {
                     0 => LensModel::Pinhole,
@@ -325,7 +333,8 @@ mod properties {
                     _ => LensModel::KannalaBrandt(KannalaBrandt::from_slice(&kb).unwrap()),
                 };
                 Camera::new(intr, lens).unwrap()
-            })
+            },
+        )
     }
 
     proptest! {

@@ -1,0 +1,65 @@
+//! OpenCV's own numbers for its chessboard samples (`../shared/reference/calib_opencv_chessboard`,
+//! computed with OpenCV 4.10 / 5.1, see its PROVENANCE.md): projectPoints of board corners
+//! through R|t and the radial-tangential model, and undistortPoints of pixels.
+use serde_json::Value;
+use std::path::PathBuf;
+use thermoflow_operators::camera::{Camera, Intrinsics, LensModel, Pixel};
+use thermoflow_operators::frames::{Camera as CameraFrame, Transform};
+
+fn reference() -> Option<Value> {
+    let p =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard/reference_opencv4_calibration.json");
+    let text = std::fs::read_to_string(&p).ok()?;
+    Some(serde_json::from_str(&text).unwrap())
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap()
+}
+
+#[test]
+fn opencv_chessboard_test_vectors() {
+    let Some(r) = reference() else {
+        eprintln!("shared reference data not present; skipped");
+        return;
+    };
+    let run = &r["runs"]["default_flags_0"];
+    let k = &run["K"];
+    let dist: Vec<f64> = run["dist_k1k2p1p2k3"].as_array().unwrap().iter().map(f).collect();
+    let intr = Intrinsics { width: 640, height: 480, fx: f(&k[0][0]), fy: f(&k[1][1]), cx: f(&k[0][2]), cy: f(&k[1][2]) };
+    let cam = Camera::new(intr, LensModel::from_name("brown-conrady", &dist).unwrap()).unwrap();
+    let tv = &r["test_vectors_default_model"];
+    let rot: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| f(&tv["R_from_rvec"][i][j])));
+    let t: [f64; 3] = std::array::from_fn(|i| f(&tv["t"][i]));
+    struct Board;
+    let camera_from_board = Transform::<CameraFrame, Board>::from_rotation_translation(rot, t).unwrap();
+    let mut worst = 0.0f64;
+    for (o, px) in tv["object_points_m(board frame, z=0)"].as_array().unwrap().iter().zip(tv["projectPoints_px"].as_array().unwrap()) {
+        let p = camera_from_board.apply([f(&o[0]), f(&o[1]), f(&o[2])]);
+        let q = cam.project(p).unwrap();
+        worst = worst.max((q.u - f(&px[0])).abs()).max((q.v - f(&px[1])).abs());
+    }
+    // The recorded R comes from an rvec via Rodrigues, printed to 16 digits: 1e-6 px holds.
+    assert!(worst <= 1e-6, "projectPoints max |Δ| = {worst:e} px");
+    // undistortPoints with OpenCV's default criterion (5 fixed-point iterations) is not the exact
+    // inverse: ours is (it re-projects to the pixel to 1e-9 px), and both agree to OpenCV's own
+    // residual, which is largest in the strongly distorted corners.
+    let mut worst_u = 0.0f64;
+    for (px, n) in tv["distorted_pixels"].as_array().unwrap().iter().zip(tv["undistortPoints_normalized"].as_array().unwrap()) {
+        let pixel = Pixel { u: f(&px[0]), v: f(&px[1]) };
+        let ours = cam.undistort(pixel).unwrap();
+        let back = cam.project_unbounded([ours.x, ours.y, 1.0]).unwrap();
+        assert!((back.u - pixel.u).abs() < 1e-9 && (back.v - pixel.v).abs() < 1e-9);
+        let theirs = [f(&n[0]), f(&n[1])];
+        let their_back = cam.project_unbounded([theirs[0], theirs[1], 1.0]).unwrap();
+        let their_residual_px = (their_back.u - pixel.u).hypot(their_back.v - pixel.v);
+        let diff = (ours.x - theirs[0]).hypot(ours.y - theirs[1]);
+        worst_u = worst_u.max(diff);
+        // Agreement within what OpenCV's own residual allows (in normalised units), plus 1e-9.
+        assert!(
+            diff <= their_residual_px / intr.fx * 2.0 + 1e-9,
+            "pixel {pixel:?}: Δ = {diff:e}, OpenCV residual {their_residual_px:e} px"
+        );
+    }
+    eprintln!("projectPoints max |Δ| = {worst:e} px; undistortPoints max |Δ| = {worst_u:e} (normalised, OpenCV default criteria)");
+}
