@@ -5,7 +5,7 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::hint::black_box;
 use thermoflow_operators::camera::{BrownConrady, Camera, Intrinsics, LensModel};
 use thermoflow_operators::radiometry::*;
-use thermoflow_operators::visibility::{angular_spacing, project_visible, VisibilityParams};
+use thermoflow_operators::visibility::{angular_spacing, project_visible, scan_mesh, VisibilityParams};
 
 const N: usize = 200_000;
 
@@ -32,6 +32,7 @@ fn camera(w: u32, h: u32, half_fov_deg: f64) -> Camera {
 fn bench_projection(c: &mut Criterion) {
     let pts = scan();
     let spacing = angular_spacing(&pts);
+    let mesh = scan_mesh(&pts, spacing, 8.0);
     let ident = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]);
     let mut g = c.benchmark_group("project+visibility");
     g.throughput(Throughput::Elements(N as u64));
@@ -40,7 +41,7 @@ fn bench_projection(c: &mut Criterion) {
         ("200k points, brown-conrady, RGB 3840x2160", camera(3840, 2160, 33.0)),
     ] {
         g.bench_function(name, |b| {
-            b.iter(|| project_visible(black_box(&cam), ident, black_box(&pts), spacing, &VisibilityParams::default()))
+            b.iter(|| project_visible(black_box(&cam), ident, black_box(&pts), spacing, Some(&mesh), &VisibilityParams::default()))
         });
     }
     g.finish();

@@ -2,7 +2,7 @@
 //! worker 0, which collects them for the run-level sinks (scans table, run.json).
 //!
 //! ```text
-//! scans ─► Load scan ─► Register ─► Project RGB ─► Project TIR ─► Planck ─► Write points ─► Exchange → worker 0
+//! scans ─► Load scan ─► Register ─► Surface ─► Project RGB ─► Project TIR ─► Planck ─► Write points ─► Exchange → worker 0
 //! ```
 use crate::campaign::ScanRef;
 use crate::process::{self, RunContext, ScanOutcome};
@@ -37,16 +37,17 @@ pub fn run_scans(
         let mine: Vec<ScanRef> = scans.iter().enumerate().filter(|(i, _)| i % peers == index).map(|(_, s)| s.clone()).collect();
         let progress = progress.clone();
         let sink = collected.clone();
-        let (c1, c2, c3, c4, c5, c6) = (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
+        let (c1, c2, c3, c4, c5, c6, c7) = (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
         worker.dataflow::<u64, _, _>(move |scope| {
             mine.to_stream(scope)
                 .map(move |s| process::load(&c1, s))
                 .map(move |r| r.map(|w| process::register(&c2, w)))
-                .map(move |r| r.map(|w| process::project_rgb(&c3, w)))
-                .map(move |r| r.map(|w| process::project_tir(&c4, w)))
-                .map(move |r| r.map(|w| process::planck(&c5, w)))
+                .map(move |r| r.map(|w| process::surface(&c3, w)))
+                .map(move |r| r.map(|w| process::project_rgb(&c4, w)))
+                .map(move |r| r.map(|w| process::project_tir(&c5, w)))
+                .map(move |r| r.map(|w| process::planck(&c6, w)))
                 .map(move |r| match r {
-                    Ok(w) => process::write_points(&c6, w),
+                    Ok(w) => process::write_points(&c7, w),
                     Err(s) => ScanOutcome::Skipped(s),
                 })
                 .inspect(move |o: &ScanOutcome| {

@@ -41,6 +41,10 @@ pub struct EvalReport {
     pub rgb_visibility: VisibilityMetrics,
     /// TIR visibility.
     pub tir_visibility: VisibilityMetrics,
+    /// RGB visibility of points within 10 px of an occlusion edge (when the truth says).
+    pub rgb_visibility_near_edges: Option<VisibilityMetrics>,
+    /// TIR visibility of points within 10 px of an occlusion edge.
+    pub tir_visibility_near_edges: Option<VisibilityMetrics>,
     /// Mean |T − T_true| over points with a temperature, K.
     pub temperature_mae_k: f64,
     /// The same per input label.
@@ -86,6 +90,8 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
     }
     let mut report = EvalReport::default();
     let (mut rgb, mut tir) = (BinaryCounts::default(), BinaryCounts::default());
+    let (mut rgb_edge, mut tir_edge) = (BinaryCounts::default(), BinaryCounts::default());
+    let mut have_edges = true;
     let (mut abs_sum, mut n_temp) = (0.0f64, 0u64);
     let mut by_label: BTreeMap<i32, (f64, u64)> = BTreeMap::new();
     let mut clouds: BTreeMap<String, Vec<[f64; 3]>> = BTreeMap::new();
@@ -97,10 +103,18 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
             let theirs = read_batches(&truth_path)?;
             let mut t_temp = Vec::new();
             let (mut t_rgb, mut t_tir) = (Vec::new(), Vec::new());
+            let (mut e_rgb, mut e_tir) = (Vec::new(), Vec::new());
             for b in &theirs {
                 t_temp.extend(column(&truth_path, b, "temperature_c")?.as_primitive::<Float32Type>().values().iter().copied());
                 t_rgb.extend(column(&truth_path, b, "rgb_visible")?.as_boolean().iter().map(|v| v.unwrap_or(false)));
                 t_tir.extend(column(&truth_path, b, "tir_visible")?.as_boolean().iter().map(|v| v.unwrap_or(false)));
+                match (b.column_by_name("rgb_near_edge"), b.column_by_name("tir_near_edge")) {
+                    (Some(r), Some(t)) => {
+                        e_rgb.extend(r.as_boolean().iter().map(|v| v.unwrap_or(false)));
+                        e_tir.extend(t.as_boolean().iter().map(|v| v.unwrap_or(false)));
+                    }
+                    _ => have_edges = false,
+                }
             }
             let cloud = clouds.entry(room.clone()).or_default();
             for b in &ours {
@@ -121,6 +135,12 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
                     cloud.push([xyz[0].value(i), xyz[1].value(i), xyz[2].value(i)]);
                     rgb.add(rv.value(i), t_rgb[p]);
                     tir.add(tv.value(i), t_tir[p]);
+                    if have_edges && e_rgb[p] {
+                        rgb_edge.add(rv.value(i), t_rgb[p]);
+                    }
+                    if have_edges && e_tir[p] {
+                        tir_edge.add(tv.value(i), t_tir[p]);
+                    }
                     if temp.is_valid(i) {
                         let e = (temp.value(i) as f64 - t_temp[p] as f64).abs();
                         abs_sum += e;
@@ -138,6 +158,10 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
     }
     report.rgb_visibility = rgb.into();
     report.tir_visibility = tir.into();
+    if have_edges {
+        report.rgb_visibility_near_edges = Some(rgb_edge.into());
+        report.tir_visibility_near_edges = Some(tir_edge.into());
+    }
     report.temperature_points = n_temp;
     report.temperature_mae_k = abs_sum / n_temp.max(1) as f64;
     report.temperature_mae_k_by_label = by_label.into_iter().map(|(k, (s, n))| (k, s / n.max(1) as f64)).collect();
@@ -206,6 +230,10 @@ impl EvalReport {
         let mut s = format!("scans compared   {}\n", self.scans);
         s += &v("rgb", &self.rgb_visibility);
         s += &v("tir", &self.tir_visibility);
+        if let (Some(r), Some(t)) = (&self.rgb_visibility_near_edges, &self.tir_visibility_near_edges) {
+            s += &v("rgb edge", r);
+            s += &v("tir edge", t);
+        }
         s += &format!("  temperature MAE {:.4} K over {} points\n", self.temperature_mae_k, self.temperature_points);
         for (l, m) in &self.temperature_mae_k_by_label {
             s += &format!("    label {l:>2}: {m:.4} K\n");

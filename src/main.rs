@@ -73,6 +73,9 @@ enum Command {
         /// TIR image size, WxH.
         #[arg(long, default_value = "464x348", value_parser = parse_size)]
         tir_size: (u32, u32),
+        /// Distance of each camera from the LiDAR origin, metres (parallax).
+        #[arg(long, default_value_t = synth::DEFAULT_CAMERA_OFFSET_M)]
+        camera_offset: f64,
     },
 }
 
@@ -133,8 +136,8 @@ fn real_main() -> anyhow::Result<()> {
                 std::fs::write(&path, body).with_context(|| format!("{}: cannot write", path.display()))?;
             }
         }
-        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size } => {
-            let cfg = SynthConfig { rooms, seed, poses, points_per_scan: points, rgb_size, tir_size };
+        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset } => {
+            let cfg = SynthConfig { rooms, seed, poses, points_per_scan: points, rgb_size, tir_size, camera_offset_m: camera_offset };
             synth::write_campaign(&out, &cfg).with_context(|| format!("writing {}", out.display()))?;
             println!("wrote synthetic campaign ({rooms} rooms × {poses} scans, seed {seed}) to {}", out.display());
         }

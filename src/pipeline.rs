@@ -4,7 +4,7 @@ use crate::error::{Error, Result};
 use crate::process::StageParams;
 use serde::Deserialize;
 use std::path::Path;
-use thermoflow_operators::visibility::VisibilityParams;
+use thermoflow_operators::visibility::{Occluders, VisibilityParams};
 
 /// The default pipeline's name.
 pub const DEFAULT_PIPELINE: &str = "trimodal-360";
@@ -31,6 +31,11 @@ struct VisibilityFile {
     max_splat_px: Option<f64>,
     abs_tolerance_m: Option<f64>,
     rel_tolerance: Option<f64>,
+    gradient_tolerance: Option<f64>,
+    max_edge_spacings: Option<f64>,
+    silhouette_spacings: Option<f64>,
+    occlusion: Option<bool>,
+    occluders: Option<String>,
     spacing_tolerance: Option<f64>,
 }
 
@@ -60,7 +65,18 @@ fn visibility(path: &Path, key: &str, f: Option<VisibilityFile>) -> Result<Visib
             Err(Error::input(path, format!("{key}.{name} = {v} is out of range [{lo}, {hi}]")))
         }
     };
+    let occluders = match f.occluders.as_deref() {
+        None => d.occluders,
+        Some("mesh") => Occluders::Mesh,
+        Some("splat") => Occluders::Splat,
+        Some(o) => return Err(Error::input(path, format!("{key}.occluders = \"{o}\": expected \"mesh\" or \"splat\""))),
+    };
     Ok(VisibilityParams {
+        occlusion: f.occlusion.unwrap_or(d.occlusion),
+        occluders,
+        gradient_tolerance: check("gradient_tolerance", f.gradient_tolerance, d.gradient_tolerance, 0.0, 100.0)?,
+        silhouette_spacings: check("silhouette_spacings", f.silhouette_spacings, d.silhouette_spacings, 0.0, 10.0)?,
+        max_edge_spacings: check("max_edge_spacings", f.max_edge_spacings, d.max_edge_spacings, 1.0, 1000.0)?,
         splat_scale: check("splat_scale", f.splat_scale, d.splat_scale, 0.0, 10.0)?,
         max_splat_px: check("max_splat_px", f.max_splat_px, d.max_splat_px, 0.5, 64.0)?,
         abs_tolerance_m: check("abs_tolerance_m", f.abs_tolerance_m, d.abs_tolerance_m, 0.0, 10.0)?,

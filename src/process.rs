@@ -15,7 +15,9 @@ use std::time::Instant;
 use thermoflow_operators::frames::{Lidar, Room, Transform};
 use thermoflow_operators::radiometry::{Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
-use thermoflow_operators::visibility::{angular_spacing, project_visible, Projected, Visibility, VisibilityParams};
+use thermoflow_operators::visibility::{
+    angular_spacing, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Visibility, VisibilityParams,
+};
 
 /// Pipeline parameters the stages read.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -50,6 +52,8 @@ pub struct StageTimes {
     pub load: f64,
     /// Rig kinematics and station mapping.
     pub register: f64,
+    /// Point spacing and the scan's surface mesh (occluders).
+    pub surface: f64,
     /// RGB projection, occlusion and sampling.
     pub project_rgb: f64,
     /// TIR projection, occlusion and sampling.
@@ -72,6 +76,8 @@ pub struct ScanWork {
     room_from_lidar: Option<Transform<Room, Lidar>>,
     xyz_room: Vec<[f64; 3]>,
     range_m: Vec<f32>,
+    spacing_rad: f64,
+    mesh: Option<ScanMesh>,
     rgb_cols: Option<CameraColumns<[u8; 3]>>,
     tir_cols: Option<CameraColumns<u16>>,
     /// Distance TIR camera → point, metres (for radiometry).
@@ -172,6 +178,8 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
         room_from_lidar: None,
         xyz_room: Vec::new(),
         range_m: Vec::new(),
+        spacing_rad: 0.0,
+        mesh: None,
         rgb_cols: None,
         tir_cols: None,
         tir_distance: Vec::with_capacity(n),
@@ -196,14 +204,28 @@ pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     w
 }
 
+/// Stage "Surface": the LiDAR's angular point spacing and, when a camera's occlusion test
+/// uses it, the scan's surface mesh.
+pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+    let t0 = Instant::now();
+    w.spacing_rad = angular_spacing(&w.lidar.xyz);
+    let uses_mesh = |v: &VisibilityParams| v.occlusion && v.occluders == Occluders::Mesh;
+    let p = &ctx.params;
+    if uses_mesh(&p.rgb_visibility) || uses_mesh(&p.tir_visibility) {
+        let edge = p.tir_visibility.max_edge_spacings.max(p.rgb_visibility.max_edge_spacings);
+        w.mesh = Some(scan_mesh(&w.lidar.xyz, w.spacing_rad, edge));
+    }
+    w.times.surface = t0.elapsed().as_secs_f64();
+    w
+}
+
 fn project<S: Copy + Send + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
-    points: &[[f64; 3]],
-    spacing: f64,
+    w: &ScanWork,
     sample: impl Fn(&Projected) -> Option<S> + Sync,
 ) -> (CameraColumns<S>, Vec<Projected>) {
-    let proj = project_visible(&setup.camera, setup.camera_from_lidar.matrix_parts(), points, spacing, params);
+    let proj = project_visible(&setup.camera, setup.camera_from_lidar.matrix_parts(), &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), params);
     let pixel = proj.iter().map(|p| p.pixel.map(|px| (px.u as f32, px.v as f32))).collect();
     let visible: Vec<bool> = proj.iter().map(|p| p.visibility == Visibility::Visible).collect();
     let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { sample(p) } else { None }).collect();
@@ -214,9 +236,7 @@ fn project<S: Copy + Send + Sync>(
 /// Stage "Project RGB": visibility-checked projection and nearest-pixel colour.
 pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    let spacing = angular_spacing(&w.lidar.xyz);
-    let rgb = &w.rgb;
-    let (cols, _) = project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, &w.lidar.xyz, spacing, |p| rgb.nearest(p.pixel?));
+    let (cols, _) = project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, &w, |p| w.rgb.nearest(p.pixel?));
     w.rgb_cols = Some(cols);
     w.rgb = RgbImage { width: 0, height: 0, data: Vec::new() };
     w.times.project_rgb = t0.elapsed().as_secs_f64();
@@ -227,9 +247,7 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 /// radiometric distance of each point.
 pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    let spacing = angular_spacing(&w.lidar.xyz);
-    let tir = &w.tir;
-    let (cols, proj) = project(&ctx.campaign.calibration.tir, &ctx.params.tir_visibility, &w.lidar.xyz, spacing, |p| tir.nearest(p.pixel?));
+    let (cols, proj) = project(&ctx.campaign.calibration.tir, &ctx.params.tir_visibility, &w, |p| w.tir.nearest(p.pixel?));
     w.tir_distance = proj
         .iter()
         .map(|p| {

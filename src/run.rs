@@ -100,6 +100,7 @@ pub struct NullTemperature {
 fn add_times(a: &mut StageTimes, b: &StageTimes) {
     a.load += b.load;
     a.register += b.register;
+    a.surface += b.surface;
     a.project_rgb += b.project_rgb;
     a.project_tir += b.project_tir;
     a.planck += b.planck;

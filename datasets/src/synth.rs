@@ -6,7 +6,7 @@
 //! distortion. TIR counts come from the inverse two-path Planck model with the true distance
 //! camera→surface, the surface emissivity and the room's reflected temperature.
 use crate::rng::{hash_normal, mix, Rng};
-use crate::scene::{label, Scene};
+use crate::scene::{label, Hit, Scene};
 use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, RecordBatch, UInt32Array};
 use arrow_schema::{DataType, Field, Schema};
 use rayon::prelude::*;
@@ -20,13 +20,16 @@ use thermoflow_operators::radiometry::{
     AtmosphereConstants, AtmosphereModel, Celsius, Kelvin, PlanckConstants, Radiometry, Scene as ThermalScene,
 };
 use thermoflow_operators::rig::RigAxes;
+use thermoflow_operators::sampling::nearest_index;
 
 /// Bumped whenever the generator's output for a given config changes (demo cache key).
-pub const GENERATOR_VERSION: u32 = 1;
+pub const GENERATOR_VERSION: u32 = 2;
 /// Default emissivity of every surface but the board (written as the campaign default).
 pub const SURFACE_EMISSIVITY: f64 = 0.93;
 /// Emissivity of the low-emissivity board (label 7, written as `emissivity_by_label`).
 pub const BOARD_EMISSIVITY: f64 = 0.55;
+/// Default camera centre distance from the LiDAR origin, metres.
+pub const DEFAULT_CAMERA_OFFSET_M: f64 = 0.08;
 /// LiDAR range noise, standard deviation in metres.
 pub const RANGE_NOISE_M: f64 = 0.004;
 /// TIR noise, standard deviation in raw counts (≈ 0.02 K here).
@@ -37,6 +40,12 @@ pub const RGB_NOISE: f64 = 2.0;
 pub const LIDAR_HALF_FOV_DEG: [f64; 2] = [35.0, 28.0];
 /// Truth visibility tolerance (DESIGN §7), metres.
 pub const TRUTH_TOLERANCE_M: f64 = 0.02;
+/// Band around occlusion edges in the truth's `*_near_edge` flags, pixels.
+pub const EDGE_BAND_PX: f64 = 10.0;
+/// Depth jump that makes an occlusion edge: constant part, metres.
+pub const EDGE_JUMP_M: f64 = 0.10;
+/// Depth jump that makes an occlusion edge: share of the nearer depth.
+pub const EDGE_JUMP_REL: f64 = 0.05;
 /// Surface sampling step of the element truth, metres.
 pub const ELEMENT_SAMPLE_STEP_M: f64 = 0.01;
 /// Sampling step of the reference ("TLS") cloud, metres.
@@ -57,11 +66,21 @@ pub struct SynthConfig {
     pub rgb_size: (u32, u32),
     /// TIR image size.
     pub tir_size: (u32, u32),
+    /// Distance of each camera centre from the LiDAR origin, metres (parallax).
+    pub camera_offset_m: f64,
 }
 
 impl Default for SynthConfig {
     fn default() -> Self {
-        Self { rooms: 1, seed: 1, poses: 12, points_per_scan: 20_000, rgb_size: (640, 360), tir_size: (464, 348) }
+        Self {
+            rooms: 1,
+            seed: 1,
+            poses: 12,
+            points_per_scan: 20_000,
+            rgb_size: (640, 360),
+            tir_size: (464, 348),
+            camera_offset_m: DEFAULT_CAMERA_OFFSET_M,
+        }
     }
 }
 
@@ -146,8 +165,12 @@ impl SynthRig {
                 camera_from_lidar: Transform::from_rotation_translation(r, t).expect("rotation"),
             }
         };
-        let rgb = cam(cfg.rgb_size, 33.0, vec![-0.11, 0.045, 0.0007, -0.0005, -0.008], [0.065, -0.035, 0.022]);
-        let tir = cam(cfg.tir_size, 25.5, vec![-0.21, 0.11, 0.0011, 0.0008, -0.02], [-0.063, -0.032, 0.027]);
+        let at = |d: [f64; 3]| {
+            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            d.map(|v| v / n * cfg.camera_offset_m)
+        };
+        let rgb = cam(cfg.rgb_size, 33.0, vec![-0.11, 0.045, 0.0007, -0.0005, -0.008], at([0.065, -0.035, 0.022]));
+        let tir = cam(cfg.tir_size, 25.5, vec![-0.21, 0.11, 0.0011, 0.0008, -0.02], at([-0.063, -0.032, 0.027]));
         let radiometry = Radiometry {
             planck: PlanckConstants { r1: 21106.77, r2: 0.012545258, b: 1501.0, f: 1.0, o: -7340.0 },
             atmosphere: AtmosphereConstants { alpha1: 0.006569, alpha2: 0.01262, beta1: -0.002276, beta2: -0.00667, x: 1.9 },
@@ -264,6 +287,9 @@ struct RenderedScan {
     truth_tir: Vec<bool>,
     /// Element of each point, when on one.
     element: Vec<Option<usize>>,
+    /// The point's true pixel lies within [`EDGE_BAND_PX`] of an occlusion edge.
+    truth_rgb_edge: Vec<bool>,
+    truth_tir_edge: Vec<bool>,
     rgb: Vec<u8>,
     tir: Vec<u16>,
 }
@@ -304,6 +330,50 @@ fn lidar_directions(n: usize, seed: u64) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// Ray casts every pixel of a camera: the hit and the unit ray direction (room frame).
+fn cast_pixels(scene: &Scene, geo: &ScanGeometry, cam: &SynthCamera) -> Vec<Option<(Hit, [f64; 3])>> {
+    let (w, h) = (cam.camera.intrinsics.width as usize, cam.camera.intrinsics.height as usize);
+    let centre = geo.camera_centre(cam);
+    (0..w * h)
+        .into_par_iter()
+        .map(|i| {
+            let px = Pixel { u: (i % w) as f64, v: (i / w) as f64 };
+            let ray = cam.camera.ray(px).ok()?;
+            let d = geo.ray_to_room(cam, ray);
+            scene.cast(centre, d).map(|hit| (hit, d))
+        })
+        .collect()
+}
+
+/// Pixels within [`EDGE_BAND_PX`] of an occlusion edge: a depth jump between 4-neighbours of
+/// more than [`EDGE_JUMP_M`] plus [`EDGE_JUMP_REL`] of the depth.
+fn near_edge_mask(hits: &[Option<(Hit, [f64; 3])>], cam: &SynthCamera) -> Vec<bool> {
+    let (w, h) = (cam.camera.intrinsics.width as i64, cam.camera.intrinsics.height as i64);
+    let depth = |x: i64, y: i64| hits[(y * w + x) as usize].as_ref().map(|(hit, _)| hit.t).unwrap_or(f64::INFINITY);
+    let mut edge = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let d = depth(x, y);
+            let jump = |e: f64| (e - d).abs() > EDGE_JUMP_M + EDGE_JUMP_REL * d.min(e);
+            if (x + 1 < w && jump(depth(x + 1, y))) || (y + 1 < h && jump(depth(x, y + 1))) {
+                edge.push((x, y));
+            }
+        }
+    }
+    let mut mask = vec![false; (w * h) as usize];
+    let r = EDGE_BAND_PX as i64;
+    for (ex, ey) in edge {
+        for y in (ey - r).max(0)..=(ey + r).min(h - 1) {
+            for x in (ex - r).max(0)..=(ex + r).min(w - 1) {
+                if (x - ex).pow(2) + (y - ey).pow(2) <= r * r {
+                    mask[(y * w + x) as usize] = true;
+                }
+            }
+        }
+    }
+    mask
+}
+
 fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usize, seed: u64) -> RenderedScan {
     let origin = geo.room_from_lidar.apply([0.0; 3]);
     let dirs = lidar_directions(n_points, seed);
@@ -315,6 +385,7 @@ fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usiz
         rgb_vis: bool,
         tir_vis: bool,
         element: Option<usize>,
+        true_room: [f64; 3],
     }
     let pts: Vec<P> = dirs
         .par_iter()
@@ -334,37 +405,35 @@ fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usiz
                 rgb_vis: geo.truly_visible(scene, &rig.rgb, p_true),
                 tir_vis: geo.truly_visible(scene, &rig.tir, p_true),
                 element: obj.element,
+                true_room: p_true,
             }
         })
         .collect();
     let lamp = [scene.dims[0] / 2.0, scene.dims[1] / 2.0, scene.dims[2] - 0.1];
     let rgb_cam = &rig.rgb;
-    let (rw, rh) = (rgb_cam.camera.intrinsics.width as usize, rgb_cam.camera.intrinsics.height as usize);
+    let rgb_hits = cast_pixels(scene, geo, rgb_cam);
     let centre = geo.camera_centre(rgb_cam);
-    let rgb: Vec<u8> = (0..rw * rh)
-        .into_par_iter()
-        .flat_map_iter(|i| {
-            let px = Pixel { u: (i % rw) as f64, v: (i / rw) as f64 };
+    let rgb: Vec<u8> = rgb_hits
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(i, hit)| {
             let mut out = [0u8; 3];
-            if let Ok(ray) = rgb_cam.camera.ray(px) {
-                let d = geo.ray_to_room(rgb_cam, ray);
-                if let Some(h) = scene.cast(centre, d) {
-                    let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
-                    let l = [lamp[0] - p[0], lamp[1] - p[1], lamp[2] - p[2]];
-                    let ln = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt().max(1e-9);
-                    let shade = 0.35 + 0.65 * ((h.normal[0] * l[0] + h.normal[1] * l[1] + h.normal[2] * l[2]) / ln).abs();
-                    let c = scene.objects[h.object].material.colour;
-                    for k in 0..3 {
-                        let v = 255.0 * c[k] * shade + RGB_NOISE * hash_normal(&[seed, i as u64, 10 + k as u64]);
-                        out[k] = v.round().clamp(0.0, 255.0) as u8;
-                    }
+            if let Some((h, d)) = hit {
+                let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
+                let l = [lamp[0] - p[0], lamp[1] - p[1], lamp[2] - p[2]];
+                let ln = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt().max(1e-9);
+                let shade = 0.35 + 0.65 * ((h.normal[0] * l[0] + h.normal[1] * l[1] + h.normal[2] * l[2]) / ln).abs();
+                let c = scene.objects[h.object].material.colour;
+                for k in 0..3 {
+                    let v = 255.0 * c[k] * shade + RGB_NOISE * hash_normal(&[seed, i as u64, 10 + k as u64]);
+                    out[k] = v.round().clamp(0.0, 255.0) as u8;
                 }
             }
             out
         })
         .collect();
     let tir_cam = &rig.tir;
-    let (tw, th) = (tir_cam.camera.intrinsics.width as usize, tir_cam.camera.intrinsics.height as usize);
+    let tir_hits = cast_pixels(scene, geo, tir_cam);
     let centre = geo.camera_centre(tir_cam);
     let thermal = |emissivity: f64| ThermalScene {
         emissivity,
@@ -372,13 +441,11 @@ fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usiz
         atmosphere: Celsius(scene.reflected_temp_c).into(),
         relative_humidity: scene.relative_humidity,
     };
-    let tir: Vec<u16> = (0..tw * th)
-        .into_par_iter()
-        .map(|i| {
-            let px = Pixel { u: (i % tw) as f64, v: (i / tw) as f64 };
-            let Ok(ray) = tir_cam.camera.ray(px) else { return 0 };
-            let d = geo.ray_to_room(tir_cam, ray);
-            let Some(h) = scene.cast(centre, d) else { return 0 };
+    let tir: Vec<u16> = tir_hits
+        .par_iter()
+        .enumerate()
+        .map(|(i, hit)| {
+            let Some((h, d)) = hit else { return 0 };
             let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
             let m = &scene.objects[h.object].material;
             let t: Kelvin = Celsius(m.temperature.at(p)).into();
@@ -386,6 +453,18 @@ fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usiz
             (raw + TIR_NOISE_COUNTS * hash_normal(&[seed, i as u64, 20])).round().clamp(0.0, 65535.0) as u16
         })
         .collect();
+    let rgb_edges = near_edge_mask(&rgb_hits, rgb_cam);
+    let tir_edges = near_edge_mask(&tir_hits, tir_cam);
+    let near = |mask: &[bool], c: &SynthCamera, p_room: [f64; 3]| {
+        let p_cam = c.camera_from_lidar.apply(geo.room_from_lidar.inverse().apply(p_room));
+        c.camera
+            .project(p_cam)
+            .ok()
+            .and_then(|px| nearest_index(px, c.camera.intrinsics.width, c.camera.intrinsics.height))
+            .is_some_and(|i| mask[i])
+    };
+    let truth_rgb_edge = pts.iter().map(|p| near(&rgb_edges, rgb_cam, p.true_room)).collect();
+    let truth_tir_edge = pts.iter().map(|p| near(&tir_edges, tir_cam, p.true_room)).collect();
     RenderedScan {
         xyz_lidar: pts.iter().map(|p| p.xyz).collect(),
         intensity: pts.iter().map(|p| p.intensity).collect(),
@@ -394,6 +473,8 @@ fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usiz
         truth_rgb: pts.iter().map(|p| p.rgb_vis).collect(),
         truth_tir: pts.iter().map(|p| p.tir_vis).collect(),
         element: pts.iter().map(|p| p.element).collect(),
+        truth_rgb_edge,
+        truth_tir_edge,
         rgb,
         tir,
     }
@@ -468,12 +549,16 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
                 Field::new("temperature_c", DataType::Float32, false),
                 Field::new("rgb_visible", DataType::Boolean, false),
                 Field::new("tir_visible", DataType::Boolean, false),
+                Field::new("rgb_near_edge", DataType::Boolean, false),
+                Field::new("tir_near_edge", DataType::Boolean, false),
             ]));
             let cols: Vec<ArrayRef> = vec![
                 Arc::new(UInt32Array::from_iter_values(0..n as u32)),
                 Arc::new(Float32Array::from(rs.truth_temp)),
                 Arc::new(BooleanArray::from(rs.truth_rgb)),
                 Arc::new(BooleanArray::from(rs.truth_tir)),
+                Arc::new(BooleanArray::from(rs.truth_rgb_edge)),
+                Arc::new(BooleanArray::from(rs.truth_tir_edge)),
             ];
             let batch = RecordBatch::try_new(schema, cols).map_err(io::Error::other)?;
             write_parquet(&gt.join("points").join(format!("room={room}")).join(format!("scan={scan}")).join("part-0.parquet"), batch)?;

@@ -7,13 +7,14 @@
 //!
 //! ```
 //! use thermoflow_operators::camera::{Camera, Intrinsics, LensModel};
-//! use thermoflow_operators::visibility::{project_visible, Visibility, VisibilityParams};
+//! use thermoflow_operators::visibility::{project_visible, scan_mesh, Visibility, VisibilityParams};
 //! let cam = Camera::new(Intrinsics { width: 64, height: 48, fx: 50.0, fy: 50.0, cx: 31.5, cy: 23.5 }, LensModel::Pinhole).unwrap();
 //! // A wall at 2 m and one point behind it at 4 m on the optical axis.
 //! let mut pts: Vec<[f64; 3]> = (-20..=20).flat_map(|i| (-20..=20).map(move |j| [i as f64 * 0.05, j as f64 * 0.05, 2.0])).collect();
 //! pts.push([0.0, 0.0, 4.0]);
 //! let identity = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]);
-//! let out = project_visible(&cam, identity, &pts, 0.025, &VisibilityParams::default());
+//! let mesh = scan_mesh(&pts, 0.025, 8.0);
+//! let out = project_visible(&cam, identity, &pts, 0.025, Some(&mesh), &VisibilityParams::default());
 //! assert_eq!(out.last().unwrap().visibility, Visibility::Occluded);
 //! assert_eq!(out[20 * 41 + 20].visibility, Visibility::Visible); // the wall point on the axis
 //! ```
@@ -43,19 +44,41 @@ impl Visibility {
     }
 }
 
+/// What the occluding surface is built from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Occluders {
+    /// A triangle mesh of the scan in the LiDAR's angular domain (Delaunay), with triangles
+    /// across depth discontinuities removed, rasterised with interpolated depth: exact on
+    /// slanted surfaces, silhouettes at the last sample.
+    #[default]
+    Mesh,
+    /// Discs around each point, radius following the local point spacing.
+    Splat,
+}
+
 /// Parameters of the occlusion test.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VisibilityParams {
-    /// Splat radius as a multiple of the local point spacing (projected).
+    /// Test occlusion at all (false: every point inside the image is visible).
+    pub occlusion: bool,
+    /// The occluding surface model.
+    pub occluders: Occluders,
+    /// Splat radius as a multiple of the local point spacing (projected); splat model.
     pub splat_scale: f64,
-    /// Largest splat radius, pixels of the depth buffer.
+    /// Largest splat radius, pixels of the depth buffer; splat model.
     pub max_splat_px: f64,
     /// Depth tolerance: constant part, metres.
     pub abs_tolerance_m: f64,
     /// Depth tolerance: share of the point's depth.
     pub rel_tolerance: f64,
-    /// Depth tolerance: multiple of the local point spacing (surfaces seen at a slant).
+    /// Depth tolerance: multiple of the local point spacing (splat model: slanted surfaces).
     pub spacing_tolerance: f64,
+    /// Depth tolerance: multiple of the surface's depth change per depth-buffer pixel (mesh).
+    pub gradient_tolerance: f64,
+    /// Mesh edges longer than this many local point spacings are depth discontinuities.
+    pub max_edge_spacings: f64,
+    /// Mesh: silhouette points are extended by discs of this many point spacings.
+    pub silhouette_spacings: f64,
 }
 
 /// Default splat radius, in point spacings.
@@ -63,20 +86,32 @@ pub const DEFAULT_SPLAT_SCALE: f64 = 0.8;
 /// Default largest splat radius in depth-buffer pixels.
 pub const DEFAULT_MAX_SPLAT_PX: f64 = 6.0;
 /// Default constant depth tolerance (m).
-pub const DEFAULT_ABS_TOLERANCE_M: f64 = 0.03;
+pub const DEFAULT_ABS_TOLERANCE_M: f64 = 0.02;
 /// Default relative depth tolerance.
-pub const DEFAULT_REL_TOLERANCE: f64 = 0.01;
-/// Default spacing multiple in the depth tolerance.
+pub const DEFAULT_REL_TOLERANCE: f64 = 0.005;
+/// Default spacing multiple in the depth tolerance (splat model).
 pub const DEFAULT_SPACING_TOLERANCE: f64 = 2.0;
+/// Default depth-gradient multiple in the depth tolerance (mesh model).
+pub const DEFAULT_GRADIENT_TOLERANCE: f64 = 1.0;
+/// Default longest mesh edge in local point spacings (≈ surfaces up to 75° incidence).
+pub const DEFAULT_MAX_EDGE_SPACINGS: f64 = 8.0;
+
+/// Default silhouette extension, point spacings (half the gap to the next sample).
+pub const DEFAULT_SILHOUETTE_SPACINGS: f64 = 0.5;
 
 impl Default for VisibilityParams {
     fn default() -> Self {
         Self {
+            occlusion: true,
+            occluders: Occluders::Mesh,
             splat_scale: DEFAULT_SPLAT_SCALE,
             max_splat_px: DEFAULT_MAX_SPLAT_PX,
             abs_tolerance_m: DEFAULT_ABS_TOLERANCE_M,
             rel_tolerance: DEFAULT_REL_TOLERANCE,
             spacing_tolerance: DEFAULT_SPACING_TOLERANCE,
+            gradient_tolerance: DEFAULT_GRADIENT_TOLERANCE,
+            max_edge_spacings: DEFAULT_MAX_EDGE_SPACINGS,
+            silhouette_spacings: DEFAULT_SILHOUETTE_SPACINGS,
         }
     }
 }
@@ -130,14 +165,181 @@ pub fn angular_spacing(points: &[[f64; 3]]) -> f64 {
     }
 }
 
-/// Projects `points_in_lidar` into `camera` (`X_C = R·X_L + t`) and tests occlusion against a
-/// depth buffer splatted from the same points. `angular_spacing_rad` is the LiDAR's point
-/// spacing (see [`angular_spacing`]); the LiDAR origin is the frame origin.
+/// A scan's surface as triangles over its points (indices), built once per scan.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ScanMesh {
+    /// Triangles, each three point indices.
+    pub triangles: Vec<[u32; 3]>,
+    /// Points on a silhouette: a vertex of a triangle dropped at a depth discontinuity.
+    pub silhouette: Vec<bool>,
+}
+
+/// Triangulates a single-viewpoint scan in its angular domain (gnomonic projection about the
+/// mean direction, or azimuth/elevation when the scan spans more than 80° from it) and drops
+/// triangles with an edge longer than `max_edge_spacings` local point spacings: those span a
+/// depth discontinuity.
+pub fn scan_mesh(points_in_lidar: &[[f64; 3]], angular_spacing_rad: f64, max_edge_spacings: f64) -> ScanMesh {
+    let unit = |p: &[f64; 3]| {
+        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt().max(1e-12);
+        [p[0] / r, p[1] / r, p[2] / r]
+    };
+    let mut m = [0.0; 3];
+    for p in points_in_lidar {
+        let d = unit(p);
+        (0..3).for_each(|k| m[k] += d[k]);
+    }
+    let m = unit(&m);
+    let helper = if m[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let e1 = unit(&cross(helper, m));
+    let e2 = cross(m, e1);
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let narrow = points_in_lidar.iter().all(|p| dot(unit(p), m) > 0.17);
+    let plane: Vec<delaunator::Point> = points_in_lidar
+        .iter()
+        .map(|p| {
+            let d = unit(p);
+            let (a, b, c) = (dot(d, e1), dot(d, e2), dot(d, m));
+            if narrow {
+                delaunator::Point { x: a / c, y: b / c }
+            } else {
+                delaunator::Point { x: a.atan2(c), y: b.clamp(-1.0, 1.0).asin() }
+            }
+        })
+        .collect();
+    let tri = delaunator::triangulate(&plane);
+    let range = |i: usize| {
+        let p = &points_in_lidar[i];
+        (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
+    };
+    let edge_ok = |a: usize, b: usize| {
+        let (p, q) = (&points_in_lidar[a], &points_in_lidar[b]);
+        let len = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        len <= max_edge_spacings * angular_spacing_rad * range(a).min(range(b))
+    };
+    let keep: Vec<bool> = tri.triangles.par_chunks(3).map(|t| edge_ok(t[0], t[1]) && edge_ok(t[1], t[2]) && edge_ok(t[2], t[0])).collect();
+    let mut silhouette = vec![false; points_in_lidar.len()];
+    let mut triangles = Vec::with_capacity(tri.triangles.len() / 3);
+    for (t, k) in tri.triangles.chunks(3).zip(&keep) {
+        if *k {
+            triangles.push([t[0] as u32, t[1] as u32, t[2] as u32]);
+        } else {
+            t.iter().for_each(|&i| silhouette[i] = true);
+        }
+    }
+    ScanMesh { triangles, silhouette }
+}
+
+/// Nearest surface depth per depth-buffer pixel, with the depth change per pixel of the
+/// surface that wrote it.
+struct DepthBuffer {
+    width: i64,
+    height: i64,
+    scale: f64,
+    depth: Vec<f32>,
+    slack: Vec<f32>,
+}
+
+impl DepthBuffer {
+    fn new(camera: &Camera, scale: f64) -> Self {
+        let width = ((camera.intrinsics.width as f64) / scale).ceil() as i64;
+        let height = ((camera.intrinsics.height as f64) / scale).ceil() as i64;
+        let n = (width * height) as usize;
+        DepthBuffer { width, height, scale, depth: vec![f32::INFINITY; n], slack: vec![0.0; n] }
+    }
+
+    /// Buffer coordinates (pixel centres at +0.5) of an image pixel.
+    #[inline]
+    fn to_buf(&self, px: Pixel) -> (f64, f64) {
+        ((px.u + 0.5) / self.scale, (px.v + 0.5) / self.scale)
+    }
+
+    #[inline]
+    fn write(&mut self, x: i64, y: i64, z: f32, g: f32) {
+        let i = (y * self.width + x) as usize;
+        if z < self.depth[i] {
+            self.depth[i] = z;
+            self.slack[i] = g;
+        }
+    }
+
+    /// A disc of `radius` buffer pixels at depth `z`, with depth slack `slack` (metres).
+    fn splat(&mut self, px: Pixel, z: f64, radius: f64, slack: f64) {
+        let (bu, bv) = self.to_buf(px);
+        let (u0, u1) = ((bu - radius).floor() as i64, (bu + radius).floor() as i64);
+        let (v0, v1) = ((bv - radius).floor() as i64, (bv + radius).floor() as i64);
+        if u1 < 0 || v1 < 0 || u0 >= self.width || v0 >= self.height {
+            return;
+        }
+        let r2 = radius * radius;
+        for y in v0.max(0)..=v1.min(self.height - 1) {
+            let dy = y as f64 + 0.5 - bv;
+            for x in u0.max(0)..=u1.min(self.width - 1) {
+                let dx = x as f64 + 0.5 - bu;
+                if dx * dx + dy * dy <= r2 {
+                    self.write(x, y, z as f32, slack as f32);
+                }
+            }
+        }
+    }
+
+    /// Rasterises a triangle (buffer coordinates, camera depths); depth interpolated in 1/z;
+    /// slack = `gradient_tolerance` × the plane's depth change per buffer pixel.
+    fn triangle(&mut self, v: [(f64, f64); 3], z: [f64; 3], gradient_tolerance: f64) {
+        let (x0, y0) = v[0];
+        let area = (v[1].0 - x0) * (v[2].1 - y0) - (v[2].0 - x0) * (v[1].1 - y0);
+        if area.abs() < 1e-12 {
+            return;
+        }
+        let min_x = v.iter().map(|p| p.0).fold(f64::INFINITY, f64::min).floor().max(0.0) as i64;
+        let max_x = v.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max).ceil().min((self.width - 1) as f64) as i64;
+        let min_y = v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min).floor().max(0.0) as i64;
+        let max_y = v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max).ceil().min((self.height - 1) as f64) as i64;
+        if min_x > max_x || min_y > max_y {
+            return;
+        }
+        // Depth gradient of the plane through the three vertices, per buffer pixel.
+        let gx = ((z[1] - z[0]) * (v[2].1 - y0) - (z[2] - z[0]) * (v[1].1 - y0)) / area;
+        let gy = ((z[2] - z[0]) * (v[1].0 - x0) - (z[1] - z[0]) * (v[2].0 - x0)) / area;
+        let g = (gradient_tolerance * gx.hypot(gy)) as f32;
+        let inv = [1.0 / z[0], 1.0 / z[1], 1.0 / z[2]];
+        for y in min_y..=max_y {
+            let py = y as f64 + 0.5;
+            for x in min_x..=max_x {
+                let pxx = x as f64 + 0.5;
+                let w0 = ((v[1].0 - pxx) * (v[2].1 - py) - (v[2].0 - pxx) * (v[1].1 - py)) / area;
+                let w1 = ((v[2].0 - pxx) * (v[0].1 - py) - (v[0].0 - pxx) * (v[2].1 - py)) / area;
+                let w2 = 1.0 - w0 - w1;
+                if w0 < -1e-9 || w1 < -1e-9 || w2 < -1e-9 {
+                    continue;
+                }
+                let iz = w0 * inv[0] + w1 * inv[1] + w2 * inv[2];
+                if iz > 0.0 {
+                    self.write(x, y, (1.0 / iz) as f32, g);
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn at(&self, px: Pixel) -> (f64, f64) {
+        let (bu, bv) = self.to_buf(px);
+        let (x, y) = ((bu.floor() as i64).clamp(0, self.width - 1), (bv.floor() as i64).clamp(0, self.height - 1));
+        let i = (y * self.width + x) as usize;
+        (self.depth[i] as f64, self.slack[i] as f64)
+    }
+}
+
+/// Projects `points_in_lidar` into `camera` (`X_C = R·X_L + t`) and tests occlusion against the
+/// scan's own surface: `mesh` (see [`scan_mesh`]) when given and the model is
+/// [`Occluders::Mesh`], else splats. `angular_spacing_rad` is the LiDAR's point spacing (see
+/// [`angular_spacing`]); the LiDAR origin is the frame origin.
 pub fn project_visible(
     camera: &Camera,
     camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
     points_in_lidar: &[[f64; 3]],
     angular_spacing_rad: f64,
+    mesh: Option<&ScanMesh>,
     params: &VisibilityParams,
 ) -> Vec<Projected> {
     let (rot, trans) = camera_from_lidar;
@@ -151,59 +353,60 @@ pub fn project_visible(
             (camera.project_unbounded(pc), pc, range * angular_spacing_rad)
         })
         .collect();
-    // Depth-buffer resolution: coarse enough that a typical splat is ~1.5 px.
-    let mut radii: Vec<f64> = stage
-        .iter()
-        .filter_map(|(px, pc, s)| px.ok().filter(|p| camera.contains(*p)).map(|_| params.splat_scale * fx * s / pc[2]))
-        .collect();
-    let scale = if radii.is_empty() {
+    // Depth-buffer resolution: coarse enough that a typical point spacing is ≥ 2 pixels.
+    let mut spacing_px: Vec<f64> =
+        stage.iter().filter_map(|(px, pc, s)| px.ok().filter(|p| camera.contains(*p)).map(|_| fx * s / pc[2])).collect();
+    let scale = if spacing_px.is_empty() {
         1.0
     } else {
-        let mid = radii.len() / 2;
-        let (_, m, _) = radii.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-        (*m / 1.5).floor().max(1.0)
+        let mid = spacing_px.len() / 2;
+        let (_, m, _) = spacing_px.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+        (*m / 2.0).floor().max(1.0)
     };
-    let bw = ((camera.intrinsics.width as f64) / scale).ceil() as i64;
-    let bh = ((camera.intrinsics.height as f64) / scale).ceil() as i64;
-    let mut depth = vec![f32::INFINITY; (bw * bh) as usize];
-    let to_buf = |px: Pixel| ((px.u + 0.5) / scale, (px.v + 0.5) / scale);
-    for (px, pc, s) in &stage {
-        let Ok(px) = px else { continue };
-        let (bu, bv) = to_buf(*px);
-        let r = (params.splat_scale * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
-        let (u0, u1) = ((bu - r).floor() as i64, (bu + r).floor() as i64);
-        let (v0, v1) = ((bv - r).floor() as i64, (bv + r).floor() as i64);
-        if u1 < 0 || v1 < 0 || u0 >= bw || v0 >= bh {
-            continue;
-        }
-        let z = pc[2] as f32;
-        let r2 = r * r;
-        for y in v0.max(0)..=v1.min(bh - 1) {
-            let dy = y as f64 + 0.5 - bv;
-            for x in u0.max(0)..=u1.min(bw - 1) {
-                let dx = x as f64 + 0.5 - bu;
-                if dx * dx + dy * dy <= r2 {
-                    let cell = &mut depth[(y * bw + x) as usize];
-                    if z < *cell {
-                        *cell = z;
+    let mut buffer = DepthBuffer::new(camera, scale);
+    if params.occlusion {
+        match (params.occluders, mesh) {
+            (Occluders::Mesh, Some(mesh)) => {
+                for t in &mesh.triangles {
+                    let v = t.map(|i| &stage[i as usize]);
+                    let (Ok(a), Ok(b), Ok(c)) = (v[0].0, v[1].0, v[2].0) else { continue };
+                    buffer.triangle(
+                        [buffer.to_buf(a), buffer.to_buf(b), buffer.to_buf(c)],
+                        [v[0].1[2], v[1].1[2], v[2].1[2]],
+                        params.gradient_tolerance,
+                    );
+                }
+                // The true silhouette lies between the last sample of a surface and the first
+                // sample behind it: extend surfaces there by half a spacing.
+                for (i, (px, pc, s)) in stage.iter().enumerate() {
+                    let Ok(px) = px else { continue };
+                    if mesh.silhouette[i] {
+                        let r = (params.silhouette_spacings * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
+                        buffer.splat(*px, pc[2], r, params.spacing_tolerance * s);
                     }
+                }
+            }
+            _ => {
+                for (px, pc, s) in &stage {
+                    let Ok(px) = px else { continue };
+                    let r = (params.splat_scale * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
+                    buffer.splat(*px, pc[2], r, params.spacing_tolerance * s);
                 }
             }
         }
     }
     stage
         .par_iter()
-        .map(|(px, pc, s)| {
+        .map(|(px, pc, _)| {
             let (pixel, visibility) = match px {
                 Err(ProjectionReject::Behind) => (None, Visibility::Behind),
                 Err(ProjectionReject::BeyondTurningPoint) => (None, Visibility::BeyondTurningPoint),
                 Err(ProjectionReject::OutOfImage) => (None, Visibility::OutOfImage),
                 Ok(p) if !camera.contains(*p) => (None, Visibility::OutOfImage),
+                Ok(p) if !params.occlusion => (Some(*p), Visibility::Visible),
                 Ok(p) => {
-                    let (bu, bv) = to_buf(*p);
-                    let (x, y) = ((bu.floor() as i64).clamp(0, bw - 1), (bv.floor() as i64).clamp(0, bh - 1));
-                    let nearest = depth[(y * bw + x) as usize] as f64;
-                    let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + params.spacing_tolerance * s;
+                    let (nearest, slack) = buffer.at(*p);
+                    let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + slack;
                     let vis = if pc[2] <= nearest + tol { Visibility::Visible } else { Visibility::Occluded };
                     (Some(*p), vis)
                 }

@@ -8,7 +8,15 @@ use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 
 /// A small but complete campaign: 2 rooms × 3 scans × 4000 points, small images.
 pub fn small_config() -> SynthConfig {
-    SynthConfig { rooms: 2, seed: 11, poses: 3, points_per_scan: 4000, rgb_size: (320, 180), tir_size: (232, 174) }
+    SynthConfig {
+        rooms: 2,
+        seed: 11,
+        poses: 3,
+        points_per_scan: 4000,
+        rgb_size: (320, 180),
+        tir_size: (232, 174),
+        ..SynthConfig::default()
+    }
 }
 
 /// The shared pristine campaign (do not modify; use [`copy_campaign`]).
