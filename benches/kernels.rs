@@ -41,7 +41,7 @@ fn bench_projection(c: &mut Criterion) {
         ("200k points, brown-conrady, RGB 3840x2160", camera(3840, 2160, 33.0)),
     ] {
         g.bench_function(name, |b| {
-            b.iter(|| project_visible(black_box(&cam), ident, black_box(&pts), spacing, Some(&mesh), &VisibilityParams::default()))
+            b.iter(|| project_visible(black_box(&cam), ident, black_box(&pts), spacing, Some(&mesh), &[], &VisibilityParams::default()))
         });
     }
     g.finish();

@@ -2,15 +2,19 @@
 //! worker 0, which collects them for the run-level sinks (scans table, run.json).
 //!
 //! ```text
-//! scans ─► Load scan ─► Register ─► Surface ─► Project RGB ─► Project TIR ─► Planck ─► Write points ─► Exchange → worker 0
+//! scans ─► Load scan ─► Register ─► Surface ─► [Gather room] ─► Project RGB ─► Project TIR ─► Planck ─► Write points ─► Exchange → worker 0
 //! ```
 use crate::campaign::ScanRef;
 use crate::process::{self, RunContext, ScanOutcome};
 use std::cell::RefCell;
+use std::collections::HashMap;
 use std::rc::Rc;
 use std::sync::Arc;
+use timely::dataflow::channels::pact::Pipeline;
+use timely::dataflow::operators::generic::operator::Operator;
 use timely::dataflow::operators::vec::{Map, ToStream};
-use timely::dataflow::operators::{Exchange, Inspect};
+use timely::dataflow::operators::{Capability, Exchange, Inspect};
+use timely::dataflow::StreamVec;
 
 /// A progress event: one scan finished (or was skipped).
 #[derive(Debug, Clone)]
@@ -34,15 +38,27 @@ pub fn run_scans(
         let index = worker.index();
         let peers = worker.peers();
         let collected: Rc<RefCell<Vec<ScanOutcome>>> = Rc::new(RefCell::new(Vec::new()));
-        let mine: Vec<ScanRef> = scans.iter().enumerate().filter(|(i, _)| i % peers == index).map(|(_, s)| s.clone()).collect();
+        // With room-level occluders a room's scans stay on one worker; otherwise scans spread.
+        let room_level = ctx.params.needs_room();
+        let rooms: Vec<&str> = {
+            let mut r: Vec<&str> = scans.iter().map(|s| s.room.as_str()).collect();
+            r.dedup();
+            r
+        };
+        let owner =
+            |i: usize, s: &ScanRef| if room_level { rooms.iter().position(|r| *r == s.room).unwrap_or(0) % peers } else { i % peers };
+        let mine: Vec<ScanRef> = scans.iter().enumerate().filter(|(i, s)| owner(*i, s) == index).map(|(_, s)| s.clone()).collect();
         let progress = progress.clone();
         let sink = collected.clone();
         let (c1, c2, c3, c4, c5, c6, c7) = (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
         worker.dataflow::<u64, _, _>(move |scope| {
-            mine.to_stream(scope)
+            let surfaced = mine
+                .to_stream(scope)
                 .map(move |s| process::load(&c1, s))
                 .map(move |r| r.map(|w| process::register(&c2, w)))
-                .map(move |r| r.map(|w| process::surface(&c3, w)))
+                .map(move |r| r.map(|w| process::surface(&c3, w)));
+            let ready = if room_level { gather_rooms(surfaced) } else { surfaced };
+            ready
                 .map(move |r| r.map(|w| process::project_rgb(&c4, w)))
                 .map(move |r| r.map(|w| process::project_tir(&c5, w)))
                 .map(move |r| r.map(|w| process::planck(&c6, w)))
@@ -67,6 +83,33 @@ pub fn run_scans(
     all.sort_by(|a, b| key(a).cmp(&key(b)));
     Ok(all)
 }
+
+/// Operator "Gather room": holds this worker's scans until its input is complete, then
+/// attaches each room's surfaces to the room's scans (see [`process::attach_room`]).
+fn gather_rooms<'scope>(stream: StreamVec<'scope, u64, Work>) -> StreamVec<'scope, u64, Work> {
+    stream
+        .unary_frontier(Pipeline, "Gather room", |_cap, _info| {
+            let mut stash: HashMap<Capability<u64>, Vec<Work>> = HashMap::new();
+            move |(input, frontier), output| {
+                input.for_each_stamp(|cap, data| {
+                    if let Some(cap) = cap.retain_least(output.output_index()) {
+                        stash.entry(cap).or_default().extend(data.flat_map(|d| d.drain(..)));
+                    }
+                });
+                stash.retain(|cap, works| {
+                    if frontier.frontier().less_equal(cap.time()) {
+                        true
+                    } else {
+                        output.session(cap).give_iterator(process::attach_room(std::mem::take(works)).into_iter());
+                        false
+                    }
+                });
+            }
+        })
+        .container::<Vec<_>>()
+}
+
+type Work = Result<process::ScanWork, process::Skipped>;
 
 fn key(o: &ScanOutcome) -> (&str, &str) {
     match o {

@@ -1,7 +1,7 @@
 //! Pipeline specs (`pipelines/*.toml`): parsed with serde, then validated into
 //! [`StageParams`] before any dataflow is built. Errors name the file and the dotted key.
 use crate::error::{Error, Result};
-use crate::process::StageParams;
+use crate::process::{OccluderScope, Sampling, StageParams};
 use serde::Deserialize;
 use std::path::Path;
 use thermoflow_operators::visibility::{Occluders, VisibilityParams};
@@ -15,6 +15,14 @@ struct SpecFile {
     name: Option<String>,
     #[serde(default)]
     visibility: VisibilitySections,
+    #[serde(default)]
+    sampling: SamplingFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SamplingFile {
+    method: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -36,6 +44,7 @@ struct VisibilityFile {
     silhouette_spacings: Option<f64>,
     occlusion: Option<bool>,
     occluders: Option<String>,
+    scope: Option<String>,
     spacing_tolerance: Option<f64>,
 }
 
@@ -54,9 +63,14 @@ impl Default for Pipeline {
     }
 }
 
-fn visibility(path: &Path, key: &str, f: Option<VisibilityFile>) -> Result<VisibilityParams> {
+fn visibility(path: &Path, key: &str, f: Option<VisibilityFile>) -> Result<(VisibilityParams, OccluderScope)> {
     let d = VisibilityParams::default();
-    let Some(f) = f else { return Ok(d) };
+    let Some(f) = f else { return Ok((d, OccluderScope::default())) };
+    let scope = match f.scope.as_deref() {
+        None | Some("scan") => OccluderScope::Scan,
+        Some("room") => OccluderScope::Room,
+        Some(o) => return Err(Error::input(path, format!("{key}.scope = \"{o}\": expected \"scan\" or \"room\""))),
+    };
     let check = |name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64| -> Result<f64> {
         let v = v.unwrap_or(default);
         if v.is_finite() && v >= lo && v <= hi {
@@ -71,18 +85,21 @@ fn visibility(path: &Path, key: &str, f: Option<VisibilityFile>) -> Result<Visib
         Some("splat") => Occluders::Splat,
         Some(o) => return Err(Error::input(path, format!("{key}.occluders = \"{o}\": expected \"mesh\" or \"splat\""))),
     };
-    Ok(VisibilityParams {
-        occlusion: f.occlusion.unwrap_or(d.occlusion),
-        occluders,
-        gradient_tolerance: check("gradient_tolerance", f.gradient_tolerance, d.gradient_tolerance, 0.0, 100.0)?,
-        silhouette_spacings: check("silhouette_spacings", f.silhouette_spacings, d.silhouette_spacings, 0.0, 10.0)?,
-        max_edge_spacings: check("max_edge_spacings", f.max_edge_spacings, d.max_edge_spacings, 1.0, 1000.0)?,
-        splat_scale: check("splat_scale", f.splat_scale, d.splat_scale, 0.0, 10.0)?,
-        max_splat_px: check("max_splat_px", f.max_splat_px, d.max_splat_px, 0.5, 64.0)?,
-        abs_tolerance_m: check("abs_tolerance_m", f.abs_tolerance_m, d.abs_tolerance_m, 0.0, 10.0)?,
-        rel_tolerance: check("rel_tolerance", f.rel_tolerance, d.rel_tolerance, 0.0, 1.0)?,
-        spacing_tolerance: check("spacing_tolerance", f.spacing_tolerance, d.spacing_tolerance, 0.0, 100.0)?,
-    })
+    Ok((
+        VisibilityParams {
+            occlusion: f.occlusion.unwrap_or(d.occlusion),
+            occluders,
+            gradient_tolerance: check("gradient_tolerance", f.gradient_tolerance, d.gradient_tolerance, 0.0, 100.0)?,
+            silhouette_spacings: check("silhouette_spacings", f.silhouette_spacings, d.silhouette_spacings, 0.0, 10.0)?,
+            max_edge_spacings: check("max_edge_spacings", f.max_edge_spacings, d.max_edge_spacings, 1.0, 1000.0)?,
+            splat_scale: check("splat_scale", f.splat_scale, d.splat_scale, 0.0, 10.0)?,
+            max_splat_px: check("max_splat_px", f.max_splat_px, d.max_splat_px, 0.5, 64.0)?,
+            abs_tolerance_m: check("abs_tolerance_m", f.abs_tolerance_m, d.abs_tolerance_m, 0.0, 10.0)?,
+            rel_tolerance: check("rel_tolerance", f.rel_tolerance, d.rel_tolerance, 0.0, 1.0)?,
+            spacing_tolerance: check("spacing_tolerance", f.spacing_tolerance, d.spacing_tolerance, 0.0, 100.0)?,
+        },
+        scope,
+    ))
 }
 
 /// Reads and validates a pipeline spec.
@@ -91,9 +108,15 @@ pub fn read_pipeline(path: &Path) -> Result<Pipeline> {
     let f: SpecFile = toml::from_str(&text).map_err(|e| Error::input(path, format!("invalid pipeline spec: {}", e.message())))?;
     Ok(Pipeline {
         name: f.name.unwrap_or_else(|| path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
-        params: StageParams {
-            rgb_visibility: visibility(path, "visibility.rgb", f.visibility.rgb)?,
-            tir_visibility: visibility(path, "visibility.tir", f.visibility.tir)?,
+        params: {
+            let (rgb_visibility, rgb_scope) = visibility(path, "visibility.rgb", f.visibility.rgb)?;
+            let (tir_visibility, tir_scope) = visibility(path, "visibility.tir", f.visibility.tir)?;
+            let sampling = match f.sampling.method.as_deref() {
+                None | Some("nearest") => Sampling::Nearest,
+                Some("bilinear") => Sampling::Bilinear,
+                Some(o) => return Err(Error::input(path, format!("sampling.method = \"{o}\": expected \"nearest\" or \"bilinear\""))),
+            };
+            StageParams { rgb_visibility, tir_visibility, rgb_scope, tir_scope, sampling }
         },
     })
 }

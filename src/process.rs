@@ -16,8 +16,29 @@ use thermoflow_operators::frames::{Lidar, Room, Transform};
 use thermoflow_operators::radiometry::{Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::visibility::{
-    angular_spacing, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Visibility, VisibilityParams,
+    angular_spacing, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
 };
+
+/// Which surfaces occlude in a camera's visibility test.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OccluderScope {
+    /// The scan's own points (streams scan by scan).
+    #[default]
+    Scan,
+    /// Every registered scan of the room (a room's scans are held together).
+    Room,
+}
+
+/// How colour and raw counts are read at a projected pixel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Sampling {
+    /// The pixel (floor(u + 0.5), floor(v + 0.5)) (DESIGN §3).
+    #[default]
+    Nearest,
+    /// Bilinear over the four neighbours that hold the point's own surface (never across an
+    /// occlusion edge); temperatures from the unrounded raw value, `tir_raw` rounded.
+    Bilinear,
+}
 
 /// Pipeline parameters the stages read.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -26,6 +47,59 @@ pub struct StageParams {
     pub rgb_visibility: VisibilityParams,
     /// Occlusion test of the TIR camera.
     pub tir_visibility: VisibilityParams,
+    /// Occluders of the RGB camera.
+    pub rgb_scope: OccluderScope,
+    /// Occluders of the TIR camera.
+    pub tir_scope: OccluderScope,
+    /// Pixel sampling of both images.
+    pub sampling: Sampling,
+}
+
+impl StageParams {
+    /// True when some camera needs the room's other scans.
+    pub fn needs_room(&self) -> bool {
+        self.rgb_scope == OccluderScope::Room || self.tir_scope == OccluderScope::Room
+    }
+}
+
+/// The registered surfaces of a room's scans, shared by the scans of that room.
+#[derive(Debug, Default)]
+pub struct RoomSurface {
+    members: Vec<RoomMember>,
+}
+
+#[derive(Debug)]
+struct RoomMember {
+    scan: String,
+    room_from_lidar: Transform<Room, Lidar>,
+    xyz: Vec<[f64; 3]>,
+    spacing_m: Vec<f64>,
+    mesh: Option<ScanMesh>,
+}
+
+/// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
+/// with all records of the rooms this worker holds.
+pub fn attach_room(works: Vec<Result<ScanWork, Skipped>>) -> Vec<Result<ScanWork, Skipped>> {
+    let mut rooms: std::collections::BTreeMap<String, RoomSurface> = Default::default();
+    for w in works.iter().flatten() {
+        rooms.entry(w.scan.room.clone()).or_default().members.push(RoomMember {
+            scan: w.scan.scan.clone(),
+            room_from_lidar: w.room_from_lidar.expect("register ran"),
+            xyz: w.lidar.xyz.clone(),
+            spacing_m: w.lidar.xyz.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * w.spacing_rad).collect(),
+            mesh: w.mesh.clone(),
+        });
+    }
+    let rooms: std::collections::BTreeMap<String, Arc<RoomSurface>> = rooms.into_iter().map(|(k, v)| (k, Arc::new(v))).collect();
+    works
+        .into_iter()
+        .map(|r| {
+            r.map(|mut w| {
+                w.room = rooms.get(&w.scan.room).cloned();
+                w
+            })
+        })
+        .collect()
 }
 
 /// Everything a stage needs besides the scan: the campaign, its rooms and the parameters.
@@ -78,8 +152,9 @@ pub struct ScanWork {
     range_m: Vec<f32>,
     spacing_rad: f64,
     mesh: Option<ScanMesh>,
+    room: Option<Arc<RoomSurface>>,
     rgb_cols: Option<CameraColumns<[u8; 3]>>,
-    tir_cols: Option<CameraColumns<u16>>,
+    tir_cols: Option<CameraColumns<f64>>,
     /// Distance TIR camera → point, metres (for radiometry).
     tir_distance: Vec<f64>,
     emissivity: Vec<f32>,
@@ -180,6 +255,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
         range_m: Vec::new(),
         spacing_rad: 0.0,
         mesh: None,
+        room: None,
         rgb_cols: None,
         tir_cols: None,
         tir_distance: Vec::with_capacity(n),
@@ -222,10 +298,23 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 fn project<S: Copy + Send + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
+    scope: OccluderScope,
     w: &ScanWork,
     sample: impl Fn(&Projected) -> Option<S> + Sync,
 ) -> (CameraColumns<S>, Vec<Projected>) {
-    let proj = project_visible(&setup.camera, setup.camera_from_lidar.matrix_parts(), &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), params);
+    // The room's other scans, mapped into this scan's LiDAR frame.
+    let mut others: Vec<(Vec<[f64; 3]>, &RoomMember)> = Vec::new();
+    if let (OccluderScope::Room, Some(room), Some(here)) = (scope, &w.room, w.room_from_lidar) {
+        let lidar_from_room = here.inverse();
+        for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
+            let (r, t) = (lidar_from_room * m.room_from_lidar).matrix_parts();
+            others.push((m.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect(), m));
+        }
+    }
+    let surfaces: Vec<Surface> =
+        others.iter().map(|(xyz, m)| Surface { points_in_lidar: xyz, spacing_m: &m.spacing_m, mesh: m.mesh.as_ref() }).collect();
+    let pose = setup.camera_from_lidar.matrix_parts();
+    let proj = project_visible(&setup.camera, pose, &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), &surfaces, params);
     let pixel = proj.iter().map(|p| p.pixel.map(|px| (px.u as f32, px.v as f32))).collect();
     let visible: Vec<bool> = proj.iter().map(|p| p.visibility == Visibility::Visible).collect();
     let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { sample(p) } else { None }).collect();
@@ -236,7 +325,11 @@ fn project<S: Copy + Send + Sync>(
 /// Stage "Project RGB": visibility-checked projection and nearest-pixel colour.
 pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    let (cols, _) = project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, &w, |p| w.rgb.nearest(p.pixel?));
+    let (cols, _) =
+        project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, ctx.params.rgb_scope, &w, |p| match ctx.params.sampling {
+            Sampling::Nearest => w.rgb.nearest(p.pixel?),
+            Sampling::Bilinear => w.rgb.bilinear(p.pixel?, p.same_surface),
+        });
     w.rgb_cols = Some(cols);
     w.rgb = RgbImage { width: 0, height: 0, data: Vec::new() };
     w.times.project_rgb = t0.elapsed().as_secs_f64();
@@ -247,7 +340,11 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 /// radiometric distance of each point.
 pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    let (cols, proj) = project(&ctx.campaign.calibration.tir, &ctx.params.tir_visibility, &w, |p| w.tir.nearest(p.pixel?));
+    let (cols, proj) =
+        project(&ctx.campaign.calibration.tir, &ctx.params.tir_visibility, ctx.params.tir_scope, &w, |p| match ctx.params.sampling {
+            Sampling::Nearest => w.tir.nearest(p.pixel?).map(f64::from),
+            Sampling::Bilinear => w.tir.bilinear(p.pixel?, p.same_surface),
+        });
     w.tir_distance = proj
         .iter()
         .map(|p| {
@@ -257,6 +354,7 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         .collect();
     w.tir_cols = Some(cols);
     w.tir = RawImage { width: 0, height: 0, data: Vec::new() };
+    w.room = None;
     w.times.project_tir = t0.elapsed().as_secs_f64();
     w
 }
@@ -287,7 +385,7 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
                 atmosphere: th.atmosphere,
                 relative_humidity: th.relative_humidity,
             };
-            match model.raw_to_temperature(raw as f64, d, &scene) {
+            match model.raw_to_temperature(raw, d, &scene) {
                 Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
                 None => (None, true),
             }
@@ -316,7 +414,7 @@ fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
     }
     let [mut rb, mut gb, mut bb] = chans;
     let mut raw = UInt16Builder::with_capacity(n);
-    raw.extend(tir.sample.iter().copied());
+    raw.extend(tir.sample.iter().map(|r| r.map(|r| r.round().clamp(0.0, 65535.0) as u16)));
     let mut temp = Float32Builder::with_capacity(n);
     temp.extend(w.temperature_c.iter().copied());
     let intensity: ArrayRef = match &w.lidar.intensity {

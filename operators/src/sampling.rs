@@ -41,7 +41,52 @@ pub struct RawImage {
     pub data: Vec<u16>,
 }
 
+/// Bilinear weights of the four pixels around `px` (top-left, top-right, bottom-left,
+/// bottom-right) restricted to `mask` (see `visibility::Projected::same_surface`) and
+/// renormalised; `None` when no allowed pixel is inside the image.
+///
+/// ```
+/// use thermoflow_operators::{camera::Pixel, sampling::bilinear_taps};
+/// let taps = bilinear_taps(Pixel { u: 0.25, v: 0.0 }, 4, 3, 0b1111).unwrap();
+/// assert_eq!((taps[0].1, taps[1].1), (0.75, 0.25));
+/// // Only the left column holds the point's surface: all weight there.
+/// let taps = bilinear_taps(Pixel { u: 0.25, v: 0.0 }, 4, 3, 0b0101).unwrap();
+/// assert_eq!(taps.iter().map(|t| t.1).sum::<f64>(), 1.0);
+/// assert_eq!(taps[1].1, 0.0);
+/// ```
+pub fn bilinear_taps(px: Pixel, width: u32, height: u32, mask: u8) -> Option<[(usize, f64); 4]> {
+    let (c0, r0) = (px.u.floor(), px.v.floor());
+    let (fu, fv) = (px.u - c0, px.v - r0);
+    let weights = [(1.0 - fu) * (1.0 - fv), fu * (1.0 - fv), (1.0 - fu) * fv, fu * fv];
+    let mut taps = [(0usize, 0.0f64); 4];
+    let mut total = 0.0;
+    for (k, (dc, dr)) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].into_iter().enumerate() {
+        let (c, r) = (c0 + dc, r0 + dr);
+        if mask & (1 << k) == 0 || c < 0.0 || r < 0.0 || c >= width as f64 || r >= height as f64 {
+            continue;
+        }
+        taps[k] = (r as usize * width as usize + c as usize, weights[k]);
+        total += weights[k];
+    }
+    if total <= 1e-12 {
+        return None;
+    }
+    taps.iter_mut().for_each(|t| t.1 /= total);
+    Some(taps)
+}
+
 impl RgbImage {
+    /// Bilinear colour over the allowed taps (falls back to the nearest pixel).
+    pub fn bilinear(&self, px: Pixel, mask: u8) -> Option<[u8; 3]> {
+        let Some(taps) = bilinear_taps(px, self.width, self.height, mask) else { return self.nearest(px) };
+        let mut c = [0.0f64; 3];
+        for (i, w) in taps {
+            for k in 0..3 {
+                c[k] += w * self.data[i * 3 + k] as f64;
+            }
+        }
+        Some(c.map(|v| v.round().clamp(0.0, 255.0) as u8))
+    }
     /// Nearest-pixel colour.
     #[inline]
     pub fn nearest(&self, px: Pixel) -> Option<[u8; 3]> {
@@ -51,6 +96,12 @@ impl RgbImage {
 }
 
 impl RawImage {
+    /// Bilinear raw count over the allowed taps (falls back to the nearest pixel), unrounded.
+    pub fn bilinear(&self, px: Pixel, mask: u8) -> Option<f64> {
+        let Some(taps) = bilinear_taps(px, self.width, self.height, mask) else { return self.nearest(px).map(f64::from) };
+        Some(taps.iter().map(|(i, w)| w * self.data[*i] as f64).sum())
+    }
+
     /// Nearest-pixel raw count.
     #[inline]
     pub fn nearest(&self, px: Pixel) -> Option<u16> {

@@ -14,7 +14,7 @@
 //! pts.push([0.0, 0.0, 4.0]);
 //! let identity = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]);
 //! let mesh = scan_mesh(&pts, 0.025, 8.0);
-//! let out = project_visible(&cam, identity, &pts, 0.025, Some(&mesh), &VisibilityParams::default());
+//! let out = project_visible(&cam, identity, &pts, 0.025, Some(&mesh), &[], &VisibilityParams::default());
 //! assert_eq!(out.last().unwrap().visibility, Visibility::Occluded);
 //! assert_eq!(out[20 * 41 + 20].visibility, Visibility::Visible); // the wall point on the axis
 //! ```
@@ -125,6 +125,10 @@ pub struct Projected {
     pub visibility: Visibility,
     /// The point in the camera frame.
     pub point_in_camera: [f64; 3],
+    /// Of the four pixels a bilinear sample at `pixel` blends (bit 0: top-left, 1: top-right,
+    /// 2: bottom-left, 3: bottom-right), those whose nearest surface is the point's own
+    /// (within the depth tolerance): blending only these never mixes across an occlusion edge.
+    pub same_surface: u8,
 }
 
 /// Mean angular spacing (radians) of points seen from the origin of their frame, from the
@@ -263,8 +267,9 @@ impl DepthBuffer {
         }
     }
 
-    /// A disc of `radius` buffer pixels at depth `z`, with depth slack `slack` (metres).
-    fn splat(&mut self, px: Pixel, z: f64, radius: f64, slack: f64) {
+    /// A disc of `radius` buffer pixels at depth `z`, with depth slack `slack` (metres); with
+    /// `behind = Some(j)` only over pixels empty or more than `j` metres farther.
+    fn splat(&mut self, px: Pixel, z: f64, radius: f64, slack: f64, behind: Option<f64>) {
         let (bu, bv) = self.to_buf(px);
         let (u0, u1) = ((bu - radius).floor() as i64, (bu + radius).floor() as i64);
         let (v0, v1) = ((bv - radius).floor() as i64, (bv + radius).floor() as i64);
@@ -277,6 +282,12 @@ impl DepthBuffer {
             for x in u0.max(0)..=u1.min(self.width - 1) {
                 let dx = x as f64 + 0.5 - bu;
                 if dx * dx + dy * dy <= r2 {
+                    if let Some(j) = behind {
+                        let current = self.depth[(y * self.width + x) as usize] as f64;
+                        if current.is_finite() && current <= z + j {
+                            continue;
+                        }
+                    }
                     self.write(x, y, z as f32, slack as f32);
                 }
             }
@@ -330,29 +341,91 @@ impl DepthBuffer {
     }
 }
 
+/// Another scan's surface used as occluders, already in the target scan's LiDAR frame.
+#[derive(Debug, Clone, Copy)]
+pub struct Surface<'a> {
+    /// Points in the target scan's LiDAR frame.
+    pub points_in_lidar: &'a [[f64; 3]],
+    /// Local point spacing of each point (metres, as sampled by its own scan).
+    pub spacing_m: &'a [f64],
+    /// Its mesh (over `points_in_lidar` indices), if built.
+    pub mesh: Option<&'a ScanMesh>,
+}
+
+/// One projected occluder point: pixel (unbounded), camera-frame depth, spacing (m).
+type Stage = (Result<Pixel, ProjectionReject>, [f64; 3], f64);
+
+fn project_stage(
+    camera: &Camera,
+    rot: &[[f64; 3]; 3],
+    trans: &[f64; 3],
+    points: &[[f64; 3]],
+    spacing: impl Fn(usize, &[f64; 3]) -> f64 + Sync,
+) -> Vec<Stage> {
+    points
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let pc = apply_parts(rot, trans, *p);
+            (camera.project_unbounded(pc), pc, spacing(i, p))
+        })
+        .collect()
+}
+
+/// Rasterises a surface's mesh, or its splats when it has none / the model is splat.
+fn rasterize(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&ScanMesh>, fx: f64, params: &VisibilityParams) {
+    let scale = buffer.scale;
+    match (params.occluders, mesh) {
+        (Occluders::Mesh, Some(mesh)) => {
+            for t in mesh.triangles.iter().filter(|t| t.iter().all(|&i| (i as usize) < stage.len())) {
+                let v = t.map(|i| &stage[i as usize]);
+                let (Ok(a), Ok(b), Ok(c)) = (v[0].0, v[1].0, v[2].0) else { continue };
+                let corners = [buffer.to_buf(a), buffer.to_buf(b), buffer.to_buf(c)];
+                buffer.triangle(corners, [v[0].1[2], v[1].1[2], v[2].1[2]], params.gradient_tolerance);
+            }
+        }
+        _ => {
+            for (px, pc, s) in stage {
+                let Ok(px) = px else { continue };
+                let r = (params.splat_scale * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
+                buffer.splat(*px, pc[2], r, params.spacing_tolerance * s, None);
+            }
+        }
+    }
+}
+
+/// The true silhouette of a surface lies between its last sample and the first sample behind
+/// it: extends meshed surfaces there by a fraction of a spacing, over the background only
+/// (never over the surface's own mesh, which already has the right depth).
+fn extend_silhouettes(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&ScanMesh>, fx: f64, params: &VisibilityParams) {
+    let (Occluders::Mesh, Some(mesh)) = (params.occluders, mesh) else { return };
+    let scale = buffer.scale;
+    for (i, (px, pc, s)) in stage.iter().enumerate() {
+        let Ok(px) = px else { continue };
+        if mesh.silhouette.get(i).copied().unwrap_or(false) {
+            let r = (params.silhouette_spacings * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
+            buffer.splat(*px, pc[2], r, params.spacing_tolerance * s, Some(0.5 * params.max_edge_spacings * s));
+        }
+    }
+}
+
 /// Projects `points_in_lidar` into `camera` (`X_C = R·X_L + t`) and tests occlusion against the
-/// scan's own surface: `mesh` (see [`scan_mesh`]) when given and the model is
-/// [`Occluders::Mesh`], else splats. `angular_spacing_rad` is the LiDAR's point spacing (see
-/// [`angular_spacing`]); the LiDAR origin is the frame origin.
+/// scan's own surface (`mesh`, see [`scan_mesh`], when the model is [`Occluders::Mesh`]; else
+/// splats) and any `others` (e.g. the room's other scans). `angular_spacing_rad` is the LiDAR's
+/// point spacing (see [`angular_spacing`]); the LiDAR origin is the frame origin.
 pub fn project_visible(
     camera: &Camera,
     camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
     points_in_lidar: &[[f64; 3]],
     angular_spacing_rad: f64,
     mesh: Option<&ScanMesh>,
+    others: &[Surface<'_>],
     params: &VisibilityParams,
 ) -> Vec<Projected> {
     let (rot, trans) = camera_from_lidar;
     let fx = camera.intrinsics.fx;
-    // Stage 1: project every point, unbounded, with its local spacing.
-    let stage: Vec<(Result<Pixel, ProjectionReject>, [f64; 3], f64)> = points_in_lidar
-        .par_iter()
-        .map(|p| {
-            let pc = apply_parts(&rot, &trans, *p);
-            let range = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            (camera.project_unbounded(pc), pc, range * angular_spacing_rad)
-        })
-        .collect();
+    let stage =
+        project_stage(camera, &rot, &trans, points_in_lidar, |_, p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * angular_spacing_rad);
     // Depth-buffer resolution: coarse enough that a typical point spacing is ≥ 2 pixels.
     let mut spacing_px: Vec<f64> =
         stage.iter().filter_map(|(px, pc, s)| px.ok().filter(|p| camera.contains(*p)).map(|_| fx * s / pc[2])).collect();
@@ -365,34 +438,15 @@ pub fn project_visible(
     };
     let mut buffer = DepthBuffer::new(camera, scale);
     if params.occlusion {
-        match (params.occluders, mesh) {
-            (Occluders::Mesh, Some(mesh)) => {
-                for t in &mesh.triangles {
-                    let v = t.map(|i| &stage[i as usize]);
-                    let (Ok(a), Ok(b), Ok(c)) = (v[0].0, v[1].0, v[2].0) else { continue };
-                    buffer.triangle(
-                        [buffer.to_buf(a), buffer.to_buf(b), buffer.to_buf(c)],
-                        [v[0].1[2], v[1].1[2], v[2].1[2]],
-                        params.gradient_tolerance,
-                    );
-                }
-                // The true silhouette lies between the last sample of a surface and the first
-                // sample behind it: extend surfaces there by half a spacing.
-                for (i, (px, pc, s)) in stage.iter().enumerate() {
-                    let Ok(px) = px else { continue };
-                    if mesh.silhouette[i] {
-                        let r = (params.silhouette_spacings * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
-                        buffer.splat(*px, pc[2], r, params.spacing_tolerance * s);
-                    }
-                }
-            }
-            _ => {
-                for (px, pc, s) in &stage {
-                    let Ok(px) = px else { continue };
-                    let r = (params.splat_scale * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
-                    buffer.splat(*px, pc[2], r, params.spacing_tolerance * s);
-                }
-            }
+        let others: Vec<(Vec<Stage>, Option<&ScanMesh>)> =
+            others.iter().map(|o| (project_stage(camera, &rot, &trans, o.points_in_lidar, |i, _| o.spacing_m[i]), o.mesh)).collect();
+        rasterize(&mut buffer, &stage, mesh, fx, params);
+        for (st, m) in &others {
+            rasterize(&mut buffer, st, *m, fx, params);
+        }
+        extend_silhouettes(&mut buffer, &stage, mesh, fx, params);
+        for (st, m) in &others {
+            extend_silhouettes(&mut buffer, st, *m, fx, params);
         }
     }
     stage
@@ -411,7 +465,22 @@ pub fn project_visible(
                     (Some(*p), vis)
                 }
             };
-            Projected { pixel, visibility, point_in_camera: *pc }
+            let mut same_surface = 0u8;
+            if let (Some(p), Visibility::Visible) = (pixel, visibility) {
+                let (c0, r0) = (p.u.floor(), p.v.floor());
+                for (bit, (dc, dr)) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].into_iter().enumerate() {
+                    let q = Pixel { u: c0 + dc, v: r0 + dr };
+                    let ok = !params.occlusion || {
+                        let (nearest, slack) = buffer.at(q);
+                        let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + slack;
+                        !nearest.is_finite() || (nearest - pc[2]).abs() <= tol
+                    };
+                    if ok {
+                        same_surface |= 1 << bit;
+                    }
+                }
+            }
+            Projected { pixel, visibility, point_in_camera: *pc, same_surface }
         })
         .collect()
 }
@@ -433,5 +502,55 @@ mod tests {
         }
         let s = angular_spacing(&pts);
         assert!((s / step - 1.0).abs() < 0.15, "spacing {} vs {}", s.to_degrees(), step.to_degrees());
+    }
+}
+
+#[cfg(test)]
+mod edge_tests {
+    use super::*;
+    use crate::camera::{Intrinsics, LensModel};
+    use crate::sampling::bilinear_taps;
+
+    /// A wall at 4 m and a near board at 2 m covering x < 0: a wall point just right of the
+    /// board's silhouette must not blend the board's pixels.
+    #[test]
+    fn bilinear_mask_excludes_the_occluder() {
+        let cam =
+            Camera::new(Intrinsics { width: 200, height: 200, fx: 200.0, fy: 200.0, cx: 99.5, cy: 99.5 }, LensModel::Pinhole).unwrap();
+        let step = 0.004;
+        let mut pts = Vec::new();
+        for i in -100..=100 {
+            for j in -100..=100 {
+                let (a, b) = (i as f64 * step, j as f64 * step);
+                if a < 0.0 {
+                    pts.push([a * 2.0, b * 2.0, 2.0]);
+                } else {
+                    pts.push([a * 4.0, b * 4.0, 4.0]);
+                }
+            }
+        }
+        // One wall point behind the board (as another scan would have seen it).
+        pts.push([-0.4, 0.1, 4.0]);
+        let spacing = angular_spacing(&pts);
+        let mesh = scan_mesh(&pts, spacing, DEFAULT_MAX_EDGE_SPACINGS);
+        let ident = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]);
+        let out = project_visible(&cam, ident, &pts, spacing, Some(&mesh), &[], &VisibilityParams::default());
+        // Wall points whose bilinear footprint straddles the silhouette (u just right of cx).
+        let mut checked = 0;
+        for (p, o) in pts.iter().zip(&out) {
+            let Some(px) = o.pixel else { continue };
+            if p[2] == 4.0 && o.visibility == Visibility::Visible && px.u > 99.5 && px.u < 101.0 {
+                let taps = bilinear_taps(px, 200, 200, o.same_surface).unwrap();
+                for (i, w) in taps {
+                    if w > 0.0 {
+                        assert!((i % 200) as f64 >= 100.0, "blends column {} at {px:?}", i % 200);
+                    }
+                }
+                checked += 1;
+            }
+        }
+        assert!(checked > 10, "{checked}");
+        // The board hides the wall behind it.
+        assert_eq!(out.last().unwrap().visibility, Visibility::Occluded);
     }
 }
