@@ -81,8 +81,8 @@ impl RgbImage {
         let Some(taps) = bilinear_taps(px, self.width, self.height, mask) else { return self.nearest(px) };
         let mut c = [0.0f64; 3];
         for (i, w) in taps {
-            for k in 0..3 {
-                c[k] += w * self.data[i * 3 + k] as f64;
+            for (k, ck) in c.iter_mut().enumerate() {
+                *ck += w * self.data[i * 3 + k] as f64;
             }
         }
         Some(c.map(|v| v.round().clamp(0.0, 255.0) as u8))
