@@ -7,7 +7,6 @@
 use crate::campaign::ScanRef;
 use crate::process::{self, RunContext, ScanOutcome};
 use std::cell::RefCell;
-use std::collections::HashMap;
 use std::rc::Rc;
 use std::sync::Arc;
 use timely::dataflow::channels::pact::Pipeline;
@@ -89,14 +88,19 @@ pub fn run_scans(
 fn gather_rooms<'scope>(stream: StreamVec<'scope, u64, Work>) -> StreamVec<'scope, u64, Work> {
     stream
         .unary_frontier(Pipeline, "Gather room", |_cap, _info| {
-            let mut stash: HashMap<Capability<u64>, Vec<Work>> = HashMap::new();
+            // One entry per capability time (a run uses a single time).
+            let mut stash: Vec<(Capability<u64>, Vec<Work>)> = Vec::new();
             move |(input, frontier), output| {
                 input.for_each_stamp(|cap, data| {
                     if let Some(cap) = cap.retain_least(output.output_index()) {
-                        stash.entry(cap).or_default().extend(data.flat_map(|d| d.drain(..)));
+                        let items = data.flat_map(|d| d.drain(..));
+                        match stash.iter_mut().find(|(c, _)| c.time() == cap.time()) {
+                            Some((_, works)) => works.extend(items),
+                            None => stash.push((cap, items.collect())),
+                        }
                     }
                 });
-                stash.retain(|cap, works| {
+                stash.retain_mut(|(cap, works)| {
                     if frontier.frontier().less_equal(cap.time()) {
                         true
                     } else {
