@@ -1,13 +1,13 @@
-//! Per-stage kernel benches: projection with occlusion, raw→temperature, PLY decoding.
+//! Per-stage kernel benches: projection alone, projection + occlusion + sampling, raw→temperature.
 //! Data come from the seeded synthetic generator; sizes follow the realistic scan shape
-//! (200 k points, 464×348 TIR, 3840×2160 RGB intrinsics). Run: `cargo bench --bench kernels`.
+//! (1 M points, 464×348 TIR, 3840×2160 RGB intrinsics). Run: `cargo bench --bench kernels`.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::hint::black_box;
 use thermoflow_operators::camera::{BrownConrady, Camera, Intrinsics, LensModel};
 use thermoflow_operators::radiometry::*;
 use thermoflow_operators::visibility::{angular_spacing, project_visible, scan_mesh, VisibilityParams};
 
-const N: usize = 200_000;
+const N: usize = 1_000_000;
 
 /// A LiDAR-like scan of a 6×8×3 m box seen from inside, seeded and deterministic.
 fn scan() -> Vec<[f64; 3]> {
@@ -31,14 +31,23 @@ fn camera(w: u32, h: u32, half_fov_deg: f64) -> Camera {
 
 fn bench_projection(c: &mut Criterion) {
     let pts = scan();
+    let mut g = c.benchmark_group("project");
+    g.throughput(Throughput::Elements(N as u64));
+    let cam = camera(3840, 2160, 33.0);
+    g.bench_function("1M points, brown-conrady, 1 thread", |b| {
+        b.iter(|| pts.iter().filter_map(|p| cam.project_unbounded(black_box(*p)).ok()).map(|p| p.u).sum::<f64>())
+    });
+    g.finish();
     let spacing = angular_spacing(&pts);
     let mesh = scan_mesh(&pts, spacing, 8.0);
     let ident = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]);
-    let mut g = c.benchmark_group("project+visibility");
+    let mut g = c.benchmark_group("project+visibility+sampling");
+    g.sample_size(10);
     g.throughput(Throughput::Elements(N as u64));
+    let rgb = thermoflow_operators::sampling::RgbImage { width: 3840, height: 2160, data: vec![128; 3840 * 2160 * 3] };
     for (name, cam) in [
-        ("200k points, brown-conrady, TIR 464x348", camera(464, 348, 25.5)),
-        ("200k points, brown-conrady, RGB 3840x2160", camera(3840, 2160, 33.0)),
+        ("1M points, brown-conrady, TIR 464x348", camera(464, 348, 25.5)),
+        ("1M points, brown-conrady, RGB 3840x2160", camera(3840, 2160, 33.0)),
     ] {
         g.bench_function(name, |b| {
             b.iter(|| project_visible(black_box(&cam), ident, black_box(&pts), spacing, Some(&mesh), &[], &VisibilityParams::default()))
@@ -57,7 +66,7 @@ fn bench_planck(c: &mut Criterion) {
     let raws: Vec<(f64, f64)> = (0..N).map(|i| (15000.0 + (i % 5000) as f64, 1.0 + (i % 97) as f64 * 0.05)).collect();
     let mut g = c.benchmark_group("planck");
     g.throughput(Throughput::Elements(N as u64));
-    g.bench_function("raw→temperature 200k points, two-path, per-point distance", |b| {
+    g.bench_function("raw→temperature 1M points, two-path, per-point distance", |b| {
         b.iter(|| raws.iter().filter_map(|(r, d)| m.raw_to_temperature(*r, *d, &scene)).map(|k| k.0).sum::<f64>())
     });
     g.finish();

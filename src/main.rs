@@ -86,6 +86,19 @@ enum CameraCommand {
         /// The batch file (see `thermoflow::camera_tool`).
         input: PathBuf,
     },
+    /// Write an undistorted (rectified) copy of a camera image, for display.
+    Rectify {
+        /// calibration.toml of the rig.
+        #[arg(long)]
+        calibration: PathBuf,
+        /// Which camera: rgb or tir.
+        #[arg(long)]
+        camera: String,
+        /// The image (rgb.png/jpg, tir.png/tiff).
+        input: PathBuf,
+        /// Where to write the rectified PNG.
+        output: PathBuf,
+    },
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -127,6 +140,10 @@ fn real_main() -> anyhow::Result<()> {
         Command::Camera(CameraCommand::Batch { input }) => {
             let results = thermoflow::camera_tool::batch(&input)?;
             println!("{}", serde_json::to_string(&serde_json::json!({ "cases": results }))?);
+        }
+        Command::Camera(CameraCommand::Rectify { calibration, camera, input, output }) => {
+            thermoflow::camera_tool::rectify(&calibration, &camera, &input, &output)?;
+            println!("wrote {}", output.display());
         }
         Command::Eval { out, truth, json } => {
             let report = thermoflow::eval::evaluate(&out, &truth)?;

@@ -108,3 +108,40 @@ impl RawImage {
         nearest_index(px, self.width, self.height).map(|i| self.data[i])
     }
 }
+
+/// Resamples an interleaved image with `channels` channels through a map of source pixels
+/// (bilinear; `None` entries become zero).
+pub fn remap<T: Copy + Into<f64> + Default>(src: &[T], width: u32, height: u32, channels: usize, map: &[Option<Pixel>], from: impl Fn(f64) -> T) -> Vec<T> {
+    let mut out = vec![T::default(); map.len() * channels];
+    for (k, m) in map.iter().enumerate() {
+        let Some(px) = m else { continue };
+        let Some(taps) = bilinear_taps(*px, width, height, 0b1111) else { continue };
+        for c in 0..channels {
+            let v: f64 = taps.iter().map(|(i, w)| w * src[i * channels + c].into()).sum();
+            out[k * channels + c] = from(v);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::{rectification_map, BrownConrady, Camera, Intrinsics, LensModel};
+
+    #[test]
+    fn rectified_pinhole_is_identity_and_distortion_moves_pixels() {
+        let intr = Intrinsics { width: 40, height: 30, fx: 30.0, fy: 30.0, cx: 19.5, cy: 14.5 };
+        let img: Vec<u16> = (0..1200).map(|i| i as u16).collect();
+        let pin = Camera::new(intr, LensModel::Pinhole).unwrap();
+        let out = remap(&img, 40, 30, 1, &rectification_map(&pin), |v| v.round() as u16);
+        assert_eq!(out, img);
+        let bc = Camera::new(intr, LensModel::BrownConrady(BrownConrady::from_slice(&[-0.3, 0.1, 0.0, 0.0]).unwrap())).unwrap();
+        let map = rectification_map(&bc);
+        // The centre stays, the corners pull inwards (barrel distortion).
+        let centre = map[15 * 40 + 20].unwrap();
+        assert!((centre.u - 20.0).abs() < 0.01 && (centre.v - 15.0).abs() < 0.01);
+        let corner = map[0].unwrap();
+        assert!(corner.u > 0.5 && corner.v > 0.5, "{corner:?}");
+    }
+}

@@ -247,6 +247,20 @@ impl Camera {
     }
 }
 
+/// Rectification map: for every pixel of the undistorted (pinhole, same intrinsics) image,
+/// the pixel of this camera's image it shows, or `None` beyond the distortion's validity.
+/// Row-major, `width·height` entries; sample the source bilinearly (see `sampling::remap`).
+pub fn rectification_map(camera: &Camera) -> Vec<Option<Pixel>> {
+    let i = camera.intrinsics;
+    (0..i.height as usize * i.width as usize)
+        .map(|k| {
+            let (u, v) = ((k % i.width as usize) as f64, (k / i.width as usize) as f64);
+            let n = [(u - i.cx) / i.fx, (v - i.cy) / i.fy, 1.0];
+            camera.project_unbounded(n).ok().filter(|p| camera.contains(*p))
+        })
+        .collect()
+}
+
 /// First turning point of `g(r) = r·f(r)` on (0, r_hi]: the smallest r with g'(r) = 0,
 /// found by scanning and bisection; `r_hi` when g is monotone there.
 pub(crate) fn first_turning_point(dg: impl Fn(f64) -> f64, r_hi: f64) -> f64 {
