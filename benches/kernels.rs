@@ -50,7 +50,10 @@ fn bench_projection(c: &mut Criterion) {
         ("1M points, brown-conrady, RGB 3840x2160", camera(3840, 2160, 33.0)),
     ] {
         g.bench_function(name, |b| {
-            b.iter(|| project_visible(black_box(&cam), ident, black_box(&pts), spacing, Some(&mesh), &[], &VisibilityParams::default()))
+            b.iter(|| {
+                let out = project_visible(black_box(&cam), ident, black_box(&pts), spacing, Some(&mesh), &[], &VisibilityParams::default());
+                out.iter().filter_map(|o| o.pixel.and_then(|p| rgb.bilinear(p, o.same_surface))).map(|c| c[0] as u64).sum::<u64>()
+            })
         });
     }
     g.finish();

@@ -18,14 +18,26 @@ fn eval(campaign: &std::path::Path, out: &std::path::Path, pipeline: Option<&std
 fn occlusion_test_against_truth_with_parallax() {
     let t = tempfile::tempdir().unwrap();
     let c = t.path().join("campaign");
-    let cfg = SynthConfig { rooms: 1, seed: 31, poses: 5, points_per_scan: 12_000, rgb_size: (320, 180), tir_size: (232, 174), camera_offset_m: 0.25 };
+    let cfg = SynthConfig {
+        rooms: 1,
+        seed: 31,
+        poses: 5,
+        points_per_scan: 12_000,
+        rgb_size: (320, 180),
+        tir_size: (232, 174),
+        camera_offset_m: 0.25,
+    };
     write_campaign(&c, &cfg).unwrap();
     let on = eval(&c, &t.path().join("on"), None);
     let off_spec = t.path().join("off.toml");
     std::fs::write(&off_spec, "[visibility.rgb]\nocclusion = false\n[visibility.tir]\nocclusion = false\n").unwrap();
     let off = eval(&c, &t.path().join("off"), Some(&off_spec));
     let room_spec = t.path().join("room.toml");
-    std::fs::write(&room_spec, "[visibility.rgb]\nscope = \"room\"\n[visibility.tir]\nscope = \"room\"\n[sampling]\nmethod = \"bilinear\"\n").unwrap();
+    std::fs::write(
+        &room_spec,
+        "[visibility.rgb]\nscope = \"room\"\n[visibility.tir]\nscope = \"room\"\n[sampling]\nmethod = \"bilinear\"\n",
+    )
+    .unwrap();
     let room = eval(&c, &t.path().join("room"), Some(&room_spec));
     eprintln!("occlusion on:  {}", on.text());
     eprintln!("occlusion off: {}", off.text());

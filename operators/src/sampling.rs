@@ -111,7 +111,14 @@ impl RawImage {
 
 /// Resamples an interleaved image with `channels` channels through a map of source pixels
 /// (bilinear; `None` entries become zero).
-pub fn remap<T: Copy + Into<f64> + Default>(src: &[T], width: u32, height: u32, channels: usize, map: &[Option<Pixel>], from: impl Fn(f64) -> T) -> Vec<T> {
+pub fn remap<T: Copy + Into<f64> + Default>(
+    src: &[T],
+    width: u32,
+    height: u32,
+    channels: usize,
+    map: &[Option<Pixel>],
+    from: impl Fn(f64) -> T,
+) -> Vec<T> {
     let mut out = vec![T::default(); map.len() * channels];
     for (k, m) in map.iter().enumerate() {
         let Some(px) = m else { continue };

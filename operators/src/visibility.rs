@@ -96,8 +96,8 @@ pub const DEFAULT_GRADIENT_TOLERANCE: f64 = 1.0;
 /// Default longest mesh edge in local point spacings (≈ surfaces up to 75° incidence).
 pub const DEFAULT_MAX_EDGE_SPACINGS: f64 = 8.0;
 
-/// Default silhouette extension, point spacings (half the gap to the next sample).
-pub const DEFAULT_SILHOUETTE_SPACINGS: f64 = 0.5;
+/// Default silhouette extension, point spacings (measured best on the synthetic truth).
+pub const DEFAULT_SILHOUETTE_SPACINGS: f64 = 0.4;
 
 impl Default for VisibilityParams {
     fn default() -> Self {
@@ -242,6 +242,9 @@ struct DepthBuffer {
     scale: f64,
     depth: Vec<f32>,
     slack: Vec<f32>,
+    /// Depth change per buffer pixel along x and y of the surface that wrote the pixel (0 for
+    /// splats), so depth is evaluated at a point's exact position, not the pixel centre.
+    gradient: Vec<[f32; 2]>,
 }
 
 impl DepthBuffer {
@@ -249,7 +252,7 @@ impl DepthBuffer {
         let width = ((camera.intrinsics.width as f64) / scale).ceil() as i64;
         let height = ((camera.intrinsics.height as f64) / scale).ceil() as i64;
         let n = (width * height) as usize;
-        DepthBuffer { width, height, scale, depth: vec![f32::INFINITY; n], slack: vec![0.0; n] }
+        DepthBuffer { width, height, scale, depth: vec![f32::INFINITY; n], slack: vec![0.0; n], gradient: vec![[0.0; 2]; n] }
     }
 
     /// Buffer coordinates (pixel centres at +0.5) of an image pixel.
@@ -259,11 +262,12 @@ impl DepthBuffer {
     }
 
     #[inline]
-    fn write(&mut self, x: i64, y: i64, z: f32, g: f32) {
+    fn write(&mut self, x: i64, y: i64, z: f32, slack: f32, gradient: [f32; 2]) {
         let i = (y * self.width + x) as usize;
         if z < self.depth[i] {
             self.depth[i] = z;
-            self.slack[i] = g;
+            self.slack[i] = slack;
+            self.gradient[i] = gradient;
         }
     }
 
@@ -288,7 +292,7 @@ impl DepthBuffer {
                             continue;
                         }
                     }
-                    self.write(x, y, z as f32, slack as f32);
+                    self.write(x, y, z as f32, slack as f32, [0.0; 2]);
                 }
             }
         }
@@ -313,6 +317,7 @@ impl DepthBuffer {
         let gx = ((z[1] - z[0]) * (v[2].1 - y0) - (z[2] - z[0]) * (v[1].1 - y0)) / area;
         let gy = ((z[2] - z[0]) * (v[1].0 - x0) - (z[1] - z[0]) * (v[2].0 - x0)) / area;
         let g = (gradient_tolerance * gx.hypot(gy)) as f32;
+        let grad = [gx as f32, gy as f32];
         let inv = [1.0 / z[0], 1.0 / z[1], 1.0 / z[2]];
         for y in min_y..=max_y {
             let py = y as f64 + 0.5;
@@ -326,18 +331,22 @@ impl DepthBuffer {
                 }
                 let iz = w0 * inv[0] + w1 * inv[1] + w2 * inv[2];
                 if iz > 0.0 {
-                    self.write(x, y, (1.0 / iz) as f32, g);
+                    self.write(x, y, (1.0 / iz) as f32, g, grad);
                 }
             }
         }
     }
 
+    /// Nearest surface depth at the exact position `px` (the pixel's surface plane evaluated
+    /// there) and its slack.
     #[inline]
     fn at(&self, px: Pixel) -> (f64, f64) {
         let (bu, bv) = self.to_buf(px);
         let (x, y) = ((bu.floor() as i64).clamp(0, self.width - 1), (bv.floor() as i64).clamp(0, self.height - 1));
         let i = (y * self.width + x) as usize;
-        (self.depth[i] as f64, self.slack[i] as f64)
+        let [gx, gy] = self.gradient[i];
+        let z = self.depth[i] as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
+        (z, self.slack[i] as f64)
     }
 }
 
@@ -404,7 +413,7 @@ fn extend_silhouettes(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&S
         let Ok(px) = px else { continue };
         if mesh.silhouette.get(i).copied().unwrap_or(false) {
             let r = (params.silhouette_spacings * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
-            buffer.splat(*px, pc[2], r, params.spacing_tolerance * s, Some(0.5 * params.max_edge_spacings * s));
+            buffer.splat(*px, pc[2], r, params.spacing_tolerance * s, Some(params.max_edge_spacings * s));
         }
     }
 }
