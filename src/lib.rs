@@ -11,6 +11,7 @@ pub mod demo;
 pub mod engine;
 pub mod error;
 pub mod eval;
+pub mod flir;
 pub mod images;
 pub mod lidar;
 pub mod pipeline;
@@ -19,5 +20,6 @@ pub mod process;
 pub mod run;
 pub mod schema;
 pub mod sink;
+pub mod thermal_tool;
 
 pub use error::{Error, Result};

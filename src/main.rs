@@ -38,6 +38,9 @@ enum Command {
     /// Camera-model tools.
     #[command(subcommand)]
     Camera(CameraCommand),
+    /// Thermal-image tools.
+    #[command(subcommand)]
+    Thermal(ThermalCommand),
     /// Metrics of a run against a synthetic campaign's ground truth (DESIGN §7).
     Eval {
         /// The run's output directory.
@@ -76,6 +79,23 @@ enum Command {
         /// Distance of each camera from the LiDAR origin, metres (parallax).
         #[arg(long, default_value_t = synth::DEFAULT_CAMERA_OFFSET_M)]
         camera_offset: f64,
+    },
+}
+
+#[derive(Subcommand)]
+enum ThermalCommand {
+    /// Raw → temperature for a JSON batch (see `thermoflow::thermal_tool`); prints JSON.
+    Batch {
+        /// The batch file.
+        input: PathBuf,
+    },
+    /// Print a FLIR radiometric JPEG's constants and temperature summary.
+    Inspect {
+        /// The FLIR JPEG.
+        file: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -144,6 +164,33 @@ fn real_main() -> anyhow::Result<()> {
         Command::Camera(CameraCommand::Rectify { calibration, camera, input, output }) => {
             thermoflow::camera_tool::rectify(&calibration, &camera, &input, &output)?;
             println!("wrote {}", output.display());
+        }
+        Command::Thermal(ThermalCommand::Batch { input }) => {
+            let t = thermoflow::thermal_tool::batch(&input)?;
+            println!("{}", serde_json::to_string(&serde_json::json!({ "temperature_c": t }))?);
+        }
+        Command::Thermal(ThermalCommand::Inspect { file, json }) => {
+            let r = thermoflow::flir::inspect(&file)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                let c = &r.constants;
+                println!("{}: {} {}×{} raw ({})", r.file, c.model, r.width, r.height, r.raw_container);
+                println!("  Planck R1 {} R2 {} B {} F {} O {}", c.planck_r1, c.planck_r2, c.planck_b, c.planck_f, c.planck_o);
+                println!("  atmosphere α1 {} α2 {} β1 {} β2 {} X {}", c.atm_alpha1, c.atm_alpha2, c.atm_beta1, c.atm_beta2, c.atm_x);
+                println!(
+                    "  scene ε {} distance {} m reflected {:.3} °C atmosphere {:.3} °C RH {:.3} window {:.3} °C τ {}",
+                    c.emissivity,
+                    c.object_distance_m,
+                    c.reflected_temp_c,
+                    c.atmosphere_temp_c,
+                    c.relative_humidity,
+                    c.ir_window_temp_c,
+                    c.ir_window_transmission
+                );
+                println!("  raw {} … {} (mean {:.1})", r.raw_min, r.raw_max, r.raw_mean);
+                println!("  temperature {:.4} … {:.4} °C (mean {:.4}), {} undefined", r.t_min_c, r.t_max_c, r.t_mean_c, r.n_undefined);
+            }
         }
         Command::Eval { out, truth, json } => {
             let report = thermoflow::eval::evaluate(&out, &truth)?;

@@ -97,6 +97,16 @@ pub enum AtmosphereModel {
     SinglePath,
 }
 
+/// An external IR window between camera and scene (Thermimage's IRT, IRWTemp; its
+/// reflection is taken as zero, as Thermimage does).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IrWindow {
+    /// Transmission, (0, 1].
+    pub transmission: f64,
+    /// Window temperature.
+    pub temperature: Kelvin,
+}
+
 /// The scene parameters that apply to a point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scene {
@@ -108,6 +118,22 @@ pub struct Scene {
     pub atmosphere: Kelvin,
     /// Relative humidity as a fraction, 0..1.
     pub relative_humidity: f64,
+}
+
+impl Scene {
+    /// The same scene seen through an IR window.
+    pub fn with_window(self, window: IrWindow) -> WindowedScene {
+        WindowedScene { scene: self, window }
+    }
+}
+
+/// A scene seen through an IR window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowedScene {
+    /// The scene.
+    pub scene: Scene,
+    /// The window.
+    pub window: IrWindow,
 }
 
 /// A camera's radiometric model.
@@ -137,6 +163,48 @@ pub struct Transmission {
     s_atm: f64,
     s_refl: f64,
     emissivity: f64,
+}
+
+impl Radiometry {
+    /// Thermimage's full `raw2temp` with an IR window (the path halves τ1, τ2 on either side of
+    /// the window; two-path model only: single-path has no window form and ignores it).
+    pub fn raw_to_temperature_windowed(&self, raw: f64, distance_m: f64, ws: &WindowedScene) -> Option<Kelvin> {
+        let (t1, t2, s_atm, s_refl, s_wind) = self.window_terms(distance_m, ws);
+        let e = ws.scene.emissivity;
+        let irt = ws.window.transmission;
+        let s_obj = raw / e / t1 / irt / t2
+            - (1.0 - t1) / e / t1 * s_atm
+            - (1.0 - t2) / e / t1 / irt / t2 * s_atm
+            - (1.0 - irt) / e / t1 / irt * s_wind
+            - (1.0 - e) / e * s_refl;
+        self.planck.temperature(s_obj)
+    }
+
+    /// Inverse of [`Self::raw_to_temperature_windowed`].
+    pub fn temperature_to_raw_windowed(&self, t: Kelvin, distance_m: f64, ws: &WindowedScene) -> Option<f64> {
+        let (t1, t2, s_atm, s_refl, s_wind) = self.window_terms(distance_m, ws);
+        let e = ws.scene.emissivity;
+        let irt = ws.window.transmission;
+        let inner = self.planck.radiance(t)
+            + (1.0 - t1) / e / t1 * s_atm
+            + (1.0 - t2) / e / t1 / irt / t2 * s_atm
+            + (1.0 - irt) / e / t1 / irt * s_wind
+            + (1.0 - e) / e * s_refl;
+        let raw = inner * e * t1 * irt * t2;
+        raw.is_finite().then_some(raw)
+    }
+
+    fn window_terms(&self, distance_m: f64, ws: &WindowedScene) -> (f64, f64, f64, f64, f64) {
+        let a = &self.atmosphere;
+        let sc = &ws.scene;
+        let h = water_vapour(sc.relative_humidity, sc.atmosphere).sqrt();
+        let path = |len: f64| {
+            let sq = len.max(0.0).sqrt();
+            a.x * (-sq * (a.alpha1 + a.beta1 * h)).exp() + (1.0 - a.x) * (-sq * (a.alpha2 + a.beta2 * h)).exp()
+        };
+        let t1 = path(distance_m / 2.0);
+        (t1, t1, self.planck.radiance(sc.atmosphere), self.planck.radiance(sc.reflected), self.planck.radiance(ws.window.temperature))
+    }
 }
 
 impl Radiometry {
@@ -246,6 +314,26 @@ mod tests {
                     assert!((back - tc).abs() < 1e-6, "{mm:?} {tc} {d}: {back}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn window_form_reduces_and_matches_thermimage_example() {
+        let m = model(AtmosphereModel::TwoPath);
+        let scene = Scene { emissivity: 0.95, reflected: Celsius(20.0).into(), atmosphere: Celsius(20.0).into(), relative_humidity: 0.5 };
+        // Thermimage README: raw2temp(17994.06, E=0.95, OD=1, RTemp=20, ATemp=20, IRWTemp=20,
+        // IRT=0.96, RH=50, PR1=21106.77, PB=1501, PF=1, PO=-7340, PR2=0.012545258) = 23.31223
+        let ws = scene.with_window(IrWindow { transmission: 0.96, temperature: Celsius(20.0).into() });
+        let t = Celsius::from(m.raw_to_temperature_windowed(17994.06, 1.0, &ws).unwrap()).0;
+        assert!((t - 23.31223).abs() < 5e-6, "{t}");
+        let raw = m.temperature_to_raw_windowed(Celsius(t).into(), 1.0, &ws).unwrap();
+        assert!((raw - 17994.06).abs() < 1e-6);
+        // IRT = 1 is the plain two-path form.
+        let clear = scene.with_window(IrWindow { transmission: 1.0, temperature: Celsius(35.0).into() });
+        for raw in [15000.0, 19000.0, 30000.0] {
+            let a = m.raw_to_temperature_windowed(raw, 7.0, &clear).unwrap().0;
+            let b = m.raw_to_temperature(raw, 7.0, &scene).unwrap().0;
+            assert!((a - b).abs() < 1e-9);
         }
     }
 

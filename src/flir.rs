@@ -1,0 +1,295 @@
+//! FLIR radiometric JPEG input: the APP1 "FLIR" segments hold an FFF file whose records carry
+//! the raw thermal image (TIFF, byte-swapped PNG or plain 16-bit) and the camera's Planck,
+//! atmospheric and scene constants (record layout as documented by exiftool's FLIR tags).
+use crate::error::{Error, Result};
+use serde::Serialize;
+use std::path::Path;
+use thermoflow_operators::radiometry::{
+    AtmosphereConstants, AtmosphereModel, Celsius, IrWindow, Kelvin, PlanckConstants, Radiometry, Scene,
+};
+
+/// Constants embedded in a FLIR file (temperatures in °C, humidity as a fraction).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FlirConstants {
+    /// Camera model string.
+    pub model: String,
+    /// Planck R1.
+    pub planck_r1: f64,
+    /// Planck R2.
+    pub planck_r2: f64,
+    /// Planck B.
+    pub planck_b: f64,
+    /// Planck F.
+    pub planck_f: f64,
+    /// Planck O.
+    pub planck_o: f64,
+    /// Emissivity set in the camera.
+    pub emissivity: f64,
+    /// Object distance, metres.
+    pub object_distance_m: f64,
+    /// Reflected apparent temperature, °C.
+    pub reflected_temp_c: f64,
+    /// Atmosphere temperature, °C.
+    pub atmosphere_temp_c: f64,
+    /// IR window temperature, °C.
+    pub ir_window_temp_c: f64,
+    /// IR window transmission.
+    pub ir_window_transmission: f64,
+    /// Relative humidity, fraction.
+    pub relative_humidity: f64,
+    /// Atmospheric α1.
+    pub atm_alpha1: f64,
+    /// Atmospheric α2.
+    pub atm_alpha2: f64,
+    /// Atmospheric β1.
+    pub atm_beta1: f64,
+    /// Atmospheric β2.
+    pub atm_beta2: f64,
+    /// Atmospheric X.
+    pub atm_x: f64,
+}
+
+/// A decoded FLIR radiometric image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlirImage {
+    /// Raw image width.
+    pub width: u32,
+    /// Raw image height.
+    pub height: u32,
+    /// Raw counts, row-major.
+    pub raw: Vec<u16>,
+    /// How the raw image was stored: "TIFF", "PNG" or "RAW".
+    pub container: &'static str,
+    /// Embedded constants.
+    pub constants: FlirConstants,
+}
+
+/// Collects the FFF payload of the APP1 "FLIR" segments, in chunk order.
+fn fff_payload(path: &Path, jpg: &[u8]) -> Result<Vec<u8>> {
+    if !jpg.starts_with(&[0xFF, 0xD8]) {
+        return Err(Error::input(path, "not a JPEG file"));
+    }
+    let mut chunks: Vec<(u8, &[u8])> = Vec::new();
+    let mut pos = 2;
+    while pos + 4 <= jpg.len() {
+        if jpg[pos] != 0xFF {
+            return Err(Error::input(path, format!("corrupt JPEG marker at byte {pos}")));
+        }
+        let marker = jpg[pos + 1];
+        if marker == 0xD9 || marker == 0xDA {
+            break; // end of image / start of scan: metadata segments are over
+        }
+        if (0xD0..=0xD7).contains(&marker) || marker == 0x01 || marker == 0xFF {
+            pos += if marker == 0xFF { 1 } else { 2 };
+            continue;
+        }
+        let len = u16::from_be_bytes([jpg[pos + 2], jpg[pos + 3]]) as usize;
+        let end = pos + 2 + len;
+        if len < 2 || end > jpg.len() {
+            return Err(Error::input(path, format!("truncated JPEG segment at byte {pos}")));
+        }
+        let body = &jpg[pos + 4..end];
+        if marker == 0xE1 && body.len() > 8 && body.starts_with(b"FLIR\0") {
+            chunks.push((body[6], &body[8..]));
+        }
+        pos = end;
+    }
+    if chunks.is_empty() {
+        return Err(Error::input(path, "no FLIR APP1 segments (not a radiometric FLIR JPEG)"));
+    }
+    chunks.sort_by_key(|c| c.0);
+    Ok(chunks.into_iter().flat_map(|c| c.1.iter().copied()).collect())
+}
+
+struct Reader<'a> {
+    data: &'a [u8],
+    le: bool,
+}
+
+impl Reader<'_> {
+    fn bytes<const N: usize>(&self, at: usize) -> Option<[u8; N]> {
+        self.data.get(at..at + N).map(|b| b.try_into().expect("length checked"))
+    }
+    fn u16(&self, at: usize) -> Option<u16> {
+        self.bytes::<2>(at).map(|b| if self.le { u16::from_le_bytes(b) } else { u16::from_be_bytes(b) })
+    }
+    fn u32(&self, at: usize) -> Option<u32> {
+        self.bytes::<4>(at).map(|b| if self.le { u32::from_le_bytes(b) } else { u32::from_be_bytes(b) })
+    }
+    fn i32(&self, at: usize) -> Option<i32> {
+        self.u32(at).map(|v| v as i32)
+    }
+    fn f32(&self, at: usize) -> Option<f64> {
+        self.u32(at).map(|v| f32::from_bits(v) as f64)
+    }
+}
+
+/// Byte order of a FLIR record: its first 16-bit word reads 2 in the right order.
+fn record_reader(data: &[u8]) -> Reader<'_> {
+    let le = data.get(0..2).map(|b| u16::from_le_bytes([b[0], b[1]]) == 2).unwrap_or(true);
+    Reader { data, le }
+}
+
+const RECORD_RAW: u16 = 0x01;
+const RECORD_CAMERA_INFO: u16 = 0x20;
+
+/// Reads a FLIR radiometric JPEG: raw counts and embedded constants.
+pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
+    let jpg = std::fs::read(path).map_err(|e| Error::input(path, e))?;
+    let fff = fff_payload(path, &jpg)?;
+    let bad = |what: &str| Error::input(path, format!("corrupt FLIR FFF block: {what}"));
+    if !fff.starts_with(b"FFF\0") && !fff.starts_with(b"AFF\0") {
+        return Err(bad("no FFF header"));
+    }
+    // The header's version (0x14) is 100..199 in the file's byte order.
+    let be = Reader { data: &fff, le: false };
+    let le = be.u32(0x14).is_some_and(|v| !(100..200).contains(&v));
+    let hdr = Reader { data: &fff, le };
+    let (index, count) = (hdr.u32(0x18).ok_or_else(|| bad("header"))? as usize, hdr.u32(0x1c).ok_or_else(|| bad("header"))? as usize);
+    let mut raw_rec = None;
+    let mut cam_rec = None;
+    for i in 0..count.min(4096) {
+        let e = index + 32 * i;
+        let (Some(kind), Some(off), Some(len)) = (hdr.u16(e), hdr.u32(e + 12), hdr.u32(e + 16)) else { return Err(bad("directory")) };
+        let (off, len) = (off as usize, len as usize);
+        let Some(rec) = fff.get(off..off + len) else { return Err(bad("record outside the block")) };
+        match kind {
+            RECORD_RAW if raw_rec.is_none() => raw_rec = Some(rec),
+            RECORD_CAMERA_INFO if cam_rec.is_none() => cam_rec = Some(rec),
+            _ => {}
+        }
+    }
+    let raw_rec = raw_rec.ok_or_else(|| bad("no raw data record"))?;
+    let cam_rec = cam_rec.ok_or_else(|| bad("no camera info record"))?;
+    let r = record_reader(raw_rec);
+    let (width, height) = (r.u16(0x02).ok_or_else(|| bad("raw header"))? as u32, r.u16(0x04).ok_or_else(|| bad("raw header"))? as u32);
+    let img = raw_rec.get(0x20..).ok_or_else(|| bad("raw data"))?;
+    let n = width as usize * height as usize;
+    let (raw, container) = if img.starts_with(b"II*\0") || img.starts_with(b"MM\0*") || img.starts_with(&[0x89, b'P', b'N', b'G']) {
+        let png = img.starts_with(&[0x89, b'P', b'N', b'G']);
+        let dec = image::load_from_memory(img).map_err(|e| Error::input(path, format!("raw thermal image: {e}")))?;
+        let luma = match dec {
+            image::DynamicImage::ImageLuma16(i) => i,
+            other => return Err(Error::input(path, format!("raw thermal image is {:?}, expected 16-bit grey", other.color()))),
+        };
+        let mut data = luma.into_raw();
+        if png {
+            // FLIR writes little-endian words into the (big-endian) PNG.
+            data.iter_mut().for_each(|v| *v = v.swap_bytes());
+        }
+        (data, if png { "PNG" } else { "TIFF" })
+    } else {
+        let data: Option<Vec<u16>> = (0..n).map(|i| r.u16(0x20 + 2 * i)).collect();
+        (data.ok_or_else(|| bad("raw data shorter than width × height"))?, "RAW")
+    };
+    if raw.len() != n {
+        return Err(Error::input(path, format!("raw image holds {} values, header says {width}×{height}", raw.len())));
+    }
+    let c = record_reader(cam_rec);
+    let f = |at: usize| c.f32(at).ok_or_else(|| bad("camera info"));
+    let k_to_c = |k: f64| Celsius::from(Kelvin(k)).0;
+    let rh = f(0x3c)?;
+    let model =
+        cam_rec.get(0xd4..0xd4 + 32).map(|b| String::from_utf8_lossy(b).trim_end_matches('\0').trim().to_string()).unwrap_or_default();
+    let constants = FlirConstants {
+        model,
+        planck_r1: f(0x58)?,
+        planck_b: f(0x5c)?,
+        planck_f: f(0x60)?,
+        planck_o: c.i32(0x308).ok_or_else(|| bad("camera info"))? as f64,
+        planck_r2: f(0x30c)?,
+        emissivity: f(0x20)?,
+        object_distance_m: f(0x24)?,
+        reflected_temp_c: k_to_c(f(0x28)?),
+        atmosphere_temp_c: k_to_c(f(0x2c)?),
+        ir_window_temp_c: k_to_c(f(0x30)?),
+        ir_window_transmission: f(0x34)?,
+        relative_humidity: if rh > 2.0 { rh / 100.0 } else { rh },
+        atm_alpha1: f(0x70)?,
+        atm_alpha2: f(0x74)?,
+        atm_beta1: f(0x78)?,
+        atm_beta2: f(0x7c)?,
+        atm_x: f(0x80)?,
+    };
+    Ok(FlirImage { width, height, raw, container, constants })
+}
+
+impl FlirConstants {
+    /// The two-path model with these constants.
+    pub fn radiometry(&self) -> Radiometry {
+        Radiometry {
+            planck: PlanckConstants { r1: self.planck_r1, r2: self.planck_r2, b: self.planck_b, f: self.planck_f, o: self.planck_o },
+            atmosphere: AtmosphereConstants {
+                alpha1: self.atm_alpha1,
+                alpha2: self.atm_alpha2,
+                beta1: self.atm_beta1,
+                beta2: self.atm_beta2,
+                x: self.atm_x,
+            },
+            model: AtmosphereModel::TwoPath,
+        }
+    }
+
+    /// Object temperature (°C) of a raw count with the embedded settings (IR window included).
+    pub fn temperature_c(&self, raw: f64) -> Option<f64> {
+        let scene = Scene {
+            emissivity: self.emissivity,
+            reflected: Celsius(self.reflected_temp_c).into(),
+            atmosphere: Celsius(self.atmosphere_temp_c).into(),
+            relative_humidity: self.relative_humidity,
+        };
+        let ws =
+            scene.with_window(IrWindow { transmission: self.ir_window_transmission, temperature: Celsius(self.ir_window_temp_c).into() });
+        self.radiometry().raw_to_temperature_windowed(raw, self.object_distance_m, &ws).map(|k| Celsius::from(k).0)
+    }
+}
+
+/// What `thermoflow thermal inspect` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct Inspection {
+    /// The file.
+    pub file: String,
+    /// Raw image size.
+    pub width: u32,
+    /// Raw image height.
+    pub height: u32,
+    /// Raw container.
+    pub raw_container: &'static str,
+    /// Embedded constants.
+    pub constants: FlirConstants,
+    /// Raw minimum, maximum, mean.
+    pub raw_min: u16,
+    /// Raw maximum.
+    pub raw_max: u16,
+    /// Raw mean.
+    pub raw_mean: f64,
+    /// Temperatures with the embedded settings, °C.
+    pub t_min_c: f64,
+    /// Maximum.
+    pub t_max_c: f64,
+    /// Mean.
+    pub t_mean_c: f64,
+    /// Pixels without a finite temperature.
+    pub n_undefined: u64,
+}
+
+/// Reads a FLIR JPEG and summarises it.
+pub fn inspect(path: &Path) -> Result<Inspection> {
+    let img = read_flir_jpeg(path)?;
+    let temps: Vec<f64> = img.raw.iter().filter_map(|r| img.constants.temperature_c(*r as f64)).collect();
+    let n = temps.len().max(1) as f64;
+    Ok(Inspection {
+        file: path.display().to_string(),
+        width: img.width,
+        height: img.height,
+        raw_container: img.container,
+        raw_min: img.raw.iter().copied().min().unwrap_or(0),
+        raw_max: img.raw.iter().copied().max().unwrap_or(0),
+        raw_mean: img.raw.iter().map(|v| *v as f64).sum::<f64>() / img.raw.len().max(1) as f64,
+        t_min_c: temps.iter().copied().fold(f64::INFINITY, f64::min),
+        t_max_c: temps.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        t_mean_c: temps.iter().sum::<f64>() / n,
+        n_undefined: (img.raw.len() - temps.len()) as u64,
+        constants: img.constants,
+    })
+}

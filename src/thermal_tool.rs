@@ -1,0 +1,86 @@
+//! `thermoflow thermal batch`: raw → temperature for a JSON batch of cases, for checking our
+//! radiometry against other implementations (a numpy Thermimage port in the tests).
+//!
+//! Input: `{"constants": {"planck_r1", "planck_r2", "planck_b", "planck_f", "planck_o",
+//! "atm_alpha1", "atm_alpha2", "atm_beta1", "atm_beta2", "atm_x"}, "model": "two-path" |
+//! "single-path", "cases": [{"raw", "emissivity", "distance_m", "reflected_c", "atmosphere_c",
+//! "relative_humidity", "ir_window_c"?, "ir_window_transmission"?}]}`. Output: one
+//! temperature (°C) or null per case.
+use crate::error::{Error, Result};
+use serde::Deserialize;
+use std::path::Path;
+use thermoflow_operators::radiometry::{AtmosphereConstants, AtmosphereModel, Celsius, IrWindow, PlanckConstants, Radiometry, Scene};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConstantsJson {
+    planck_r1: f64,
+    planck_r2: f64,
+    planck_b: f64,
+    planck_f: f64,
+    planck_o: f64,
+    atm_alpha1: f64,
+    atm_alpha2: f64,
+    atm_beta1: f64,
+    atm_beta2: f64,
+    atm_x: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CaseJson {
+    raw: f64,
+    emissivity: f64,
+    distance_m: f64,
+    reflected_c: f64,
+    atmosphere_c: f64,
+    relative_humidity: f64,
+    ir_window_c: Option<f64>,
+    ir_window_transmission: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BatchJson {
+    constants: ConstantsJson,
+    #[serde(default)]
+    model: Option<String>,
+    cases: Vec<CaseJson>,
+}
+
+/// Runs a batch file; one temperature in °C (or None where undefined) per case.
+pub fn batch(input: &Path) -> Result<Vec<Option<f64>>> {
+    let text = std::fs::read_to_string(input).map_err(|e| Error::input(input, e))?;
+    let b: BatchJson = serde_json::from_str(&text).map_err(|e| Error::input(input, format!("invalid batch JSON: {e}")))?;
+    let c = &b.constants;
+    let model = match b.model.as_deref() {
+        None | Some("two-path") => AtmosphereModel::TwoPath,
+        Some("single-path") => AtmosphereModel::SinglePath,
+        Some(m) => return Err(Error::input(input, format!("unknown model \"{m}\""))),
+    };
+    let m = Radiometry {
+        planck: PlanckConstants { r1: c.planck_r1, r2: c.planck_r2, b: c.planck_b, f: c.planck_f, o: c.planck_o },
+        atmosphere: AtmosphereConstants { alpha1: c.atm_alpha1, alpha2: c.atm_alpha2, beta1: c.atm_beta1, beta2: c.atm_beta2, x: c.atm_x },
+        model,
+    };
+    Ok(b.cases
+        .iter()
+        .map(|k| {
+            let scene = Scene {
+                emissivity: k.emissivity,
+                reflected: Celsius(k.reflected_c).into(),
+                atmosphere: Celsius(k.atmosphere_c).into(),
+                relative_humidity: k.relative_humidity,
+            };
+            let t = match (k.ir_window_transmission, k.ir_window_c) {
+                (Some(irt), Some(tw)) => m.raw_to_temperature_windowed(
+                    k.raw,
+                    k.distance_m,
+                    &scene.with_window(IrWindow { transmission: irt, temperature: Celsius(tw).into() }),
+                ),
+                _ => m.raw_to_temperature(k.raw, k.distance_m, &scene),
+            };
+            t.map(|t| Celsius::from(t).0)
+        })
+        .collect())
+}

@@ -1,0 +1,73 @@
+//! FLIR radiometric JPEGs from `../shared/reference/` (FLIR SC660, AX8, E40, FLIR One; see
+//! each PROVENANCE.md): embedded constants equal exiftool's `-n` values, raw counts equal the
+//! recorded raw images, temperatures match Thermimage fed full-precision constants.
+use serde_json::Value;
+use std::path::PathBuf;
+use thermoflow::flir::read_flir_jpeg;
+
+const FILES: [&str; 4] = ["flir_thermimage/IR_2412", "flir_read_thermal/ax8", "flir_read_thermal/flir_example", "flir_thermstats/FLIR8565"];
+
+fn base() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference")
+}
+
+fn num(v: &Value) -> f64 {
+    match v {
+        Value::String(s) => s.parse().unwrap(),
+        v => v.as_f64().unwrap(),
+    }
+}
+
+#[test]
+fn flir_files_match_exiftool_and_thermimage() {
+    if !base().is_dir() {
+        eprintln!("shared reference data not present; skipped");
+        return;
+    }
+    let mut worst_t = 0.0f64;
+    for stem in FILES {
+        let p = base().join(format!("{stem}.jpg"));
+        let img = read_flir_jpeg(&p).unwrap();
+        let consts: Value = serde_json::from_str(&std::fs::read_to_string(base().join(format!("{stem}.constants.json"))).unwrap()).unwrap();
+        let ex = &consts["exiftool_numeric(-n)"];
+        let c = &img.constants;
+        for (key, ours) in [
+            ("PlanckR1", c.planck_r1),
+            ("PlanckR2", c.planck_r2),
+            ("PlanckB", c.planck_b),
+            ("PlanckF", c.planck_f),
+            ("PlanckO", c.planck_o),
+            ("Emissivity", c.emissivity),
+            ("ObjectDistance", c.object_distance_m),
+            ("ReflectedApparentTemperature", c.reflected_temp_c),
+            ("AtmosphericTemperature", c.atmosphere_temp_c),
+            ("IRWindowTemperature", c.ir_window_temp_c),
+            ("IRWindowTransmission", c.ir_window_transmission),
+            ("RelativeHumidity", c.relative_humidity),
+            ("AtmosphericTransAlpha1", c.atm_alpha1),
+            ("AtmosphericTransAlpha2", c.atm_alpha2),
+            ("AtmosphericTransBeta1", c.atm_beta1),
+            ("AtmosphericTransBeta2", c.atm_beta2),
+            ("AtmosphericTransX", c.atm_x),
+        ] {
+            let theirs = num(&ex[key]);
+            // exiftool prints float32 values with 15 significant digits.
+            assert!((ours - theirs).abs() <= 1e-12 * theirs.abs().max(1.0) * 1e3, "{stem} {key}: {ours} vs exiftool {theirs}");
+        }
+        assert_eq!((img.width, img.height), (num(&ex["RawThermalImageWidth"]) as u32, num(&ex["RawThermalImageHeight"]) as u32));
+        let png = image::open(base().join(format!("{stem}.raw16.png"))).unwrap().into_luma16();
+        assert_eq!(img.raw, png.into_raw(), "{stem}: raw counts differ from the recorded raw image");
+        let reference: Value =
+            serde_json::from_str(&std::fs::read_to_string(base().join(format!("{stem}.reference.json"))).unwrap()).unwrap();
+        let tm = &reference["tools"]["Thermimage_R_fullprecision"]["pixels_C"];
+        for (key, t) in tm.as_object().unwrap() {
+            let (r, col) = key.split_once(',').unwrap();
+            let i = r.parse::<usize>().unwrap() * img.width as usize + col.parse::<usize>().unwrap();
+            let ours = c.temperature_c(img.raw[i] as f64).unwrap();
+            let d = (ours - t.as_f64().unwrap()).abs();
+            worst_t = worst_t.max(d);
+            assert!(d <= 1e-3, "{stem} pixel {key}: {ours} vs Thermimage {t}");
+        }
+    }
+    eprintln!("max |ΔT| vs Thermimage (full precision) over the recorded pixels: {worst_t:.2e} K");
+}
