@@ -72,6 +72,13 @@ fn bench_planck(c: &mut Criterion) {
     g.bench_function("raw→temperature 1M points, two-path, per-point distance", |b| {
         b.iter(|| raws.iter().filter_map(|(r, d)| m.raw_to_temperature(*r, *d, &scene)).map(|k| k.0).sum::<f64>())
     });
+    let lut_raws: Vec<u16> = raws.iter().map(|(r, _)| *r as u16).collect();
+    g.bench_function("raw→temperature 1M points, two-path, lookup table (fixed distance, one emissivity)", |b| {
+        b.iter(|| {
+            let lut = m.lookup_table(3.0, &scene);
+            lut_raws.iter().filter_map(|r| lut[*r as usize]).map(|k| k.0).sum::<f64>()
+        })
+    });
     g.finish();
 }
 

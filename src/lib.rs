@@ -19,6 +19,7 @@ pub mod ply;
 pub mod process;
 pub mod run;
 pub mod schema;
+pub mod sensitivity;
 pub mod sink;
 pub mod thermal_tool;
 

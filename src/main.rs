@@ -41,6 +41,20 @@ enum Command {
     /// Thermal-image tools.
     #[command(subcommand)]
     Thermal(ThermalCommand),
+    /// Object temperature against ε, reflected temperature, humidity and distance (seed Fig. 10):
+    /// a CSV table and a PNG plot.
+    Sensitivity {
+        /// Output directory.
+        #[arg(long, default_value = "sensitivity")]
+        out: PathBuf,
+        /// Take Planck and atmospheric constants from this calibration.toml (default: the
+        /// seed's FLIR constants of DESIGN §2).
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Object temperature at the base setting, °C.
+        #[arg(long, default_value_t = 30.0)]
+        object_temp_c: f64,
+    },
     /// Metrics of a run against a synthetic campaign's ground truth (DESIGN §7).
     Eval {
         /// The run's output directory.
@@ -79,6 +93,9 @@ enum Command {
         /// Distance of each camera from the LiDAR origin, metres (parallax).
         #[arg(long, default_value_t = synth::DEFAULT_CAMERA_OFFSET_M)]
         camera_offset: f64,
+        /// TIR noise (NETD) in millikelvin; 0 for noise-free counts.
+        #[arg(long, default_value_t = synth::DEFAULT_NETD_MK)]
+        netd_mk: f64,
     },
 }
 
@@ -192,6 +209,28 @@ fn real_main() -> anyhow::Result<()> {
                 println!("  temperature {:.4} … {:.4} °C (mean {:.4}), {} undefined", r.t_min_c, r.t_max_c, r.t_mean_c, r.n_undefined);
             }
         }
+        Command::Sensitivity { out, calibration, object_temp_c } => {
+            use thermoflow_operators::radiometry::{AtmosphereConstants, PlanckConstants};
+            let (planck, atmosphere) = match calibration {
+                Some(c) => {
+                    let cal = thermoflow::campaign::read_calibration(&c)?;
+                    (cal.radiometry.planck, cal.radiometry.atmosphere)
+                }
+                None => (
+                    PlanckConstants { r1: 21106.77, r2: 0.012545258, b: 1501.0, f: 1.0, o: -7340.0 },
+                    AtmosphereConstants { alpha1: 0.006569, alpha2: 0.01262, beta1: -0.002276, beta2: -0.00667, x: 1.9 },
+                ),
+            };
+            let rows = thermoflow::sensitivity::table(planck, atmosphere, object_temp_c);
+            thermoflow::sensitivity::write(&out, &rows)?;
+            for model in ["two-path", "single-path"] {
+                println!("{model}: ± half-range of T_obj over each sweep (object {object_temp_c} °C; base ε 0.9, 20 °C, RH 60 %, 3 m):");
+                for (p, _) in thermoflow::sensitivity::sweeps() {
+                    println!("  {p:<18} ±{:.4} K", thermoflow::sensitivity::spread(&rows, p, model));
+                }
+            }
+            println!("wrote {}/sensitivity.csv and sensitivity.png", out.display());
+        }
         Command::Eval { out, truth, json } => {
             let report = thermoflow::eval::evaluate(&out, &truth)?;
             println!("{}", report.text());
@@ -200,8 +239,9 @@ fn real_main() -> anyhow::Result<()> {
                 std::fs::write(&path, body).with_context(|| format!("{}: cannot write", path.display()))?;
             }
         }
-        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset } => {
-            let cfg = SynthConfig { rooms, seed, poses, points_per_scan: points, rgb_size, tir_size, camera_offset_m: camera_offset };
+        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset, netd_mk } => {
+            let cfg =
+                SynthConfig { rooms, seed, poses, points_per_scan: points, rgb_size, tir_size, camera_offset_m: camera_offset, netd_mk };
             synth::write_campaign(&out, &cfg).with_context(|| format!("writing {}", out.display()))?;
             println!("wrote synthetic campaign ({rooms} rooms × {poses} scans, seed {seed}) to {}", out.display());
         }

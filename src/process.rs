@@ -371,26 +371,40 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let n = w.lidar.len();
     w.emissivity = (0..n).map(|i| th.emissivity_for(labels.map(|l| l[i])) as f32).collect();
     let tir = w.tir_cols.as_ref().expect("project_tir runs before planck");
-    let temps: Vec<(Option<f32>, bool)> = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let Some(raw) = tir.sample[i] else { return (None, false) };
-            let d = match th.distance {
-                Distance::Range => w.tir_distance[i],
-                Distance::Fixed(m) => m,
-            };
-            let scene = Scene {
-                emissivity: w.emissivity[i] as f64,
-                reflected: th.reflected,
-                atmosphere: th.atmosphere,
-                relative_humidity: th.relative_humidity,
-            };
-            match model.raw_to_temperature(raw, d, &scene) {
-                Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
-                None => (None, true),
-            }
-        })
-        .collect();
+    let scene_for =
+        |e: f64| Scene { emissivity: e, reflected: th.reflected, atmosphere: th.atmosphere, relative_humidity: th.relative_humidity };
+    let uniform_e = w.emissivity.first().filter(|e0| w.emissivity.iter().all(|e| e == *e0)).copied();
+    let integral = tir.sample.iter().flatten().all(|r| r.fract() == 0.0);
+    let temps: Vec<(Option<f32>, bool)> = match (th.distance, uniform_e, integral) {
+        // Constant distance and emissivity: one 65,536-entry table for the scan.
+        (Distance::Fixed(d), Some(e), true) if n > 65_536 => {
+            let lut = model.lookup_table(d, &scene_for(e as f64));
+            tir.sample
+                .iter()
+                .map(|r| match r {
+                    None => (None, false),
+                    Some(raw) => match lut[*raw as usize] {
+                        Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
+                        None => (None, true),
+                    },
+                })
+                .collect()
+        }
+        _ => (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let Some(raw) = tir.sample[i] else { return (None, false) };
+                let d = match th.distance {
+                    Distance::Range => w.tir_distance[i],
+                    Distance::Fixed(m) => m,
+                };
+                match model.raw_to_temperature(raw, d, &scene_for(w.emissivity[i] as f64)) {
+                    Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
+                    None => (None, true),
+                }
+            })
+            .collect(),
+    };
     w.n_undefined = temps.iter().filter(|t| t.1).count() as u64;
     w.temperature_c = temps.into_iter().map(|t| t.0).collect();
     w.times.planck = t0.elapsed().as_secs_f64();

@@ -23,7 +23,7 @@ use thermoflow_operators::rig::RigAxes;
 use thermoflow_operators::sampling::nearest_index;
 
 /// Bumped whenever the generator's output for a given config changes (demo cache key).
-pub const GENERATOR_VERSION: u32 = 2;
+pub const GENERATOR_VERSION: u32 = 3;
 /// Default emissivity of every surface but the board (written as the campaign default).
 pub const SURFACE_EMISSIVITY: f64 = 0.93;
 /// Emissivity of the low-emissivity board (label 7, written as `emissivity_by_label`).
@@ -32,8 +32,8 @@ pub const BOARD_EMISSIVITY: f64 = 0.55;
 pub const DEFAULT_CAMERA_OFFSET_M: f64 = 0.08;
 /// LiDAR range noise, standard deviation in metres.
 pub const RANGE_NOISE_M: f64 = 0.004;
-/// TIR noise, standard deviation in raw counts (≈ 0.02 K here).
-pub const TIR_NOISE_COUNTS: f64 = 3.0;
+/// Default TIR noise-equivalent temperature difference, mK (the seed's FLIR A50: 35 mK).
+pub const DEFAULT_NETD_MK: f64 = 35.0;
 /// RGB noise, standard deviation in 8-bit levels.
 pub const RGB_NOISE: f64 = 2.0;
 /// LiDAR half field of view across x and y of its frame, degrees.
@@ -68,6 +68,8 @@ pub struct SynthConfig {
     pub tir_size: (u32, u32),
     /// Distance of each camera centre from the LiDAR origin, metres (parallax).
     pub camera_offset_m: f64,
+    /// TIR noise (NETD), millikelvin; 0 for noise-free counts.
+    pub netd_mk: f64,
 }
 
 impl Default for SynthConfig {
@@ -80,6 +82,7 @@ impl Default for SynthConfig {
             rgb_size: (640, 360),
             tir_size: (464, 348),
             camera_offset_m: DEFAULT_CAMERA_OFFSET_M,
+            netd_mk: DEFAULT_NETD_MK,
         }
     }
 }
@@ -96,6 +99,8 @@ impl SynthConfig {
             self.rgb_size.1 as u64,
             self.tir_size.0 as u64,
             self.tir_size.1 as u64,
+            self.camera_offset_m.to_bits(),
+            self.netd_mk.to_bits(),
         ];
         parts.iter().fold(GENERATOR_VERSION as u64, |h, p| mix(h ^ p))
     }
@@ -374,7 +379,7 @@ fn near_edge_mask(hits: &[Option<(Hit, [f64; 3])>], cam: &SynthCamera) -> Vec<bo
     mask
 }
 
-fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usize, seed: u64) -> RenderedScan {
+fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usize, seed: u64, netd_mk: f64) -> RenderedScan {
     let origin = geo.room_from_lidar.apply([0.0; 3]);
     let dirs = lidar_directions(n_points, seed);
     struct P {
@@ -449,8 +454,13 @@ fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usiz
             let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
             let m = &scene.objects[h.object].material;
             let t: Kelvin = Celsius(m.temperature.at(p)).into();
-            let raw = rig.radiometry.temperature_to_raw(t, h.t, &thermal(m.emissivity)).unwrap_or(0.0);
-            (raw + TIR_NOISE_COUNTS * hash_normal(&[seed, i as u64, 20])).round().clamp(0.0, 65535.0) as u16
+            let sc = thermal(m.emissivity);
+            let raw = rig.radiometry.temperature_to_raw(t, h.t, &sc).unwrap_or(0.0);
+            // Noise of `netd_mk` expressed in counts at this pixel's temperature.
+            let counts_per_k = rig.radiometry.temperature_to_raw(Kelvin(t.0 + 0.5), h.t, &sc).unwrap_or(raw)
+                - rig.radiometry.temperature_to_raw(Kelvin(t.0 - 0.5), h.t, &sc).unwrap_or(raw);
+            let noise = netd_mk * 1e-3 * counts_per_k * hash_normal(&[seed, i as u64, 20]);
+            (raw + noise).round().clamp(0.0, 65535.0) as u16
         })
         .collect();
     let rgb_edges = near_edge_mask(&rgb_hits, rgb_cam);
@@ -529,7 +539,7 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
             let scan = format!("s{k:03}");
             let geo = ScanGeometry { room_from_lidar: room_from_world * rig.axes.world_from_lidar(yaw.to_radians(), pitch.to_radians()) };
             let seed = mix(cfg.seed ^ mix((r as u64) << 32 | k as u64));
-            let rs = render_scan(&scene, &rig, &geo, cfg.points_per_scan, seed);
+            let rs = render_scan(&scene, &rig, &geo, cfg.points_per_scan, seed, cfg.netd_mk);
             let sdir = room_dir.join("scans").join(&scan);
             write_file(&sdir.join("pose.toml"), format!("yaw_deg = {yaw:?}\npitch_deg = {pitch:?}\n").as_bytes())?;
             write_ply(&sdir.join("lidar.ply"), &rs.xyz_lidar, &rs.intensity, &rs.labels)?;

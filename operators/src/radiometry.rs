@@ -239,6 +239,13 @@ impl Radiometry {
         self.planck.temperature(s_obj)
     }
 
+    /// A 65,536-entry table raw count → object temperature for one distance and scene (the
+    /// per-point path computes the same values; use it when both are constant over a scan).
+    pub fn lookup_table(&self, distance_m: f64, scene: &Scene) -> Vec<Option<Kelvin>> {
+        let tr = self.transmission(distance_m, scene);
+        (0..=u16::MAX).map(|raw| self.raw_to_temperature_with(raw as f64, &tr)).collect()
+    }
+
     /// Object temperature of a raw count seen at `distance_m`.
     pub fn raw_to_temperature(&self, raw: f64, distance_m: f64, scene: &Scene) -> Option<Kelvin> {
         self.raw_to_temperature_with(raw, &self.transmission(distance_m, scene))
@@ -334,6 +341,16 @@ mod tests {
             let a = m.raw_to_temperature_windowed(raw, 7.0, &clear).unwrap().0;
             let b = m.raw_to_temperature(raw, 7.0, &scene).unwrap().0;
             assert!((a - b).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn lookup_table_equals_per_point_path() {
+        let m = model(AtmosphereModel::TwoPath);
+        let scene = Scene { emissivity: 0.9, reflected: Celsius(21.0).into(), atmosphere: Celsius(19.0).into(), relative_humidity: 0.6 };
+        let lut = m.lookup_table(3.0, &scene);
+        for raw in [0u16, 7340, 9000, 15000, 18000, 40000, 65535] {
+            assert_eq!(lut[raw as usize], m.raw_to_temperature(raw as f64, 3.0, &scene), "{raw}");
         }
     }
 
