@@ -26,6 +26,7 @@ fn occlusion_test_against_truth_with_parallax() {
         rgb_size: (320, 180),
         tir_size: (232, 174),
         camera_offset_m: 0.25,
+        ..SynthConfig::default()
     };
     write_campaign(&c, &cfg).unwrap();
     let on = eval(&c, &t.path().join("on"), None);
