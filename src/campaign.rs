@@ -60,6 +60,7 @@ struct ThermalFile {
     model: Option<String>,
     #[serde(default)]
     emissivity_by_label: BTreeMap<String, f64>,
+    embedded_constants: Option<bool>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -176,6 +177,10 @@ pub struct Thermal {
     pub model: AtmosphereModel,
     /// Emissivity per point label.
     pub emissivity_by_label: BTreeMap<i32, f64>,
+    /// Use the Planck and atmospheric constants embedded in radiometric `tir.jpg` files instead
+    /// of calibration.toml's (key `embedded_constants`, default false: embedded settings can
+    /// be wrong, and the calibration is what the user vouches for).
+    pub embedded_constants: bool,
 }
 
 impl Thermal {
@@ -197,6 +202,7 @@ fn merge_thermal(base: &ThermalFile, over: &ThermalFile) -> ThermalFile {
         distance: over.distance.clone().or(base.distance.clone()),
         model: over.model.clone().or(base.model.clone()),
         emissivity_by_label: by_label,
+        embedded_constants: over.embedded_constants.or(base.embedded_constants),
     }
 }
 
@@ -247,6 +253,7 @@ fn resolve_thermal(path: &Path, t: &ThermalFile) -> Result<Thermal> {
         distance,
         model,
         emissivity_by_label: by_label,
+        embedded_constants: t.embedded_constants.unwrap_or(false),
     })
 }
 

@@ -147,6 +147,8 @@ pub struct ScanWork {
     lidar: LidarPoints,
     rgb: RgbImage,
     tir: RawImage,
+    /// Constants embedded in a radiometric tir.jpg.
+    embedded: Option<crate::flir::FlirConstants>,
     room_from_lidar: Option<Transform<Room, Lidar>>,
     xyz_room: Vec<[f64; 3]>,
     range_m: Vec<f32>,
@@ -235,14 +237,28 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
     let skip = |e: Error| Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() };
     let cal = &ctx.campaign.calibration;
     let size = |c: &CameraSetup| (c.camera.intrinsics.width, c.camera.intrinsics.height);
-    let read = || -> Result<(Pose, LidarPoints, RgbImage, RawImage)> {
+    let read = || -> Result<(Pose, LidarPoints, RgbImage, (RawImage, Option<crate::flir::FlirConstants>))> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
         let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet"])?)?;
         let rgb = read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size(&cal.rgb))?;
-        let tir = read_raw16(&find_file(&scan.dir, "tir", &["png", "tiff", "tif"])?, size(&cal.tir))?;
+        let tir_path = find_file(&scan.dir, "tir", &["png", "tiff", "tif", "jpg"])?;
+        let tir = if tir_path.extension().is_some_and(|e| e == "jpg") {
+            // A FLIR radiometric JPEG: raw counts plus the camera's embedded constants.
+            let f = crate::flir::read_flir_jpeg(&tir_path)?;
+            let expect = size(&cal.tir);
+            if (f.width, f.height) != expect {
+                return Err(Error::input(
+                    &tir_path,
+                    format!("raw image is {}×{} but the calibration says {}×{}", f.width, f.height, expect.0, expect.1),
+                ));
+            }
+            (RawImage { width: f.width, height: f.height, data: f.raw }, Some(f.constants))
+        } else {
+            (read_raw16(&tir_path, size(&cal.tir))?, None)
+        };
         Ok((pose, lidar, rgb, tir))
     };
-    let (pose, lidar, rgb, tir) = read().map_err(skip)?;
+    let (pose, lidar, rgb, (tir, embedded)) = read().map_err(skip)?;
     let n = lidar.len();
     Ok(ScanWork {
         scan,
@@ -250,6 +266,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
         lidar,
         rgb,
         tir,
+        embedded,
         room_from_lidar: None,
         xyz_room: Vec::new(),
         range_m: Vec::new(),
@@ -366,7 +383,12 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let room = ctx.room(&w.scan.room);
     let th = &room.thermal;
     let rad = &ctx.campaign.calibration.radiometry;
-    let model = Radiometry { planck: rad.planck, atmosphere: rad.atmosphere, model: th.model };
+    // Planck and atmospheric constants: the calibration's, unless the room asks for those
+    // embedded in a radiometric JPEG.
+    let model = match (&w.embedded, th.embedded_constants) {
+        (Some(c), true) => Radiometry { model: th.model, ..c.radiometry() },
+        _ => Radiometry { planck: rad.planck, atmosphere: rad.atmosphere, model: th.model },
+    };
     let labels = w.lidar.label.as_deref();
     let n = w.lidar.len();
     w.emissivity = (0..n).map(|i| th.emissivity_for(labels.map(|l| l[i])) as f32).collect();
