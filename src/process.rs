@@ -237,7 +237,8 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
     let skip = |e: Error| Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() };
     let cal = &ctx.campaign.calibration;
     let size = |c: &CameraSetup| (c.camera.intrinsics.width, c.camera.intrinsics.height);
-    let read = || -> Result<(Pose, LidarPoints, RgbImage, (RawImage, Option<crate::flir::FlirConstants>))> {
+    type Tir = (RawImage, Option<crate::flir::FlirConstants>);
+    let read = || -> Result<(Pose, LidarPoints, RgbImage, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
         let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet"])?)?;
         let rgb = read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size(&cal.rgb))?;
