@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use thermoflow_operators::camera::{Camera, Intrinsics, LensModel};
 use thermoflow_operators::frames::{Camera as CameraFrame, Lidar, Room, Transform, World};
-use thermoflow_operators::radiometry::{AtmosphereConstants, AtmosphereModel, Celsius, Kelvin, PlanckConstants};
+use thermoflow_operators::radiometry::{AtmosphereConstants, AtmosphereModel, Celsius, IrWindow, Kelvin, PlanckConstants};
 use thermoflow_operators::rig::RigAxes;
 
 /// The campaign format version this build reads and writes.
@@ -61,6 +61,8 @@ struct ThermalFile {
     #[serde(default)]
     emissivity_by_label: BTreeMap<String, f64>,
     embedded_constants: Option<bool>,
+    ir_window_transmission: Option<f64>,
+    ir_window_temp_c: Option<f64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -134,9 +136,10 @@ struct CameraFile {
     radiometric: Option<RadiometricFile>,
 }
 
+/// The `[cameras.tir.radiometric]` keys (also the constants of `thermoflow thermal batch`).
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct RadiometricFile {
+pub(crate) struct RadiometricFile {
     planck_r1: f64,
     planck_r2: f64,
     planck_b: f64,
@@ -177,10 +180,13 @@ pub struct Thermal {
     pub model: AtmosphereModel,
     /// Emissivity per point label.
     pub emissivity_by_label: BTreeMap<i32, f64>,
-    /// Use the Planck and atmospheric constants embedded in radiometric `tir.jpg` files instead
-    /// of calibration.toml's (key `embedded_constants`, default false: embedded settings can
-    /// be wrong, and the calibration is what the user vouches for).
+    /// Use the Planck and atmospheric constants embedded in radiometric `tir.jpg` files (the
+    /// camera's factory calibration; key `embedded_constants`, default true); false makes
+    /// calibration.toml's constants override them. The camera's embedded *scene* settings
+    /// (emissivity, distance, temperatures) are never used: [thermal] gives those.
     pub embedded_constants: bool,
+    /// An external IR window (Thermimage's IRT and IRWTemp), two-path model only.
+    pub ir_window: Option<IrWindow>,
 }
 
 impl Thermal {
@@ -203,6 +209,8 @@ fn merge_thermal(base: &ThermalFile, over: &ThermalFile) -> ThermalFile {
         model: over.model.clone().or(base.model.clone()),
         emissivity_by_label: by_label,
         embedded_constants: over.embedded_constants.or(base.embedded_constants),
+        ir_window_transmission: over.ir_window_transmission.or(base.ir_window_transmission),
+        ir_window_temp_c: over.ir_window_temp_c.or(base.ir_window_temp_c),
     }
 }
 
@@ -253,7 +261,15 @@ fn resolve_thermal(path: &Path, t: &ThermalFile) -> Result<Thermal> {
         distance,
         model,
         emissivity_by_label: by_label,
-        embedded_constants: t.embedded_constants.unwrap_or(false),
+        embedded_constants: t.embedded_constants.unwrap_or(true),
+        ir_window: match (t.ir_window_transmission, t.ir_window_temp_c) {
+            (None, None) => None,
+            (Some(irt), tw) if irt > 0.0 && irt <= 1.0 => {
+                Some(IrWindow { transmission: irt, temperature: temp("ir_window_temp_c", tw.or(t.atmosphere_temp_c))? })
+            }
+            (Some(irt), _) => return Err(bad("ir_window_transmission", format!("must be in (0, 1], got {irt}"))),
+            (None, Some(_)) => return Err(bad("ir_window_temp_c", "needs ir_window_transmission".into())),
+        },
     })
 }
 
@@ -343,6 +359,37 @@ pub fn read_calibration(path: &Path) -> Result<Calibration> {
             },
         },
     })
+}
+
+impl RadiometricFile {
+    /// Checks the constants: finite, R1, R2, B > 0.
+    pub(crate) fn validate(&self) -> std::result::Result<TirRadiometry, &'static str> {
+        let all = [
+            self.planck_r1,
+            self.planck_r2,
+            self.planck_b,
+            self.planck_f,
+            self.planck_o,
+            self.atm_alpha1,
+            self.atm_alpha2,
+            self.atm_beta1,
+            self.atm_beta2,
+            self.atm_x,
+        ];
+        if !all.iter().all(|v| v.is_finite()) || self.planck_r1 <= 0.0 || self.planck_r2 <= 0.0 || self.planck_b <= 0.0 {
+            return Err("constants must be finite, R1, R2, B > 0");
+        }
+        Ok(TirRadiometry {
+            planck: PlanckConstants { r1: self.planck_r1, r2: self.planck_r2, b: self.planck_b, f: self.planck_f, o: self.planck_o },
+            atmosphere: AtmosphereConstants {
+                alpha1: self.atm_alpha1,
+                alpha2: self.atm_alpha2,
+                beta1: self.atm_beta1,
+                beta2: self.atm_beta2,
+                x: self.atm_x,
+            },
+        })
+    }
 }
 
 /// A scan's place in the campaign.

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use thermoflow_operators::frames::{Lidar, Room, Transform};
-use thermoflow_operators::radiometry::{Celsius, Radiometry, Scene};
+use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::visibility::{
     angular_spacing, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
@@ -398,7 +398,26 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         |e: f64| Scene { emissivity: e, reflected: th.reflected, atmosphere: th.atmosphere, relative_humidity: th.relative_humidity };
     let uniform_e = w.emissivity.first().filter(|e0| w.emissivity.iter().all(|e| e == *e0)).copied();
     let integral = tir.sample.iter().flatten().all(|r| r.fract() == 0.0);
+    let to_c = |k: Option<thermoflow_operators::radiometry::Kelvin>| match k {
+        Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
+        None => (None, true),
+    };
     let temps: Vec<(Option<f32>, bool)> = match (th.distance, uniform_e, integral) {
+        // Seen through an IR window: Thermimage's full form, per point.
+        _ if th.ir_window.is_some() && th.model == AtmosphereModel::TwoPath => {
+            let window = th.ir_window.expect("checked");
+            (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let Some(raw) = tir.sample[i] else { return (None, false) };
+                    let d = match th.distance {
+                        Distance::Range => w.tir_distance[i],
+                        Distance::Fixed(m) => m,
+                    };
+                    to_c(model.raw_to_temperature_windowed(raw, d, &scene_for(w.emissivity[i] as f64).with_window(window)))
+                })
+                .collect()
+        }
         // Constant distance and emissivity: one 65,536-entry table for the scan.
         (Distance::Fixed(d), Some(e), true) if n > 65_536 => {
             let lut = model.lookup_table(d, &scene_for(e as f64));

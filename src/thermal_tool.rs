@@ -6,25 +6,11 @@
 //! "single-path", "cases": [{"raw", "emissivity", "distance_m", "reflected_c", "atmosphere_c",
 //! "relative_humidity", "ir_window_c"?, "ir_window_transmission"?}]}`. Output: one
 //! temperature (°C) or null per case.
+use crate::campaign::RadiometricFile;
 use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::path::Path;
-use thermoflow_operators::radiometry::{AtmosphereConstants, AtmosphereModel, Celsius, IrWindow, PlanckConstants, Radiometry, Scene};
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ConstantsJson {
-    planck_r1: f64,
-    planck_r2: f64,
-    planck_b: f64,
-    planck_f: f64,
-    planck_o: f64,
-    atm_alpha1: f64,
-    atm_alpha2: f64,
-    atm_beta1: f64,
-    atm_beta2: f64,
-    atm_x: f64,
-}
+use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, IrWindow, Radiometry, Scene};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -42,7 +28,7 @@ struct CaseJson {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct BatchJson {
-    constants: ConstantsJson,
+    constants: RadiometricFile,
     #[serde(default)]
     model: Option<String>,
     cases: Vec<CaseJson>,
@@ -52,17 +38,13 @@ struct BatchJson {
 pub fn batch(input: &Path) -> Result<Vec<Option<f64>>> {
     let text = std::fs::read_to_string(input).map_err(|e| Error::input(input, e))?;
     let b: BatchJson = serde_json::from_str(&text).map_err(|e| Error::input(input, format!("invalid batch JSON: {e}")))?;
-    let c = &b.constants;
+    let c = b.constants.validate().map_err(|e| Error::input(input, format!("constants: {e}")))?;
     let model = match b.model.as_deref() {
         None | Some("two-path") => AtmosphereModel::TwoPath,
         Some("single-path") => AtmosphereModel::SinglePath,
         Some(m) => return Err(Error::input(input, format!("unknown model \"{m}\""))),
     };
-    let m = Radiometry {
-        planck: PlanckConstants { r1: c.planck_r1, r2: c.planck_r2, b: c.planck_b, f: c.planck_f, o: c.planck_o },
-        atmosphere: AtmosphereConstants { alpha1: c.atm_alpha1, alpha2: c.atm_alpha2, beta1: c.atm_beta1, beta2: c.atm_beta2, x: c.atm_x },
-        model,
-    };
+    let m = Radiometry { planck: c.planck, atmosphere: c.atmosphere, model };
     Ok(b.cases
         .iter()
         .map(|k| {

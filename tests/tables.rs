@@ -125,3 +125,45 @@ fn stale_partitions_of_removed_scans_go() {
     assert!(!out.join("points/room=room01/scan=s002").exists());
     assert!(out.join("points/room=room01/scan=s001").exists());
 }
+
+fn temperatures(out: &Path) -> Vec<Option<f32>> {
+    let (_, batches) = read(&out.join("points/room=room00/scan=s001/part-0.parquet"));
+    batches
+        .iter()
+        .flat_map(|b| b.column_by_name("temperature_c").unwrap().as_primitive::<Float32Type>().iter().collect::<Vec<_>>())
+        .collect()
+}
+
+#[test]
+fn ir_window_settings_reach_the_temperatures() {
+    let t = tempfile::tempdir().unwrap();
+    let c = copy_campaign(t.path());
+    let base = t.path().join("base");
+    assert!(run(&c, &base, &[]).status.success());
+    let toml = std::fs::read_to_string(c.join("campaign.toml")).unwrap();
+    let with = |extra: &str| toml.replacen("[thermal]\n", &format!("[thermal]\n{extra}"), 1);
+    // A clear window (τ = 1) changes nothing; τ = 0.9 makes the same counts a hotter object.
+    std::fs::write(c.join("campaign.toml"), with("ir_window_transmission = 1.0\nir_window_temp_c = 20.0\n")).unwrap();
+    let clear = t.path().join("clear");
+    assert!(run(&c, &clear, &[]).status.success());
+    std::fs::write(c.join("campaign.toml"), with("ir_window_transmission = 0.9\nir_window_temp_c = 20.0\n")).unwrap();
+    let dim = t.path().join("dim");
+    assert!(run(&c, &dim, &[]).status.success());
+    let (a, b, d) = (temperatures(&base), temperatures(&clear), temperatures(&dim));
+    let mut n = 0;
+    for i in 0..a.len() {
+        if let (Some(x), Some(y), Some(z)) = (a[i], b[i], d[i]) {
+            assert!((x - y).abs() < 1e-4, "{x} vs {y}");
+            if x > 25.0 {
+                assert!(z > x + 0.1, "{z} vs {x}");
+            }
+            n += 1;
+        }
+    }
+    assert!(n > 100);
+    std::fs::write(c.join("campaign.toml"), with("ir_window_transmission = 1.5\n")).unwrap();
+    let o = run(&c, &t.path().join("bad"), &[]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("campaign.toml") && err.contains("ir_window_transmission"), "{err}");
+}
