@@ -1,4 +1,5 @@
-//! LiDAR scan input: `lidar.ply` or `lidar.parquet` (columns x, y, z, optional intensity, label).
+//! LiDAR scan input: `lidar.ply`, `lidar.parquet` (columns x, y, z, optional intensity, label)
+//! or `lidar.las` (classification as label).
 use crate::error::{Error, Result};
 use arrow_array::{cast::AsArray, types::*, Array, ArrayRef};
 use arrow_schema::DataType;
@@ -42,7 +43,8 @@ pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
     let pts = match path.extension().and_then(|e| e.to_str()) {
         Some("ply") => crate::ply::read_ply(path)?,
         Some("parquet") => read_parquet(path)?,
-        _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply or .parquet)")),
+        Some("las") => read_las(path)?,
+        _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply, .parquet or .las)")),
     };
     if pts.len() > MAX_POINTS_PER_SCAN {
         return Err(Error::input(path, format!("{} points exceed the uint32 row limit", pts.len())));
@@ -72,6 +74,26 @@ fn numeric_f64(path: &Path, name: &str, a: &ArrayRef) -> Result<Vec<f64>> {
         DataType::UInt64 => prim!(UInt64Type),
         other => return Err(Error::input(path, format!("column {name} has non-numeric type {other}"))),
     })
+}
+
+/// LAS (1.0–1.4): x y z, intensity, and the classification as `label` when any point has one.
+fn read_las(path: &Path) -> Result<LidarPoints> {
+    let mut reader = las::Reader::from_path(path).map_err(|e| Error::input(path, e))?;
+    let data = reader.read_all().map_err(|e| Error::input(path, format!("cannot read points: {e}")))?;
+    let mut out = LidarPoints::with_capacity(data.len(), true, true);
+    for (k, p) in data.points().enumerate() {
+        let p = p.map_err(|e| Error::input(path, format!("point {k}: {e}")))?;
+        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            return Err(Error::input(path, format!("point {k} has a non-finite coordinate")));
+        }
+        out.xyz.push([p.x, p.y, p.z]);
+        out.intensity.as_mut().expect("allocated").push(p.intensity as f32);
+        out.label.as_mut().expect("allocated").push(u8::from(p.classification) as i32);
+    }
+    if out.label.as_ref().is_some_and(|l| l.iter().all(|c| *c == 0)) {
+        out.label = None; // "created, never classified"
+    }
+    Ok(out)
 }
 
 fn read_parquet(path: &Path) -> Result<LidarPoints> {
@@ -118,4 +140,42 @@ fn read_parquet(path: &Path) -> Result<LidarPoints> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn las_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("lidar.las");
+        let mut header = las::Builder::default();
+        header.transforms = las::Vector {
+            x: las::Transform { scale: 0.001, offset: 0.0 },
+            y: las::Transform { scale: 0.001, offset: 0.0 },
+            z: las::Transform { scale: 0.001, offset: 0.0 },
+        };
+        let mut w = las::Writer::from_path(&path, header.into_header().unwrap()).unwrap();
+        for i in 0..10 {
+            let p = las::Point {
+                x: i as f64 * 0.5,
+                y: -1.25,
+                z: 2.0,
+                intensity: 100 + i,
+                classification: las::point::Classification::new(7).unwrap(),
+                ..Default::default()
+            };
+            w.write_point(p).unwrap();
+        }
+        w.close().unwrap();
+        let pts = read_lidar(&path).unwrap();
+        assert_eq!(pts.len(), 10);
+        assert_eq!(pts.xyz[3], [1.5, -1.25, 2.0]);
+        assert_eq!(pts.intensity.as_ref().unwrap()[3], 103.0);
+        assert_eq!(pts.label.as_ref().unwrap()[3], 7);
+        std::fs::write(&path, b"LASF but not really").unwrap();
+        let e = read_lidar(&path).unwrap_err().to_string();
+        assert!(e.contains("lidar.las"), "{e}");
+    }
 }

@@ -240,7 +240,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
     type Tir = (RawImage, Option<crate::flir::FlirConstants>);
     let read = || -> Result<(Pose, LidarPoints, RgbImage, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
-        let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet"])?)?;
+        let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
         let rgb = read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size(&cal.rgb))?;
         let tir_path = find_file(&scan.dir, "tir", &["png", "tiff", "tif", "jpg"])?;
         let tir = if tir_path.extension().is_some_and(|e| e == "jpg") {
