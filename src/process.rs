@@ -402,35 +402,17 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
         None => (None, true),
     };
-    let temps: Vec<(Option<f32>, bool)> = match (th.distance, uniform_e, integral) {
-        // Seen through an IR window: Thermimage's full form, per point.
-        _ if th.ir_window.is_some() && th.model == AtmosphereModel::TwoPath => {
-            let window = th.ir_window.expect("checked");
-            (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    let Some(raw) = tir.sample[i] else { return (None, false) };
-                    let d = match th.distance {
-                        Distance::Range => w.tir_distance[i],
-                        Distance::Fixed(m) => m,
-                    };
-                    to_c(model.raw_to_temperature_windowed(raw, d, &scene_for(w.emissivity[i] as f64).with_window(window)))
-                })
-                .collect()
-        }
+    // Seen through an IR window (two-path only): Thermimage's full form.
+    let window = th.ir_window.filter(|_| th.model == AtmosphereModel::TwoPath);
+    let convert = |raw: f64, d: f64, scene: &Scene| match window {
+        Some(win) => model.raw_to_temperature_windowed(raw, d, &scene.with_window(win)),
+        None => model.raw_to_temperature(raw, d, scene),
+    };
+    let temps: Vec<(Option<f32>, bool)> = match (th.distance, uniform_e, integral, window) {
         // Constant distance and emissivity: one 65,536-entry table for the scan.
-        (Distance::Fixed(d), Some(e), true) if n > 65_536 => {
+        (Distance::Fixed(d), Some(e), true, None) if n > 65_536 => {
             let lut = model.lookup_table(d, &scene_for(e as f64));
-            tir.sample
-                .iter()
-                .map(|r| match r {
-                    None => (None, false),
-                    Some(raw) => match lut[*raw as usize] {
-                        Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
-                        None => (None, true),
-                    },
-                })
-                .collect()
+            tir.sample.iter().map(|r| r.map_or((None, false), |raw| to_c(lut[raw as usize]))).collect()
         }
         _ => (0..n)
             .into_par_iter()
@@ -440,10 +422,7 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
                     Distance::Range => w.tir_distance[i],
                     Distance::Fixed(m) => m,
                 };
-                match model.raw_to_temperature(raw, d, &scene_for(w.emissivity[i] as f64)) {
-                    Some(k) => (Some(Celsius::from(k).0 as f32).filter(|t| t.is_finite()), false),
-                    None => (None, true),
-                }
+                to_c(convert(raw, d, &scene_for(w.emissivity[i] as f64)))
             })
             .collect(),
     };
