@@ -2,7 +2,7 @@
 //! rooms/<room>/scans/<scan>/{pose.toml, lidar.*, rgb.*, tir.*}. Parsed into typed,
 //! validated values before anything runs.
 use crate::error::{Error, Result};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use thermoflow_operators::camera::{Camera, Intrinsics, LensModel};
@@ -133,23 +133,35 @@ struct CameraFile {
     distortion: Vec<f64>,
     rotation: [[f64; 3]; 3],
     translation: [f64; 3],
-    radiometric: Option<RadiometricFile>,
+    radiometric: Option<RadiometricConstants>,
 }
 
-/// The `[cameras.tir.radiometric]` keys (also the constants of `thermoflow thermal batch`).
-#[derive(Debug, Clone, Copy, Deserialize)]
+/// A TIR camera's Planck and atmospheric constants as written in files: the
+/// `[cameras.tir.radiometric]` keys, the constants of `thermoflow thermal batch`, and those
+/// embedded in FLIR JPEGs.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub(crate) struct RadiometricFile {
-    planck_r1: f64,
-    planck_r2: f64,
-    planck_b: f64,
-    planck_f: f64,
-    planck_o: f64,
-    atm_alpha1: f64,
-    atm_alpha2: f64,
-    atm_beta1: f64,
-    atm_beta2: f64,
-    atm_x: f64,
+pub struct RadiometricConstants {
+    /// Planck R1.
+    pub planck_r1: f64,
+    /// Planck R2.
+    pub planck_r2: f64,
+    /// Planck B.
+    pub planck_b: f64,
+    /// Planck F.
+    pub planck_f: f64,
+    /// Planck O.
+    pub planck_o: f64,
+    /// Atmospheric α1.
+    pub atm_alpha1: f64,
+    /// Atmospheric α2.
+    pub atm_alpha2: f64,
+    /// Atmospheric β1.
+    pub atm_beta1: f64,
+    /// Atmospheric β2.
+    pub atm_beta2: f64,
+    /// Atmospheric X.
+    pub atm_x: f64,
 }
 
 // ---------------------------------------------------------------- validated values
@@ -361,9 +373,23 @@ pub fn read_calibration(path: &Path) -> Result<Calibration> {
     })
 }
 
-impl RadiometricFile {
+impl RadiometricConstants {
+    /// The constants as the kernels take them (unchecked).
+    pub fn to_kernel(&self) -> TirRadiometry {
+        TirRadiometry {
+            planck: PlanckConstants { r1: self.planck_r1, r2: self.planck_r2, b: self.planck_b, f: self.planck_f, o: self.planck_o },
+            atmosphere: AtmosphereConstants {
+                alpha1: self.atm_alpha1,
+                alpha2: self.atm_alpha2,
+                beta1: self.atm_beta1,
+                beta2: self.atm_beta2,
+                x: self.atm_x,
+            },
+        }
+    }
+
     /// Checks the constants: finite, R1, R2, B > 0.
-    pub(crate) fn validate(&self) -> std::result::Result<TirRadiometry, &'static str> {
+    pub fn validate(&self) -> std::result::Result<TirRadiometry, &'static str> {
         let all = [
             self.planck_r1,
             self.planck_r2,
@@ -379,16 +405,7 @@ impl RadiometricFile {
         if !all.iter().all(|v| v.is_finite()) || self.planck_r1 <= 0.0 || self.planck_r2 <= 0.0 || self.planck_b <= 0.0 {
             return Err("constants must be finite, R1, R2, B > 0");
         }
-        Ok(TirRadiometry {
-            planck: PlanckConstants { r1: self.planck_r1, r2: self.planck_r2, b: self.planck_b, f: self.planck_f, o: self.planck_o },
-            atmosphere: AtmosphereConstants {
-                alpha1: self.atm_alpha1,
-                alpha2: self.atm_alpha2,
-                beta1: self.atm_beta1,
-                beta2: self.atm_beta2,
-                x: self.atm_x,
-            },
-        })
+        Ok(self.to_kernel())
     }
 }
 

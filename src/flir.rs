@@ -1,28 +1,20 @@
 //! FLIR radiometric JPEG input: the APP1 "FLIR" segments hold an FFF file whose records carry
 //! the raw thermal image (TIFF, byte-swapped PNG or plain 16-bit) and the camera's Planck,
 //! atmospheric and scene constants (record layout as documented by exiftool's FLIR tags).
+use crate::campaign::RadiometricConstants;
 use crate::error::{Error, Result};
 use serde::Serialize;
 use std::path::Path;
-use thermoflow_operators::radiometry::{
-    AtmosphereConstants, AtmosphereModel, Celsius, IrWindow, Kelvin, PlanckConstants, Radiometry, Scene,
-};
+use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, IrWindow, Kelvin, Radiometry, Scene};
 
 /// Constants embedded in a FLIR file (temperatures in °C, humidity as a fraction).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FlirConstants {
     /// Camera model string.
     pub model: String,
-    /// Planck R1.
-    pub planck_r1: f64,
-    /// Planck R2.
-    pub planck_r2: f64,
-    /// Planck B.
-    pub planck_b: f64,
-    /// Planck F.
-    pub planck_f: f64,
-    /// Planck O.
-    pub planck_o: f64,
+    /// Planck and atmospheric constants.
+    #[serde(flatten)]
+    pub radiometric: RadiometricConstants,
     /// Emissivity set in the camera.
     pub emissivity: f64,
     /// Object distance, metres.
@@ -37,16 +29,6 @@ pub struct FlirConstants {
     pub ir_window_transmission: f64,
     /// Relative humidity, fraction.
     pub relative_humidity: f64,
-    /// Atmospheric α1.
-    pub atm_alpha1: f64,
-    /// Atmospheric α2.
-    pub atm_alpha2: f64,
-    /// Atmospheric β1.
-    pub atm_beta1: f64,
-    /// Atmospheric β2.
-    pub atm_beta2: f64,
-    /// Atmospheric X.
-    pub atm_x: f64,
 }
 
 /// A decoded FLIR radiometric image.
@@ -193,11 +175,18 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
         cam_rec.get(0xd4..0xd4 + 32).map(|b| String::from_utf8_lossy(b).trim_end_matches('\0').trim().to_string()).unwrap_or_default();
     let constants = FlirConstants {
         model,
-        planck_r1: f(0x58)?,
-        planck_b: f(0x5c)?,
-        planck_f: f(0x60)?,
-        planck_o: c.i32(0x308).ok_or_else(|| bad("camera info"))? as f64,
-        planck_r2: f(0x30c)?,
+        radiometric: RadiometricConstants {
+            planck_r1: f(0x58)?,
+            planck_b: f(0x5c)?,
+            planck_f: f(0x60)?,
+            planck_o: c.i32(0x308).ok_or_else(|| bad("camera info"))? as f64,
+            planck_r2: f(0x30c)?,
+            atm_alpha1: f(0x70)?,
+            atm_alpha2: f(0x74)?,
+            atm_beta1: f(0x78)?,
+            atm_beta2: f(0x7c)?,
+            atm_x: f(0x80)?,
+        },
         emissivity: f(0x20)?,
         object_distance_m: f(0x24)?,
         reflected_temp_c: k_to_c(f(0x28)?),
@@ -205,11 +194,6 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
         ir_window_temp_c: k_to_c(f(0x30)?),
         ir_window_transmission: f(0x34)?,
         relative_humidity: if rh > 2.0 { rh / 100.0 } else { rh },
-        atm_alpha1: f(0x70)?,
-        atm_alpha2: f(0x74)?,
-        atm_beta1: f(0x78)?,
-        atm_beta2: f(0x7c)?,
-        atm_x: f(0x80)?,
     };
     Ok(FlirImage { width, height, raw, container, constants })
 }
@@ -217,17 +201,8 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
 impl FlirConstants {
     /// The two-path model with these constants.
     pub fn radiometry(&self) -> Radiometry {
-        Radiometry {
-            planck: PlanckConstants { r1: self.planck_r1, r2: self.planck_r2, b: self.planck_b, f: self.planck_f, o: self.planck_o },
-            atmosphere: AtmosphereConstants {
-                alpha1: self.atm_alpha1,
-                alpha2: self.atm_alpha2,
-                beta1: self.atm_beta1,
-                beta2: self.atm_beta2,
-                x: self.atm_x,
-            },
-            model: AtmosphereModel::TwoPath,
-        }
+        let k = self.radiometric.to_kernel();
+        Radiometry { planck: k.planck, atmosphere: k.atmosphere, model: AtmosphereModel::TwoPath }
     }
 
     /// Object temperature (°C) of a raw count with the embedded settings (IR window included).

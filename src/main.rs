@@ -193,8 +193,9 @@ fn real_main() -> anyhow::Result<()> {
             } else {
                 let c = &r.constants;
                 println!("{}: {} {}×{} raw ({})", r.file, c.model, r.width, r.height, r.raw_container);
-                println!("  Planck R1 {} R2 {} B {} F {} O {}", c.planck_r1, c.planck_r2, c.planck_b, c.planck_f, c.planck_o);
-                println!("  atmosphere α1 {} α2 {} β1 {} β2 {} X {}", c.atm_alpha1, c.atm_alpha2, c.atm_beta1, c.atm_beta2, c.atm_x);
+                let k = &c.radiometric;
+                println!("  Planck R1 {} R2 {} B {} F {} O {}", k.planck_r1, k.planck_r2, k.planck_b, k.planck_f, k.planck_o);
+                println!("  atmosphere α1 {} α2 {} β1 {} β2 {} X {}", k.atm_alpha1, k.atm_alpha2, k.atm_beta1, k.atm_beta2, k.atm_x);
                 println!(
                     "  scene ε {} distance {} m reflected {:.3} °C atmosphere {:.3} °C RH {:.3} window {:.3} °C τ {}",
                     c.emissivity,

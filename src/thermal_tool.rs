@@ -6,7 +6,7 @@
 //! "single-path", "cases": [{"raw", "emissivity", "distance_m", "reflected_c", "atmosphere_c",
 //! "relative_humidity", "ir_window_c"?, "ir_window_transmission"?}]}`. Output: one
 //! temperature (°C) or null per case.
-use crate::campaign::RadiometricFile;
+use crate::campaign::RadiometricConstants;
 use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::path::Path;
@@ -28,7 +28,7 @@ struct CaseJson {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct BatchJson {
-    constants: RadiometricFile,
+    constants: RadiometricConstants,
     #[serde(default)]
     model: Option<String>,
     cases: Vec<CaseJson>,

@@ -32,11 +32,11 @@ fn flir_files_match_exiftool_and_thermimage() {
         let ex = &consts["exiftool_numeric(-n)"];
         let c = &img.constants;
         for (key, ours) in [
-            ("PlanckR1", c.planck_r1),
-            ("PlanckR2", c.planck_r2),
-            ("PlanckB", c.planck_b),
-            ("PlanckF", c.planck_f),
-            ("PlanckO", c.planck_o),
+            ("PlanckR1", c.radiometric.planck_r1),
+            ("PlanckR2", c.radiometric.planck_r2),
+            ("PlanckB", c.radiometric.planck_b),
+            ("PlanckF", c.radiometric.planck_f),
+            ("PlanckO", c.radiometric.planck_o),
             ("Emissivity", c.emissivity),
             ("ObjectDistance", c.object_distance_m),
             ("ReflectedApparentTemperature", c.reflected_temp_c),
@@ -44,11 +44,11 @@ fn flir_files_match_exiftool_and_thermimage() {
             ("IRWindowTemperature", c.ir_window_temp_c),
             ("IRWindowTransmission", c.ir_window_transmission),
             ("RelativeHumidity", c.relative_humidity),
-            ("AtmosphericTransAlpha1", c.atm_alpha1),
-            ("AtmosphericTransAlpha2", c.atm_alpha2),
-            ("AtmosphericTransBeta1", c.atm_beta1),
-            ("AtmosphericTransBeta2", c.atm_beta2),
-            ("AtmosphericTransX", c.atm_x),
+            ("AtmosphericTransAlpha1", c.radiometric.atm_alpha1),
+            ("AtmosphericTransAlpha2", c.radiometric.atm_alpha2),
+            ("AtmosphericTransBeta1", c.radiometric.atm_beta1),
+            ("AtmosphericTransBeta2", c.radiometric.atm_beta2),
+            ("AtmosphericTransX", c.radiometric.atm_x),
         ] {
             let theirs = num(&ex[key]);
             // exiftool prints float32 values with 15 significant digits.
