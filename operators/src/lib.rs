@@ -11,9 +11,12 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod clustering;
+pub mod elements;
 pub mod frames;
 pub mod metrics;
 pub mod radiometry;
 pub mod rig;
 pub mod sampling;
+pub mod selection;
 pub mod visibility;

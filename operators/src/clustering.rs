@@ -1,0 +1,312 @@
+//! Euclidean connected components (DESIGN §5): two selected points are linked when they are
+//! at most `radius` apart; a cluster is a connected component with ≥ `min_points` points.
+//!
+//! Exact, on a grid instead of a k-d tree: the cube side is `radius / √3`, so any two points
+//! of one cube are linked and the graph reduces to cubes. Two cubes are linked when some pair
+//! of their points is within `radius`; only cubes up to two apart on each axis can be
+//! ([`Grid::neighbour_offsets`]). The same cube graph is what the incremental (differential)
+//! clustering of the engine maintains, block by block ([`Grid::block_of`]), so batch and
+//! incremental results are the same partition by construction of the same predicate.
+//!
+//! ```
+//! use thermoflow_operators::clustering::{components, ClusterParams};
+//! // Two rows of 60 points, 1 cm apart within a row, 0.5 m between the rows.
+//! let mut points: Vec<[f64; 3]> = (0..60).map(|i| [i as f64 * 0.01, 0.0, 0.0]).collect();
+//! points.extend((0..60).map(|i| [i as f64 * 0.01, 0.5, 0.0]));
+//! points.push([5.0, 5.0, 5.0]); // a lone point: its component is below min_points
+//! let labels = components(&points, &ClusterParams { radius_m: 0.05, min_points: 50 });
+//! assert_eq!(labels[0], Some(0));
+//! assert_eq!(labels[60], Some(1));
+//! assert_eq!(labels[120], None);
+//! ```
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// Default link radius, metres. Below the 5 cm gap between a supply and a return pipe, above
+/// the 1–2 cm point spacing of a 40 k-point scan at 3–5 m.
+pub const DEFAULT_RADIUS_M: f64 = 0.04;
+/// Default smallest cluster (seed 002: 50 points).
+pub const DEFAULT_MIN_POINTS: usize = 50;
+/// Cubes per block edge of the incremental clustering.
+pub const BLOCK_CELLS: i32 = 16;
+
+/// Parameters of the clustering.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ClusterParams {
+    /// Link radius, metres.
+    pub radius_m: f64,
+    /// Components with fewer points are dropped.
+    pub min_points: usize,
+}
+
+impl Default for ClusterParams {
+    fn default() -> Self {
+        ClusterParams { radius_m: DEFAULT_RADIUS_M, min_points: DEFAULT_MIN_POINTS }
+    }
+}
+
+/// A cube index.
+pub type Cell = [i32; 3];
+
+/// The cube grid of a link radius.
+#[derive(Debug, Clone)]
+pub struct Grid {
+    side: f64,
+    radius2: f64,
+    offsets: Vec<Cell>,
+}
+
+impl Grid {
+    /// The grid of `radius_m` (> 0).
+    pub fn new(radius_m: f64) -> Grid {
+        // A hair under r/√3 so that the cube diagonal is ≤ r despite rounding.
+        let side = radius_m / 3f64.sqrt() * (1.0 - 1e-12);
+        let gap = |d: i32| ((d.abs() - 1).max(0) as f64) * side;
+        let mut offsets = Vec::new();
+        for i in -2..=2 {
+            for j in -2..=2 {
+                for k in -2..=2 {
+                    if (i, j, k) != (0, 0, 0) && gap(i).powi(2) + gap(j).powi(2) + gap(k).powi(2) <= radius_m * radius_m {
+                        offsets.push([i, j, k]);
+                    }
+                }
+            }
+        }
+        Grid { side, radius2: radius_m * radius_m, offsets }
+    }
+
+    /// The cube of a point.
+    #[inline]
+    pub fn cell(&self, p: &[f64; 3]) -> Cell {
+        [(p[0] / self.side).floor() as i32, (p[1] / self.side).floor() as i32, (p[2] / self.side).floor() as i32]
+    }
+
+    /// Offsets of the cubes that can hold a point within the radius of a point of the cube.
+    pub fn neighbour_offsets(&self) -> &[Cell] {
+        &self.offsets
+    }
+
+    /// The block of a cube.
+    #[inline]
+    pub fn block_of(c: &Cell) -> Cell {
+        [c[0].div_euclid(BLOCK_CELLS), c[1].div_euclid(BLOCK_CELLS), c[2].div_euclid(BLOCK_CELLS)]
+    }
+
+    /// Blocks other than its own that need cube `c` to find their links (c is within two
+    /// cubes of their boundary).
+    pub fn halo_blocks(c: &Cell) -> Vec<Cell> {
+        let own = Self::block_of(c);
+        let axis = |k: usize| {
+            let r = c[k].rem_euclid(BLOCK_CELLS);
+            let mut v = vec![own[k]];
+            if r < 2 {
+                v.push(own[k] - 1);
+            }
+            if r >= BLOCK_CELLS - 2 {
+                v.push(own[k] + 1);
+            }
+            v
+        };
+        let (a, b, d) = (axis(0), axis(1), axis(2));
+        let mut out = Vec::new();
+        for &x in &a {
+            for &y in &b {
+                for &z in &d {
+                    if [x, y, z] != own {
+                        out.push([x, y, z]);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether some point of `a` is within the radius of some point of `b`.
+    pub fn linked(&self, a: &[[f64; 3]], b: &[[f64; 3]]) -> bool {
+        a.iter().any(|p| b.iter().any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= self.radius2))
+    }
+
+    /// Links of the cubes of `block`: every (cube in block, neighbour cube) pair that is
+    /// linked, both directions appearing once each block has reported; `cubes` holds the
+    /// block's cubes and its halo.
+    pub fn block_links(&self, block: &Cell, cubes: &HashMap<Cell, Vec<[f64; 3]>>) -> Vec<(Cell, Cell)> {
+        let mut out = Vec::new();
+        let mut own: Vec<&Cell> = cubes.keys().filter(|c| Self::block_of(c) == *block).collect();
+        own.sort_unstable();
+        for c in own {
+            let pts = &cubes[c];
+            for o in &self.offsets {
+                let n = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
+                if let Some(q) = cubes.get(&n) {
+                    if self.linked(pts, q) {
+                        out.push((*c, n));
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+fn find(parent: &mut [usize], mut i: usize) -> usize {
+    while parent[i] != i {
+        parent[i] = parent[parent[i]];
+        i = parent[i];
+    }
+    i
+}
+
+/// Batch clustering: the cluster of every point (None: in a component below min_points).
+/// Clusters are numbered from 0 in the order of their first point.
+pub fn components(points: &[[f64; 3]], params: &ClusterParams) -> Vec<Option<u32>> {
+    let grid = Grid::new(params.radius_m);
+    let mut cubes: HashMap<Cell, Vec<usize>> = HashMap::new();
+    for (i, p) in points.iter().enumerate() {
+        cubes.entry(grid.cell(p)).or_default().push(i);
+    }
+    let keys: Vec<Cell> = cubes.keys().copied().collect();
+    let index: HashMap<Cell, usize> = keys.iter().enumerate().map(|(i, c)| (*c, i)).collect();
+    let coords: Vec<Vec<[f64; 3]>> = keys.iter().map(|c| cubes[c].iter().map(|&i| points[i]).collect()).collect();
+    // Links from each cube to its neighbours with a larger key, in parallel.
+    let links: Vec<(usize, usize)> = keys
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(a, c)| {
+            let (grid, index, coords) = (&grid, &index, &coords);
+            grid.neighbour_offsets().iter().filter_map(move |o| {
+                let n = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
+                let b = *index.get(&n)?;
+                (n > *c && grid.linked(&coords[a], &coords[b])).then_some((a, b))
+            })
+        })
+        .collect();
+    let mut parent: Vec<usize> = (0..keys.len()).collect();
+    for (a, b) in links {
+        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+        if ra != rb {
+            parent[ra.max(rb)] = ra.min(rb);
+        }
+    }
+    let mut size: HashMap<usize, usize> = HashMap::new();
+    let root_of: Vec<usize> = (0..keys.len()).map(|i| find(&mut parent, i)).collect();
+    let mut point_root = vec![0usize; points.len()];
+    for (ci, c) in keys.iter().enumerate() {
+        for &i in &cubes[c] {
+            point_root[i] = root_of[ci];
+        }
+        *size.entry(root_of[ci]).or_default() += cubes[c].len();
+    }
+    let mut number: HashMap<usize, u32> = HashMap::new();
+    point_root
+        .iter()
+        .map(|r| {
+            if size[r] < params.min_points {
+                return None;
+            }
+            let next = number.len() as u32;
+            Some(*number.entry(*r).or_insert(next))
+        })
+        .collect()
+}
+
+/// Whether two labelings are the same partition (same groups, any numbering).
+pub fn same_partition(a: &[Option<u32>], b: &[Option<u32>]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut ab: HashMap<u32, u32> = HashMap::new();
+    let mut ba: HashMap<u32, u32> = HashMap::new();
+    a.iter().zip(b).all(|(x, y)| match (x, y) {
+        (None, None) => true,
+        (Some(x), Some(y)) => *ab.entry(*x).or_insert(*y) == *y && *ba.entry(*y).or_insert(*x) == *x,
+        _ => false,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute force: O(n²) links and union-find.
+    fn brute(points: &[[f64; 3]], params: &ClusterParams) -> Vec<Option<u32>> {
+        let n = points.len();
+        let mut parent: Vec<usize> = (0..n).collect();
+        let r2 = params.radius_m * params.radius_m;
+        for i in 0..n {
+            for j in i + 1..n {
+                let d2: f64 = (0..3).map(|k| (points[i][k] - points[j][k]).powi(2)).sum();
+                if d2 <= r2 {
+                    let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                    parent[a.max(b)] = a.min(b);
+                }
+            }
+        }
+        let roots: Vec<usize> = (0..n).map(|i| find(&mut parent, i)).collect();
+        let mut size: HashMap<usize, usize> = HashMap::new();
+        for r in &roots {
+            *size.entry(*r).or_default() += 1;
+        }
+        roots.iter().map(|r| (size[r] >= params.min_points).then_some(*r as u32)).collect()
+    }
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn grid_equals_brute_force_on_random_clouds() {
+        for trial in 0..20u64 {
+            let mut s = trial + 1;
+            // Clumps of points around random centres, some close enough to merge.
+            let mut pts = Vec::new();
+            for _ in 0..12 {
+                let c = [lcg(&mut s) * 1.5 - 0.5, lcg(&mut s) * 1.5, lcg(&mut s) * 0.3];
+                let n = 5 + (lcg(&mut s) * 60.0) as usize;
+                for _ in 0..n {
+                    pts.push([c[0] + lcg(&mut s) * 0.15, c[1] + lcg(&mut s) * 0.15, c[2] + lcg(&mut s) * 0.15]);
+                }
+            }
+            let params = ClusterParams { radius_m: 0.02 + lcg(&mut s) * 0.06, min_points: 1 + (lcg(&mut s) * 40.0) as usize };
+            assert!(same_partition(&components(&pts, &params), &brute(&pts, &params)), "trial {trial}");
+        }
+    }
+
+    #[test]
+    fn pairs_exactly_at_the_radius_are_linked() {
+        let pts = vec![[0.0, 0.0, 0.0], [0.25, 0.0, 0.0], [0.5, 0.0, 0.0], [0.75, 0.0, 0.0]];
+        let labels = components(&pts, &ClusterParams { radius_m: 0.25, min_points: 1 });
+        assert!(labels.iter().all(|l| *l == Some(0)));
+    }
+
+    #[test]
+    fn offsets_cover_every_cube_within_reach() {
+        let g = Grid::new(0.1);
+        assert_eq!(g.neighbour_offsets().len(), 124);
+        // Every point pair within the radius falls in the same cube or an offset cube.
+        let mut s = 7;
+        for _ in 0..20_000 {
+            let p = [lcg(&mut s), lcg(&mut s), lcg(&mut s)];
+            let d = [lcg(&mut s) - 0.5, lcg(&mut s) - 0.5, lcg(&mut s) - 0.5];
+            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            let q = [p[0] + d[0] / n * 0.0999, p[1] + d[1] / n * 0.0999, p[2] + d[2] / n * 0.0999];
+            let (a, b) = (g.cell(&p), g.cell(&q));
+            let o = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+            assert!(o == [0, 0, 0] || g.neighbour_offsets().contains(&o), "{o:?}");
+        }
+    }
+
+    #[test]
+    fn halo_blocks_hold_every_neighbour_of_a_block() {
+        let g = Grid::new(0.1);
+        for c in [[0, 0, 0], [15, 1, -1], [-17, 14, 30], [7, 7, 7]] {
+            let halo = Grid::halo_blocks(&c);
+            for o in g.neighbour_offsets() {
+                let n = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
+                let b = Grid::block_of(&n);
+                assert!(b == Grid::block_of(&c) || halo.contains(&b), "{c:?} → {n:?}");
+            }
+        }
+    }
+}

@@ -1,0 +1,236 @@
+//! Hot/cold selection (DESIGN §5, seed 002 §3.3): a point is *hot* (a thermal peak) or
+//! *cold* (a valley) by absolute thresholds and by its difference to the median temperature
+//! of its neighbourhood, optionally only inside a height band of the room frame.
+//!
+//! The neighbourhood median is taken over cells, not raw points, so that the dense patch
+//! in front of the rig does not outvote the rest of the neighbourhood: the points are binned
+//! into cubes of side `radius / 4`, each cube contributes the median of its points, and the
+//! reference of a point is the median of those cube medians over the cubes whose centres lie
+//! within `radius` of its own cube's centre.
+//!
+//! ```
+//! use thermoflow_operators::selection::{select, Kind, SelectionParams};
+//! // A 3 m × 3 m wall at 20 °C with a 0.4 m × 0.4 m hot patch at 35 °C.
+//! let mut points = Vec::new();
+//! let mut temps = Vec::new();
+//! for i in 0..150 {
+//!     for j in 0..150 {
+//!         let (x, y) = (i as f64 * 0.02, j as f64 * 0.02);
+//!         points.push([x, y, 0.0]);
+//!         let hot = (1.3..1.7).contains(&x) && (1.3..1.7).contains(&y);
+//!         temps.push(Some(if hot { 35.0 } else { 20.0 }));
+//!     }
+//! }
+//! let kinds = select(&points, &temps, &SelectionParams::default());
+//! let hot = kinds.iter().filter(|k| **k == Some(Kind::Hot)).count();
+//! assert_eq!(hot, 20 * 20);
+//! ```
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// Default hot threshold relative to the neighbourhood median, kelvin. Lights, radiators
+/// and supply pipes stand 5–30 K above their surroundings; walls vary by < 1.5 K over a metre.
+pub const DEFAULT_HOT_DELTA_K: f64 = 2.5;
+/// Default cold threshold below the neighbourhood median, kelvin (cooling panels and
+/// chilled-water pipes: 4–12 K below).
+pub const DEFAULT_COLD_DELTA_K: f64 = 2.5;
+/// Default neighbourhood radius, metres: larger than the elements (0.6–1.2 m panels), so the
+/// median is the background's.
+pub const DEFAULT_NEIGHBOURHOOD_RADIUS_M: f64 = 1.0;
+/// Cells per neighbourhood radius.
+const CELLS_PER_RADIUS: f64 = 4.0;
+
+/// Hot (peak) or cold (valley).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum Kind {
+    /// Warmer than its neighbourhood (lights, radiators).
+    Hot,
+    /// Colder than its neighbourhood (cooling panels, chilled-water pipes).
+    Cold,
+}
+
+impl Kind {
+    /// "hot" or "cold", as in the elements table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kind::Hot => "hot",
+            Kind::Cold => "cold",
+        }
+    }
+}
+
+/// Parameters of the selection. A kind is selected when all its enabled tests pass; with
+/// none enabled, nothing of that kind is selected.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SelectionParams {
+    /// Hot when T − median ≥ this (K); None: no relative test.
+    pub hot_delta_k: Option<f64>,
+    /// Cold when median − T ≥ this (K); None: no relative test.
+    pub cold_delta_k: Option<f64>,
+    /// Hot only when T ≥ this (°C); None: no absolute test.
+    pub hot_min_c: Option<f64>,
+    /// Cold only when T ≤ this (°C); None: no absolute test.
+    pub cold_max_c: Option<f64>,
+    /// Neighbourhood radius of the median, metres.
+    pub neighbourhood_radius_m: f64,
+    /// Only points with z ≥ this (room frame, metres).
+    pub z_min_m: Option<f64>,
+    /// Only points with z ≤ this.
+    pub z_max_m: Option<f64>,
+}
+
+impl Default for SelectionParams {
+    fn default() -> Self {
+        SelectionParams {
+            hot_delta_k: Some(DEFAULT_HOT_DELTA_K),
+            cold_delta_k: Some(DEFAULT_COLD_DELTA_K),
+            hot_min_c: None,
+            cold_max_c: None,
+            neighbourhood_radius_m: DEFAULT_NEIGHBOURHOOD_RADIUS_M,
+            z_min_m: None,
+            z_max_m: None,
+        }
+    }
+}
+
+impl SelectionParams {
+    /// Whether the relative tests need the neighbourhood median.
+    fn relative(&self) -> bool {
+        self.hot_delta_k.is_some() || self.cold_delta_k.is_some()
+    }
+
+    /// The kind of a point of temperature `t` (°C) whose neighbourhood median is `median`.
+    pub fn classify(&self, t: f64, median: f64) -> Option<Kind> {
+        let hot_enabled = self.hot_delta_k.is_some() || self.hot_min_c.is_some();
+        let cold_enabled = self.cold_delta_k.is_some() || self.cold_max_c.is_some();
+        let hot = hot_enabled && self.hot_delta_k.is_none_or(|d| t - median >= d) && self.hot_min_c.is_none_or(|m| t >= m);
+        let cold = cold_enabled && self.cold_delta_k.is_none_or(|d| median - t >= d) && self.cold_max_c.is_none_or(|m| t <= m);
+        match (hot, cold) {
+            (true, false) => Some(Kind::Hot),
+            (false, true) => Some(Kind::Cold),
+            _ => None,
+        }
+    }
+
+    fn in_band(&self, z: f64) -> bool {
+        self.z_min_m.is_none_or(|lo| z >= lo) && self.z_max_m.is_none_or(|hi| z <= hi)
+    }
+}
+
+/// The median of `v` (reorders it); None when empty.
+fn median(v: &mut [f32]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    let odd = v.len() % 2 == 1;
+    let (lo, m, _) = v.select_nth_unstable_by(mid, f32::total_cmp);
+    let m = *m as f64;
+    if odd {
+        Some(m)
+    } else {
+        let below = lo.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+        Some((below + m) / 2.0)
+    }
+}
+
+/// The neighbourhood median (module doc) of every point with a temperature, °C.
+pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
+    let side = radius_m / CELLS_PER_RADIUS;
+    let cell_of = |p: &[f64; 3]| [(p[0] / side).floor() as i64, (p[1] / side).floor() as i64, (p[2] / side).floor() as i64];
+    let mut cells: HashMap<[i64; 3], Vec<f32>> = HashMap::new();
+    for (p, t) in points.iter().zip(temps) {
+        if let Some(t) = t {
+            cells.entry(cell_of(p)).or_default().push(*t);
+        }
+    }
+    let cell_median: HashMap<[i64; 3], f32> = cells.into_iter().filter_map(|(k, mut v)| median(&mut v).map(|m| (k, m as f32))).collect();
+    let reach = CELLS_PER_RADIUS as i64;
+    let offsets: Vec<[i64; 3]> = (-reach..=reach)
+        .flat_map(|i| (-reach..=reach).flat_map(move |j| (-reach..=reach).map(move |k| [i, j, k])))
+        .filter(|o| ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) as f64) <= CELLS_PER_RADIUS * CELLS_PER_RADIUS)
+        .collect();
+    let mut reference: HashMap<[i64; 3], f64> = HashMap::with_capacity(cell_median.len());
+    let mut around = Vec::with_capacity(offsets.len());
+    for c in cell_median.keys() {
+        around.clear();
+        around.extend(offsets.iter().filter_map(|o| cell_median.get(&[c[0] + o[0], c[1] + o[1], c[2] + o[2]])));
+        if let Some(m) = median(&mut around) {
+            reference.insert(*c, m);
+        }
+    }
+    points.iter().zip(temps).map(|(p, t)| t.and_then(|_| reference.get(&cell_of(p)).copied())).collect()
+}
+
+/// Selects the hot and cold points of a scan or room: `points` in the room frame, `temps`
+/// in °C (None: no temperature, never selected).
+pub fn select(points: &[[f64; 3]], temps: &[Option<f32>], params: &SelectionParams) -> Vec<Option<Kind>> {
+    let medians = if params.relative() {
+        neighbourhood_median(points, temps, params.neighbourhood_radius_m)
+    } else {
+        temps.iter().map(|t| t.map(|_| 0.0)).collect()
+    };
+    points
+        .iter()
+        .zip(temps)
+        .zip(medians)
+        .map(|((p, t), m)| match (t, m) {
+            (Some(t), Some(m)) if params.in_band(p[2]) => params.classify(*t as f64, m),
+            _ => None,
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wall_with_patch(patch_t: f32) -> (Vec<[f64; 3]>, Vec<Option<f32>>) {
+        let mut points = Vec::new();
+        let mut temps = Vec::new();
+        for i in 0..200 {
+            for j in 0..150 {
+                let (x, z) = (i as f64 * 0.02, j as f64 * 0.02);
+                points.push([x, 0.0, z]);
+                let patch = (1.0..1.6).contains(&x) && (1.0..1.6).contains(&z);
+                // A wall with a vertical gradient of 0.45 K/m, like a real room.
+                temps.push(Some(if patch { patch_t } else { 20.0 + 0.45 * z as f32 }));
+            }
+        }
+        (points, temps)
+    }
+
+    #[test]
+    fn cold_patch_on_a_gradient_wall() {
+        let (p, t) = wall_with_patch(15.0);
+        let k = select(&p, &t, &SelectionParams::default());
+        assert_eq!(k.iter().filter(|k| **k == Some(Kind::Cold)).count(), 30 * 30);
+        assert_eq!(k.iter().filter(|k| **k == Some(Kind::Hot)).count(), 0);
+    }
+
+    #[test]
+    fn absolute_threshold_and_band() {
+        let (p, t) = wall_with_patch(35.0);
+        let params = SelectionParams { hot_min_c: Some(40.0), ..Default::default() };
+        assert!(select(&p, &t, &params).iter().all(|k| k.is_none()));
+        let params = SelectionParams { z_min_m: Some(1.3), ..Default::default() };
+        let hot = select(&p, &t, &params).iter().filter(|k| **k == Some(Kind::Hot)).count();
+        assert_eq!(hot, 30 * 15);
+        let absolute_only = SelectionParams { hot_delta_k: None, cold_delta_k: None, hot_min_c: Some(30.0), ..Default::default() };
+        assert_eq!(select(&p, &t, &absolute_only).iter().filter(|k| k.is_some()).count(), 900);
+    }
+
+    #[test]
+    fn missing_temperatures_are_never_selected() {
+        let p = vec![[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]];
+        let t = vec![None, Some(50.0)];
+        assert_eq!(select(&p, &t, &SelectionParams::default()), vec![None, None]);
+    }
+
+    #[test]
+    fn median_of_even_and_odd() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&mut []), None);
+    }
+}
