@@ -2,11 +2,15 @@
 //! worker 0, which collects them for the run-level sinks (scans table, run.json).
 //!
 //! ```text
-//! scans ─► Load scan ─► Register ─► Surface ─► [Gather room] ─► Project RGB ─► Project TIR ─► Planck ─► Write points ─► Exchange → worker 0
+//! scans ─► Load scan ─► Register ─► Surface ─► [Gather room] ─► Project RGB ─► Project TIR ─► Planck ─► Select ─► Write points ─┬► Exchange → worker 0
+//!                                                                                                                              └► cube records ─► Cluster (differential, crate::elements) ─► Exchange → worker 0
 //! ```
 use crate::campaign::ScanRef;
 use crate::process::{self, RunContext, ScanOutcome};
+use crate::elements::{self, GridKey};
+use differential_dataflow::AsCollection;
 use std::cell::RefCell;
+use std::collections::HashMap;
 use std::rc::Rc;
 use std::sync::Arc;
 use timely::dataflow::channels::pact::Pipeline;
@@ -24,19 +28,25 @@ pub struct Progress {
     pub line: String,
 }
 
-/// Runs the per-scan dataflow on `workers` timely workers; returns every outcome in
-/// (room, scan) order.
+/// What the dataflow returns: every scan's outcome in (room, scan) order, and the cube →
+/// cluster label map of the element recognition.
+pub type RunOutput = (Vec<ScanOutcome>, HashMap<GridKey, GridKey>);
+
+/// Runs the per-scan dataflow on `workers` timely workers.
 pub fn run_scans(
     ctx: Arc<RunContext>,
     scans: Vec<ScanRef>,
     workers: usize,
     progress: crossbeam::channel::Sender<Progress>,
-) -> crate::error::Result<Vec<ScanOutcome>> {
+) -> crate::error::Result<RunOutput> {
     let scans = Arc::new(scans);
     let guards = timely::execute(timely::Config::process(workers.max(1)), move |worker| {
         let index = worker.index();
         let peers = worker.peers();
         let collected: Rc<RefCell<Vec<ScanOutcome>>> = Rc::new(RefCell::new(Vec::new()));
+        let labels: elements::Labels = Rc::default();
+        let label_sink = labels.clone();
+        let cluster_params = ctx.params.clustering;
         // With room-level occluders a room's scans stay on one worker; otherwise scans spread.
         let room_level = ctx.params.needs_room();
         let rooms: Vec<&str> = {
@@ -49,7 +59,8 @@ pub fn run_scans(
         let mine: Vec<ScanRef> = scans.iter().enumerate().filter(|(i, s)| owner(*i, s) == index).map(|(_, s)| s.clone()).collect();
         let progress = progress.clone();
         let sink = collected.clone();
-        let (c1, c2, c3, c4, c5, c6, c7) = (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
+        let (c1, c2, c3, c4, c5, c6, c7, c8) =
+            (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
         worker.dataflow::<u64, _, _>(move |scope| {
             let surfaced = mine
                 .to_stream(scope)
@@ -57,30 +68,47 @@ pub fn run_scans(
                 .map(move |r| r.map(|w| process::register(&c2, w)))
                 .map(move |r| r.map(|w| process::surface(&c3, w)));
             let ready = if room_level { gather_rooms(surfaced) } else { surfaced };
-            ready
+            let outcomes = ready
                 .map(move |r| r.map(|w| process::project_rgb(&c4, w)))
                 .map(move |r| r.map(|w| process::project_tir(&c5, w)))
                 .map(move |r| r.map(|w| process::planck(&c6, w)))
+                .map(move |r| r.map(|w| process::select(&c7, w)))
                 .map(move |r| match r {
-                    Ok(w) => process::write_points(&c7, w),
+                    Ok(w) => process::write_points(&c8, w),
                     Err(s) => ScanOutcome::Skipped(s),
                 })
                 .inspect(move |o: &ScanOutcome| {
                     let _ = progress.send(progress_of(o));
+                });
+            // The run is one epoch (time 0): every record is an insertion at 0.
+            let records = outcomes
+                .clone()
+                .flat_map(move |o| match o {
+                    ScanOutcome::Done(s) => s.selection.map(|sel| elements::records(&sel, &cluster_params)).unwrap_or_default(),
+                    ScanOutcome::Skipped(_) => Vec::new(),
                 })
+                .map(|r| (r, 0u64, 1isize))
+                .as_collection();
+            elements::cluster_dataflow(records, cluster_params)
+                .inner
                 .exchange(|_| 0)
-                .inspect(move |o: &ScanOutcome| sink.borrow_mut().push(o.clone()));
+                .inspect(move |u| elements::accumulate(&label_sink, u));
+            outcomes.exchange(|_| 0).inspect(move |o: &ScanOutcome| sink.borrow_mut().push(o.clone()));
         });
         while worker.step() {}
-        collected.take()
+        let labels = elements::label_map(&labels.borrow());
+        (collected.take(), labels)
     })
     .map_err(|e| crate::error::Error::Internal(format!("timely: {e}")))?;
     let mut all = Vec::new();
+    let mut labels = HashMap::new();
     for r in guards.join() {
-        all.extend(r.map_err(|e| crate::error::Error::Internal(format!("worker failed: {e}")))?);
+        let (outcomes, l) = r.map_err(|e| crate::error::Error::Internal(format!("worker failed: {e}")))?;
+        all.extend(outcomes);
+        labels.extend(l);
     }
     all.sort_by(|a, b| key(a).cmp(&key(b)));
-    Ok(all)
+    Ok((all, labels))
 }
 
 /// Operator "Gather room": holds this worker's scans until its input is complete, then

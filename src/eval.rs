@@ -1,5 +1,6 @@
 //! `thermoflow eval`: metrics of a run's tables against a synthetic campaign's ground truth
-//! (DESIGN §7): visibility per camera, temperature MAE, pose errors, overlap ratio.
+//! (DESIGN §7): visibility per camera, temperature MAE, pose errors, overlap ratio, element
+//! precision, recall and centroid RMSE.
 use crate::error::{Error, Result};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, Int32Type, UInt32Type};
@@ -57,6 +58,105 @@ pub struct EvalReport {
     pub mrte_m: f64,
     /// Overlap ratio per λ (keys "0.05", "0.10", "0.15"), over all rooms' reference points.
     pub overlap_ratio: BTreeMap<String, f64>,
+    /// Element recognition against ground_truth/elements.csv.
+    pub elements: ElementMetrics,
+}
+
+/// Element detection figures: a detection matches a true element of the same room and kind
+/// whose centroid is within [`ELEMENT_MATCH_M`]; pairs are taken closest first, one to one.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ElementMetrics {
+    /// Detected elements.
+    pub detected: u64,
+    /// True elements.
+    pub truth: u64,
+    /// Matched pairs.
+    pub matched: u64,
+    /// matched / detected (1 when nothing was detected).
+    pub precision: f64,
+    /// matched / truth (1 when there is no true element).
+    pub recall: f64,
+    /// Root mean squared centroid distance of the matched pairs, metres.
+    pub centroid_rmse_m: f64,
+    /// Detections without a match: room, kind, centroid.
+    pub false_positives: Vec<(String, String, [f64; 3])>,
+    /// True elements without a match.
+    pub missed: Vec<(String, String, [f64; 3])>,
+}
+
+/// Match distance of the element metrics (DESIGN §7), metres.
+pub const ELEMENT_MATCH_M: f64 = 0.5;
+
+type ElementRow = (String, String, [f64; 3]);
+
+fn read_detected(out: &Path) -> Result<Vec<ElementRow>> {
+    let mut rows = Vec::new();
+    let dir = out.join("elements");
+    if !dir.is_dir() {
+        return Ok(rows);
+    }
+    for (room, rdir) in partitions(&dir, "room=")? {
+        let path = rdir.join("part-0.parquet");
+        for b in read_batches(&path)? {
+            let kind = column(&path, &b, "kind")?.as_string::<i32>();
+            let c: Vec<_> =
+                ["cx", "cy", "cz"].iter().map(|n| column(&path, &b, n).map(|a| a.as_primitive::<Float64Type>())).collect::<Result<_>>()?;
+            for i in 0..b.num_rows() {
+                rows.push((room.clone(), kind.value(i).to_string(), [c[0].value(i), c[1].value(i), c[2].value(i)]));
+            }
+        }
+    }
+    Ok(rows)
+}
+
+fn read_truth_elements(path: &Path) -> Result<Vec<ElementRow>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let mut rows = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let c: Vec<f64> = f.iter().skip(3).filter_map(|v| v.parse().ok()).collect();
+        if f.len() != 6 || c.len() != 3 {
+            return Err(Error::input(path, format!("line {}: expected room,element,kind,cx,cy,cz", i + 1)));
+        }
+        rows.push((f[0].to_string(), f[2].to_string(), [c[0], c[1], c[2]]));
+    }
+    Ok(rows)
+}
+
+/// Precision, recall and centroid RMSE of `detected` against `truth` (struct doc).
+pub fn match_elements(detected: &[ElementRow], truth: &[ElementRow]) -> ElementMetrics {
+    let dist = |a: &[f64; 3], b: &[f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, d) in detected.iter().enumerate() {
+        for (j, t) in truth.iter().enumerate() {
+            let e = dist(&d.2, &t.2);
+            if d.0 == t.0 && d.1 == t.1 && e <= ELEMENT_MATCH_M {
+                pairs.push((e, i, j));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let (mut used_d, mut used_t) = (vec![false; detected.len()], vec![false; truth.len()]);
+    let (mut matched, mut sq) = (0u64, 0.0);
+    for (e, i, j) in pairs {
+        if !used_d[i] && !used_t[j] {
+            used_d[i] = true;
+            used_t[j] = true;
+            matched += 1;
+            sq += e * e;
+        }
+    }
+    let ratio = |a: u64, b: usize| if b == 0 { 1.0 } else { a as f64 / b as f64 };
+    ElementMetrics {
+        detected: detected.len() as u64,
+        truth: truth.len() as u64,
+        matched,
+        precision: ratio(matched, detected.len()),
+        recall: ratio(matched, truth.len()),
+        centroid_rmse_m: if matched == 0 { 0.0 } else { (sq / matched as f64).sqrt() },
+        false_positives: detected.iter().zip(&used_d).filter(|(_, u)| !**u).map(|(d, _)| d.clone()).collect(),
+        missed: truth.iter().zip(&used_t).filter(|(_, u)| !**u).map(|(t, _)| t.clone()).collect(),
+    }
 }
 
 fn read_batches(path: &Path) -> Result<Vec<RecordBatch>> {
@@ -215,6 +315,11 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
         n_ref += reference.len();
     }
     report.overlap_ratio = OVERLAP_LAMBDAS_M.iter().zip(hits).map(|(l, h)| (format!("{l:.2}"), h / n_ref.max(1) as f64)).collect();
+    // Elements: only the rooms this run processed.
+    let detected = read_detected(out)?;
+    let truth_elements: Vec<ElementRow> =
+        read_truth_elements(&gt.join("elements.csv"))?.into_iter().filter(|t| clouds.contains_key(&t.0)).collect();
+    report.elements = match_elements(&detected, &truth_elements);
     Ok(report)
 }
 
@@ -243,6 +348,17 @@ impl EvalReport {
             "  overlap ratio   {}",
             self.overlap_ratio.iter().map(|(k, v)| format!("OR({k}) = {v:.3}")).collect::<Vec<_>>().join(", ")
         );
+        let e = &self.elements;
+        s += &format!(
+            "\n  elements        precision {:.3}, recall {:.3}, centroid RMSE {:.3} m ({} detected, {} true, {} matched)",
+            e.precision, e.recall, e.centroid_rmse_m, e.detected, e.truth, e.matched
+        );
+        for (room, kind, c) in &e.false_positives {
+            s += &format!("\n    false positive {room} {kind} at ({:.2}, {:.2}, {:.2})", c[0], c[1], c[2]);
+        }
+        for (room, kind, c) in &e.missed {
+            s += &format!("\n    missed         {room} {kind} at ({:.2}, {:.2}, {:.2})", c[0], c[1], c[2]);
+        }
         s
     }
 }

@@ -8,6 +8,7 @@
 pub mod camera_tool;
 pub mod campaign;
 pub mod demo;
+pub mod elements;
 pub mod engine;
 pub mod error;
 pub mod eval;

@@ -4,6 +4,8 @@ use crate::error::{Error, Result};
 use crate::process::{OccluderScope, Sampling, StageParams};
 use serde::Deserialize;
 use std::path::Path;
+use thermoflow_operators::clustering::ClusterParams;
+use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::{Occluders, VisibilityParams};
 
 /// The default pipeline's name.
@@ -17,6 +19,44 @@ struct SpecFile {
     visibility: VisibilitySections,
     #[serde(default)]
     sampling: SamplingFile,
+    #[serde(default)]
+    elements: ElementsFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ElementsFile {
+    #[serde(default)]
+    selection: SelectionFile,
+    #[serde(default)]
+    clustering: ClusteringFile,
+}
+
+/// A threshold: a number, or "off" to disable the test.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+enum Threshold {
+    Value(f64),
+    Word(String),
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SelectionFile {
+    hot_delta_k: Option<Threshold>,
+    cold_delta_k: Option<Threshold>,
+    hot_min_c: Option<Threshold>,
+    cold_max_c: Option<Threshold>,
+    neighbourhood_radius_m: Option<f64>,
+    z_min_m: Option<Threshold>,
+    z_max_m: Option<Threshold>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ClusteringFile {
+    radius_m: Option<f64>,
+    min_points: Option<i64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -102,6 +142,54 @@ fn visibility(path: &Path, key: &str, f: Option<VisibilityFile>) -> Result<(Visi
     ))
 }
 
+fn range(path: &Path, key: &str, v: f64, lo: f64, hi: f64) -> Result<f64> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(v)
+    } else {
+        Err(Error::input(path, format!("{key} = {v} is out of range [{lo}, {hi}]")))
+    }
+}
+
+fn threshold(path: &Path, key: &str, t: Option<Threshold>, default: Option<f64>, lo: f64, hi: f64) -> Result<Option<f64>> {
+    match t {
+        None => Ok(default),
+        Some(Threshold::Value(v)) => range(path, key, v, lo, hi).map(Some),
+        Some(Threshold::Word(w)) if w == "off" => Ok(None),
+        Some(Threshold::Word(w)) => Err(Error::input(path, format!("{key} = \"{w}\": expected a number or \"off\""))),
+    }
+}
+
+fn elements(path: &Path, f: ElementsFile) -> Result<(SelectionParams, ClusterParams)> {
+    let (ds, dc) = (SelectionParams::default(), ClusterParams::default());
+    let s = f.selection;
+    let k = |name: &str| format!("elements.selection.{name}");
+    let selection = SelectionParams {
+        hot_delta_k: threshold(path, &k("hot_delta_k"), s.hot_delta_k, ds.hot_delta_k, 0.01, 1000.0)?,
+        cold_delta_k: threshold(path, &k("cold_delta_k"), s.cold_delta_k, ds.cold_delta_k, 0.01, 1000.0)?,
+        hot_min_c: threshold(path, &k("hot_min_c"), s.hot_min_c, ds.hot_min_c, -273.15, 2000.0)?,
+        cold_max_c: threshold(path, &k("cold_max_c"), s.cold_max_c, ds.cold_max_c, -273.15, 2000.0)?,
+        neighbourhood_radius_m: range(
+            path,
+            &k("neighbourhood_radius_m"),
+            s.neighbourhood_radius_m.unwrap_or(ds.neighbourhood_radius_m),
+            0.05,
+            50.0,
+        )?,
+        z_min_m: threshold(path, &k("z_min_m"), s.z_min_m, ds.z_min_m, -1e4, 1e4)?,
+        z_max_m: threshold(path, &k("z_max_m"), s.z_max_m, ds.z_max_m, -1e4, 1e4)?,
+    };
+    let c = f.clustering;
+    let min_points = c.min_points.unwrap_or(dc.min_points as i64);
+    if !(1..=1_000_000_000).contains(&min_points) {
+        return Err(Error::input(path, format!("elements.clustering.min_points = {min_points} is out of range [1, 1000000000]")));
+    }
+    let clustering = ClusterParams {
+        radius_m: range(path, "elements.clustering.radius_m", c.radius_m.unwrap_or(dc.radius_m), 0.001, 10.0)?,
+        min_points: min_points as usize,
+    };
+    Ok((selection, clustering))
+}
+
 /// Reads and validates a pipeline spec.
 pub fn read_pipeline(path: &Path) -> Result<Pipeline> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
@@ -116,7 +204,8 @@ pub fn read_pipeline(path: &Path) -> Result<Pipeline> {
                 Some("bilinear") => Sampling::Bilinear,
                 Some(o) => return Err(Error::input(path, format!("sampling.method = \"{o}\": expected \"nearest\" or \"bilinear\""))),
             };
-            StageParams { rgb_visibility, tir_visibility, rgb_scope, tir_scope, sampling }
+            let (selection, clustering) = elements(path, f.elements)?;
+            StageParams { rgb_visibility, tir_visibility, rgb_scope, tir_scope, sampling, selection, clustering }
         },
     })
 }

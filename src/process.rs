@@ -1,6 +1,7 @@
 //! The per-scan stages of the `trimodal-360` pipeline, each a thin composition of
 //! `thermoflow-operators` kernels over one scan record. The dataflow (engine.rs) wires them.
 use crate::campaign::{find_file, read_pose, CameraSetup, Campaign, Distance, Pose, RoomInfo, ScanRef};
+use crate::elements::{ScanSelection, SelectedPoint};
 use crate::error::{Error, Result};
 use crate::images::{read_raw16, read_rgb};
 use crate::lidar::{read_lidar, LidarPoints};
@@ -12,9 +13,11 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
+use thermoflow_operators::clustering::ClusterParams;
 use thermoflow_operators::frames::{Lidar, Room, Transform};
 use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
+use thermoflow_operators::selection::{self, SelectionParams};
 use thermoflow_operators::visibility::{
     angular_spacing, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
 };
@@ -53,6 +56,10 @@ pub struct StageParams {
     pub tir_scope: OccluderScope,
     /// Pixel sampling of both images.
     pub sampling: Sampling,
+    /// Hot/cold selection of the element recognition.
+    pub selection: SelectionParams,
+    /// Clustering of the selected points.
+    pub clustering: ClusterParams,
 }
 
 impl StageParams {
@@ -134,8 +141,13 @@ pub struct StageTimes {
     pub project_tir: f64,
     /// Raw counts to temperature.
     pub planck: f64,
+    /// Hot/cold selection.
+    pub select: f64,
     /// Building and writing the points partition.
     pub write: f64,
+    /// Run level: building and writing the elements tables of every room (the clustering
+    /// itself runs inside the dataflow, overlapped with the scans).
+    pub elements: f64,
 }
 
 /// A scan record flowing through the stages.
@@ -162,6 +174,7 @@ pub struct ScanWork {
     emissivity: Vec<f32>,
     temperature_c: Vec<Option<f32>>,
     n_undefined: u64,
+    selection: Option<Arc<ScanSelection>>,
     times: StageTimes,
 }
 
@@ -215,6 +228,9 @@ pub struct ScanSummary {
     pub lidar_to_world: Vec<f64>,
     /// Seconds per stage.
     pub times: StageTimes,
+    /// Hot and cold points, for the element recognition (not in run.json).
+    #[serde(skip)]
+    pub selection: Option<Arc<ScanSelection>>,
 }
 
 /// A scan's outcome, the record that reaches the run's final sinks.
@@ -280,6 +296,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
         emissivity: Vec::new(),
         temperature_c: Vec::new(),
         n_undefined: 0,
+        selection: None,
         times: StageTimes { load: t0.elapsed().as_secs_f64(), ..Default::default() },
     })
 }
@@ -432,6 +449,25 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     w
 }
 
+/// Stage "Select": the scan's hot and cold points (DESIGN §5) for the element recognition.
+pub fn select(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+    let t0 = Instant::now();
+    let kinds = selection::select(&w.xyz_room, &w.temperature_c, &ctx.params.selection);
+    let room = ctx.campaign.rooms.iter().position(|r| r.name == w.scan.room).unwrap_or(0);
+    let scan = ctx.campaign.rooms[room].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
+    let points = kinds
+        .iter()
+        .enumerate()
+        .filter_map(|(i, k)| {
+            let kind = (*k)?;
+            Some(SelectedPoint { point: i as u32, position: w.xyz_room[i], temperature_c: w.temperature_c[i]?, kind })
+        })
+        .collect();
+    w.selection = Some(Arc::new(ScanSelection { room: room as u32, scan: scan as u32, points }));
+    w.times.select = t0.elapsed().as_secs_f64();
+    w
+}
+
 /// Builds the points table of a scan (DESIGN §4).
 fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
     let n = w.lidar.len();
@@ -513,5 +549,6 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
         t_max_c: t_max,
         lidar_to_world: w.room_from_lidar.expect("register ran").to_row_major().to_vec(),
         times: w.times,
+        selection: w.selection.take(),
     })
 }

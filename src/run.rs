@@ -1,6 +1,7 @@
 //! `thermoflow run`: opens a campaign, runs the dataflow, writes the run-level tables
 //! (scans, run.json) and returns the closing summary.
 use crate::campaign::Campaign;
+use crate::elements::{self, ScanSelection};
 use crate::engine::{self, Progress};
 use crate::error::{Error, Result};
 use crate::process::{RunContext, ScanOutcome, ScanSummary, Skipped, StageParams, StageTimes};
@@ -12,6 +13,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Instant, SystemTime};
+use thermoflow_operators::selection::Kind;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -86,6 +88,21 @@ pub struct Counts {
     pub temperature_min_c: Option<f32>,
     /// Highest temperature, °C.
     pub temperature_max_c: Option<f32>,
+    /// Element recognition.
+    pub elements: ElementCounts,
+}
+
+/// Selected points and detected elements.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ElementCounts {
+    /// Hot elements.
+    pub hot: u64,
+    /// Cold elements.
+    pub cold: u64,
+    /// Points selected as hot.
+    pub hot_points: u64,
+    /// Points selected as cold.
+    pub cold_points: u64,
 }
 
 /// Why temperatures are null.
@@ -104,6 +121,7 @@ fn add_times(a: &mut StageTimes, b: &StageTimes) {
     a.project_rgb += b.project_rgb;
     a.project_tir += b.project_tir;
     a.planck += b.planck;
+    a.select += b.select;
     a.write += b.write;
 }
 
@@ -142,6 +160,18 @@ fn scans_batch(done: &[&ScanSummary]) -> Result<RecordBatch> {
         Arc::new(m.finish()),
     ];
     RecordBatch::try_new(schema::scans(), cols).map_err(|e| Error::Internal(format!("scans batch: {e}")))
+}
+
+/// Removes `room=` partitions under `table` of rooms no longer in the campaign.
+fn remove_stale_rooms(table: &Path, rooms: &[&str]) -> Result<()> {
+    let Ok(dirs) = std::fs::read_dir(table) else { return Ok(()) };
+    for d in dirs.flatten() {
+        let name = d.file_name().to_string_lossy().into_owned();
+        if name.strip_prefix("room=").is_some_and(|r| !rooms.contains(&r)) {
+            std::fs::remove_dir_all(d.path()).map_err(|e| Error::output(d.path(), e))?;
+        }
+    }
+    Ok(())
 }
 
 /// Removes points partitions of `out` that this run did not write (removed or skipped scans).
@@ -213,12 +243,37 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone() });
     let outcomes = engine::run_scans(ctx, scans.clone(), opts.workers, tx);
     let _ = printer.join();
-    let outcomes = outcomes?;
+    let (outcomes, labels) = outcomes?;
     let done: Vec<&ScanSummary> = outcomes.iter().filter_map(|o| if let ScanOutcome::Done(s) = o { Some(s) } else { None }).collect();
     let skipped: Vec<Skipped> =
         outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
     crate::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
     remove_stale_partitions(&opts.out, &done)?;
+    let t_elements = Instant::now();
+    let mut elements_found = ElementCounts::default();
+    for room in &campaign.rooms {
+        let selections: Vec<(&str, &ScanSelection)> =
+            done.iter().filter(|s| s.room == room.name).filter_map(|s| s.selection.as_deref().map(|sel| (s.scan.as_str(), sel))).collect();
+        for (_, sel) in &selections {
+            for p in &sel.points {
+                match p.kind {
+                    Kind::Hot => elements_found.hot_points += 1,
+                    Kind::Cold => elements_found.cold_points += 1,
+                }
+            }
+        }
+        let found = elements::room_elements(&selections, &labels, &opts.params.clustering);
+        for e in &found {
+            match e.kind {
+                Kind::Hot => elements_found.hot += 1,
+                Kind::Cold => elements_found.cold += 1,
+            }
+        }
+        elements::write_room(&opts.out, &room.name, &found)?;
+    }
+    let rooms: Vec<&str> = campaign.rooms.iter().map(|r| r.name.as_str()).collect();
+    remove_stale_rooms(&opts.out.join("elements"), &rooms)?;
+    remove_stale_rooms(&opts.out.join("element_points"), &rooms)?;
     let mut counts = Counts { rooms: campaign.rooms.len() as u64, scans: scans.len() as u64, ..Default::default() };
     let mut stage = StageTimes::default();
     for s in &done {
@@ -235,6 +290,8 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         add_times(&mut stage, &s.times);
     }
     counts.scans_skipped = skipped.len() as u64;
+    counts.elements = elements_found;
+    stage.elements = t_elements.elapsed().as_secs_f64();
     let report = RunReport {
         format_version: crate::campaign::FORMAT_VERSION,
         thermoflow_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -276,6 +333,10 @@ impl RunReport {
         s += &format!(
             "  temperature  {temp} (null: {} not tir-visible, {} undefined)\n",
             c.null_temperature.not_tir_visible, c.null_temperature.formula_undefined
+        );
+        s += &format!(
+            "  elements     {} hot, {} cold (selected points: {} hot, {} cold)\n",
+            c.elements.hot, c.elements.cold, c.elements.hot_points, c.elements.cold_points
         );
         s += &format!("  scans        {} processed, {} skipped\n", c.scans_processed, c.scans_skipped);
         for k in &self.skipped {

@@ -54,3 +54,31 @@ pub fn scans() -> SchemaRef {
     })
     .clone()
 }
+
+/// `elements/room=<room>/part-0.parquet`: one row per detected element.
+pub fn elements() -> SchemaRef {
+    static S: OnceLock<SchemaRef> = OnceLock::new();
+    S.get_or_init(|| {
+        use DataType::*;
+        let mut fields = vec![f("element", UInt32, false), f("kind", Utf8, false), f("n_points", UInt32, false)];
+        for c in ["cx", "cy", "cz", "x_min", "y_min", "z_min", "x_max", "y_max", "z_max"] {
+            fields.push(f(c, Float64, false));
+        }
+        for c in ["t_mean_c", "t_min_c", "t_max_c"] {
+            fields.push(f(c, Float32, false));
+        }
+        fields.push(f("n_scans", UInt32, false));
+        Arc::new(Schema::new(fields))
+    })
+    .clone()
+}
+
+/// `element_points/room=<room>/part-0.parquet`: the points of each element.
+pub fn element_points() -> SchemaRef {
+    static S: OnceLock<SchemaRef> = OnceLock::new();
+    S.get_or_init(|| {
+        use DataType::*;
+        Arc::new(Schema::new(vec![f("scan", Utf8, false), f("point", UInt32, false), f("element", UInt32, false)]))
+    })
+    .clone()
+}

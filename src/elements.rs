@@ -1,0 +1,301 @@
+//! Element recognition in the engine: the incremental clustering of a room's selected points
+//! as a differential dataflow, and the `elements` / `element_points` tables (DESIGN §4).
+//!
+//! ```text
+//! selected points of a scan ─► cube records, sent to their block and to the blocks whose halo
+//!   they are in ─► Reduce "Cluster: block links" (per block: cube sizes + linked cube pairs)
+//!   ─► propagate (min cube label over links) ─► Reduce "Cluster: sizes" ─► ≥ min_points
+//!   ─► (cube, cluster label)
+//! ```
+//! Adding, replacing or retracting a scan changes only the records of its cubes; differential
+//! dataflow recomputes the blocks they touch and the labels of the components they join or
+//! split. The cube predicate is [`Grid::linked`], the one the batch kernel uses, so the result
+//! equals [`thermoflow_operators::clustering::components`] on the same points.
+use crate::error::{Error, Result};
+use crate::schema;
+use arrow_array::{ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, UInt32Array};
+use differential_dataflow::algorithms::graphs::propagate::propagate;
+use differential_dataflow::input::{Input, InputSession};
+use differential_dataflow::VecCollection;
+use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+use std::rc::Rc;
+use std::sync::Arc;
+use thermoflow_operators::clustering::{Cell, ClusterParams, Grid};
+use thermoflow_operators::elements::{summarise, ElementStats};
+use thermoflow_operators::selection::Kind;
+use timely::dataflow::operators::probe::Handle as ProbeHandle;
+
+/// A selected point of a scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SelectedPoint {
+    /// Row in the scan's points table.
+    pub point: u32,
+    /// Room frame, metres.
+    pub position: [f64; 3],
+    /// °C.
+    pub temperature_c: f32,
+    /// Hot or cold.
+    pub kind: Kind,
+}
+
+/// The selected points of one scan.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ScanSelection {
+    /// Room index in the campaign (name order).
+    pub room: u32,
+    /// Scan index within its room (name order).
+    pub scan: u32,
+    /// Points.
+    pub points: Vec<SelectedPoint>,
+}
+
+/// (room, kind, block or cube): the keys of the clustering dataflow.
+pub type GridKey = (u32, Kind, Cell);
+
+/// The points of one scan in one cube. Positions are f64 bit patterns (records must be Ord).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct CubeRecord {
+    /// The cube.
+    pub cube: Cell,
+    /// Scan index within the room.
+    pub scan: u32,
+    /// Positions.
+    pub points: Vec<[u64; 3]>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+enum BlockOut {
+    /// A cube of the block and its number of points.
+    Cube(Cell, u64),
+    /// A linked pair (cube of the block, neighbour).
+    Link(Cell, Cell),
+}
+
+/// The input records of a scan's selection: each cube's points to its block and to the
+/// blocks whose halo holds it.
+pub fn records(sel: &ScanSelection, params: &ClusterParams) -> Vec<(GridKey, CubeRecord)> {
+    let grid = Grid::new(params.radius_m);
+    let mut cubes: BTreeMap<(Kind, Cell), Vec<[u64; 3]>> = BTreeMap::new();
+    for p in &sel.points {
+        cubes.entry((p.kind, grid.cell(&p.position))).or_default().push(p.position.map(f64::to_bits));
+    }
+    let mut out = Vec::with_capacity(cubes.len() * 2);
+    for ((kind, cube), points) in cubes {
+        let rec = CubeRecord { cube, scan: sel.scan, points };
+        for b in Grid::halo_blocks(&cube) {
+            out.push(((sel.room, kind, b), rec.clone()));
+        }
+        out.push(((sel.room, kind, Grid::block_of(&cube)), rec));
+    }
+    out
+}
+
+/// The clustering dataflow: from cube records to (cube, cluster label) of every cube in a
+/// cluster of ≥ min_points points. The label is the smallest cube key of the cluster.
+pub fn cluster_dataflow<'s>(
+    input: VecCollection<'s, u64, (GridKey, CubeRecord)>,
+    params: ClusterParams,
+) -> VecCollection<'s, u64, (GridKey, GridKey)> {
+    let grid = Grid::new(params.radius_m);
+    let per_block = input.reduce_named("Cluster: block links", move |key: &GridKey, recs: &[(&CubeRecord, isize)], out| {
+        let mut cubes: HashMap<Cell, Vec<[f64; 3]>> = HashMap::new();
+        for (rec, diff) in recs {
+            // A record present more than once (an input inserted twice) counts once.
+            if *diff > 0 {
+                cubes.entry(rec.cube).or_default().extend(rec.points.iter().map(|p| p.map(f64::from_bits)));
+            }
+        }
+        let mut items: Vec<BlockOut> = cubes
+            .iter()
+            .filter(|(c, _)| Grid::block_of(c) == key.2)
+            .map(|(c, pts)| BlockOut::Cube(*c, pts.len() as u64))
+            .chain(grid.block_links(&key.2, &cubes).into_iter().map(|(a, b)| BlockOut::Link(a, b)))
+            .collect();
+        items.sort_unstable();
+        out.extend(items.into_iter().map(|i| (i, 1isize)));
+    });
+    let cubes = per_block.clone().flat_map(|((room, kind, _), o)| match o {
+        BlockOut::Cube(c, n) => Some(((room, kind, c), n)),
+        BlockOut::Link(..) => None,
+    });
+    let links = per_block.flat_map(|((room, kind, _), o)| match o {
+        BlockOut::Link(a, b) => Some(((room, kind, a), (room, kind, b))),
+        BlockOut::Cube(..) => None,
+    });
+    let labels = propagate(links, cubes.clone().map(|(c, _)| (c, c)));
+    let min_points = params.min_points as u64;
+    let big = labels
+        .clone()
+        .join_map(cubes, |_cube, label, n| (*label, *n))
+        .reduce_named("Cluster: sizes", |_label, sizes: &[(&u64, isize)], out| {
+            let total: u64 = sizes.iter().map(|(n, d)| **n * (*d).max(0) as u64).sum();
+            out.push((total, 1isize));
+        })
+        .filter(move |(_, total)| *total >= min_points)
+        .map(|(label, _)| label);
+    labels.map(|(cube, label)| (label, cube)).semijoin(big).map(|(label, cube)| (cube, label))
+}
+
+/// The accumulated output of the clustering: (cube, label) → multiplicity.
+pub type Labels = Rc<RefCell<HashMap<(GridKey, GridKey), isize>>>;
+
+/// Folds output updates into `labels`.
+pub fn accumulate(labels: &Labels, update: &((GridKey, GridKey), u64, isize)) {
+    let mut m = labels.borrow_mut();
+    let e = m.entry(update.0).or_insert(0);
+    *e += update.2;
+    if *e == 0 {
+        m.remove(&update.0);
+    }
+}
+
+/// An incremental clustering on one timely worker: insert, replace and retract scans,
+/// then [`IncrementalClusters::settle`] to bring the clusters up to date.
+pub struct IncrementalClusters {
+    input: InputSession<u64, (GridKey, CubeRecord), isize>,
+    probe: ProbeHandle<u64>,
+    labels: Labels,
+    params: ClusterParams,
+    scans: HashMap<(u32, u32), Vec<(GridKey, CubeRecord)>>,
+}
+
+impl IncrementalClusters {
+    /// Builds the dataflow on `worker`.
+    pub fn new(worker: &mut timely::worker::Worker, params: ClusterParams) -> Self {
+        let labels: Labels = Rc::default();
+        let sink = labels.clone();
+        let (input, probe) = worker.dataflow::<u64, _, _>(|scope| {
+            let (input, records) = scope.new_collection();
+            let (probe, _) = cluster_dataflow(records, params).inspect(move |u| accumulate(&sink, u)).probe();
+            (input, probe)
+        });
+        IncrementalClusters { input, probe, labels, params, scans: HashMap::new() }
+    }
+
+    /// Adds a scan's selection, replacing the scan's previous one.
+    pub fn upsert(&mut self, sel: &ScanSelection) {
+        self.retract(sel.room, sel.scan);
+        let recs = records(sel, &self.params);
+        for r in &recs {
+            self.input.insert(r.clone());
+        }
+        self.scans.insert((sel.room, sel.scan), recs);
+    }
+
+    /// Retracts a scan.
+    pub fn retract(&mut self, room: u32, scan: u32) {
+        if let Some(old) = self.scans.remove(&(room, scan)) {
+            for r in old {
+                self.input.remove(r);
+            }
+        }
+    }
+
+    /// Runs the worker until the clusters reflect every change so far.
+    pub fn settle(&mut self, worker: &mut timely::worker::Worker) {
+        let next = self.input.time() + 1;
+        self.input.advance_to(next);
+        self.input.flush();
+        worker.step_while(|| self.probe.less_than(self.input.time()));
+    }
+
+    /// The current cube → cluster label map.
+    pub fn labels(&self) -> HashMap<GridKey, GridKey> {
+        label_map(&self.labels.borrow())
+    }
+}
+
+/// The cube → label map of accumulated output (entries with a positive count).
+pub fn label_map(acc: &HashMap<(GridKey, GridKey), isize>) -> HashMap<GridKey, GridKey> {
+    acc.iter().filter(|(_, n)| **n > 0).map(|((c, l), _)| (*c, *l)).collect()
+}
+
+/// A detected element.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Element {
+    /// Number within the room.
+    pub element: u32,
+    /// Hot or cold.
+    pub kind: Kind,
+    /// Statistics.
+    pub stats: ElementStats,
+    /// Members: (scan name, point).
+    pub members: Vec<(String, u32)>,
+}
+
+/// The elements of one room from its scans' selections (with their scan names) and the
+/// clustering labels, numbered by (kind, label): hot first, then by the smallest cube.
+pub fn room_elements(selections: &[(&str, &ScanSelection)], labels: &HashMap<GridKey, GridKey>, params: &ClusterParams) -> Vec<Element> {
+    let grid = Grid::new(params.radius_m);
+    let mut groups: BTreeMap<GridKey, (Vec<[f64; 3]>, Vec<f32>, Vec<u32>, Vec<(String, u32)>)> = BTreeMap::new();
+    let mut sorted: Vec<&(&str, &ScanSelection)> = selections.iter().collect();
+    sorted.sort_by_key(|(name, _)| *name);
+    for (name, sel) in sorted {
+        for p in &sel.points {
+            let Some(label) = labels.get(&(sel.room, p.kind, grid.cell(&p.position))) else { continue };
+            let g = groups.entry(*label).or_default();
+            g.0.push(p.position);
+            g.1.push(p.temperature_c);
+            g.2.push(sel.scan);
+            g.3.push((name.to_string(), p.point));
+        }
+    }
+    groups
+        .into_iter()
+        .enumerate()
+        .map(|(i, ((_, kind, _), (pts, temps, scans, members)))| Element {
+            element: i as u32,
+            kind,
+            stats: summarise(&pts, &temps, &scans),
+            members,
+        })
+        .collect()
+}
+
+/// The `elements` partition of a room.
+pub fn elements_batch(elements: &[Element]) -> Result<RecordBatch> {
+    let f64col = |f: &dyn Fn(&ElementStats) -> f64| Arc::new(Float64Array::from_iter_values(elements.iter().map(|e| f(&e.stats)))) as ArrayRef;
+    let f32col = |f: &dyn Fn(&ElementStats) -> f32| Arc::new(Float32Array::from_iter_values(elements.iter().map(|e| f(&e.stats)))) as ArrayRef;
+    let cols: Vec<ArrayRef> = vec![
+        Arc::new(UInt32Array::from_iter_values(elements.iter().map(|e| e.element))),
+        Arc::new(StringArray::from_iter_values(elements.iter().map(|e| e.kind.as_str()))),
+        Arc::new(UInt32Array::from_iter_values(elements.iter().map(|e| e.stats.n_points))),
+        f64col(&|s| s.centroid[0]),
+        f64col(&|s| s.centroid[1]),
+        f64col(&|s| s.centroid[2]),
+        f64col(&|s| s.min[0]),
+        f64col(&|s| s.min[1]),
+        f64col(&|s| s.min[2]),
+        f64col(&|s| s.max[0]),
+        f64col(&|s| s.max[1]),
+        f64col(&|s| s.max[2]),
+        f32col(&|s| s.t_mean_c),
+        f32col(&|s| s.t_min_c),
+        f32col(&|s| s.t_max_c),
+        Arc::new(UInt32Array::from_iter_values(elements.iter().map(|e| e.stats.n_scans))),
+    ];
+    RecordBatch::try_new(schema::elements(), cols).map_err(|e| Error::Internal(format!("elements batch: {e}")))
+}
+
+/// The `element_points` partition of a room, ordered by (scan, point).
+pub fn element_points_batch(elements: &[Element]) -> Result<RecordBatch> {
+    let mut rows: Vec<(&str, u32, u32)> =
+        elements.iter().flat_map(|e| e.members.iter().map(move |(s, p)| (s.as_str(), *p, e.element))).collect();
+    rows.sort_unstable();
+    let cols: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from_iter_values(rows.iter().map(|r| r.0))),
+        Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.1))),
+        Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.2))),
+    ];
+    RecordBatch::try_new(schema::element_points(), cols).map_err(|e| Error::Internal(format!("element_points batch: {e}")))
+}
+
+/// Writes both partitions of a room.
+pub fn write_room(out: &Path, room: &str, elements: &[Element]) -> Result<()> {
+    let dir = |t: &str| out.join(t).join(format!("room={room}")).join("part-0.parquet");
+    crate::sink::write_parquet(&dir("elements"), &schema::elements(), &[elements_batch(elements)?])?;
+    crate::sink::write_parquet(&dir("element_points"), &schema::element_points(), &[element_points_batch(elements)?])
+}
