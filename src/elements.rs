@@ -23,10 +23,38 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::rc::Rc;
 use std::sync::Arc;
-use thermoflow_operators::clustering::{Cell, ClusterParams, Grid};
-use thermoflow_operators::elements::{summarise, ElementStats};
-use thermoflow_operators::selection::Kind;
+use thermoflow_operators::clustering::{merge_fragments, Cell, ClusterParams, Fragment, Grid, MergeParams};
+use thermoflow_operators::elements::{summarise_samples, ElementStats, Sample};
+use thermoflow_operators::selection::{Kind, SelectionParams};
 use timely::dataflow::operators::probe::Handle as ProbeHandle;
+
+/// A point with a temperature.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ThermalPoint {
+    /// Row in the scan's points table.
+    pub point: u32,
+    /// Room frame, metres.
+    pub position: [f64; 3],
+    /// °C.
+    pub temperature_c: f32,
+}
+
+/// The points of a scan that have a temperature: the input of the room's selection.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ScanThermal {
+    /// Room index in the campaign (name order).
+    pub room: u32,
+    /// Scan index within its room (name order).
+    pub scan: u32,
+    /// Scan name.
+    pub name: String,
+    /// The scan's LiDAR origin, room frame.
+    pub origin: [f64; 3],
+    /// The scan's angular point spacing, radians.
+    pub spacing_rad: f64,
+    /// Points.
+    pub points: Vec<ThermalPoint>,
+}
 
 /// A selected point of a scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -48,8 +76,47 @@ pub struct ScanSelection {
     pub room: u32,
     /// Scan index within its room (name order).
     pub scan: u32,
+    /// Scan name.
+    pub name: String,
+    /// The scan's LiDAR origin, room frame.
+    pub origin: [f64; 3],
+    /// The scan's angular point spacing, radians.
+    pub spacing_rad: f64,
     /// Points.
     pub points: Vec<SelectedPoint>,
+}
+
+/// The hot/cold selection of a room (DESIGN §5) over all its scans: the neighbourhood of a
+/// point holds the room's points, not only its own scan's (a frame filled by one cooling
+/// panel would otherwise make the ceiling beside it look hot). Returns one selection per scan,
+/// in the order given.
+pub fn select_room(scans: &[&ScanThermal], params: &SelectionParams) -> Vec<ScanSelection> {
+    let positions: Vec<[f64; 3]> = scans.iter().flat_map(|s| s.points.iter().map(|p| p.position)).collect();
+    let temps: Vec<Option<f32>> = scans.iter().flat_map(|s| s.points.iter().map(|p| Some(p.temperature_c))).collect();
+    let kinds = thermoflow_operators::selection::select(&positions, &temps, params);
+    let mut at = 0;
+    scans
+        .iter()
+        .map(|s| {
+            let k = &kinds[at..at + s.points.len()];
+            at += s.points.len();
+            ScanSelection {
+                room: s.room,
+                scan: s.scan,
+                name: s.name.clone(),
+                origin: s.origin,
+                spacing_rad: s.spacing_rad,
+                points: s
+                    .points
+                    .iter()
+                    .zip(k)
+                    .filter_map(|(p, k)| {
+                        Some(SelectedPoint { point: p.point, position: p.position, temperature_c: p.temperature_c, kind: (*k)? })
+                    })
+                    .collect(),
+            }
+        })
+        .collect()
 }
 
 /// (room, kind, block or cube): the keys of the clustering dataflow.
@@ -226,31 +293,61 @@ pub struct Element {
     pub members: Vec<(String, u32)>,
 }
 
-/// The elements of one room from its scans' selections (with their scan names) and the
-/// clustering labels, numbered by (kind, label): hot first, then by the smallest cube.
-pub fn room_elements(selections: &[(&str, &ScanSelection)], labels: &HashMap<GridKey, GridKey>, params: &ClusterParams) -> Vec<Element> {
+/// The elements of one room from its scans' selections and the cube → component labels:
+/// components merged by [`merge_fragments`], elements below `min_points` dropped, numbered by
+/// (kind, smallest cube): hot first.
+pub fn room_elements(
+    selections: &[&ScanSelection],
+    labels: &HashMap<GridKey, GridKey>,
+    params: &ClusterParams,
+    merge: &MergeParams,
+) -> Vec<Element> {
     let grid = Grid::new(params.radius_m);
-    let mut groups: BTreeMap<GridKey, (Vec<[f64; 3]>, Vec<f32>, Vec<u32>, Vec<(String, u32)>)> = BTreeMap::new();
-    let mut sorted: Vec<&(&str, &ScanSelection)> = selections.iter().collect();
-    sorted.sort_by_key(|(name, _)| *name);
-    for (name, sel) in sorted {
+    let mut groups: BTreeMap<GridKey, (Vec<Sample>, Vec<(String, u32)>)> = BTreeMap::new();
+    let mut sorted: Vec<&&ScanSelection> = selections.iter().collect();
+    sorted.sort_by(|a, b| a.name.cmp(&b.name));
+    for sel in sorted {
+        let name = &sel.name;
         for p in &sel.points {
             let Some(label) = labels.get(&(sel.room, p.kind, grid.cell(&p.position))) else { continue };
             let g = groups.entry(*label).or_default();
-            g.0.push(p.position);
-            g.1.push(p.temperature_c);
-            g.2.push(sel.scan);
-            g.3.push((name.to_string(), p.point));
+            g.0.push(Sample {
+                position: p.position,
+                temperature_c: p.temperature_c,
+                scan: sel.scan,
+                origin: sel.origin,
+                spacing_rad: sel.spacing_rad,
+            });
+            g.1.push((name.to_string(), p.point));
         }
     }
-    groups
+    let groups: Vec<(GridKey, (Vec<Sample>, Vec<(String, u32)>))> = groups.into_iter().collect();
+    let positions: Vec<Vec<[f64; 3]>> = groups.iter().map(|(_, (s, _))| s.iter().map(|x| x.position).collect()).collect();
+    let fragments: Vec<Fragment<'_, Kind>> = groups
+        .iter()
+        .zip(&positions)
+        .map(|((key, (samples, _)), pts)| {
+            let mut t: Vec<f64> = samples.iter().map(|s| s.temperature_c as f64).collect();
+            t.sort_unstable_by(f64::total_cmp);
+            Fragment { kind: key.1, points: pts, median_c: t[t.len() / 2] }
+        })
+        .collect();
+    let group_of = merge_fragments(&fragments, merge);
+    let keys: Vec<GridKey> = groups.iter().map(|(k, _)| *k).collect();
+    // Groups sort by their first fragment's key: (room, kind, cube), hot before cold.
+    let mut merged: BTreeMap<GridKey, (Vec<Sample>, Vec<(String, u32)>)> = BTreeMap::new();
+    for (i, (_, (samples, members))) in groups.into_iter().enumerate() {
+        let e = merged.entry(keys[group_of[i]]).or_default();
+        e.0.extend(samples);
+        e.1.extend(members);
+    }
+    merged
         .into_iter()
+        .filter(|(_, (samples, _))| samples.len() >= params.min_points)
         .enumerate()
-        .map(|(i, ((_, kind, _), (pts, temps, scans, members)))| Element {
-            element: i as u32,
-            kind,
-            stats: summarise(&pts, &temps, &scans),
-            members,
+        .map(|(i, ((_, kind, _), (samples, mut members)))| {
+            members.sort_unstable();
+            Element { element: i as u32, kind, stats: summarise_samples(&samples), members }
         })
         .collect()
 }

@@ -7,7 +7,11 @@
 //! ```
 use crate::campaign::ScanRef;
 use crate::process::{self, RunContext, ScanOutcome};
-use crate::elements::{self, GridKey};
+use crate::elements::{self, GridKey, ScanSelection, ScanThermal};
+use std::collections::BTreeMap;
+use thermoflow_operators::clustering::ClusterParams;
+use thermoflow_operators::selection::SelectionParams;
+use timely::dataflow::channels::pact::Exchange as ExchangePact;
 use differential_dataflow::AsCollection;
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -28,9 +32,16 @@ pub struct Progress {
     pub line: String,
 }
 
-/// What the dataflow returns: every scan's outcome in (room, scan) order, and the cube →
-/// cluster label map of the element recognition.
-pub type RunOutput = (Vec<ScanOutcome>, HashMap<GridKey, GridKey>);
+/// What the dataflow returns.
+#[derive(Debug, Default)]
+pub struct RunOutput {
+    /// Every scan's outcome in (room, scan) order.
+    pub outcomes: Vec<ScanOutcome>,
+    /// Every processed scan's hot/cold selection.
+    pub selections: Vec<Arc<ScanSelection>>,
+    /// Cube → cluster label of the element recognition.
+    pub labels: HashMap<GridKey, GridKey>,
+}
 
 /// Runs the per-scan dataflow on `workers` timely workers.
 pub fn run_scans(
@@ -46,7 +57,17 @@ pub fn run_scans(
         let collected: Rc<RefCell<Vec<ScanOutcome>>> = Rc::new(RefCell::new(Vec::new()));
         let labels: elements::Labels = Rc::default();
         let label_sink = labels.clone();
-        let cluster_params = ctx.params.clustering;
+        // With merging on, every component reaches the element stage (fragments below
+        // min_points may complete an element); min_points applies to the merged elements.
+        let cluster_params = if ctx.params.merge.gap_m.is_some() {
+            ClusterParams { min_points: 1, ..ctx.params.clustering }
+        } else {
+            ctx.params.clustering
+        };
+        let selection_params = ctx.params.selection;
+        let expected: Vec<usize> = ctx.campaign.rooms.iter().map(|r| r.scans.len()).collect();
+        let selected: Rc<RefCell<Vec<Arc<ScanSelection>>>> = Rc::default();
+        let selection_sink = selected.clone();
         // With room-level occluders a room's scans stay on one worker; otherwise scans spread.
         let room_level = ctx.params.needs_room();
         let rooms: Vec<&str> = {
@@ -59,8 +80,8 @@ pub fn run_scans(
         let mine: Vec<ScanRef> = scans.iter().enumerate().filter(|(i, s)| owner(*i, s) == index).map(|(_, s)| s.clone()).collect();
         let progress = progress.clone();
         let sink = collected.clone();
-        let (c1, c2, c3, c4, c5, c6, c7, c8) =
-            (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
+        let (c1, c2, c3, c4, c5, c6, c7, c8, c9) =
+            (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
         worker.dataflow::<u64, _, _>(move |scope| {
             let surfaced = mine
                 .to_stream(scope)
@@ -72,7 +93,7 @@ pub fn run_scans(
                 .map(move |r| r.map(|w| process::project_rgb(&c4, w)))
                 .map(move |r| r.map(|w| process::project_tir(&c5, w)))
                 .map(move |r| r.map(|w| process::planck(&c6, w)))
-                .map(move |r| r.map(|w| process::select(&c7, w)))
+                .map(move |r| r.map(|w| process::thermal_points(&c7, w)))
                 .map(move |r| match r {
                     Ok(w) => process::write_points(&c8, w),
                     Err(s) => ScanOutcome::Skipped(s),
@@ -80,15 +101,18 @@ pub fn run_scans(
                 .inspect(move |o: &ScanOutcome| {
                     let _ = progress.send(progress_of(o));
                 });
+            let parts = outcomes.clone().map(move |o| match o {
+                ScanOutcome::Done(s) => (c9.room_index(&s.room), s.thermal),
+                ScanOutcome::Skipped(s) => (c9.room_index(&s.room), None),
+            });
+            let selections = select_rooms(parts, expected, selection_params);
             // The run is one epoch (time 0): every record is an insertion at 0.
-            let records = outcomes
+            let records = selections
                 .clone()
-                .flat_map(move |o| match o {
-                    ScanOutcome::Done(s) => s.selection.map(|sel| elements::records(&sel, &cluster_params)).unwrap_or_default(),
-                    ScanOutcome::Skipped(_) => Vec::new(),
-                })
+                .flat_map(move |sel| elements::records(&sel, &cluster_params))
                 .map(|r| (r, 0u64, 1isize))
                 .as_collection();
+            selections.exchange(|_| 0).inspect(move |s| selection_sink.borrow_mut().push(s.clone()));
             elements::cluster_dataflow(records, cluster_params)
                 .inner
                 .exchange(|_| 0)
@@ -97,18 +121,19 @@ pub fn run_scans(
         });
         while worker.step() {}
         let labels = elements::label_map(&labels.borrow());
-        (collected.take(), labels)
+        (collected.take(), selected.take(), labels)
     })
     .map_err(|e| crate::error::Error::Internal(format!("timely: {e}")))?;
-    let mut all = Vec::new();
-    let mut labels = HashMap::new();
+    let mut all = RunOutput::default();
     for r in guards.join() {
-        let (outcomes, l) = r.map_err(|e| crate::error::Error::Internal(format!("worker failed: {e}")))?;
-        all.extend(outcomes);
-        labels.extend(l);
+        let (outcomes, selections, labels) = r.map_err(|e| crate::error::Error::Internal(format!("worker failed: {e}")))?;
+        all.outcomes.extend(outcomes);
+        all.selections.extend(selections);
+        all.labels.extend(labels);
     }
-    all.sort_by(|a, b| key(a).cmp(&key(b)));
-    Ok((all, labels))
+    all.outcomes.sort_by(|a, b| key(a).cmp(&key(b)));
+    all.selections.sort_by_key(|s| (s.room, s.scan));
+    Ok(all)
 }
 
 /// Operator "Gather room": holds this worker's scans until its input is complete, then
@@ -142,6 +167,49 @@ fn gather_rooms<'scope>(stream: StreamVec<'scope, u64, Work>) -> StreamVec<'scop
 }
 
 type Work = Result<process::ScanWork, process::Skipped>;
+
+/// A scan's contribution to its room's selection: room index and its thermal points
+/// (None when the scan was skipped).
+type RoomPart = (u32, Option<Arc<ScanThermal>>);
+
+/// Operator "Select room": gathers the thermal points of each room's scans on one worker
+/// (exchanged by room), and once a room is complete (every scan arrived, processed or
+/// skipped) selects its hot and cold points and releases the room's points.
+fn select_rooms<'scope>(
+    parts: StreamVec<'scope, u64, RoomPart>,
+    expected: Vec<usize>,
+    params: SelectionParams,
+) -> StreamVec<'scope, u64, Arc<ScanSelection>> {
+    parts
+        .unary_frontier(ExchangePact::new(|p: &RoomPart| p.0 as u64), "Select room", move |_cap, _info| {
+            let mut stash: BTreeMap<u32, (Capability<u64>, Vec<Arc<ScanThermal>>, usize)> = BTreeMap::new();
+            move |(input, frontier), output| {
+                input.for_each_stamp(|cap, data| {
+                    if let Some(cap) = cap.retain_least(output.output_index()) {
+                        for (room, thermal) in data.flat_map(|d| d.drain(..)) {
+                            let e = stash.entry(room).or_insert_with(|| (cap.clone(), Vec::new(), 0));
+                            e.1.extend(thermal);
+                            e.2 += 1;
+                        }
+                    }
+                });
+                let ready: Vec<u32> = stash
+                    .iter()
+                    .filter(|(room, (cap, _, n))| {
+                        *n >= expected.get(**room as usize).copied().unwrap_or(0) || !frontier.frontier().less_equal(cap.time())
+                    })
+                    .map(|(room, _)| *room)
+                    .collect();
+                for room in ready {
+                    let (cap, mut scans, _) = stash.remove(&room).expect("listed above");
+                    scans.sort_by_key(|s| s.scan);
+                    let refs: Vec<&ScanThermal> = scans.iter().map(|s| s.as_ref()).collect();
+                    output.session(&cap).give_iterator(elements::select_room(&refs, &params).into_iter().map(Arc::new));
+                }
+            }
+        })
+        .container::<Vec<_>>()
+}
 
 fn key(o: &ScanOutcome) -> (&str, &str) {
     match o {

@@ -4,7 +4,7 @@ use crate::error::{Error, Result};
 use crate::process::{OccluderScope, Sampling, StageParams};
 use serde::Deserialize;
 use std::path::Path;
-use thermoflow_operators::clustering::ClusterParams;
+use thermoflow_operators::clustering::{ClusterParams, MergeParams};
 use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::{Occluders, VisibilityParams};
 
@@ -30,6 +30,15 @@ struct ElementsFile {
     selection: SelectionFile,
     #[serde(default)]
     clustering: ClusteringFile,
+    #[serde(default)]
+    merge: MergeFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MergeFile {
+    gap_m: Option<Threshold>,
+    max_dt_k: Option<f64>,
 }
 
 /// A threshold: a number, or "off" to disable the test.
@@ -159,7 +168,7 @@ fn threshold(path: &Path, key: &str, t: Option<Threshold>, default: Option<f64>,
     }
 }
 
-fn elements(path: &Path, f: ElementsFile) -> Result<(SelectionParams, ClusterParams)> {
+fn elements(path: &Path, f: ElementsFile) -> Result<(SelectionParams, ClusterParams, MergeParams)> {
     let (ds, dc) = (SelectionParams::default(), ClusterParams::default());
     let s = f.selection;
     let k = |name: &str| format!("elements.selection.{name}");
@@ -187,7 +196,12 @@ fn elements(path: &Path, f: ElementsFile) -> Result<(SelectionParams, ClusterPar
         radius_m: range(path, "elements.clustering.radius_m", c.radius_m.unwrap_or(dc.radius_m), 0.001, 10.0)?,
         min_points: min_points as usize,
     };
-    Ok((selection, clustering))
+    let dm = MergeParams::default();
+    let merge = MergeParams {
+        gap_m: threshold(path, "elements.merge.gap_m", f.merge.gap_m, dm.gap_m, 0.001, 10.0)?,
+        max_dt_k: range(path, "elements.merge.max_dt_k", f.merge.max_dt_k.unwrap_or(dm.max_dt_k), 0.0, 1000.0)?,
+    };
+    Ok((selection, clustering, merge))
 }
 
 /// Reads and validates a pipeline spec.
@@ -204,8 +218,8 @@ pub fn read_pipeline(path: &Path) -> Result<Pipeline> {
                 Some("bilinear") => Sampling::Bilinear,
                 Some(o) => return Err(Error::input(path, format!("sampling.method = \"{o}\": expected \"nearest\" or \"bilinear\""))),
             };
-            let (selection, clustering) = elements(path, f.elements)?;
-            StageParams { rgb_visibility, tir_visibility, rgb_scope, tir_scope, sampling, selection, clustering }
+            let (selection, clustering, merge) = elements(path, f.elements)?;
+            StageParams { rgb_visibility, tir_visibility, rgb_scope, tir_scope, sampling, selection, clustering, merge }
         },
     })
 }

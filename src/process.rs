@@ -1,7 +1,7 @@
 //! The per-scan stages of the `trimodal-360` pipeline, each a thin composition of
 //! `thermoflow-operators` kernels over one scan record. The dataflow (engine.rs) wires them.
 use crate::campaign::{find_file, read_pose, CameraSetup, Campaign, Distance, Pose, RoomInfo, ScanRef};
-use crate::elements::{ScanSelection, SelectedPoint};
+use crate::elements::{ScanThermal, ThermalPoint};
 use crate::error::{Error, Result};
 use crate::images::{read_raw16, read_rgb};
 use crate::lidar::{read_lidar, LidarPoints};
@@ -13,11 +13,11 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
-use thermoflow_operators::clustering::ClusterParams;
+use thermoflow_operators::clustering::{ClusterParams, MergeParams};
 use thermoflow_operators::frames::{Lidar, Room, Transform};
 use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
-use thermoflow_operators::selection::{self, SelectionParams};
+use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::{
     angular_spacing, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
 };
@@ -60,6 +60,8 @@ pub struct StageParams {
     pub selection: SelectionParams,
     /// Clustering of the selected points.
     pub clustering: ClusterParams,
+    /// Merging of a room's clusters that are fragments of one element.
+    pub merge: MergeParams,
 }
 
 impl StageParams {
@@ -121,6 +123,11 @@ pub struct RunContext {
 }
 
 impl RunContext {
+    /// Index of a room in the campaign's name order.
+    pub fn room_index(&self, name: &str) -> u32 {
+        self.campaign.rooms.iter().position(|r| r.name == name).unwrap_or(0) as u32
+    }
+
     fn room(&self, name: &str) -> &RoomInfo {
         self.campaign.rooms.iter().find(|r| r.name == name).expect("scan refs come from the campaign's rooms")
     }
@@ -141,7 +148,7 @@ pub struct StageTimes {
     pub project_tir: f64,
     /// Raw counts to temperature.
     pub planck: f64,
-    /// Hot/cold selection.
+    /// Collecting the points with a temperature for the element recognition.
     pub select: f64,
     /// Building and writing the points partition.
     pub write: f64,
@@ -174,7 +181,7 @@ pub struct ScanWork {
     emissivity: Vec<f32>,
     temperature_c: Vec<Option<f32>>,
     n_undefined: u64,
-    selection: Option<Arc<ScanSelection>>,
+    thermal: Option<Arc<ScanThermal>>,
     times: StageTimes,
 }
 
@@ -228,9 +235,9 @@ pub struct ScanSummary {
     pub lidar_to_world: Vec<f64>,
     /// Seconds per stage.
     pub times: StageTimes,
-    /// Hot and cold points, for the element recognition (not in run.json).
+    /// Points with a temperature, for the element recognition (not in run.json).
     #[serde(skip)]
-    pub selection: Option<Arc<ScanSelection>>,
+    pub thermal: Option<Arc<ScanThermal>>,
 }
 
 /// A scan's outcome, the record that reaches the run's final sinks.
@@ -296,7 +303,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
         emissivity: Vec::new(),
         temperature_c: Vec::new(),
         n_undefined: 0,
-        selection: None,
+        thermal: None,
         times: StageTimes { load: t0.elapsed().as_secs_f64(), ..Default::default() },
     })
 }
@@ -449,21 +456,27 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     w
 }
 
-/// Stage "Select": the scan's hot and cold points (DESIGN §5) for the element recognition.
-pub fn select(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+/// Stage "Thermal points": the scan's points with a temperature, in the room frame, for the
+/// room-level hot/cold selection of the element recognition.
+pub fn thermal_points(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    let kinds = selection::select(&w.xyz_room, &w.temperature_c, &ctx.params.selection);
     let room = ctx.campaign.rooms.iter().position(|r| r.name == w.scan.room).unwrap_or(0);
     let scan = ctx.campaign.rooms[room].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
-    let points = kinds
+    let points = w
+        .temperature_c
         .iter()
         .enumerate()
-        .filter_map(|(i, k)| {
-            let kind = (*k)?;
-            Some(SelectedPoint { point: i as u32, position: w.xyz_room[i], temperature_c: w.temperature_c[i]?, kind })
-        })
+        .filter_map(|(i, t)| Some(ThermalPoint { point: i as u32, position: w.xyz_room[i], temperature_c: (*t)? }))
         .collect();
-    w.selection = Some(Arc::new(ScanSelection { room: room as u32, scan: scan as u32, points }));
+    let origin = w.room_from_lidar.expect("register runs before").apply([0.0, 0.0, 0.0]);
+    w.thermal = Some(Arc::new(ScanThermal {
+        room: room as u32,
+        scan: scan as u32,
+        name: w.scan.scan.clone(),
+        origin,
+        spacing_rad: w.spacing_rad,
+        points,
+    }));
     w.times.select = t0.elapsed().as_secs_f64();
     w
 }
@@ -549,6 +562,6 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
         t_max_c: t_max,
         lidar_to_world: w.room_from_lidar.expect("register ran").to_row_major().to_vec(),
         times: w.times,
-        selection: w.selection.take(),
+        thermal: w.thermal.take(),
     })
 }

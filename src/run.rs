@@ -243,7 +243,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone() });
     let outcomes = engine::run_scans(ctx, scans.clone(), opts.workers, tx);
     let _ = printer.join();
-    let (outcomes, labels) = outcomes?;
+    let engine::RunOutput { outcomes, selections, labels } = outcomes?;
     let done: Vec<&ScanSummary> = outcomes.iter().filter_map(|o| if let ScanOutcome::Done(s) = o { Some(s) } else { None }).collect();
     let skipped: Vec<Skipped> =
         outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
@@ -251,10 +251,9 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     remove_stale_partitions(&opts.out, &done)?;
     let t_elements = Instant::now();
     let mut elements_found = ElementCounts::default();
-    for room in &campaign.rooms {
-        let selections: Vec<(&str, &ScanSelection)> =
-            done.iter().filter(|s| s.room == room.name).filter_map(|s| s.selection.as_deref().map(|sel| (s.scan.as_str(), sel))).collect();
-        for (_, sel) in &selections {
+    for (ri, room) in campaign.rooms.iter().enumerate() {
+        let selections: Vec<&ScanSelection> = selections.iter().filter(|s| s.room as usize == ri).map(|s| s.as_ref()).collect();
+        for sel in &selections {
             for p in &sel.points {
                 match p.kind {
                     Kind::Hot => elements_found.hot_points += 1,
@@ -262,7 +261,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
                 }
             }
         }
-        let found = elements::room_elements(&selections, &labels, &opts.params.clustering);
+        let found = elements::room_elements(&selections, &labels, &opts.params.clustering, &opts.params.merge);
         for e in &found {
             match e.kind {
                 Kind::Hot => elements_found.hot += 1,

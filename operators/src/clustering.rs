@@ -210,6 +210,94 @@ pub fn components(points: &[[f64; 3]], params: &ClusterParams) -> Vec<Option<u32
         .collect()
 }
 
+/// Parameters of [`merge_fragments`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MergeParams {
+    /// Largest gap between two fragments of one element, metres (None: no merging).
+    pub gap_m: Option<f64>,
+    /// Largest difference of their median temperatures, kelvin.
+    pub max_dt_k: f64,
+}
+
+/// Default merge gap: bridges the strips between camera frames that no TIR image covers.
+pub const DEFAULT_MERGE_GAP_M: f64 = 0.3;
+/// Default merge temperature difference: below the 4 K between a supply and a return pipe.
+pub const DEFAULT_MERGE_DT_K: f64 = 1.5;
+
+impl Default for MergeParams {
+    fn default() -> Self {
+        MergeParams { gap_m: Some(DEFAULT_MERGE_GAP_M), max_dt_k: DEFAULT_MERGE_DT_K }
+    }
+}
+
+/// A connected component handed to [`merge_fragments`].
+#[derive(Debug, Clone)]
+pub struct Fragment<'a, K> {
+    /// Kind (only fragments of one kind merge).
+    pub kind: K,
+    /// Points.
+    pub points: &'a [[f64; 3]],
+    /// Median temperature, °C.
+    pub median_c: f64,
+}
+
+/// Merges connected components of one kind that are fragments of one element: their closest
+/// points are within `gap_m` and their median temperatures within `max_dt_k`. An element seen
+/// through two camera frames with an uncovered strip between them, or a pipe whose far end
+/// breaks into pieces, becomes one; two parallel pipes 5 cm apart but 4 K apart stay two.
+/// Returns a group id per fragment (the smallest fragment index of its group).
+pub fn merge_fragments<K: PartialEq>(fragments: &[Fragment<'_, K>], params: &MergeParams) -> Vec<usize> {
+    let mut parent: Vec<usize> = (0..fragments.len()).collect();
+    let Some(gap) = params.gap_m else { return parent };
+    // Candidate pairs: fragments sharing a cube of side `gap` or touching neighbouring cubes.
+    let cube = |p: &[f64; 3]| [(p[0] / gap).floor() as i64, (p[1] / gap).floor() as i64, (p[2] / gap).floor() as i64];
+    let mut cubes: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+    for (i, f) in fragments.iter().enumerate() {
+        let mut mine: Vec<[i64; 3]> = f.points.iter().map(cube).collect();
+        mine.sort_unstable();
+        mine.dedup();
+        for c in mine {
+            cubes.entry(c).or_default().push(i);
+        }
+    }
+    let mut candidates: Vec<(usize, usize)> = Vec::new();
+    for (c, here) in &cubes {
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(there) = cubes.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else { continue };
+                    for &a in here {
+                        for &b in there {
+                            if a < b && fragments[a].kind == fragments[b].kind {
+                                candidates.push((a, b));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    candidates.sort_unstable();
+    candidates.dedup();
+    let g2 = gap * gap;
+    for (a, b) in candidates {
+        let (fa, fb) = (&fragments[a], &fragments[b]);
+        if (fa.median_c - fb.median_c).abs() > params.max_dt_k {
+            continue;
+        }
+        let (small, large) = if fa.points.len() <= fb.points.len() { (fa, fb) } else { (fb, fa) };
+        let near = || {
+            let tree: kiddo::ImmutableKdTree<f64, 3> = kiddo::ImmutableKdTree::new_from_slice(large.points).expect("non-empty");
+            small.points.iter().any(|p| tree.query(p).nearest_one::<kiddo::SquaredEuclidean<f64>>().execute().distance <= g2)
+        };
+        if near() {
+            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+            parent[ra.max(rb)] = ra.min(rb);
+        }
+    }
+    (0..fragments.len()).map(|i| find(&mut parent, i)).collect()
+}
+
 /// Whether two labelings are the same partition (same groups, any numbering).
 pub fn same_partition(a: &[Option<u32>], b: &[Option<u32>]) -> bool {
     if a.len() != b.len() {
@@ -271,6 +359,19 @@ mod tests {
             let params = ClusterParams { radius_m: 0.02 + lcg(&mut s) * 0.06, min_points: 1 + (lcg(&mut s) * 40.0) as usize };
             assert!(same_partition(&components(&pts, &params), &brute(&pts, &params)), "trial {trial}");
         }
+    }
+
+    #[test]
+    fn fragments_merge_by_gap_and_temperature() {
+        let line = |x0: f64, y: f64| (0..60).map(|i| [x0 + i as f64 * 0.01, y, 0.0]).collect::<Vec<_>>();
+        let (a, b, c, d) = (line(0.0, 0.0), line(0.8, 0.0), line(0.0, 0.1), line(3.0, 0.0));
+        fn f(p: &[[f64; 3]], t: f64) -> Fragment<'_, u8> {
+            Fragment { kind: 0, points: p, median_c: t }
+        }
+        // a and b: 0.21 m apart, same temperature → one; c: 0.1 m from a but 4 K colder; d: far.
+        let frags = [f(&a, 10.0), f(&b, 10.5), f(&c, 14.0), f(&d, 10.0)];
+        assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 0, 2, 3]);
+        assert_eq!(merge_fragments(&frags, &MergeParams { gap_m: None, ..Default::default() }), vec![0, 1, 2, 3]);
     }
 
     #[test]

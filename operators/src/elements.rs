@@ -72,14 +72,98 @@ pub fn area_weights(points: &[[f64; 3]]) -> Vec<f64> {
     w
 }
 
-/// Summarises an element from its points (room frame), temperatures (°C) and scan ids.
+/// One point of an element as the LiDAR saw it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Position, room frame.
+    pub position: [f64; 3],
+    /// Temperature, °C.
+    pub temperature_c: f32,
+    /// Scan that measured it.
+    pub scan: u32,
+    /// That scan's LiDAR origin, room frame.
+    pub origin: [f64; 3],
+    /// The scan's angular point spacing, radians.
+    pub spacing_rad: f64,
+}
+
+/// Neighbours for the local normal of [`surface_weights`].
+pub const NORMAL_NEIGHBOURS: usize = 10;
+/// Smallest |cos(incidence)| of [`surface_weights`] (≈ 76°): grazing points are capped.
+pub const MIN_COS_INCIDENCE: f64 = 0.25;
+
+/// Surface area each sample stands for: its LiDAR footprint (range · spacing)² divided by
+/// the cosine of the incidence angle (normal from the local neighbourhood), shared among the
+/// scans that sampled the same spot (distinct scans within 1.5 footprints), so that neither
+/// the dense patch near the rig, nor grazing views, nor two overlapping scans pull the
+/// centroid. Falls back to [`area_weights`] for elements of ≤ NORMAL_NEIGHBOURS points.
+pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
+    let points: Vec<[f64; 3]> = samples.iter().map(|s| s.position).collect();
+    if samples.len() <= NORMAL_NEIGHBOURS {
+        return area_weights(&points);
+    }
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&points).expect("non-empty");
+    let k = NonZeroUsize::new(NORMAL_NEIGHBOURS).expect("non-zero");
+    samples
+        .iter()
+        .map(|s| {
+            let p = s.position;
+            let v = [p[0] - s.origin[0], p[1] - s.origin[1], p[2] - s.origin[2]];
+            let range = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-6);
+            let side = range * s.spacing_rad;
+            let near = tree.query(&p).nearest_n::<SquaredEuclidean<f64>>(k).execute();
+            let nb: Vec<[f64; 3]> = near.iter().map(|n| points[n.item as usize]).collect();
+            let cos = normal(&nb).map_or(1.0, |n| ((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / range).abs()).max(MIN_COS_INCIDENCE);
+            let reach = (1.5 * side).powi(2);
+            let mut scans: Vec<u32> =
+                tree.query(&p).within::<SquaredEuclidean<f64>>(reach).execute().iter().map(|n| samples[n.item as usize].scan).collect();
+            scans.sort_unstable();
+            scans.dedup();
+            side * side / cos / scans.len().max(1) as f64
+        })
+        .collect()
+}
+
+/// Unit normal of a neighbourhood (smallest principal axis); None when degenerate.
+fn normal(points: &[[f64; 3]]) -> Option<[f64; 3]> {
+    let n = points.len() as f64;
+    let mut c = [0.0; 3];
+    for p in points {
+        for k in 0..3 {
+            c[k] += p[k] / n;
+        }
+    }
+    let mut m = nalgebra::Matrix3::<f64>::zeros();
+    for p in points {
+        let d = nalgebra::Vector3::new(p[0] - c[0], p[1] - c[1], p[2] - c[2]);
+        m += d * d.transpose();
+    }
+    let e = m.symmetric_eigen();
+    let (i, _) = e.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+    let v = e.eigenvectors.column(i);
+    v.iter().all(|x| x.is_finite()).then(|| [v[0], v[1], v[2]])
+}
+
+/// Summarises an element from its samples, area-weighted by [`surface_weights`].
+pub fn summarise_samples(samples: &[Sample]) -> ElementStats {
+    let points: Vec<[f64; 3]> = samples.iter().map(|s| s.position).collect();
+    let temps: Vec<f32> = samples.iter().map(|s| s.temperature_c).collect();
+    let scans: Vec<u32> = samples.iter().map(|s| s.scan).collect();
+    stats_with_weights(&points, &temps, &scans, &surface_weights(samples))
+}
+
+/// Summarises an element from its points (room frame), temperatures (°C) and scan ids,
+/// area-weighted by [`area_weights`] (when the LiDAR geometry is unknown).
 pub fn summarise(points: &[[f64; 3]], temps_c: &[f32], scans: &[u32]) -> ElementStats {
-    let w = area_weights(points);
+    stats_with_weights(points, temps_c, scans, &area_weights(points))
+}
+
+fn stats_with_weights(points: &[[f64; 3]], temps_c: &[f32], scans: &[u32], w: &[f64]) -> ElementStats {
     let total: f64 = w.iter().sum();
     let mut centroid = [0.0; 3];
     let mut min = [f64::INFINITY; 3];
     let mut max = [f64::NEG_INFINITY; 3];
-    for (p, wi) in points.iter().zip(&w) {
+    for (p, wi) in points.iter().zip(w) {
         for k in 0..3 {
             centroid[k] += wi * p[k] / total;
             min[k] = min[k].min(p[k]);
@@ -116,5 +200,41 @@ mod tests {
         assert_eq!(s.min, [0.0, 0.0, 2.0]);
         assert!((s.max[0] - 0.95).abs() < 1e-12);
         assert_eq!((s.t_min_c, s.t_max_c, s.t_mean_c, s.n_scans, s.n_points), (30.0, 31.0, 30.5, 3, 400));
+    }
+
+    /// A 2 m pipe (radius 3 cm) seen from a rig 2 m to its side, sampled at a fixed angular
+    /// spacing: the near part is dense, the far end sparse and grazing. The weighted centroid
+    /// is the middle of the pipe; the plain mean is pulled towards the rig.
+    #[test]
+    fn pipe_seen_obliquely() {
+        let origin = [0.0, 0.0, 0.0];
+        let spacing = 0.004;
+        let mut samples = Vec::new();
+        // Rays in a fan; intersect the cylinder x = 2, z = 0 (axis along y from 0 to 2).
+        let mut a = -0.3f64;
+        while a < 1.2 {
+            let mut e = -0.03f64;
+            while e < 0.03 {
+                let d = [a.cos() * e.cos(), a.sin() * e.cos(), e.sin()];
+                // |(o + t d) − axis|² = r² in the xz plane.
+                let (dx, dz) = (d[0], d[2]);
+                let (b, c) = (-2.0 * 2.0 * dx, 4.0 - 0.03f64 * 0.03);
+                let qa = dx * dx + dz * dz;
+                let disc = b * b - 4.0 * qa * c;
+                if disc >= 0.0 {
+                    let t = (-b - disc.sqrt()) / (2.0 * qa);
+                    let p = [t * d[0], t * d[1], t * d[2]];
+                    if (0.0..=2.0).contains(&p[1]) {
+                        samples.push(Sample { position: p, temperature_c: 10.0, scan: 0, origin, spacing_rad: spacing });
+                    }
+                }
+                e += spacing;
+            }
+            a += spacing;
+        }
+        let s = summarise_samples(&samples);
+        let plain = samples.iter().map(|s| s.position[1]).sum::<f64>() / samples.len() as f64;
+        assert!((s.centroid[1] - 1.0).abs() < 0.05, "weighted {} plain {plain}", s.centroid[1]);
+        assert!((plain - 1.0).abs() > 0.15, "{plain}");
     }
 }
