@@ -396,3 +396,71 @@ pub fn write_room(out: &Path, room: &str, elements: &[Element]) -> Result<()> {
     crate::sink::write_parquet(&dir("elements"), &schema::elements(), &[elements_batch(elements)?])?;
     crate::sink::write_parquet(&dir("element_points"), &schema::element_points(), &[element_points_batch(elements)?])
 }
+
+/// Reads x, y, z columns of a CSV file with a header (other columns ignored).
+pub fn read_xyz_csv(path: &Path) -> Result<Vec<[f64; 3]>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').map(str::trim).collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).ok_or_else(|| Error::input(path, format!("no column '{n}' in the header")));
+    let (ix, iy, iz) = (col("x")?, col("y")?, col("z")?);
+    let mut out = Vec::new();
+    for (i, line) in lines.enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let get = |k: usize| -> Result<f64> {
+            let v: f64 = f
+                .get(k)
+                .and_then(|s| s.parse().ok())
+                .ok_or_else(|| Error::input(path, format!("line {}: expected a number in column {}", i + 2, k + 1)))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(Error::input(path, format!("line {}: non-finite coordinate", i + 2)))
+            }
+        };
+        out.push([get(ix)?, get(iy)?, get(iz)?]);
+    }
+    Ok(out)
+}
+
+/// Clusters a point set with the engine's incremental dataflow, fed `chunk` points at a time
+/// (each chunk a "scan", settled before the next): the cluster of every point, numbered from
+/// 0 in order of first appearance, None below min_points.
+pub fn cluster_points(points: &[[f64; 3]], params: ClusterParams, chunk: usize) -> Vec<Option<u32>> {
+    let points = points.to_vec();
+    let labels = timely::execute_directly(move |worker| {
+        let mut inc = IncrementalClusters::new(worker, params);
+        for (k, part) in points.chunks(chunk.max(1)).enumerate() {
+            let sel = ScanSelection {
+                room: 0,
+                scan: k as u32,
+                name: format!("chunk{k}"),
+                origin: [0.0; 3],
+                spacing_rad: 0.0,
+                points: part
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| SelectedPoint { point: i as u32, position: *p, temperature_c: 0.0, kind: Kind::Hot })
+                    .collect(),
+            };
+            inc.upsert(&sel);
+            inc.settle(worker);
+        }
+        let grid = Grid::new(params.radius_m);
+        let map = inc.labels();
+        let mut ids: HashMap<GridKey, u32> = HashMap::new();
+        points
+            .iter()
+            .map(|p| {
+                map.get(&(0, Kind::Hot, grid.cell(p))).map(|l| {
+                    let next = ids.len() as u32;
+                    *ids.entry(*l).or_insert(next)
+                })
+            })
+            .collect::<Vec<_>>()
+    });
+    labels
+}

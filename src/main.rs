@@ -67,6 +67,21 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Euclidean connected components of a CSV point set (columns x, y, z) with the engine's
+    /// incremental clustering; prints `point,cluster` (cluster empty below --min-points).
+    Cluster {
+        /// CSV file with a header naming x, y and z.
+        input: PathBuf,
+        /// Link radius, metres.
+        #[arg(long, default_value_t = thermoflow_operators::clustering::DEFAULT_RADIUS_M)]
+        radius: f64,
+        /// Smallest cluster.
+        #[arg(long, default_value_t = thermoflow_operators::clustering::DEFAULT_MIN_POINTS)]
+        min_points: usize,
+        /// Points fed per incremental step.
+        #[arg(long, default_value_t = 10_000)]
+        chunk: usize,
+    },
     /// Write a synthetic campaign with ground truth.
     Synth {
         /// Output directory (must not exist or be empty).
@@ -231,6 +246,25 @@ fn real_main() -> anyhow::Result<()> {
                 }
             }
             println!("wrote {}/sensitivity.csv and sensitivity.png", out.display());
+        }
+        Command::Cluster { input, radius, min_points, chunk } => {
+            if !(radius.is_finite() && radius > 0.0) || min_points == 0 {
+                anyhow::bail!("--radius must be > 0 and --min-points ≥ 1");
+            }
+            let points = thermoflow::elements::read_xyz_csv(&input)?;
+            let labels = thermoflow::elements::cluster_points(
+                &points,
+                thermoflow_operators::clustering::ClusterParams { radius_m: radius, min_points },
+                chunk,
+            );
+            let mut s = String::from("point,cluster\n");
+            for (i, l) in labels.iter().enumerate() {
+                s += &match l {
+                    Some(l) => format!("{i},{l}\n"),
+                    None => format!("{i},\n"),
+                };
+            }
+            print!("{s}");
         }
         Command::Eval { out, truth, json } => {
             let report = thermoflow::eval::evaluate(&out, &truth)?;
