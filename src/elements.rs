@@ -293,6 +293,9 @@ pub struct Element {
     pub members: Vec<(String, u32)>,
 }
 
+/// A group's samples and their (scan, point) rows.
+type Members = (Vec<Sample>, Vec<(String, u32)>);
+
 /// The elements of one room from its scans' selections and the cube → component labels:
 /// components merged by [`merge_fragments`], elements below `min_points` dropped, numbered by
 /// (kind, smallest cube): hot first.
@@ -303,7 +306,7 @@ pub fn room_elements(
     merge: &MergeParams,
 ) -> Vec<Element> {
     let grid = Grid::new(params.radius_m);
-    let mut groups: BTreeMap<GridKey, (Vec<Sample>, Vec<(String, u32)>)> = BTreeMap::new();
+    let mut groups: BTreeMap<GridKey, Members> = BTreeMap::new();
     let mut sorted: Vec<&&ScanSelection> = selections.iter().collect();
     sorted.sort_by(|a, b| a.name.cmp(&b.name));
     for sel in sorted {
@@ -321,7 +324,7 @@ pub fn room_elements(
             g.1.push((name.to_string(), p.point));
         }
     }
-    let groups: Vec<(GridKey, (Vec<Sample>, Vec<(String, u32)>))> = groups.into_iter().collect();
+    let groups: Vec<(GridKey, Members)> = groups.into_iter().collect();
     let positions: Vec<Vec<[f64; 3]>> = groups.iter().map(|(_, (s, _))| s.iter().map(|x| x.position).collect()).collect();
     let fragments: Vec<Fragment<'_, Kind>> = groups
         .iter()
@@ -335,7 +338,7 @@ pub fn room_elements(
     let group_of = merge_fragments(&fragments, merge);
     let keys: Vec<GridKey> = groups.iter().map(|(k, _)| *k).collect();
     // Groups sort by their first fragment's key: (room, kind, cube), hot before cold.
-    let mut merged: BTreeMap<GridKey, (Vec<Sample>, Vec<(String, u32)>)> = BTreeMap::new();
+    let mut merged: BTreeMap<GridKey, Members> = BTreeMap::new();
     for (i, (_, (samples, members))) in groups.into_iter().enumerate() {
         let e = merged.entry(keys[group_of[i]]).or_default();
         e.0.extend(samples);
@@ -354,8 +357,10 @@ pub fn room_elements(
 
 /// The `elements` partition of a room.
 pub fn elements_batch(elements: &[Element]) -> Result<RecordBatch> {
-    let f64col = |f: &dyn Fn(&ElementStats) -> f64| Arc::new(Float64Array::from_iter_values(elements.iter().map(|e| f(&e.stats)))) as ArrayRef;
-    let f32col = |f: &dyn Fn(&ElementStats) -> f32| Arc::new(Float32Array::from_iter_values(elements.iter().map(|e| f(&e.stats)))) as ArrayRef;
+    let f64col =
+        |f: &dyn Fn(&ElementStats) -> f64| Arc::new(Float64Array::from_iter_values(elements.iter().map(|e| f(&e.stats)))) as ArrayRef;
+    let f32col =
+        |f: &dyn Fn(&ElementStats) -> f32| Arc::new(Float32Array::from_iter_values(elements.iter().map(|e| f(&e.stats)))) as ArrayRef;
     let cols: Vec<ArrayRef> = vec![
         Arc::new(UInt32Array::from_iter_values(elements.iter().map(|e| e.element))),
         Arc::new(StringArray::from_iter_values(elements.iter().map(|e| e.kind.as_str()))),

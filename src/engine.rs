@@ -6,17 +6,17 @@
 //!                                                                                                                              └► cube records ─► Cluster (differential, crate::elements) ─► Exchange → worker 0
 //! ```
 use crate::campaign::ScanRef;
-use crate::process::{self, RunContext, ScanOutcome};
 use crate::elements::{self, GridKey, ScanSelection, ScanThermal};
-use std::collections::BTreeMap;
-use thermoflow_operators::clustering::ClusterParams;
-use thermoflow_operators::selection::SelectionParams;
-use timely::dataflow::channels::pact::Exchange as ExchangePact;
+use crate::process::{self, RunContext, ScanOutcome};
 use differential_dataflow::AsCollection;
 use std::cell::RefCell;
+use std::collections::BTreeMap;
 use std::collections::HashMap;
 use std::rc::Rc;
 use std::sync::Arc;
+use thermoflow_operators::clustering::ClusterParams;
+use thermoflow_operators::selection::SelectionParams;
+use timely::dataflow::channels::pact::Exchange as ExchangePact;
 use timely::dataflow::channels::pact::Pipeline;
 use timely::dataflow::operators::generic::operator::Operator;
 use timely::dataflow::operators::vec::{Map, ToStream};
@@ -59,11 +59,8 @@ pub fn run_scans(
         let label_sink = labels.clone();
         // With merging on, every component reaches the element stage (fragments below
         // min_points may complete an element); min_points applies to the merged elements.
-        let cluster_params = if ctx.params.merge.gap_m.is_some() {
-            ClusterParams { min_points: 1, ..ctx.params.clustering }
-        } else {
-            ctx.params.clustering
-        };
+        let cluster_params =
+            if ctx.params.merge.gap_m.is_some() { ClusterParams { min_points: 1, ..ctx.params.clustering } } else { ctx.params.clustering };
         let selection_params = ctx.params.selection;
         let expected: Vec<usize> = ctx.campaign.rooms.iter().map(|r| r.scans.len()).collect();
         let selected: Rc<RefCell<Vec<Arc<ScanSelection>>>> = Rc::default();
@@ -107,11 +104,8 @@ pub fn run_scans(
             });
             let selections = select_rooms(parts, expected, selection_params);
             // The run is one epoch (time 0): every record is an insertion at 0.
-            let records = selections
-                .clone()
-                .flat_map(move |sel| elements::records(&sel, &cluster_params))
-                .map(|r| (r, 0u64, 1isize))
-                .as_collection();
+            let records =
+                selections.clone().flat_map(move |sel| elements::records(&sel, &cluster_params)).map(|r| (r, 0u64, 1isize)).as_collection();
             selections.exchange(|_| 0).inspect(move |s| selection_sink.borrow_mut().push(s.clone()));
             elements::cluster_dataflow(records, cluster_params)
                 .inner
@@ -172,6 +166,9 @@ type Work = Result<process::ScanWork, process::Skipped>;
 /// (None when the scan was skipped).
 type RoomPart = (u32, Option<Arc<ScanThermal>>);
 
+/// A room being gathered: capability, thermal points so far, scans arrived.
+type RoomStash = (Capability<u64>, Vec<Arc<ScanThermal>>, usize);
+
 /// Operator "Select room": gathers the thermal points of each room's scans on one worker
 /// (exchanged by room), and once a room is complete (every scan arrived, processed or
 /// skipped) selects its hot and cold points and releases the room's points.
@@ -182,7 +179,7 @@ fn select_rooms<'scope>(
 ) -> StreamVec<'scope, u64, Arc<ScanSelection>> {
     parts
         .unary_frontier(ExchangePact::new(|p: &RoomPart| p.0 as u64), "Select room", move |_cap, _info| {
-            let mut stash: BTreeMap<u32, (Capability<u64>, Vec<Arc<ScanThermal>>, usize)> = BTreeMap::new();
+            let mut stash: BTreeMap<u32, RoomStash> = BTreeMap::new();
             move |(input, frontier), output| {
                 input.for_each_stamp(|cap, data| {
                     if let Some(cap) = cap.retain_least(output.output_index()) {

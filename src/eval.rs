@@ -87,7 +87,7 @@ pub struct ElementMetrics {
 /// Match distance of the element metrics (DESIGN §7), metres.
 pub const ELEMENT_MATCH_M: f64 = 0.5;
 
-type ElementRow = (String, String, [f64; 3]);
+pub(crate) type ElementRow = (String, String, [f64; 3]);
 
 fn read_detected(out: &Path) -> Result<Vec<ElementRow>> {
     let mut rows = Vec::new();
@@ -109,7 +109,7 @@ fn read_detected(out: &Path) -> Result<Vec<ElementRow>> {
     Ok(rows)
 }
 
-fn read_truth_elements(path: &Path) -> Result<Vec<ElementRow>> {
+pub(crate) fn read_truth_elements(path: &Path) -> Result<Vec<ElementRow>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
     let mut rows = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
@@ -159,17 +159,17 @@ pub fn match_elements(detected: &[ElementRow], truth: &[ElementRow]) -> ElementM
     }
 }
 
-fn read_batches(path: &Path) -> Result<Vec<RecordBatch>> {
+pub(crate) fn read_batches(path: &Path) -> Result<Vec<RecordBatch>> {
     let f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
     let r = ParquetRecordBatchReaderBuilder::try_new(f).and_then(|b| b.build()).map_err(|e| Error::input(path, e))?;
     r.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::input(path, e))
 }
 
-fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a dyn Array> {
+pub(crate) fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a dyn Array> {
     b.column_by_name(name).map(|c| c.as_ref()).ok_or_else(|| Error::input(path, format!("missing column {name}")))
 }
 
-fn partitions(dir: &Path, prefix: &str) -> Result<Vec<(String, std::path::PathBuf)>> {
+pub(crate) fn partitions(dir: &Path, prefix: &str) -> Result<Vec<(String, std::path::PathBuf)>> {
     let mut out = Vec::new();
     let rd = std::fs::read_dir(dir).map_err(|e| Error::input(dir, e))?;
     for e in rd.flatten() {

@@ -18,6 +18,7 @@ pub mod lidar;
 pub mod pipeline;
 pub mod ply;
 pub mod process;
+pub mod render;
 pub mod run;
 pub mod schema;
 pub mod sensitivity;

@@ -82,6 +82,25 @@ enum Command {
         #[arg(long, default_value_t = 10_000)]
         chunk: usize,
     },
+    /// PNG pictures of a run per room: a temperature panorama from the rig (seed 002 Eq. 3)
+    /// and the ceiling seen from below with the detected (and true) elements.
+    Render {
+        /// The run's output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Where the PNGs go (default: OUT/render).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        /// A synthetic campaign whose true elements are drawn too.
+        #[arg(long)]
+        truth: Option<PathBuf>,
+        /// Only this room.
+        #[arg(long)]
+        room: Option<String>,
+        /// Panorama resolution, degrees per pixel.
+        #[arg(long, default_value_t = 0.25)]
+        step_deg: f64,
+    },
     /// Write a synthetic campaign with ground truth.
     Synth {
         /// Output directory (must not exist or be empty).
@@ -265,6 +284,12 @@ fn real_main() -> anyhow::Result<()> {
                 };
             }
             print!("{s}");
+        }
+        Command::Render { out, dir, truth, room, step_deg } => {
+            let dir = dir.unwrap_or_else(|| out.join("render"));
+            for f in thermoflow::render::render(&out, &dir, truth.as_deref(), room.as_deref(), step_deg)? {
+                println!("wrote {}", f.display());
+            }
         }
         Command::Eval { out, truth, json } => {
             let report = thermoflow::eval::evaluate(&out, &truth)?;

@@ -138,7 +138,7 @@ const GLYPHS: &[(char, [u8; 5])] = &[
     (':', [0, 2, 0, 2, 0]),
 ];
 
-fn text(img: &mut image::RgbImage, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
+pub(crate) fn text(img: &mut image::RgbImage, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
     for (k, ch) in s.chars().enumerate() {
         let Some((_, rows)) = GLYPHS.iter().find(|g| g.0 == ch.to_ascii_uppercase()) else { continue };
         for (r, bits) in rows.iter().enumerate() {
@@ -155,13 +155,13 @@ fn text(img: &mut image::RgbImage, x: i64, y: i64, s: &str, scale: i64, colour: 
     }
 }
 
-fn put(img: &mut image::RgbImage, x: i64, y: i64, c: [u8; 3]) {
+pub(crate) fn put(img: &mut image::RgbImage, x: i64, y: i64, c: [u8; 3]) {
     if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
         img.put_pixel(x as u32, y as u32, image::Rgb(c));
     }
 }
 
-fn line(img: &mut image::RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
+pub(crate) fn line(img: &mut image::RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
     let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as i64).max(1);
     for i in 0..=n {
         let t = i as f64 / n as f64;

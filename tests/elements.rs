@@ -64,7 +64,7 @@ fn check(current: &BTreeMap<(u32, u32), ScanSelection>, inc: &IncrementalCluster
         assert!(same_partition(&batch, &incremental), "step {step}: room {room} {kind:?} partitions differ");
     }
     // Cubes of dropped clusters must not linger.
-    let live: usize = groups.iter().map(|(_, pts)| pts.len()).sum();
+    let live: usize = groups.values().map(|pts| pts.len()).sum();
     assert!(labels.len() <= live, "step {step}");
     n_clusters
 }
@@ -82,9 +82,8 @@ fn incremental_equals_batch_under_random_edits() {
             for i in (1..order.len()).rev() {
                 order.swap(i, rng.int(0, i));
             }
-            let mut step = 0;
             let mut clusters_seen = 0;
-            for (room, scan) in order {
+            for (step, (room, scan)) in order.into_iter().enumerate() {
                 let sel = random_scan(&mut rng, room, scan);
                 inc.upsert(&sel);
                 current.insert((room, scan), sel);
@@ -104,7 +103,6 @@ fn incremental_equals_batch_under_random_edits() {
                 }
                 inc.settle(worker);
                 clusters_seen += check(&current, &inc, &params, step);
-                step += 1;
             }
             assert!(clusters_seen > 20, "the sequence must exercise clusters: {clusters_seen}");
             // Retract everything: no cluster is left.
@@ -134,4 +132,59 @@ fn run_finds_the_elements_of_a_synthetic_campaign() {
     assert!(e.detected > 0 && e.truth > 0, "{e:?}");
     assert!(e.precision >= 0.99, "{e:?}");
     assert!(e.centroid_rmse_m <= 0.1, "{e:?}");
+    // Pictures: both PNGs per room, the ceiling markers drawn where the table puts them.
+    let pics = out.path().join("pics");
+    let o = common::thermoflow(&[
+        "render",
+        "--out",
+        out.path().to_str().unwrap(),
+        "--dir",
+        pics.to_str().unwrap(),
+        "--truth",
+        campaign.to_str().unwrap(),
+        "--step-deg",
+        "0.5",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut rings = 0;
+    for room in ["room00", "room01"] {
+        let pano = image::open(pics.join(format!("panorama_{room}.png"))).unwrap();
+        assert_eq!((pano.width(), pano.height()), (720, 360 + 40));
+        let ceiling = image::open(pics.join(format!("ceiling_{room}.png"))).unwrap().to_rgb8();
+        let view: serde_json::Value = serde_json::from_slice(&std::fs::read(pics.join(format!("ceiling_{room}.json"))).unwrap()).unwrap();
+        let (x0, y0, ppm) = (view["x0"].as_f64().unwrap(), view["y0"].as_f64().unwrap(), view["px_per_m"].as_f64().unwrap());
+        let table = read_elements(&out.path().join("elements").join(format!("room={room}")).join("part-0.parquet"));
+        for m in view["markers"].as_array().unwrap().iter().filter(|m| !m["truth"].as_bool().unwrap()) {
+            let id = m["element"].as_u64().unwrap() as u32;
+            let (cx, cy, kind) = table.iter().find(|t| t.0 == id).map(|t| (t.1, t.2, t.3.clone())).expect("marker of a table element");
+            let (px, py) = ((cx - x0) * ppm, (y0 - cy) * ppm);
+            assert!((px - m["px"].as_f64().unwrap()).abs() < 1e-6 && (py - m["py"].as_f64().unwrap()).abs() < 1e-6);
+            let colour = if kind == "hot" { thermoflow::render::HOT_MARKER } else { thermoflow::render::COLD_MARKER };
+            // The ring's leftmost pixel (the right side may carry the number).
+            let p = ceiling.get_pixel((px - thermoflow::render::RING_PX).round() as u32, py.round() as u32).0;
+            assert_eq!(p, colour, "{room} element {id}");
+            rings += 1;
+        }
+    }
+    assert!(rings > 0);
+}
+
+/// (element, cx, cy, kind) of an elements partition.
+fn read_elements(path: &std::path::Path) -> Vec<(u32, f64, f64, String)> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float64Type, UInt32Type};
+    let f = std::fs::File::open(path).unwrap();
+    let r = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).unwrap().build().unwrap();
+    let mut out = Vec::new();
+    for b in r {
+        let b = b.unwrap();
+        let id = b.column_by_name("element").unwrap().as_primitive::<UInt32Type>().clone();
+        let cx = b.column_by_name("cx").unwrap().as_primitive::<Float64Type>().clone();
+        let cy = b.column_by_name("cy").unwrap().as_primitive::<Float64Type>().clone();
+        let kind = b.column_by_name("kind").unwrap().as_string::<i32>().clone();
+        for i in 0..b.num_rows() {
+            out.push((id.value(i), cx.value(i), cy.value(i), kind.value(i).to_string()));
+        }
+    }
+    out
 }

@@ -107,7 +107,8 @@ fn worker_counts_give_identical_tables() {
     let (f1, f2) = (files(&o1), files(&o2));
     assert_eq!(f1, f2);
     let tables: Vec<_> = f1.iter().filter(|f| f.extension().is_some_and(|e| e == "parquet")).collect();
-    assert_eq!(tables.len(), 7);
+    // 6 points partitions, scans, and elements + element_points of 2 rooms.
+    assert_eq!(tables.len(), 11);
     for f in tables {
         assert_eq!(std::fs::read(o1.join(f)).unwrap(), std::fs::read(o2.join(f)).unwrap(), "{} differs", f.display());
     }
