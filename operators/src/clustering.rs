@@ -127,24 +127,53 @@ impl Grid {
         a.iter().any(|p| b.iter().any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= self.radius2))
     }
 
-    /// Links of the cubes of `block`: every (cube in block, neighbour cube) pair that is
-    /// linked, both directions appearing once each block has reported; `cubes` holds the
+    /// A sparse link set of the cubes of `block` with the same connected components as all
+    /// their linked pairs: each local component (within the block) as a star on its smallest
+    /// cube, both directions; and for links leaving the block, (star centre, outside cube)
+    /// once per pair. The outside cube's own block reports the reverse, so the union over
+    /// all blocks connects exactly what the cube graph connects, with far fewer edges and a
+    /// small diameter (label propagation converges in a few rounds). `cubes` holds the
     /// block's cubes and its halo.
     pub fn block_links(&self, block: &Cell, cubes: &HashMap<Cell, Vec<[f64; 3]>>) -> Vec<(Cell, Cell)> {
-        let mut out = Vec::new();
-        let mut own: Vec<&Cell> = cubes.keys().filter(|c| Self::block_of(c) == *block).collect();
+        let mut own: Vec<Cell> = cubes.keys().filter(|c| Self::block_of(c) == *block).copied().collect();
         own.sort_unstable();
-        for c in own {
+        let index: HashMap<Cell, usize> = own.iter().enumerate().map(|(i, c)| (*c, i)).collect();
+        let mut parent: Vec<usize> = (0..own.len()).collect();
+        let mut outside: Vec<(usize, Cell)> = Vec::new();
+        for (a, c) in own.iter().enumerate() {
             let pts = &cubes[c];
             for o in &self.offsets {
                 let n = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
-                if let Some(q) = cubes.get(&n) {
-                    if self.linked(pts, q) {
-                        out.push((*c, n));
+                let Some(q) = cubes.get(&n) else { continue };
+                match index.get(&n) {
+                    Some(&b) if b > a => {
+                        if find(&mut parent, a) != find(&mut parent, b) && self.linked(pts, q) {
+                            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                            parent[ra.max(rb)] = ra.min(rb);
+                        }
                     }
+                    Some(_) => {}
+                    None => outside.push((a, n)),
                 }
             }
         }
+        let mut out = Vec::new();
+        for a in 0..own.len() {
+            let r = find(&mut parent, a);
+            if r != a {
+                out.push((own[a], own[r]));
+                out.push((own[r], own[a]));
+            }
+        }
+        let mut seen: std::collections::HashSet<(usize, Cell)> = std::collections::HashSet::new();
+        for (a, n) in outside {
+            let r = find(&mut parent, a);
+            if !seen.contains(&(r, n)) && self.linked(&cubes[&own[a]], &cubes[&n]) {
+                seen.insert((r, n));
+                out.push((own[r], n));
+            }
+        }
+        out.sort_unstable();
         out
     }
 }
