@@ -24,8 +24,8 @@ use std::path::Path;
 use std::rc::Rc;
 use std::sync::Arc;
 use thermoflow_operators::clustering::{merge_fragments, Cell, ClusterParams, Fragment, Grid, MergeParams};
-use thermoflow_operators::elements::{summarise_samples, ElementStats, Sample};
-use thermoflow_operators::selection::{Kind, SelectionParams};
+use thermoflow_operators::elements::{summarise, ElementStats, Sample};
+use thermoflow_operators::selection::{median, Kind, SelectionParams};
 use timely::dataflow::operators::probe::Handle as ProbeHandle;
 
 /// A point with a temperature.
@@ -39,9 +39,9 @@ pub struct ThermalPoint {
     pub temperature_c: f32,
 }
 
-/// The points of a scan that have a temperature: the input of the room's selection.
+/// Some of a scan's points with what the element recognition needs of the scan.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-pub struct ScanThermal {
+pub struct ScanPoints<P> {
     /// Room index in the campaign (name order).
     pub room: u32,
     /// Scan index within its room (name order).
@@ -53,8 +53,18 @@ pub struct ScanThermal {
     /// The scan's angular point spacing, radians.
     pub spacing_rad: f64,
     /// Points.
-    pub points: Vec<ThermalPoint>,
+    pub points: Vec<P>,
 }
+
+impl<P> ScanPoints<P> {
+    /// The same scan with other points.
+    pub fn with_points<Q>(&self, points: Vec<Q>) -> ScanPoints<Q> {
+        ScanPoints { room: self.room, scan: self.scan, name: self.name.clone(), origin: self.origin, spacing_rad: self.spacing_rad, points }
+    }
+}
+
+/// The points of a scan that have a temperature: the input of the room's selection.
+pub type ScanThermal = ScanPoints<ThermalPoint>;
 
 /// A selected point of a scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -70,21 +80,7 @@ pub struct SelectedPoint {
 }
 
 /// The selected points of one scan.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-pub struct ScanSelection {
-    /// Room index in the campaign (name order).
-    pub room: u32,
-    /// Scan index within its room (name order).
-    pub scan: u32,
-    /// Scan name.
-    pub name: String,
-    /// The scan's LiDAR origin, room frame.
-    pub origin: [f64; 3],
-    /// The scan's angular point spacing, radians.
-    pub spacing_rad: f64,
-    /// Points.
-    pub points: Vec<SelectedPoint>,
-}
+pub type ScanSelection = ScanPoints<SelectedPoint>;
 
 /// The hot/cold selection of a room (DESIGN §5) over all its scans: the neighbourhood of a
 /// point holds the room's points, not only its own scan's (a frame filled by one cooling
@@ -100,21 +96,15 @@ pub fn select_room(scans: &[&ScanThermal], params: &SelectionParams) -> Vec<Scan
         .map(|s| {
             let k = &kinds[at..at + s.points.len()];
             at += s.points.len();
-            ScanSelection {
-                room: s.room,
-                scan: s.scan,
-                name: s.name.clone(),
-                origin: s.origin,
-                spacing_rad: s.spacing_rad,
-                points: s
-                    .points
+            s.with_points(
+                s.points
                     .iter()
                     .zip(k)
                     .filter_map(|(p, k)| {
                         Some(SelectedPoint { point: p.point, position: p.position, temperature_c: p.temperature_c, kind: (*k)? })
                     })
                     .collect(),
-            }
+            )
         })
         .collect()
 }
@@ -293,6 +283,17 @@ pub struct Element {
     pub members: Vec<(String, u32)>,
 }
 
+/// The parameters of the clustering dataflow: with merging on, every component reaches
+/// [`room_elements`] (fragments below min_points may complete an element) and min_points
+/// applies to the merged elements there.
+pub fn component_params(clustering: &ClusterParams, merge: &MergeParams) -> ClusterParams {
+    if merge.gap_m.is_some() {
+        ClusterParams { min_points: 1, ..*clustering }
+    } else {
+        *clustering
+    }
+}
+
 /// A group's samples and their (scan, point) rows.
 type Members = (Vec<Sample>, Vec<(String, u32)>);
 
@@ -330,9 +331,8 @@ pub fn room_elements(
         .iter()
         .zip(&positions)
         .map(|((key, (samples, _)), pts)| {
-            let mut t: Vec<f64> = samples.iter().map(|s| s.temperature_c as f64).collect();
-            t.sort_unstable_by(f64::total_cmp);
-            Fragment { kind: key.1, points: pts, median_c: t[t.len() / 2] }
+            let mut t: Vec<f32> = samples.iter().map(|s| s.temperature_c).collect();
+            Fragment { kind: key.1, points: pts, median_c: median(&mut t).expect("groups are non-empty") }
         })
         .collect();
     let group_of = merge_fragments(&fragments, merge);
@@ -350,7 +350,7 @@ pub fn room_elements(
         .enumerate()
         .map(|(i, ((_, kind, _), (samples, mut members)))| {
             members.sort_unstable();
-            Element { element: i as u32, kind, stats: summarise_samples(&samples), members }
+            Element { element: i as u32, kind, stats: summarise(&samples), members }
         })
         .collect()
 }

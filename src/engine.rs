@@ -14,7 +14,6 @@ use std::collections::BTreeMap;
 use std::collections::HashMap;
 use std::rc::Rc;
 use std::sync::Arc;
-use thermoflow_operators::clustering::ClusterParams;
 use thermoflow_operators::selection::SelectionParams;
 use timely::dataflow::channels::pact::Exchange as ExchangePact;
 use timely::dataflow::channels::pact::Pipeline;
@@ -57,10 +56,7 @@ pub fn run_scans(
         let collected: Rc<RefCell<Vec<ScanOutcome>>> = Rc::new(RefCell::new(Vec::new()));
         let labels: elements::Labels = Rc::default();
         let label_sink = labels.clone();
-        // With merging on, every component reaches the element stage (fragments below
-        // min_points may complete an element); min_points applies to the merged elements.
-        let cluster_params =
-            if ctx.params.merge.gap_m.is_some() { ClusterParams { min_points: 1, ..ctx.params.clustering } } else { ctx.params.clustering };
+        let cluster_params = elements::component_params(&ctx.params.clustering, &ctx.params.merge);
         let selection_params = ctx.params.selection;
         let expected: Vec<usize> = ctx.campaign.rooms.iter().map(|r| r.scans.len()).collect();
         let selected: Rc<RefCell<Vec<Arc<ScanSelection>>>> = Rc::default();

@@ -78,18 +78,30 @@ pub struct ElementMetrics {
     pub recall: f64,
     /// Root mean squared centroid distance of the matched pairs, metres.
     pub centroid_rmse_m: f64,
-    /// Detections without a match: room, kind, centroid.
-    pub false_positives: Vec<(String, String, [f64; 3])>,
+    /// Detections without a match.
+    pub false_positives: Vec<ElementRow>,
     /// True elements without a match.
-    pub missed: Vec<(String, String, [f64; 3])>,
+    pub missed: Vec<ElementRow>,
 }
 
 /// Match distance of the element metrics (DESIGN §7), metres.
 pub const ELEMENT_MATCH_M: f64 = 0.5;
 
-pub(crate) type ElementRow = (String, String, [f64; 3]);
+/// An element as a table or the ground truth lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ElementRow {
+    /// Room.
+    pub room: String,
+    /// Number within the room.
+    pub element: u32,
+    /// "hot" or "cold".
+    pub kind: String,
+    /// Centroid, room frame.
+    pub centroid: [f64; 3],
+}
 
-fn read_detected(out: &Path) -> Result<Vec<ElementRow>> {
+/// The elements of a run's `elements` tables (none when the run wrote none).
+pub fn read_detected(out: &Path) -> Result<Vec<ElementRow>> {
     let mut rows = Vec::new();
     let dir = out.join("elements");
     if !dir.is_dir() {
@@ -98,27 +110,35 @@ fn read_detected(out: &Path) -> Result<Vec<ElementRow>> {
     for (room, rdir) in partitions(&dir, "room=")? {
         let path = rdir.join("part-0.parquet");
         for b in read_batches(&path)? {
+            let element = column(&path, &b, "element")?.as_primitive::<UInt32Type>();
             let kind = column(&path, &b, "kind")?.as_string::<i32>();
             let c: Vec<_> =
                 ["cx", "cy", "cz"].iter().map(|n| column(&path, &b, n).map(|a| a.as_primitive::<Float64Type>())).collect::<Result<_>>()?;
             for i in 0..b.num_rows() {
-                rows.push((room.clone(), kind.value(i).to_string(), [c[0].value(i), c[1].value(i), c[2].value(i)]));
+                rows.push(ElementRow {
+                    room: room.clone(),
+                    element: element.value(i),
+                    kind: kind.value(i).to_string(),
+                    centroid: [c[0].value(i), c[1].value(i), c[2].value(i)],
+                });
             }
         }
     }
     Ok(rows)
 }
 
-pub(crate) fn read_truth_elements(path: &Path) -> Result<Vec<ElementRow>> {
+/// The true elements of `ground_truth/elements.csv` (DESIGN §7).
+pub fn read_truth_elements(path: &Path) -> Result<Vec<ElementRow>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
     let mut rows = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         let c: Vec<f64> = f.iter().skip(3).filter_map(|v| v.parse().ok()).collect();
-        if f.len() != 6 || c.len() != 3 {
+        let element = f.get(1).and_then(|v| v.parse().ok());
+        let (Some(element), true) = (element, f.len() == 6 && c.len() == 3) else {
             return Err(Error::input(path, format!("line {}: expected room,element,kind,cx,cy,cz", i + 1)));
-        }
-        rows.push((f[0].to_string(), f[2].to_string(), [c[0], c[1], c[2]]));
+        };
+        rows.push(ElementRow { room: f[0].to_string(), element, kind: f[2].to_string(), centroid: [c[0], c[1], c[2]] });
     }
     Ok(rows)
 }
@@ -129,8 +149,8 @@ pub fn match_elements(detected: &[ElementRow], truth: &[ElementRow]) -> ElementM
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, d) in detected.iter().enumerate() {
         for (j, t) in truth.iter().enumerate() {
-            let e = dist(&d.2, &t.2);
-            if d.0 == t.0 && d.1 == t.1 && e <= ELEMENT_MATCH_M {
+            let e = dist(&d.centroid, &t.centroid);
+            if d.room == t.room && d.kind == t.kind && e <= ELEMENT_MATCH_M {
                 pairs.push((e, i, j));
             }
         }
@@ -180,6 +200,25 @@ pub(crate) fn partitions(dir: &Path, prefix: &str) -> Result<Vec<(String, std::p
     }
     out.sort();
     Ok(out)
+}
+
+/// (room, scan, lidar_to_world row-major) of every row of a run's scans table.
+pub fn read_scan_poses(out: &Path) -> Result<Vec<(String, String, [f64; 16])>> {
+    let path = out.join("scans").join("part-0.parquet");
+    let mut rows = Vec::new();
+    for b in read_batches(&path)? {
+        let room = column(&path, &b, "room")?.as_string::<i32>();
+        let scan = column(&path, &b, "scan")?.as_string::<i32>();
+        let m = column(&path, &b, "lidar_to_world")?.as_list::<i32>();
+        for i in 0..b.num_rows() {
+            let vals = m.value(i);
+            let Ok(pose) = <[f64; 16]>::try_from(vals.as_primitive::<Float64Type>().values().to_vec()) else {
+                return Err(Error::input(&path, format!("row {i}: lidar_to_world must hold 16 values")));
+            };
+            rows.push((room.value(i).to_string(), scan.value(i).to_string(), pose));
+        }
+    }
+    Ok(rows)
 }
 
 /// Computes the metrics of the run in `out` against `truth`'s ground_truth folder.
@@ -277,22 +316,13 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
         }
         truth_poses.insert((f[0].to_string(), f[1].to_string()), <[f64; 16]>::try_from(m).expect("16 values"));
     }
-    let scans_path = out.join("scans").join("part-0.parquet");
     let (mut rre, mut rte, mut n_pose) = (0.0, 0.0, 0u64);
-    for b in read_batches(&scans_path)? {
-        let room = column(&scans_path, &b, "room")?.as_string::<i32>();
-        let scan = column(&scans_path, &b, "scan")?.as_string::<i32>();
-        let m = column(&scans_path, &b, "lidar_to_world")?.as_list::<i32>();
-        for i in 0..b.num_rows() {
-            let vals = m.value(i);
-            let vals = vals.as_primitive::<Float64Type>();
-            let Ok(est) = <[f64; 16]>::try_from(vals.values().to_vec()) else { continue };
-            if let Some(t) = truth_poses.get(&(room.value(i).to_string(), scan.value(i).to_string())) {
-                let (r, tr) = pose_error(&est, t);
-                rre += r;
-                rte += tr;
-                n_pose += 1;
-            }
+    for (room, scan, est) in read_scan_poses(out)? {
+        if let Some(t) = truth_poses.get(&(room, scan)) {
+            let (r, tr) = pose_error(&est, t);
+            rre += r;
+            rte += tr;
+            n_pose += 1;
         }
     }
     report.mrre_deg = rre / n_pose.max(1) as f64;
@@ -318,7 +348,7 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
     // Elements: only the rooms this run processed.
     let detected = read_detected(out)?;
     let truth_elements: Vec<ElementRow> =
-        read_truth_elements(&gt.join("elements.csv"))?.into_iter().filter(|t| clouds.contains_key(&t.0)).collect();
+        read_truth_elements(&gt.join("elements.csv"))?.into_iter().filter(|t| clouds.contains_key(&t.room)).collect();
     report.elements = match_elements(&detected, &truth_elements);
     Ok(report)
 }
@@ -353,11 +383,11 @@ impl EvalReport {
             "\n  elements        precision {:.3}, recall {:.3}, centroid RMSE {:.3} m ({} detected, {} true, {} matched)",
             e.precision, e.recall, e.centroid_rmse_m, e.detected, e.truth, e.matched
         );
-        for (room, kind, c) in &e.false_positives {
-            s += &format!("\n    false positive {room} {kind} at ({:.2}, {:.2}, {:.2})", c[0], c[1], c[2]);
-        }
-        for (room, kind, c) in &e.missed {
-            s += &format!("\n    missed         {room} {kind} at ({:.2}, {:.2}, {:.2})", c[0], c[1], c[2]);
+        for (what, rows) in [("false positive", &e.false_positives), ("missed        ", &e.missed)] {
+            for r in rows {
+                let c = r.centroid;
+                s += &format!("\n    {what} {} {} at ({:.2}, {:.2}, {:.2})", r.room, r.kind, c[0], c[1], c[2]);
+            }
         }
         s
     }

@@ -120,14 +120,8 @@ fn visibility(path: &Path, key: &str, f: Option<VisibilityFile>) -> Result<(Visi
         Some("room") => OccluderScope::Room,
         Some(o) => return Err(Error::input(path, format!("{key}.scope = \"{o}\": expected \"scan\" or \"room\""))),
     };
-    let check = |name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64| -> Result<f64> {
-        let v = v.unwrap_or(default);
-        if v.is_finite() && v >= lo && v <= hi {
-            Ok(v)
-        } else {
-            Err(Error::input(path, format!("{key}.{name} = {v} is out of range [{lo}, {hi}]")))
-        }
-    };
+    let check =
+        |name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64| range(path, &format!("{key}.{name}"), v.unwrap_or(default), lo, hi);
     let occluders = match f.occluders.as_deref() {
         None => d.occluders,
         Some("mesh") => Occluders::Mesh,

@@ -460,8 +460,8 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 /// room-level hot/cold selection of the element recognition.
 pub fn thermal_points(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    let room = ctx.campaign.rooms.iter().position(|r| r.name == w.scan.room).unwrap_or(0);
-    let scan = ctx.campaign.rooms[room].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
+    let room = ctx.room_index(&w.scan.room);
+    let scan = ctx.campaign.rooms[room as usize].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
     let points = w
         .temperature_c
         .iter()
@@ -469,14 +469,8 @@ pub fn thermal_points(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         .filter_map(|(i, t)| Some(ThermalPoint { point: i as u32, position: w.xyz_room[i], temperature_c: (*t)? }))
         .collect();
     let origin = w.room_from_lidar.expect("register runs before").apply([0.0, 0.0, 0.0]);
-    w.thermal = Some(Arc::new(ScanThermal {
-        room: room as u32,
-        scan: scan as u32,
-        name: w.scan.scan.clone(),
-        origin,
-        spacing_rad: w.spacing_rad,
-        points,
-    }));
+    w.thermal =
+        Some(Arc::new(ScanThermal { room, scan: scan as u32, name: w.scan.scan.clone(), origin, spacing_rad: w.spacing_rad, points }));
     w.times.select = t0.elapsed().as_secs_f64();
     w
 }

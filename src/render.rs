@@ -8,10 +8,10 @@
 //!   cold, numbered) and, with `--truth`, the true elements (white crosses); a colour bar.
 //!   `ceiling_<room>.json` gives the pixel mapping and the drawn markers.
 use crate::error::{Error, Result};
-use crate::eval::{column, partitions, read_batches, read_truth_elements};
+use crate::eval::{column, partitions, read_batches, read_detected, read_scan_poses, read_truth_elements, ElementRow};
 use crate::sensitivity::{line, put, text};
 use arrow_array::cast::AsArray;
-use arrow_array::types::{Float32Type, Float64Type, UInt32Type};
+use arrow_array::types::{Float32Type, Float64Type};
 use arrow_array::Array;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -71,7 +71,7 @@ struct RoomPoints {
     temp: Vec<f32>,
 }
 
-fn read_room(out: &Path, rdir: &Path) -> Result<RoomPoints> {
+fn read_room(rdir: &Path) -> Result<RoomPoints> {
     let mut r = RoomPoints { xyz: Vec::new(), temp: Vec::new() };
     for (_, sdir) in partitions(rdir, "scan=")? {
         let path = sdir.join("part-0.parquet");
@@ -87,28 +87,7 @@ fn read_room(out: &Path, rdir: &Path) -> Result<RoomPoints> {
             }
         }
     }
-    let _ = out;
     Ok(r)
-}
-
-/// Rig origins of a room's scans (translations of lidar_to_world), from the scans table.
-fn origins(out: &Path, room: &str) -> Result<Vec<[f64; 3]>> {
-    let path = out.join("scans").join("part-0.parquet");
-    let mut o = Vec::new();
-    for b in read_batches(&path)? {
-        let rooms = column(&path, &b, "room")?.as_string::<i32>();
-        let m = column(&path, &b, "lidar_to_world")?.as_list::<i32>();
-        for i in 0..b.num_rows() {
-            if rooms.value(i) == room {
-                let v = m.value(i);
-                let v = v.as_primitive::<Float64Type>();
-                if v.len() == 16 {
-                    o.push([v.value(3), v.value(7), v.value(11)]);
-                }
-            }
-        }
-    }
-    Ok(o)
 }
 
 /// A perceptual dark-to-bright map (black → purple → red → yellow → white).
@@ -228,8 +207,8 @@ pub fn ceiling(
     room: &str,
     xyz: &[[f64; 3]],
     temp: &[f32],
-    detected: &[(u32, String, [f64; 3])],
-    truth: &[(u32, String, [f64; 3])],
+    detected: &[ElementRow],
+    truth: &[ElementRow],
 ) -> (image::RgbImage, CeilingView) {
     let mut zs: Vec<f64> = xyz.iter().map(|p| p[2]).collect();
     zs.sort_unstable_by(f64::total_cmp);
@@ -274,43 +253,26 @@ pub fn ceiling(
     }
     fill_holes(&mut img, &mut filled, 3);
     let mut markers = Vec::new();
-    for (id, kind, c) in truth.iter().filter(|e| e.2[2] >= z_min) {
-        let (px, py) = to_px(c[0], c[1]);
+    for e in truth.iter().filter(|e| e.centroid[2] >= z_min) {
+        let (px, py) = to_px(e.centroid[0], e.centroid[1]);
         line(&mut img, (px - 6.0, py), (px + 6.0, py), TRUTH_MARKER);
         line(&mut img, (px, py - 6.0), (px, py + 6.0), TRUTH_MARKER);
-        markers.push(Marker { element: *id, kind: kind.clone(), truth: true, px, py });
+        markers.push(Marker { element: e.element, kind: e.kind.clone(), truth: true, px, py });
     }
-    for (id, kind, c) in detected.iter().filter(|e| e.2[2] >= z_min) {
-        let (px, py) = to_px(c[0], c[1]);
-        let col = if kind == "hot" { HOT_MARKER } else { COLD_MARKER };
+    for e in detected.iter().filter(|e| e.centroid[2] >= z_min) {
+        let (px, py) = to_px(e.centroid[0], e.centroid[1]);
+        let col = if e.kind == "hot" { HOT_MARKER } else { COLD_MARKER };
         for a in 0..72 {
             let (s, co) = (a as f64 * 5f64.to_radians()).sin_cos();
             for dr in [-0.5, 0.0, 0.5, 1.0] {
                 put(&mut img, (px + (RING_PX + dr) * co).round() as i64, (py + (RING_PX + dr) * s).round() as i64, col);
             }
         }
-        text(&mut img, (px + RING_PX + 3.0) as i64, (py - RING_PX) as i64, &id.to_string(), 2, col);
-        markers.push(Marker { element: *id, kind: kind.clone(), truth: false, px, py });
+        text(&mut img, (px + RING_PX + 3.0) as i64, (py - RING_PX) as i64, &e.element.to_string(), 2, col);
+        markers.push(Marker { element: e.element, kind: e.kind.clone(), truth: false, px, py });
     }
     colour_bar(&mut img, range);
     (img, CeilingView { room: room.to_string(), x0, y0, px_per_m: ppm, z_min, t_range_c: range, markers })
-}
-
-fn read_elements(path: &Path) -> Result<Vec<(u32, String, [f64; 3])>> {
-    let mut out = Vec::new();
-    if !path.is_file() {
-        return Ok(out);
-    }
-    for b in read_batches(path)? {
-        let id = column(path, &b, "element")?.as_primitive::<UInt32Type>();
-        let kind = column(path, &b, "kind")?.as_string::<i32>();
-        let c: Vec<_> =
-            ["cx", "cy", "cz"].iter().map(|n| column(path, &b, n).map(|a| a.as_primitive::<Float64Type>())).collect::<Result<_>>()?;
-        for i in 0..b.num_rows() {
-            out.push((id.value(i), kind.value(i).to_string(), [c[0].value(i), c[1].value(i), c[2].value(i)]));
-        }
-    }
-    Ok(out)
 }
 
 /// Renders every room of the run in `out` (or only `only_room`) into `dir`; returns the files.
@@ -323,13 +285,16 @@ pub fn render(out: &Path, dir: &Path, truth: Option<&Path>, only_room: Option<&s
         Some(t) => read_truth_elements(&t.join("ground_truth").join("elements.csv"))?,
         None => Vec::new(),
     };
+    let detected_rows = read_detected(out)?;
+    let poses = read_scan_poses(out)?;
     let mut written = Vec::new();
     for (room, rdir) in partitions(&out.join("points"), "room=")? {
         if only_room.is_some_and(|r| r != room) {
             continue;
         }
-        let pts = read_room(out, &rdir)?;
-        let o = origins(out, &room)?;
+        let pts = read_room(&rdir)?;
+        // The rig: the mean LiDAR origin of the room's scans.
+        let o: Vec<[f64; 3]> = poses.iter().filter(|p| p.0 == room).map(|p| [p.2[3], p.2[7], p.2[11]]).collect();
         let n = o.len().max(1) as f64;
         let origin = o.iter().fold([0.0; 3], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]);
         let save = |img: &image::RgbImage, name: String| -> Result<PathBuf> {
@@ -340,10 +305,8 @@ pub fn render(out: &Path, dir: &Path, truth: Option<&Path>, only_room: Option<&s
             Ok(path)
         };
         written.push(save(&panorama(&pts.xyz, &pts.temp, origin, step_deg), format!("panorama_{room}.png"))?);
-        let detected = read_elements(&out.join("elements").join(format!("room={room}")).join("part-0.parquet"))?;
-        let t: Vec<(u32, String, [f64; 3])> =
-            truth_rows.iter().filter(|r| r.0 == room).enumerate().map(|(i, r)| (i as u32, r.1.clone(), r.2)).collect();
-        let (img, view) = ceiling(&room, &pts.xyz, &pts.temp, &detected, &t);
+        let in_room = |rows: &[ElementRow]| rows.iter().filter(|r| r.room == room).cloned().collect::<Vec<_>>();
+        let (img, view) = ceiling(&room, &pts.xyz, &pts.temp, &in_room(&detected_rows), &in_room(&truth_rows));
         written.push(save(&img, format!("ceiling_{room}.png"))?);
         let json = serde_json::to_vec_pretty(&view).map_err(|e| Error::Internal(e.to_string()))?;
         let jpath = dir.join(format!("ceiling_{room}.json"));

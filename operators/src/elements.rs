@@ -1,31 +1,32 @@
 //! Statistics of a detected element (DESIGN §4 `elements`): the centroid of its visible
 //! surface, area-weighted, its bounding box, temperatures and contributing scans.
 //!
-//! Area weighting: a point stands for the patch of surface around it, whose area is
-//! proportional to the squared distance to its k-th nearest neighbour within the element
-//! (k = [`AREA_NEIGHBOURS`]). Points where the rig sampled densely (close range, two scans
-//! overlapping) get small patches, so they do not pull the centroid. Weights are clipped to
-//! [1/16, 16] × their median so that a few isolated points cannot dominate either.
+//! Area weighting ([`surface_weights`]): a point stands for its LiDAR footprint,
+//! (range · angular spacing)², divided by the cosine of the incidence angle and shared among
+//! the scans that sampled the same spot. Points where the rig sampled densely (close range,
+//! two scans overlapping) stand for small patches and do not pull the centroid.
 //!
 //! ```
-//! use thermoflow_operators::elements::summarise;
-//! // A 1 m × 1 m patch sampled at 1 cm on its left half and 4 cm on its right half.
-//! let mut p = Vec::new();
-//! for i in 0..50 { for j in 0..100 { p.push([i as f64 * 0.01, j as f64 * 0.01, 0.0]); } }
-//! for i in 0..13 { for j in 0..25 { p.push([0.5 + i as f64 * 0.04, j as f64 * 0.04, 0.0]); } }
-//! let t = vec![30.0f32; p.len()];
-//! let s = summarise(&p, &t, &vec![0; p.len()]);
-//! let plain = p.iter().map(|q| q[0]).sum::<f64>() / p.len() as f64;
-//! assert!((s.centroid[0] - 0.5).abs() < 0.03, "{}", s.centroid[0]);
-//! assert!((plain - 0.5).abs() > 0.15); // the plain mean is pulled to the dense half
+//! use thermoflow_operators::elements::{summarise, Sample};
+//! // A 1 m × 1 m ceiling patch 1.5 m above the rig, its left half sampled by two scans.
+//! let mut samples = Vec::new();
+//! for scan in 0..2u32 {
+//!     for i in 0..100 {
+//!         for j in 0..100 {
+//!             let p = [i as f64 * 0.01 - 0.2, j as f64 * 0.01 - 0.5, 1.5];
+//!             if scan == 0 || p[0] < 0.3 {
+//!                 samples.push(Sample { position: p, temperature_c: 30.0, scan, origin: [0.0; 3], spacing_rad: 0.0067 });
+//!             }
+//!         }
+//!     }
+//! }
+//! let s = summarise(&samples);
+//! let plain = samples.iter().map(|q| q.position[0]).sum::<f64>() / samples.len() as f64;
+//! assert!((s.centroid[0] - 0.295).abs() < 0.03, "{}", s.centroid[0]);
+//! assert!((plain - 0.295).abs() > 0.08); // the plain mean is pulled to the twice-sampled half
 //! ```
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use std::num::NonZeroUsize;
-
-/// Neighbour rank whose distance sets a point's area weight.
-pub const AREA_NEIGHBOURS: usize = 6;
-/// Area weights are clipped to this factor of their median either way.
-pub const WEIGHT_CLIP: f64 = 16.0;
 
 /// Summary of one element.
 #[derive(Debug, Clone, PartialEq)]
@@ -46,30 +47,6 @@ pub struct ElementStats {
     pub t_max_c: f32,
     /// Distinct scans contributing points.
     pub n_scans: u32,
-}
-
-/// Area weights of the points (module doc).
-pub fn area_weights(points: &[[f64; 3]]) -> Vec<f64> {
-    if points.len() <= AREA_NEIGHBOURS {
-        return vec![1.0; points.len()];
-    }
-    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(points).expect("non-empty");
-    let k = NonZeroUsize::new(AREA_NEIGHBOURS + 1).expect("non-zero");
-    let mut w: Vec<f64> = points
-        .iter()
-        .map(|p| tree.query(p).nearest_n::<SquaredEuclidean<f64>>(k).execute().iter().map(|n| n.distance).fold(0.0, f64::max))
-        .collect();
-    let mut sorted = w.clone();
-    sorted.sort_unstable_by(f64::total_cmp);
-    let med = sorted[sorted.len() / 2];
-    if med > 0.0 {
-        for x in &mut w {
-            *x = x.clamp(med / WEIGHT_CLIP, med * WEIGHT_CLIP);
-        }
-    } else {
-        w.iter_mut().for_each(|x| *x = 1.0);
-    }
-    w
 }
 
 /// One point of an element as the LiDAR saw it.
@@ -96,11 +73,11 @@ pub const MIN_COS_INCIDENCE: f64 = 0.25;
 /// the cosine of the incidence angle (normal from the local neighbourhood), shared among the
 /// scans that sampled the same spot (distinct scans within 1.5 footprints), so that neither
 /// the dense patch near the rig, nor grazing views, nor two overlapping scans pull the
-/// centroid. Falls back to [`area_weights`] for elements of ≤ NORMAL_NEIGHBOURS points.
+/// centroid. Elements of ≤ NORMAL_NEIGHBOURS points have no normals: equal weights.
 pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
     let points: Vec<[f64; 3]> = samples.iter().map(|s| s.position).collect();
     if samples.len() <= NORMAL_NEIGHBOURS {
-        return area_weights(&points);
+        return vec![1.0; samples.len()];
     }
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&points).expect("non-empty");
     let k = NonZeroUsize::new(NORMAL_NEIGHBOURS).expect("non-zero");
@@ -145,43 +122,31 @@ fn normal(points: &[[f64; 3]]) -> Option<[f64; 3]> {
 }
 
 /// Summarises an element from its samples, area-weighted by [`surface_weights`].
-pub fn summarise_samples(samples: &[Sample]) -> ElementStats {
-    let points: Vec<[f64; 3]> = samples.iter().map(|s| s.position).collect();
-    let temps: Vec<f32> = samples.iter().map(|s| s.temperature_c).collect();
-    let scans: Vec<u32> = samples.iter().map(|s| s.scan).collect();
-    stats_with_weights(&points, &temps, &scans, &surface_weights(samples))
-}
-
-/// Summarises an element from its points (room frame), temperatures (°C) and scan ids,
-/// area-weighted by [`area_weights`] (when the LiDAR geometry is unknown).
-pub fn summarise(points: &[[f64; 3]], temps_c: &[f32], scans: &[u32]) -> ElementStats {
-    stats_with_weights(points, temps_c, scans, &area_weights(points))
-}
-
-fn stats_with_weights(points: &[[f64; 3]], temps_c: &[f32], scans: &[u32], w: &[f64]) -> ElementStats {
+pub fn summarise(samples: &[Sample]) -> ElementStats {
+    let w = surface_weights(samples);
     let total: f64 = w.iter().sum();
     let mut centroid = [0.0; 3];
     let mut min = [f64::INFINITY; 3];
     let mut max = [f64::NEG_INFINITY; 3];
-    for (p, wi) in points.iter().zip(w) {
+    for (s, wi) in samples.iter().zip(&w) {
         for k in 0..3 {
-            centroid[k] += wi * p[k] / total;
-            min[k] = min[k].min(p[k]);
-            max[k] = max[k].max(p[k]);
+            centroid[k] += wi * s.position[k] / total;
+            min[k] = min[k].min(s.position[k]);
+            max[k] = max[k].max(s.position[k]);
         }
     }
-    let t_sum: f64 = temps_c.iter().map(|t| *t as f64).sum();
-    let mut distinct: Vec<u32> = scans.to_vec();
+    let t_sum: f64 = samples.iter().map(|s| s.temperature_c as f64).sum();
+    let mut distinct: Vec<u32> = samples.iter().map(|s| s.scan).collect();
     distinct.sort_unstable();
     distinct.dedup();
     ElementStats {
-        n_points: points.len() as u32,
+        n_points: samples.len() as u32,
         centroid,
         min,
         max,
-        t_mean_c: (t_sum / temps_c.len().max(1) as f64) as f32,
-        t_min_c: temps_c.iter().copied().fold(f32::INFINITY, f32::min),
-        t_max_c: temps_c.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+        t_mean_c: (t_sum / samples.len().max(1) as f64) as f32,
+        t_min_c: samples.iter().map(|s| s.temperature_c).fold(f32::INFINITY, f32::min),
+        t_max_c: samples.iter().map(|s| s.temperature_c).fold(f32::NEG_INFINITY, f32::max),
         n_scans: distinct.len() as u32,
     }
 }
@@ -192,10 +157,16 @@ mod tests {
 
     #[test]
     fn uniform_patch_centroid_and_box() {
-        let p: Vec<[f64; 3]> = (0..400).map(|i| [(i % 20) as f64 * 0.05, (i / 20) as f64 * 0.05, 2.0]).collect();
-        let t: Vec<f32> = (0..400).map(|i| 30.0 + (i % 2) as f32).collect();
-        let scans: Vec<u32> = (0..400).map(|i| (i % 3) as u32).collect();
-        let s = summarise(&p, &t, &scans);
+        let samples: Vec<Sample> = (0..400)
+            .map(|i| Sample {
+                position: [(i % 20) as f64 * 0.05, (i / 20) as f64 * 0.05, 2.0],
+                temperature_c: 30.0 + (i % 2) as f32,
+                scan: (i % 3) as u32,
+                origin: [0.475, 0.475, 0.0],
+                spacing_rad: 0.025,
+            })
+            .collect();
+        let s = summarise(&samples);
         assert!((s.centroid[0] - 0.475).abs() < 1e-3 && (s.centroid[1] - 0.475).abs() < 1e-3, "{:?}", s.centroid);
         assert_eq!(s.min, [0.0, 0.0, 2.0]);
         assert!((s.max[0] - 0.95).abs() < 1e-12);
@@ -232,7 +203,7 @@ mod tests {
             }
             a += spacing;
         }
-        let s = summarise_samples(&samples);
+        let s = summarise(&samples);
         let plain = samples.iter().map(|s| s.position[1]).sum::<f64>() / samples.len() as f64;
         assert!((s.centroid[1] - 1.0).abs() < 0.05, "weighted {} plain {plain}", s.centroid[1]);
         assert!((plain - 1.0).abs() > 0.15, "{plain}");

@@ -117,8 +117,9 @@ impl SelectionParams {
     }
 }
 
-/// The median of `v` (reorders it); None when empty.
-fn median(v: &mut [f32]) -> Option<f64> {
+/// The median of `v` (reorders it; the mean of the two middle values for an even count);
+/// None when empty.
+pub fn median(v: &mut [f32]) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
