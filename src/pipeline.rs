@@ -39,6 +39,7 @@ struct ElementsFile {
 struct MergeFile {
     gap_m: Option<Threshold>,
     max_dt_k: Option<f64>,
+    absorb_m: Option<Threshold>,
 }
 
 /// A threshold: a number, or "off" to disable the test.
@@ -194,6 +195,8 @@ fn elements(path: &Path, f: ElementsFile) -> Result<(SelectionParams, ClusterPar
     let merge = MergeParams {
         gap_m: threshold(path, "elements.merge.gap_m", f.merge.gap_m, dm.gap_m, 0.001, 10.0)?,
         max_dt_k: range(path, "elements.merge.max_dt_k", f.merge.max_dt_k.unwrap_or(dm.max_dt_k), 0.0, 1000.0)?,
+        absorb_m: threshold(path, "elements.merge.absorb_m", f.merge.absorb_m, dm.absorb_m, 0.001, 10.0)?,
+        small_points: clustering.min_points,
     };
     Ok((selection, clustering, merge))
 }

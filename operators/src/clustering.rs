@@ -246,7 +246,17 @@ pub struct MergeParams {
     pub gap_m: Option<f64>,
     /// Largest difference of their median temperatures, kelvin.
     pub max_dt_k: f64,
+    /// Groups smaller than `small_points` after the gap merge join the nearest larger group
+    /// of their kind within this distance (same temperature test): the scattered visible
+    /// bits of a mostly occluded pipe. None: no absorption.
+    pub absorb_m: Option<f64>,
+    /// What counts as small for `absorb_m` (the engine passes min_points).
+    pub small_points: usize,
 }
+
+/// Default absorption distance: below the 1.2 m between neighbouring ceiling slots' elements
+/// of one kind in a room, enough for pipe pieces seen between occluders.
+pub const DEFAULT_ABSORB_M: f64 = 1.0;
 
 /// Default merge gap: bridges the strips between camera frames that no TIR image covers.
 pub const DEFAULT_MERGE_GAP_M: f64 = 0.3;
@@ -255,7 +265,12 @@ pub const DEFAULT_MERGE_DT_K: f64 = 1.5;
 
 impl Default for MergeParams {
     fn default() -> Self {
-        MergeParams { gap_m: Some(DEFAULT_MERGE_GAP_M), max_dt_k: DEFAULT_MERGE_DT_K }
+        MergeParams {
+            gap_m: Some(DEFAULT_MERGE_GAP_M),
+            max_dt_k: DEFAULT_MERGE_DT_K,
+            absorb_m: Some(DEFAULT_ABSORB_M),
+            small_points: DEFAULT_MIN_POINTS,
+        }
     }
 }
 
@@ -324,7 +339,55 @@ pub fn merge_fragments<K: PartialEq>(fragments: &[Fragment<'_, K>], params: &Mer
             parent[ra.max(rb)] = ra.min(rb);
         }
     }
-    (0..fragments.len()).map(|i| find(&mut parent, i)).collect()
+    let mut group: Vec<usize> = (0..fragments.len()).map(|i| find(&mut parent, i)).collect();
+    if let Some(reach) = params.absorb_m {
+        absorb_small(fragments, &mut group, reach, params);
+    }
+    group
+}
+
+/// The absorption pass of [`merge_fragments`]: every small group joins the nearest large group
+/// (of its kind, temperature within `max_dt_k`, closest points within `reach`).
+fn absorb_small<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], reach: f64, params: &MergeParams) {
+    let mut members: HashMap<usize, Vec<usize>> = HashMap::new();
+    for (i, g) in group.iter().enumerate() {
+        members.entry(*g).or_default().push(i);
+    }
+    let size = |g: &usize| members[g].iter().map(|&i| fragments[i].points.len()).sum::<usize>();
+    let mut large: Vec<usize> = members.keys().copied().filter(|g| size(g) >= params.small_points).collect();
+    large.sort_unstable();
+    let trees: Vec<(usize, kiddo::ImmutableKdTree<f64, 3>)> = large
+        .iter()
+        .map(|g| {
+            let pts: Vec<[f64; 3]> = members[g].iter().flat_map(|&i| fragments[i].points.iter().copied()).collect();
+            (*g, kiddo::ImmutableKdTree::new_from_slice(&pts).expect("large groups have points"))
+        })
+        .collect();
+    let mut small: Vec<usize> = members.keys().copied().filter(|g| size(g) < params.small_points).collect();
+    small.sort_unstable();
+    for g in small {
+        let first = &fragments[members[&g][0]];
+        let mut best: Option<(f64, usize)> = None;
+        for (lg, tree) in &trees {
+            let head = &fragments[*lg];
+            if head.kind != first.kind || (head.median_c - first.median_c).abs() > params.max_dt_k {
+                continue;
+            }
+            let d2 = members[&g]
+                .iter()
+                .flat_map(|&i| fragments[i].points.iter())
+                .map(|p| tree.query(p).nearest_one::<kiddo::SquaredEuclidean<f64>>().execute().distance)
+                .fold(f64::INFINITY, f64::min);
+            if d2 <= reach * reach && best.is_none_or(|b| d2 < b.0) {
+                best = Some((d2, *lg));
+            }
+        }
+        if let Some((_, lg)) = best {
+            for &i in &members[&g] {
+                group[i] = lg;
+            }
+        }
+    }
 }
 
 /// Whether two labelings are the same partition (same groups, any numbering).
@@ -401,6 +464,11 @@ mod tests {
         let frags = [f(&a, 10.0), f(&b, 10.5), f(&c, 14.0), f(&d, 10.0)];
         assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 0, 2, 3]);
         assert_eq!(merge_fragments(&frags, &MergeParams { gap_m: None, ..Default::default() }), vec![0, 1, 2, 3]);
+        // A 10-point piece 0.8 m beyond d joins it (small, same temperature); 14 °C does not.
+        let (e, g) = (line(4.4, 0.0)[..10].to_vec(), line(4.4, 0.2)[..10].to_vec());
+        let frags = [f(&a, 10.0), f(&d, 10.0), f(&e, 10.2), f(&g, 14.0)];
+        assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 1, 1, 3]);
+        assert_eq!(merge_fragments(&frags, &MergeParams { absorb_m: None, ..Default::default() }), vec![0, 1, 2, 3]);
     }
 
     #[test]
