@@ -12,9 +12,15 @@ use thermoflow_operators::selection::Kind;
 const SCANS: u32 = 25;
 const POINTS_PER_SCAN: usize = 8_000;
 
+/// Points per scan: 8 000, or `THERMOFLOW_BENCH_SELECTED` / 25 (the 10 M-point run:
+/// `THERMOFLOW_BENCH_SELECTED=10000000 cargo bench --bench clustering -- large`).
+fn points_per_scan() -> usize {
+    std::env::var("THERMOFLOW_BENCH_SELECTED").ok().and_then(|v| v.parse::<usize>().ok()).map_or(POINTS_PER_SCAN, |n| n / SCANS as usize)
+}
+
 /// Scan k sees a yaw sector of the room: the elements whose centre falls in it (plus a margin,
 /// so neighbouring scans overlap), sampled at 1 cm jitter.
-fn room() -> Vec<ScanSelection> {
+fn room(points_per_scan: usize) -> Vec<ScanSelection> {
     let mut rng = thermoflow_datasets::rng::Rng::new(7);
     let mut elements: Vec<([f64; 3], [f64; 3], Kind)> = Vec::new();
     for i in 0..4 {
@@ -31,8 +37,8 @@ fn room() -> Vec<ScanSelection> {
     (0..SCANS)
         .map(|k| {
             let sector = std::f64::consts::TAU * k as f64 / SCANS as f64;
-            let mut points = Vec::with_capacity(POINTS_PER_SCAN);
-            while points.len() < POINTS_PER_SCAN {
+            let mut points = Vec::with_capacity(points_per_scan);
+            while points.len() < points_per_scan {
                 let (c, s, kind) = elements[rng.int(0, elements.len() - 1)];
                 let p = [c[0] + (rng.unit() - 0.5) * s[0], c[1] + (rng.unit() - 0.5) * s[1], c[2] + (rng.unit() - 0.5) * s[2]];
                 let az = (p[1] - centre[1]).atan2(p[0] - centre[0]).rem_euclid(std::f64::consts::TAU);
@@ -47,7 +53,10 @@ fn room() -> Vec<ScanSelection> {
 }
 
 fn bench_clustering(c: &mut Criterion) {
-    let scans = room();
+    if std::env::var("THERMOFLOW_BENCH_SELECTED").is_ok() {
+        return large();
+    }
+    let scans = room(POINTS_PER_SCAN);
     let params = ClusterParams::default();
     let mut g = c.benchmark_group("clustering");
     g.sample_size(10).measurement_time(Duration::from_secs(8));
@@ -96,6 +105,29 @@ fn bench_clustering(c: &mut Criterion) {
         })
     });
     g.finish();
+}
+
+/// One timed pass of the batch kernel and of the differential dataflow from scratch on a room
+/// of `THERMOFLOW_BENCH_SELECTED` points (peak memory: run under `/usr/bin/time -v`).
+fn large() {
+    let scans = room(points_per_scan());
+    let params = ClusterParams::default();
+    let all: Vec<[f64; 3]> = scans.iter().flat_map(|s| s.points.iter().map(|p| p.position)).collect();
+    let t = Instant::now();
+    let labels = components(&all, &params);
+    let clusters = labels.iter().flatten().max().map_or(0, |m| m + 1);
+    println!("batch kernel: {} points, {clusters} clusters, {:.2} s", all.len(), t.elapsed().as_secs_f64());
+    drop(all);
+    let t = Instant::now();
+    let cubes = timely::execute_directly(move |worker| {
+        let mut inc = IncrementalClusters::new(worker, params);
+        for s in &scans {
+            inc.upsert(s);
+        }
+        inc.settle(worker);
+        inc.labels().len()
+    });
+    println!("differential from scratch: {cubes} labelled cubes, {:.2} s", t.elapsed().as_secs_f64());
 }
 
 criterion_group!(benches, bench_clustering);
