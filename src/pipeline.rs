@@ -92,6 +92,9 @@ struct VisibilityFile {
     gradient_tolerance: Option<f64>,
     max_edge_spacings: Option<f64>,
     silhouette_spacings: Option<f64>,
+    skirts: Option<bool>,
+    backface_sin: Option<Threshold>,
+    normal_tolerance: Option<f64>,
     occlusion: Option<bool>,
     occluders: Option<String>,
     scope: Option<String>,
@@ -132,6 +135,9 @@ fn visibility(path: &Path, key: &str, f: Option<VisibilityFile>) -> Result<(Visi
     Ok((
         VisibilityParams {
             occlusion: f.occlusion.unwrap_or(d.occlusion),
+            skirts: f.skirts.unwrap_or(d.skirts),
+            normal_tolerance: check("normal_tolerance", f.normal_tolerance, d.normal_tolerance, 0.0, 100.0)?,
+            backface_sin: threshold(path, &format!("{key}.backface_sin"), f.backface_sin, d.backface_sin, -1.0, 1.0)?,
             occluders,
             gradient_tolerance: check("gradient_tolerance", f.gradient_tolerance, d.gradient_tolerance, 0.0, 100.0)?,
             silhouette_spacings: check("silhouette_spacings", f.silhouette_spacings, d.silhouette_spacings, 0.0, 10.0)?,

@@ -79,6 +79,17 @@ pub struct VisibilityParams {
     pub max_edge_spacings: f64,
     /// Mesh: silhouette points are extended by discs of this many point spacings.
     pub silhouette_spacings: f64,
+    /// Mesh: the scan's skirts ([`ScanMesh::skirts`]) occlude too: grazing surfaces
+    /// stay opaque and a camera ray that passes behind a foreground silhouette is stopped.
+    pub skirts: bool,
+    /// Mesh: a point whose surface faces away from the camera (the camera lies behind the
+    /// plane of its normal by more than this sine of the angle) is hidden by its own solid;
+    /// `None` turns the test off.
+    pub backface_sin: Option<f64>,
+    /// Mesh: depth tolerance, multiple of the point's own surface depth change per
+    /// depth-buffer pixel as the camera sees it (from its normal): a surface the camera sees
+    /// at a grazing angle changes depth fast across a pixel, and LiDAR noise folds it.
+    pub normal_tolerance: f64,
 }
 
 /// Default splat radius, in point spacings.
@@ -97,7 +108,15 @@ pub const DEFAULT_GRADIENT_TOLERANCE: f64 = 1.0;
 pub const DEFAULT_MAX_EDGE_SPACINGS: f64 = 8.0;
 
 /// Default silhouette extension, point spacings (measured best on the synthetic truth).
-pub const DEFAULT_SILHOUETTE_SPACINGS: f64 = 0.4;
+pub const DEFAULT_SILHOUETTE_SPACINGS: f64 = 0.35;
+/// Default: skirts occlude.
+pub const DEFAULT_SKIRTS: bool = true;
+/// Default back-face margin (sine of the angle behind the surface plane).
+pub const DEFAULT_BACKFACE_SIN: Option<f64> = Some(0.0);
+/// Default multiple of the point's own depth change per pixel in the depth tolerance.
+pub const DEFAULT_NORMAL_TOLERANCE: f64 = 2.0;
+/// Most grazing view of a surface the normal tolerance follows (tan of ≈ 84°).
+const MAX_GRAZING_TAN: f64 = 10.0;
 
 impl Default for VisibilityParams {
     fn default() -> Self {
@@ -112,6 +131,9 @@ impl Default for VisibilityParams {
             gradient_tolerance: DEFAULT_GRADIENT_TOLERANCE,
             max_edge_spacings: DEFAULT_MAX_EDGE_SPACINGS,
             silhouette_spacings: DEFAULT_SILHOUETTE_SPACINGS,
+            skirts: DEFAULT_SKIRTS,
+            backface_sin: DEFAULT_BACKFACE_SIN,
+            normal_tolerance: DEFAULT_NORMAL_TOLERANCE,
         }
     }
 }
@@ -176,7 +198,22 @@ pub struct ScanMesh {
     pub triangles: Vec<[u32; 3]>,
     /// Points on a silhouette: a vertex of a triangle dropped at a depth discontinuity.
     pub silhouette: Vec<bool>,
+    /// Dropped triangles that are small in the angular domain (each edge at most
+    /// [`SKIRT_MAX_SPACINGS`] point spacings) — "skirts": a surface seen at a grazing angle
+    /// (its triangles are long in metres but join neighbouring samples), or a bridge over a
+    /// depth discontinuity. A bridge lies along the LiDAR's rays at the border of the space
+    /// behind the foreground that the LiDAR could not see, so from the LiDAR's viewpoint it
+    /// hides none of the scan's points, while a camera beside the LiDAR whose ray passes
+    /// behind the foreground meets it. Not part of `triangles`: they set no surface slack.
+    pub skirts: Vec<[u32; 3]>,
+    /// Unit surface normal per point (area-weighted over its kept triangles), turned towards
+    /// the LiDAR; zero for a point on no kept triangle.
+    pub normals: Vec<[f32; 3]>,
 }
+
+/// Longest angular edge of a skirt triangle, point spacings: neighbours across a
+/// discontinuity, not the long triangles Delaunay lays over holes and the hull.
+pub const SKIRT_MAX_SPACINGS: f64 = 3.0;
 
 /// Triangulates a single-viewpoint scan in its angular domain (gnomonic projection about the
 /// mean direction, or azimuth/elevation when the scan spans more than 80° from it) and drops
@@ -221,17 +258,48 @@ pub fn scan_mesh(points_in_lidar: &[[f64; 3]], angular_spacing_rad: f64, max_edg
         let len = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
         len <= max_edge_spacings * angular_spacing_rad * range(a).min(range(b))
     };
+    let angular_ok = |a: usize, b: usize| {
+        let (p, q) = (unit(&points_in_lidar[a]), unit(&points_in_lidar[b]));
+        let chord = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        chord <= SKIRT_MAX_SPACINGS * angular_spacing_rad
+    };
     let keep: Vec<bool> = tri.triangles.par_chunks(3).map(|t| edge_ok(t[0], t[1]) && edge_ok(t[1], t[2]) && edge_ok(t[2], t[0])).collect();
     let mut silhouette = vec![false; points_in_lidar.len()];
     let mut triangles = Vec::with_capacity(tri.triangles.len() / 3);
+    let mut skirts = Vec::new();
     for (t, k) in tri.triangles.chunks(3).zip(&keep) {
+        let t3 = [t[0] as u32, t[1] as u32, t[2] as u32];
         if *k {
-            triangles.push([t[0] as u32, t[1] as u32, t[2] as u32]);
+            triangles.push(t3);
         } else {
             t.iter().for_each(|&i| silhouette[i] = true);
+            if angular_ok(t[0], t[1]) && angular_ok(t[1], t[2]) && angular_ok(t[2], t[0]) {
+                skirts.push(t3);
+            }
         }
     }
-    ScanMesh { triangles, silhouette }
+    let mut normals = vec![[0.0f64; 3]; points_in_lidar.len()];
+    for t in &triangles {
+        let [a, b, c] = t.map(|i| points_in_lidar[i as usize]);
+        let n = cross([b[0] - a[0], b[1] - a[1], b[2] - a[2]], [c[0] - a[0], c[1] - a[1], c[2] - a[2]]);
+        // Turned towards the LiDAR at the origin; the cross product's length weights by area.
+        let s = if dot(n, a) > 0.0 { -1.0 } else { 1.0 };
+        for &i in t {
+            (0..3).for_each(|k| normals[i as usize][k] += s * n[k]);
+        }
+    }
+    let normals = normals
+        .into_iter()
+        .map(|n| {
+            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            if len > 0.0 {
+                [(n[0] / len) as f32, (n[1] / len) as f32, (n[2] / len) as f32]
+            } else {
+                [0.0; 3]
+            }
+        })
+        .collect();
+    ScanMesh { triangles, silhouette, skirts, normals }
 }
 
 /// Nearest surface depth per depth-buffer pixel, with the depth change per pixel of the
@@ -382,7 +450,9 @@ fn project_stage(
 }
 
 /// Rasterises a surface's mesh, or its splats when it has none / the model is splat.
-fn rasterize(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&ScanMesh>, fx: f64, params: &VisibilityParams) {
+/// `own`: the surface is the target scan's (only its skirts occlude: another scan's shadow
+/// holds points the target scan saw).
+fn rasterize(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&ScanMesh>, own: bool, fx: f64, params: &VisibilityParams) {
     let scale = buffer.scale;
     match (params.occluders, mesh) {
         (Occluders::Mesh, Some(mesh)) => {
@@ -391,6 +461,14 @@ fn rasterize(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&ScanMesh>,
                 let (Ok(a), Ok(b), Ok(c)) = (v[0].0, v[1].0, v[2].0) else { continue };
                 let corners = [buffer.to_buf(a), buffer.to_buf(b), buffer.to_buf(c)];
                 buffer.triangle(corners, [v[0].1[2], v[1].1[2], v[2].1[2]], params.gradient_tolerance);
+            }
+            if params.skirts && own {
+                for t in mesh.skirts.iter().filter(|t| t.iter().all(|&i| (i as usize) < stage.len())) {
+                    let v = t.map(|i| &stage[i as usize]);
+                    let (Ok(a), Ok(b), Ok(c)) = (v[0].0, v[1].0, v[2].0) else { continue };
+                    let corners = [buffer.to_buf(a), buffer.to_buf(b), buffer.to_buf(c)];
+                    buffer.triangle(corners, [v[0].1[2], v[1].1[2], v[2].1[2]], params.gradient_tolerance);
+                }
             }
         }
         _ => {
@@ -449,27 +527,55 @@ pub fn project_visible(
     if params.occlusion {
         let others: Vec<(Vec<Stage>, Option<&ScanMesh>)> =
             others.iter().map(|o| (project_stage(camera, &rot, &trans, o.points_in_lidar, |i, _| o.spacing_m[i]), o.mesh)).collect();
-        rasterize(&mut buffer, &stage, mesh, fx, params);
+        rasterize(&mut buffer, &stage, mesh, true, fx, params);
         for (st, m) in &others {
-            rasterize(&mut buffer, st, *m, fx, params);
+            rasterize(&mut buffer, st, *m, false, fx, params);
         }
         extend_silhouettes(&mut buffer, &stage, mesh, fx, params);
         for (st, m) in &others {
             extend_silhouettes(&mut buffer, st, *m, fx, params);
         }
     }
+    // The camera centre in the LiDAR frame: X_C = R·X_L + t = 0.
+    let centre = {
+        let mut c = [0.0; 3];
+        for k in 0..3 {
+            c[k] = -(rot[0][k] * trans[0] + rot[1][k] * trans[1] + rot[2][k] * trans[2]);
+        }
+        c
+    };
+    // Cosine between the point's surface normal and its ray to the camera (None: no normal).
+    let facing = |i: usize| -> Option<f64> {
+        let (true, Occluders::Mesh, Some(mesh)) = (params.occlusion, params.occluders, mesh) else { return None };
+        let n = mesh.normals.get(i).filter(|n| n.iter().any(|c| *c != 0.0))?;
+        let p = points_in_lidar[i];
+        let v = [centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]];
+        let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
+        Some((n[0] as f64 * v[0] + n[1] as f64 * v[1] + n[2] as f64 * v[2]) / len)
+    };
+    let back_facing = |c: Option<f64>| matches!((c, params.backface_sin), (Some(c), Some(m)) if c < -m);
+    // The point's own depth change per buffer pixel: depth · pixel size · tan(view angle).
+    let own_slack = |c: Option<f64>, z: f64| {
+        c.map_or(0.0, |c| {
+            let c = c.abs().max(1.0 / MAX_GRAZING_TAN.hypot(1.0));
+            params.normal_tolerance * z * scale / fx * (1.0 - c * c).sqrt() / c
+        })
+    };
     stage
         .par_iter()
-        .map(|(px, pc, _)| {
+        .enumerate()
+        .map(|(i, (px, pc, _))| {
+            let facing = facing(i);
             let (pixel, visibility) = match px {
                 Err(ProjectionReject::Behind) => (None, Visibility::Behind),
                 Err(ProjectionReject::BeyondTurningPoint) => (None, Visibility::BeyondTurningPoint),
                 Err(ProjectionReject::OutOfImage) => (None, Visibility::OutOfImage),
                 Ok(p) if !camera.contains(*p) => (None, Visibility::OutOfImage),
                 Ok(p) if !params.occlusion => (Some(*p), Visibility::Visible),
+                Ok(p) if back_facing(facing) => (Some(*p), Visibility::Occluded),
                 Ok(p) => {
                     let (nearest, slack) = buffer.at(*p);
-                    let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + slack;
+                    let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + slack.max(own_slack(facing, pc[2]));
                     let vis = if pc[2] <= nearest + tol { Visibility::Visible } else { Visibility::Occluded };
                     (Some(*p), vis)
                 }
@@ -561,5 +667,80 @@ mod edge_tests {
         assert!(checked > 10, "{checked}");
         // The board hides the wall behind it.
         assert_eq!(out.last().unwrap().visibility, Visibility::Occluded);
+    }
+}
+
+#[cfg(test)]
+mod surface_tests {
+    use super::*;
+    use crate::camera::{Intrinsics, LensModel};
+
+    fn camera() -> Camera {
+        Camera::new(Intrinsics { width: 400, height: 400, fx: 400.0, fy: 400.0, cx: 199.5, cy: 199.5 }, LensModel::Pinhole).unwrap()
+    }
+
+    /// Rays on a 0.25° grid over ±`half`° hitting the plane n·X = 1.
+    fn plane_scan(n: [f64; 3], half: f64) -> Vec<[f64; 3]> {
+        let step = 0.25_f64.to_radians();
+        let k = (half / 0.25) as i64;
+        let mut pts = Vec::new();
+        for i in -k..=k {
+            for j in -k..=k {
+                let d = [(i as f64 * step).tan(), (j as f64 * step).tan(), 1.0];
+                let dn = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
+                if dn > 1e-3 {
+                    pts.push(d.map(|c| c / dn));
+                }
+            }
+        }
+        pts
+    }
+
+    /// A surface seen at ≈ 84° incidence has mesh edges far longer than `max_edge_spacings`
+    /// spacings: its triangles are dropped, yet it must stay opaque. Points behind it (as
+    /// another scan would add them) are hidden with skirts; without, holes let some through.
+    #[test]
+    fn grazing_surfaces_stay_opaque_through_skirts() {
+        // Plane z = 2 + 20·x, i.e. (−10, 0, 0.5)·X = 1.
+        let mut pts = plane_scan([-10.0, 0.0, 0.5], 8.0);
+        let n_surface = pts.len();
+        for i in -10..=10 {
+            for j in -10..=10 {
+                pts.push([i as f64 * 0.002, j as f64 * 0.01, 4.0]);
+            }
+        }
+        let spacing = angular_spacing(&pts[..n_surface]);
+        let mesh = scan_mesh(&pts[..n_surface], spacing, DEFAULT_MAX_EDGE_SPACINGS);
+        assert!(mesh.skirts.len() > 1000, "{} kept, {} skirts", mesh.triangles.len(), mesh.skirts.len());
+        let ident = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.0; 3]);
+        let hidden = |skirts: bool| {
+            let params = VisibilityParams { skirts, ..VisibilityParams::default() };
+            let out = project_visible(&camera(), ident, &pts, spacing, Some(&mesh), &[], &params);
+            out[n_surface..].iter().filter(|o| o.visibility == Visibility::Occluded).count()
+        };
+        let n_behind = pts.len() - n_surface;
+        assert_eq!(hidden(true), n_behind);
+        assert!(hidden(false) < n_behind * 9 / 10, "{} of {n_behind} hidden without skirts", hidden(false));
+    }
+
+    /// A wall that faces the LiDAR, seen by a camera behind its plane: every point hidden by
+    /// the wall itself; with the back-face test off, the depth buffer alone cannot tell.
+    #[test]
+    fn back_faces_are_hidden() {
+        let pts = plane_scan([0.0, 0.0, 0.5], 6.0); // z = 2
+        let spacing = angular_spacing(&pts);
+        let mesh = scan_mesh(&pts, spacing, DEFAULT_MAX_EDGE_SPACINGS);
+        assert!(mesh.normals.iter().all(|n| n[2] < -0.99), "normals turn towards the LiDAR");
+        // Camera at (0, 0, 4) looking back along −z: X_C = R·X_L + t with R = diag(−1, 1, −1).
+        let rot = [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]];
+        let pose = (rot, [0.0, 0.0, 4.0]);
+        let run = |backface_sin| {
+            let params = VisibilityParams { backface_sin, ..VisibilityParams::default() };
+            project_visible(&camera(), pose, &pts, spacing, Some(&mesh), &[], &params)
+        };
+        let on = run(Some(0.0));
+        assert!(on.iter().filter(|o| o.visibility.inside()).count() > 1000);
+        assert!(on.iter().all(|o| o.visibility != Visibility::Visible));
+        assert!(run(None).iter().filter(|o| o.visibility == Visibility::Visible).count() > 1000);
     }
 }
