@@ -75,6 +75,7 @@ pub fn run_scans(
         let sink = collected.clone();
         let (c1, c2, c3, c4, c5, c6, c7, c8, c9) =
             (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
+        let c5b = ctx.clone();
         worker.dataflow::<u64, _, _>(move |scope| {
             let surfaced = mine
                 .to_stream(scope)
@@ -85,6 +86,7 @@ pub fn run_scans(
             let outcomes = ready
                 .map(move |r| r.map(|w| process::project_rgb(&c4, w)))
                 .map(move |r| r.map(|w| process::project_tir(&c5, w)))
+                .map(move |r| r.map(|w| process::fuse(&c5b, w)))
                 .map(move |r| r.map(|w| process::planck(&c6, w)))
                 .map(move |r| r.map(|w| process::thermal_points(&c7, w)))
                 .map(move |r| match r {

@@ -5,6 +5,7 @@ use crate::process::{OccluderScope, Sampling, StageParams};
 use serde::Deserialize;
 use std::path::Path;
 use thermoflow_operators::clustering::{ClusterParams, MergeParams};
+use thermoflow_operators::fusion::Fusion;
 use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::{Occluders, VisibilityParams};
 
@@ -20,7 +21,25 @@ struct SpecFile {
     #[serde(default)]
     sampling: SamplingFile,
     #[serde(default)]
+    fusion: FusionFile,
+    #[serde(default)]
     elements: ElementsFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FusionFile {
+    rgb: Option<String>,
+    tir: Option<String>,
+}
+
+fn fusion(path: &Path, key: &str, v: Option<&str>) -> Result<Fusion> {
+    match v {
+        None | Some("off") => Ok(Fusion::Off),
+        Some("best") => Ok(Fusion::Best),
+        Some("median") => Ok(Fusion::Median),
+        Some(o) => Err(Error::input(path, format!("fusion.{key} = \"{o}\": expected \"off\", \"best\" or \"median\""))),
+    }
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -222,7 +241,20 @@ pub fn read_pipeline(path: &Path) -> Result<Pipeline> {
                 Some(o) => return Err(Error::input(path, format!("sampling.method = \"{o}\": expected \"nearest\" or \"bilinear\""))),
             };
             let (selection, clustering, merge) = elements(path, f.elements)?;
-            StageParams { rgb_visibility, tir_visibility, rgb_scope, tir_scope, sampling, selection, clustering, merge }
+            let rgb_fusion = fusion(path, "rgb", f.fusion.rgb.as_deref())?;
+            let tir_fusion = fusion(path, "tir", f.fusion.tir.as_deref())?;
+            StageParams {
+                rgb_visibility,
+                tir_visibility,
+                rgb_scope,
+                tir_scope,
+                sampling,
+                rgb_fusion,
+                tir_fusion,
+                selection,
+                clustering,
+                merge,
+            }
         },
     })
 }

@@ -15,11 +15,12 @@ use std::sync::Arc;
 use std::time::Instant;
 use thermoflow_operators::clustering::{ClusterParams, MergeParams};
 use thermoflow_operators::frames::{Lidar, Room, Transform};
+use thermoflow_operators::fusion::{choose, Fusion, View};
 use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::{
-    angular_spacing, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
+    angular_spacing, project_queries, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
 };
 
 /// Which surfaces occlude in a camera's visibility test.
@@ -56,6 +57,10 @@ pub struct StageParams {
     pub tir_scope: OccluderScope,
     /// Pixel sampling of both images.
     pub sampling: Sampling,
+    /// Multi-view fusion of the RGB samples.
+    pub rgb_fusion: Fusion,
+    /// Multi-view fusion of the TIR samples.
+    pub tir_fusion: Fusion,
     /// Hot/cold selection of the element recognition.
     pub selection: SelectionParams,
     /// Clustering of the selected points.
@@ -67,7 +72,10 @@ pub struct StageParams {
 impl StageParams {
     /// True when some camera needs the room's other scans.
     pub fn needs_room(&self) -> bool {
-        self.rgb_scope == OccluderScope::Room || self.tir_scope == OccluderScope::Room
+        self.rgb_scope == OccluderScope::Room
+            || self.tir_scope == OccluderScope::Room
+            || self.rgb_fusion != Fusion::Off
+            || self.tir_fusion != Fusion::Off
     }
 }
 
@@ -82,8 +90,11 @@ struct RoomMember {
     scan: String,
     room_from_lidar: Transform<Room, Lidar>,
     xyz: Vec<[f64; 3]>,
+    spacing_rad: f64,
     spacing_m: Vec<f64>,
     mesh: Option<ScanMesh>,
+    rgb: Arc<RgbImage>,
+    tir: Arc<RawImage>,
 }
 
 /// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
@@ -95,6 +106,9 @@ pub fn attach_room(works: Vec<Result<ScanWork, Skipped>>) -> Vec<Result<ScanWork
             scan: w.scan.scan.clone(),
             room_from_lidar: w.room_from_lidar.expect("register ran"),
             xyz: w.lidar.xyz.clone(),
+            spacing_rad: w.spacing_rad,
+            rgb: w.rgb.clone(),
+            tir: w.tir.clone(),
             spacing_m: w.lidar.xyz.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * w.spacing_rad).collect(),
             mesh: w.mesh.clone(),
         });
@@ -146,6 +160,9 @@ pub struct StageTimes {
     pub project_rgb: f64,
     /// TIR projection, occlusion and sampling.
     pub project_tir: f64,
+    /// Multi-view fusion (zero when off).
+    #[serde(default)]
+    pub fuse: f64,
     /// Raw counts to temperature.
     pub planck: f64,
     /// Collecting the points with a temperature for the element recognition.
@@ -164,8 +181,8 @@ pub struct ScanWork {
     pub scan: ScanRef,
     pose: Pose,
     lidar: LidarPoints,
-    rgb: RgbImage,
-    tir: RawImage,
+    rgb: Arc<RgbImage>,
+    tir: Arc<RawImage>,
     /// Constants embedded in a radiometric tir.jpg.
     embedded: Option<crate::flir::FlirConstants>,
     room_from_lidar: Option<Transform<Room, Lidar>>,
@@ -260,11 +277,11 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
     let skip = |e: Error| Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() };
     let cal = &ctx.campaign.calibration;
     let size = |c: &CameraSetup| (c.camera.intrinsics.width, c.camera.intrinsics.height);
-    type Tir = (RawImage, Option<crate::flir::FlirConstants>);
-    let read = || -> Result<(Pose, LidarPoints, RgbImage, Tir)> {
+    type Tir = (Arc<RawImage>, Option<crate::flir::FlirConstants>);
+    let read = || -> Result<(Pose, LidarPoints, Arc<RgbImage>, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
         let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
-        let rgb = read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size(&cal.rgb))?;
+        let rgb = Arc::new(read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size(&cal.rgb))?);
         let tir_path = find_file(&scan.dir, "tir", &["png", "tiff", "tif", "jpg"])?;
         let tir = if tir_path.extension().is_some_and(|e| e == "jpg") {
             // A FLIR radiometric JPEG: raw counts plus the camera's embedded constants.
@@ -276,9 +293,9 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
                     format!("raw image is {}×{} but the calibration says {}×{}", f.width, f.height, expect.0, expect.1),
                 ));
             }
-            (RawImage { width: f.width, height: f.height, data: f.raw }, Some(f.constants))
+            (Arc::new(RawImage { width: f.width, height: f.height, data: f.raw }), Some(f.constants))
         } else {
-            (read_raw16(&tir_path, size(&cal.tir))?, None)
+            (Arc::new(read_raw16(&tir_path, size(&cal.tir))?), None)
         };
         Ok((pose, lidar, rgb, tir))
     };
@@ -373,7 +390,7 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
             Sampling::Bilinear => w.rgb.bilinear(p.pixel?, p.same_surface),
         });
     w.rgb_cols = Some(cols);
-    w.rgb = RgbImage { width: 0, height: 0, data: Vec::new() };
+    w.rgb = Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() });
     w.times.project_rgb = t0.elapsed().as_secs_f64();
     w
 }
@@ -395,9 +412,143 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         })
         .collect();
     w.tir_cols = Some(cols);
-    w.tir = RawImage { width: 0, height: 0, data: Vec::new() };
-    w.room = None;
+    w.tir = Arc::new(RawImage { width: 0, height: 0, data: Vec::new() });
     w.times.project_tir = t0.elapsed().as_secs_f64();
+    w
+}
+
+/// The views of a scan's points that other scans' cameras of the room add: per point, the
+/// candidates (view, sample) besides its own camera's.
+fn other_views<S: Copy + Send + Sync>(
+    setup: &CameraSetup,
+    params: &VisibilityParams,
+    w: &ScanWork,
+    visible: &[usize],
+    sample: impl Fn(&RoomMember, &Projected) -> Option<(S, f64)> + Sync,
+) -> Vec<Vec<(View, S)>> {
+    let mut views: Vec<Vec<(View, S)>> = vec![Vec::new(); visible.len()];
+    let (Some(room), Some(here)) = (&w.room, w.room_from_lidar) else { return views };
+    let pose = setup.camera_from_lidar.matrix_parts();
+    let centre_in_lidar = setup.camera_from_lidar.inverse().apply([0.0; 3]);
+    let normals = w.mesh.as_ref().map(|m| &m.normals);
+    for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
+        let there_from_here = m.room_from_lidar.inverse() * here;
+        let (r, t) = there_from_here.matrix_parts();
+        let queries: Vec<[f64; 3]> =
+            visible.par_iter().map(|&i| thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i])).collect();
+        let proj = project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params);
+        // That camera's centre in this scan's LiDAR frame, for the incidence angle.
+        let centre = (here.inverse() * m.room_from_lidar).apply(centre_in_lidar);
+        for ((k, p), &i) in proj.iter().enumerate().zip(visible) {
+            if p.visibility != Visibility::Visible {
+                continue;
+            }
+            let Some((s, key)) = sample(m, p) else { continue };
+            let c = p.point_in_camera;
+            let distance_m = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+            views[k].push((View { cos_incidence: normals.and_then(|n| incidence(n[i], w.lidar.xyz[i], centre)), distance_m, key }, s));
+        }
+    }
+    views
+}
+
+/// Cosine between a (non-zero) normal and the ray from `p` to `centre`.
+fn incidence(n: [f32; 3], p: [f64; 3], centre: [f64; 3]) -> Option<f64> {
+    if n == [0.0; 3] {
+        return None;
+    }
+    let v = [centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]];
+    let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
+    Some((n[0] as f64 * v[0] + n[1] as f64 * v[1] + n[2] as f64 * v[2]) / len)
+}
+
+/// Replaces the samples of a camera's visible points by the chosen view's (and returns, per
+/// replaced point, the chosen distance). `key` ranks a sample for the median.
+fn fuse_camera<S: Copy + Send + Sync>(
+    setup: &CameraSetup,
+    params: &VisibilityParams,
+    mode: Fusion,
+    w: &ScanWork,
+    cols: &mut CameraColumns<S>,
+    key: impl Fn(&S) -> f64 + Sync,
+    sample: impl Fn(&RoomMember, &Projected) -> Option<S> + Sync,
+) -> Vec<(usize, f64)> {
+    let visible: Vec<usize> = (0..cols.visible.len()).filter(|&i| cols.visible[i] && cols.sample[i].is_some()).collect();
+    let others = other_views(setup, params, w, &visible, |m, p| sample(m, p).map(|s| (s, key(&s))));
+    let (rot, trans) = setup.camera_from_lidar.matrix_parts();
+    let centre = setup.camera_from_lidar.inverse().apply([0.0; 3]);
+    let normals = w.mesh.as_ref().map(|m| &m.normals);
+    let mut replaced = Vec::new();
+    for (k, &i) in visible.iter().enumerate() {
+        if others[k].is_empty() {
+            continue;
+        }
+        let own = cols.sample[i].expect("visible points with a sample");
+        let c = thermoflow_operators::frames::apply_parts(&rot, &trans, w.lidar.xyz[i]);
+        let own_view = View {
+            cos_incidence: normals.and_then(|n| incidence(n[i], w.lidar.xyz[i], centre)),
+            distance_m: (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(),
+            key: key(&own),
+        };
+        let mut views = vec![own_view];
+        views.extend(others[k].iter().map(|(v, _)| *v));
+        match choose(&views, mode) {
+            Some(j) if j > 0 => {
+                cols.sample[i] = Some(others[k][j - 1].1);
+                replaced.push((i, views[j].distance_m));
+            }
+            _ => {}
+        }
+    }
+    replaced
+}
+
+/// Stage "Fuse views": with multi-view fusion on, each visible point's colour and raw count
+/// may come from another scan's camera of the room (see [`Fusion`]); the radiometric
+/// distance follows the chosen TIR view. A no-op otherwise.
+pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+    let t0 = Instant::now();
+    let p = &ctx.params;
+    let cal = &ctx.campaign.calibration;
+    let bilinear = p.sampling == Sampling::Bilinear;
+    if p.rgb_fusion != Fusion::Off && w.room.is_some() {
+        let mut cols = w.rgb_cols.take().expect("project_rgb runs before fuse");
+        let luminance = |c: &[u8; 3]| 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
+        fuse_camera(&cal.rgb, &p.rgb_visibility, p.rgb_fusion, &w, &mut cols, luminance, |m, pr| {
+            let px = pr.pixel?;
+            if bilinear {
+                m.rgb.bilinear(px, pr.same_surface)
+            } else {
+                m.rgb.nearest(px)
+            }
+        });
+        w.rgb_cols = Some(cols);
+    }
+    if p.tir_fusion != Fusion::Off && w.room.is_some() {
+        let mut cols = w.tir_cols.take().expect("project_tir runs before fuse");
+        let replaced = fuse_camera(
+            &cal.tir,
+            &p.tir_visibility,
+            p.tir_fusion,
+            &w,
+            &mut cols,
+            |r| *r,
+            |m, pr| {
+                let px = pr.pixel?;
+                if bilinear {
+                    m.tir.bilinear(px, pr.same_surface)
+                } else {
+                    m.tir.nearest(px).map(f64::from)
+                }
+            },
+        );
+        for (i, d) in replaced {
+            w.tir_distance[i] = d;
+        }
+        w.tir_cols = Some(cols);
+    }
+    w.room = None;
+    w.times.fuse = t0.elapsed().as_secs_f64();
     w
 }
 

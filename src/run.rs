@@ -120,6 +120,7 @@ fn add_times(a: &mut StageTimes, b: &StageTimes) {
     a.surface += b.surface;
     a.project_rgb += b.project_rgb;
     a.project_tir += b.project_tir;
+    a.fuse += b.fuse;
     a.planck += b.planck;
     a.select += b.select;
     a.write += b.write;

@@ -51,3 +51,56 @@ fn occlusion_test_against_truth_with_parallax() {
     // Edge-aware bilinear sampling does not cost accuracy in temperature.
     assert!(room.temperature_mae_k <= on.temperature_mae_k * 1.05, "{} vs {}", room.temperature_mae_k, on.temperature_mae_k);
 }
+
+/// Per point of one scan's partition: temperature_c (None when null).
+fn temperatures(path: &std::path::Path) -> Vec<Option<f32>> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::Float32Type;
+    let f = std::fs::File::open(path).unwrap();
+    let mut out = Vec::new();
+    for b in parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).unwrap().build().unwrap() {
+        out.extend(b.unwrap().column_by_name("temperature_c").unwrap().as_primitive::<Float32Type>().iter());
+    }
+    out
+}
+
+/// One scan's TIR image is wrong everywhere (+3000 counts, like a failed NUC): with median
+/// fusion, its points that other scans' cameras see take a right view's value: the points
+/// fusion changes are right (within 1 K of the truth).
+#[test]
+fn median_fusion_outvotes_a_wrong_image() {
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("campaign");
+    let cfg = SynthConfig { rooms: 1, seed: 5, poses: 12, points_per_scan: 20_000, ..SynthConfig::default() };
+    write_campaign(&c, &cfg).unwrap();
+    let tir = c.join("rooms/room00/scans/s006/tir.png");
+    let mut img = image::open(&tir).unwrap().into_luma16();
+    img.pixels_mut().for_each(|p| p.0[0] = p.0[0].saturating_add(3000));
+    img.save(&tir).unwrap();
+    let spec = |name: &str, fusion: &str| {
+        let p = t.path().join(format!("{name}.toml"));
+        std::fs::write(&p, format!("[visibility.tir]\nscope = \"room\"\n[fusion]\ntir = \"{fusion}\"\n")).unwrap();
+        p
+    };
+    let scan = |out: &str| temperatures(&t.path().join(out).join("points/room=room00/scan=s006/part-0.parquet"));
+    let truth = temperatures(&c.join("ground_truth/points/room=room00/scan=s006/part-0.parquet"));
+    for (name, fusion) in [("off", "off"), ("median", "median")] {
+        let o = run(&c, &t.path().join(name), &["--pipeline", spec(name, fusion).to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let (off, median) = (scan("off"), scan("median"));
+    let (mut changed, mut right) = (0, 0);
+    for ((a, b), t) in off.iter().zip(&median).zip(&truth) {
+        assert_eq!(a.is_some(), b.is_some(), "fusion never changes which points have a temperature");
+        if let (Some(a), Some(b), Some(t)) = (a, b, t) {
+            assert!(*a > t + 5.0, "every own value is wrong: {a} vs truth {t}");
+            if a != b {
+                changed += 1;
+                right += usize::from((b - t).abs() < 1.0);
+            }
+        }
+    }
+    eprintln!("median fusion: {changed} points changed, {right} within 1 K of the truth");
+    assert!(changed > 500, "{changed}");
+    assert!(right as f64 >= 0.99 * changed as f64, "{right} of {changed}");
+}

@@ -14,6 +14,7 @@ pub mod camera;
 pub mod clustering;
 pub mod elements;
 pub mod frames;
+pub mod fusion;
 pub mod metrics;
 pub mod radiometry;
 pub mod rig;

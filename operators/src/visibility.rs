@@ -509,6 +509,37 @@ pub fn project_visible(
     others: &[Surface<'_>],
     params: &VisibilityParams,
 ) -> Vec<Projected> {
+    project_checked(camera, camera_from_lidar, points_in_lidar, angular_spacing_rad, mesh, others, None, params)
+}
+
+/// Like [`project_visible`], but tests `queries` (points in the same LiDAR frame that are not
+/// the scan's own, e.g. another scan's points seen by this scan's camera) against the scan's
+/// surface; no back-face or normal tolerance for them (they have no normal here).
+#[allow(clippy::too_many_arguments)]
+pub fn project_queries(
+    camera: &Camera,
+    camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+    points_in_lidar: &[[f64; 3]],
+    angular_spacing_rad: f64,
+    mesh: Option<&ScanMesh>,
+    others: &[Surface<'_>],
+    queries: &[[f64; 3]],
+    params: &VisibilityParams,
+) -> Vec<Projected> {
+    project_checked(camera, camera_from_lidar, points_in_lidar, angular_spacing_rad, mesh, others, Some(queries), params)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn project_checked(
+    camera: &Camera,
+    camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+    points_in_lidar: &[[f64; 3]],
+    angular_spacing_rad: f64,
+    mesh: Option<&ScanMesh>,
+    others: &[Surface<'_>],
+    queries: Option<&[[f64; 3]]>,
+    params: &VisibilityParams,
+) -> Vec<Projected> {
     let (rot, trans) = camera_from_lidar;
     let fx = camera.intrinsics.fx;
     let stage =
@@ -546,7 +577,7 @@ pub fn project_visible(
     };
     // Cosine between the point's surface normal and its ray to the camera (None: no normal).
     let facing = |i: usize| -> Option<f64> {
-        let (true, Occluders::Mesh, Some(mesh)) = (params.occlusion, params.occluders, mesh) else { return None };
+        let (true, Occluders::Mesh, Some(mesh), None) = (params.occlusion, params.occluders, mesh, queries) else { return None };
         let n = mesh.normals.get(i).filter(|n| n.iter().any(|c| *c != 0.0))?;
         let p = points_in_lidar[i];
         let v = [centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]];
@@ -561,7 +592,10 @@ pub fn project_visible(
             params.normal_tolerance * z * scale / fx * (1.0 - c * c).sqrt() / c
         })
     };
-    stage
+    let query_stage = queries.map(|q| project_stage(camera, &rot, &trans, q, |_, _| 0.0));
+    query_stage
+        .as_ref()
+        .unwrap_or(&stage)
         .par_iter()
         .enumerate()
         .map(|(i, (px, pc, _))| {

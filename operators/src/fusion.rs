@@ -1,0 +1,89 @@
+//! Multi-view fusion: a point that several scans' cameras see takes its value from one
+//! chosen view — the most head-on one, or the median one (robust to a view that is wrong,
+//! e.g. a missed occlusion or a reflection in one image).
+//!
+//! ```
+//! use thermoflow_operators::fusion::{choose, Fusion, View};
+//! let views = [
+//!     View { cos_incidence: Some(0.3), distance_m: 2.0, key: 20.0 },
+//!     View { cos_incidence: Some(0.9), distance_m: 4.0, key: 21.0 },
+//!     View { cos_incidence: Some(0.7), distance_m: 3.0, key: 35.0 },
+//! ];
+//! assert_eq!(choose(&views, Fusion::Best), Some(1));   // most head-on
+//! assert_eq!(choose(&views, Fusion::Median), Some(1)); // key 21 is the median of 20, 21, 35
+//! ```
+
+/// How a point's value is chosen among the views that see it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Fusion {
+    /// Each scan keeps its own camera's sample.
+    #[default]
+    Off,
+    /// The view that sees the surface most head-on (largest cosine of the incidence angle);
+    /// the nearest camera when the point has no surface normal.
+    Best,
+    /// The view whose key (raw count, luminance) is the median; the lower of the two middle
+    /// ones for an even count, so the value is one view's, consistent in all its columns.
+    Median,
+}
+
+/// One camera's view of a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct View {
+    /// Cosine between the surface normal and the ray to the camera, when known.
+    pub cos_incidence: Option<f64>,
+    /// Camera centre → point, metres.
+    pub distance_m: f64,
+    /// The value ranked by [`Fusion::Median`].
+    pub key: f64,
+}
+
+/// Index of the chosen view in `views` (None when empty or fusion is off and there is no
+/// first view).
+pub fn choose(views: &[View], mode: Fusion) -> Option<usize> {
+    if views.is_empty() {
+        return None;
+    }
+    match mode {
+        Fusion::Off => Some(0),
+        Fusion::Best => {
+            let with_normal = views.iter().any(|v| v.cos_incidence.is_some());
+            let score = |v: &View| if with_normal { -v.cos_incidence.unwrap_or(-1.0) } else { v.distance_m };
+            (0..views.len()).min_by(|&a, &b| score(&views[a]).total_cmp(&score(&views[b])).then(a.cmp(&b)))
+        }
+        Fusion::Median => {
+            let mut order: Vec<usize> = (0..views.len()).collect();
+            order.sort_by(|&a, &b| views[a].key.total_cmp(&views[b].key).then(a.cmp(&b)));
+            Some(order[(views.len() - 1) / 2])
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn best_falls_back_to_the_nearest_camera() {
+        let v = |d: f64| View { cos_incidence: None, distance_m: d, key: 0.0 };
+        assert_eq!(choose(&[v(3.0), v(1.5), v(2.0)], Fusion::Best), Some(1));
+        assert_eq!(choose(&[], Fusion::Best), None);
+        assert_eq!(choose(&[v(3.0), v(1.5)], Fusion::Off), Some(0));
+    }
+
+    proptest! {
+        /// Fewer than half the views wrong (any values): the median view is a right one.
+        #[test]
+        fn median_survives_a_minority_of_wrong_views(
+            good in proptest::collection::vec(19.0f64..21.0, 3..12),
+            bad in proptest::collection::vec(-50.0f64..150.0, 0..12),
+        ) {
+            let bad = &bad[..bad.len().min((good.len() - 1) / 2)];
+            let views: Vec<View> = good.iter().chain(bad).map(|&k| View { cos_incidence: None, distance_m: 1.0, key: k }).collect();
+            let i = choose(&views, Fusion::Median).unwrap();
+            let (lo, hi) = good.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &k| (a.min(k), b.max(k)));
+            prop_assert!(views[i].key >= lo && views[i].key <= hi);
+        }
+    }
+}
