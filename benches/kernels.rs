@@ -9,16 +9,17 @@ use thermoflow_operators::visibility::{angular_spacing, project_visible, scan_me
 
 const N: usize = 1_000_000;
 
-/// A LiDAR-like scan of a 6×8×3 m box seen from inside, seeded and deterministic.
+/// A LiDAR-like scan, seeded and deterministic: a wall 1.6 m ahead with a column 0.9 m ahead
+/// in front of it (depth discontinuities), 5 mm range noise.
 fn scan() -> Vec<[f64; 3]> {
     let mut rng = thermoflow_datasets::rng::Rng::new(42);
     (0..N)
         .map(|_| {
             let (a, b) = (rng.range(-0.6, 0.6), rng.range(-0.5, 0.5));
-            let d = [a, b, 1.0];
             let n = (a * a + b * b + 1.0_f64).sqrt();
-            let t = 1.6 / (1.0 / n) + 0.3 * rng.unit();
-            [d[0] / n * t, d[1] / n * t, d[2] / n * t]
+            let depth = if a.abs() < 0.1 { 0.9 } else { 1.6 };
+            let t = depth * n + 0.005 * rng.normal();
+            [a / n * t, b / n * t, t / n]
         })
         .collect()
 }
