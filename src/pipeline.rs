@@ -264,6 +264,21 @@ mod tests {
     use super::*;
 
     #[test]
+    fn every_shipped_spec_is_valid() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+        let mut n = 0;
+        for e in std::fs::read_dir(dir).unwrap() {
+            let path = e.unwrap().path();
+            if path.extension().is_some_and(|x| x == "toml") {
+                let p = read_pipeline(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                assert_eq!(p.name, path.file_stem().unwrap().to_string_lossy());
+                n += 1;
+            }
+        }
+        assert!(n >= 2);
+    }
+
+    #[test]
     fn shipped_spec_equals_the_defaults() {
         let p = read_pipeline(&Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360.toml")).unwrap();
         assert_eq!(p, Pipeline::default());
