@@ -151,7 +151,7 @@ pub fn records(sel: &ScanSelection, params: &ClusterParams) -> Vec<(GridKey, Cub
 }
 
 /// The clustering dataflow: from cube records to (cube, cluster label) of every cube in a
-/// cluster of ≥ min_points points. The label is the smallest cube key of the cluster.
+/// cluster of ≥ min_points points. The label is the cluster cube of least rank ([`Grid::rank`]).
 pub fn cluster_dataflow<'s>(
     input: VecCollection<'s, u64, (GridKey, CubeRecord)>,
     params: ClusterParams,
@@ -182,7 +182,8 @@ pub fn cluster_dataflow<'s>(
         BlockOut::Link(a, b) => Some(((room, kind, a), (room, kind, b))),
         BlockOut::Cube(..) => None,
     });
-    let labels = propagate(links, cubes.clone().map(|(c, _)| (c, c)));
+    // Labels ordered by the cube's rank (a hash), so an added scan rarely relabels a component.
+    let labels = propagate(links, cubes.clone().map(|(c, _)| (c, (Grid::rank(&c.2), c)))).map(|(c, (_, label))| (c, label));
     let min_points = params.min_points as u64;
     let big = labels
         .clone()

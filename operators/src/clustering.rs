@@ -88,6 +88,18 @@ impl Grid {
         &self.offsets
     }
 
+    /// A cube's rank in the order that picks a component's representative: a hash of its
+    /// coordinates, so a scan that adds cubes rarely displaces the representative (a
+    /// coordinate order would whenever it extends an element towards smaller coordinates).
+    #[inline]
+    pub fn rank(c: &Cell) -> u64 {
+        let mut x = (c[0] as u32 as u64) | ((c[1] as u32 as u64) << 32);
+        x ^= (c[2] as u32 as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^ (x >> 31)
+    }
+
     /// The block of a cube.
     #[inline]
     pub fn block_of(c: &Cell) -> Cell {
@@ -137,7 +149,8 @@ impl Grid {
     /// block's cubes and its halo.
     pub fn block_links(&self, block: &Cell, cubes: &HashMap<Cell, Vec<[f64; 3]>>) -> Vec<(Cell, Cell)> {
         let mut own: Vec<Cell> = cubes.keys().filter(|c| Self::block_of(c) == *block).copied().collect();
-        own.sort_unstable();
+        // Roots are the first in this order (see `rank`).
+        own.sort_unstable_by_key(|c| (Self::rank(c), *c));
         let index: HashMap<Cell, usize> = own.iter().enumerate().map(|(i, c)| (*c, i)).collect();
         let mut parent: Vec<usize> = (0..own.len()).collect();
         let mut outside: Vec<(usize, Cell)> = Vec::new();
