@@ -16,6 +16,7 @@ pub mod flir;
 pub mod images;
 pub mod lidar;
 pub mod pipeline;
+pub mod plan;
 pub mod ply;
 pub mod process;
 pub mod render;

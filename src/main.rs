@@ -101,6 +101,32 @@ enum Command {
         #[arg(long, default_value_t = 0.25)]
         step_deg: f64,
     },
+    /// Head poses covering the range of motion (seed 000 Algorithm 1) and a visiting order
+    /// of least weighted travel; CSV `index,yaw_deg,pitch_deg` in visiting order on stdout.
+    Plan {
+        /// Common field of view of the cameras, degrees, across (yaw) x along (pitch).
+        #[arg(long, default_value = "50x60", value_parser = parse_angles)]
+        fov: (f64, f64),
+        /// Range of motion, degrees: yaw (360) x pitch from up.
+        #[arg(long, default_value = "360x150", value_parser = parse_angles)]
+        rom: (f64, f64),
+        /// Share of its image a pose has in common with its neighbours.
+        #[arg(long, default_value_t = 0.05)]
+        overlap: f64,
+        /// Travel weights yaw,pitch (cost w_yaw·|Δyaw| + w_pitch·|Δpitch|).
+        #[arg(long, default_value = "1,1", value_parser = parse_weights)]
+        weights: (f64, f64),
+        /// Print the plan and its checks as JSON instead of CSV.
+        #[arg(long)]
+        json: bool,
+        /// Also draw the frusta on the sphere with the tour into this PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
+        /// Order these poses (CSV with yaw_deg, pitch_deg; the first is the start) instead of
+        /// planning; coverage is still checked against --fov and --rom.
+        #[arg(long)]
+        poses: Option<PathBuf>,
+    },
     /// Write a synthetic campaign with ground truth.
     Synth {
         /// Output directory (must not exist or be empty).
@@ -266,6 +292,21 @@ fn real_main() -> anyhow::Result<()> {
             }
             println!("wrote {}/sensitivity.csv and sensitivity.png", out.display());
         }
+        Command::Plan { fov, rom, overlap, weights, json, png, poses } => {
+            let fov = thermoflow_operators::planning::Fov { h_deg: fov.0, v_deg: fov.1 };
+            let given = poses.map(|p| thermoflow::plan::read_poses(&p)).transpose()?;
+            let plan =
+                thermoflow::plan::make_plan(fov, [rom.0, rom.1], overlap, [weights.0, weights.1], given).map_err(anyhow::Error::msg)?;
+            if let Some(png) = png {
+                plan.write_png(&png)?;
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&plan)?);
+            } else {
+                print!("{}", plan.csv());
+                eprintln!("{}", plan.summary());
+            }
+        }
         Command::Cluster { input, radius, min_points, chunk } => {
             if !(radius.is_finite() && radius > 0.0) || min_points == 0 {
                 anyhow::bail!("--radius must be > 0 and --min-points ≥ 1");
@@ -307,4 +348,16 @@ fn real_main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+fn parse_angles(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s.split_once(['x', 'X']).ok_or_else(|| format!("{s}: expected AxB in degrees, e.g. 50x60"))?;
+    let p = |v: &str| v.trim().parse::<f64>().map_err(|_| format!("{s}: '{v}' is not a number"));
+    Ok((p(a)?, p(b)?))
+}
+
+fn parse_weights(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s.split_once(',').ok_or_else(|| format!("{s}: expected W_YAW,W_PITCH, e.g. 1,1"))?;
+    let p = |v: &str| v.trim().parse::<f64>().map_err(|_| format!("{s}: '{v}' is not a number"));
+    Ok((p(a)?, p(b)?))
 }

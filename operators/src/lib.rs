@@ -16,6 +16,7 @@ pub mod elements;
 pub mod frames;
 pub mod fusion;
 pub mod metrics;
+pub mod planning;
 pub mod radiometry;
 pub mod rig;
 pub mod sampling;
