@@ -5,6 +5,7 @@
 //! [`schema`]) and the run orchestration ([`run`]). Kernels live in `thermoflow-operators`.
 #![warn(missing_docs)]
 
+pub mod calibrate;
 pub mod camera_tool;
 pub mod campaign;
 pub mod demo;

@@ -38,6 +38,9 @@ enum Command {
     /// Camera-model tools.
     #[command(subcommand)]
     Camera(CameraCommand),
+    /// Calibration of the rig from measurements.
+    #[command(subcommand)]
+    Calibrate(CalibrateCommand),
     /// Thermal-image tools.
     #[command(subcommand)]
     Thermal(ThermalCommand),
@@ -177,6 +180,37 @@ enum ThermalCommand {
 }
 
 #[derive(Subcommand)]
+enum CalibrateCommand {
+    /// A camera's extrinsics from targets: SQPnP with RANSAC and Levenberg-Marquardt, from a
+    /// CSV `target,x,y,z,u,v` (LiDAR-frame metres, pixel column/row); prints per-target
+    /// errors, RMS and outliers; `--write` puts rotation/translation into calibration.toml.
+    Pnp {
+        /// calibration.toml of the rig (intrinsics and lens model are read from it).
+        #[arg(long)]
+        calibration: PathBuf,
+        /// Which camera: rgb or tir.
+        #[arg(long)]
+        camera: String,
+        /// The correspondences.
+        #[arg(long)]
+        targets: PathBuf,
+        /// RANSAC inlier threshold, pixels.
+        #[arg(long, default_value_t = 4.0)]
+        threshold_px: f64,
+        /// Rewrite the camera's rotation and translation in calibration.toml (other lines kept).
+        #[arg(long)]
+        write: bool,
+        /// Stop at SQPnP's solution (its object-space optimum), without the Levenberg-Marquardt
+        /// refinement of the pixel reprojection error.
+        #[arg(long)]
+        no_refine: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
 enum CameraCommand {
     /// Project points and undistort pixels given in a JSON batch; prints JSON results.
     Batch {
@@ -232,6 +266,23 @@ fn real_main() -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 println!("{}", report.summary(&out));
+            }
+        }
+        Command::Calibrate(CalibrateCommand::Pnp { calibration, camera, targets, threshold_px, write, no_refine, json }) => {
+            if !(threshold_px.is_finite() && threshold_px > 0.0) {
+                anyhow::bail!("--threshold-px must be > 0");
+            }
+            let report = thermoflow::calibrate::pnp(&calibration, &camera, &targets, threshold_px, !no_refine)?;
+            if write {
+                thermoflow::calibrate::write_extrinsics(&calibration, &report)?;
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.text());
+                if write {
+                    println!("wrote [cameras.{camera}] rotation and translation to {}", calibration.display());
+                }
             }
         }
         Command::Camera(CameraCommand::Batch { input }) => {

@@ -17,6 +17,7 @@ pub mod frames;
 pub mod fusion;
 pub mod metrics;
 pub mod planning;
+pub mod pnp;
 pub mod radiometry;
 pub mod rig;
 pub mod sampling;

@@ -1,0 +1,241 @@
+//! `thermoflow calibrate pnp`: a camera's extrinsics (X_C = R·X_L + t) from targets measured
+//! in the LiDAR frame and seen in the camera's image (seed 000: 15 heated/cooled targets,
+//! SQPnP). Kernels in `thermoflow_operators::pnp`; this module reads the targets, reports
+//! per-target errors and rewrites the two extrinsics keys of calibration.toml in place.
+use crate::error::{Error, Result};
+use serde::Serialize;
+use std::path::Path;
+use thermoflow_operators::camera::Pixel;
+use thermoflow_operators::pnp::{ransac, reprojection_errors, rms};
+
+/// One target correspondence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Target {
+    /// Its name in the CSV.
+    pub name: String,
+    /// Position, LiDAR frame, metres.
+    pub lidar: [f64; 3],
+    /// Observed pixel (u, v) = (column, row), top-left pixel centre (0, 0).
+    pub pixel: Pixel,
+}
+
+/// Reads `target,x,y,z,u,v` (header required; extra columns ignored).
+pub fn read_targets(path: &Path) -> Result<Vec<Target>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines.next().ok_or_else(|| Error::input(path, "empty file"))?;
+    let header: Vec<&str> = header.split(',').map(str::trim).collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).ok_or_else(|| Error::input(path, format!("no column '{name}'")));
+    let cols = [col("x")?, col("y")?, col("z")?, col("u")?, col("v")?];
+    let name_col = col("target").ok();
+    let mut out = Vec::new();
+    for (line, l) in lines {
+        let f: Vec<&str> = l.split(',').map(str::trim).collect();
+        let mut v = [0.0; 5];
+        for (k, &c) in cols.iter().enumerate() {
+            v[k] = f.get(c).and_then(|s| s.parse::<f64>().ok()).filter(|x| x.is_finite()).ok_or_else(|| {
+                Error::input(
+                    path,
+                    format!("line {}: '{}' in column {} is not a finite number", line + 1, f.get(c).unwrap_or(&""), header[c]),
+                )
+            })?;
+        }
+        let name = name_col.and_then(|c| f.get(c)).map_or_else(|| format!("{}", out.len()), |s| s.to_string());
+        out.push(Target { name, lidar: [v[0], v[1], v[2]], pixel: Pixel { u: v[3], v: v[4] } });
+    }
+    if out.len() < 4 {
+        return Err(Error::input(path, format!("{} targets: PnP with outlier rejection needs at least 4", out.len())));
+    }
+    Ok(out)
+}
+
+/// The result of a PnP calibration.
+#[derive(Debug, Clone, Serialize)]
+pub struct PnpReport {
+    /// Camera (rgb or tir).
+    pub camera: String,
+    /// Rotation, row-major (X_C = R·X_L + t).
+    pub rotation: [[f64; 3]; 3],
+    /// Translation, metres.
+    pub translation: [f64; 3],
+    /// RMS reprojection error over the inliers, pixels.
+    pub rms_px: f64,
+    /// Mean squared reprojection error over the inliers, px² (the seed reports MSE).
+    pub mse_px2: f64,
+    /// RANSAC inlier threshold, pixels.
+    pub threshold_px: f64,
+    /// RANSAC rounds.
+    pub iterations: usize,
+    /// Per target.
+    pub targets: Vec<TargetReport>,
+}
+
+/// One target's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct TargetReport {
+    /// Name from the CSV.
+    pub target: String,
+    /// Reprojection error, pixels (None: does not project).
+    pub error_px: Option<f64>,
+    /// Rejected by RANSAC.
+    pub outlier: bool,
+}
+
+/// SQPnP + RANSAC (+ LM when `lm`) for `which` camera of `calibration` from `targets`.
+pub fn pnp(calibration: &Path, which: &str, targets_path: &Path, threshold_px: f64, lm: bool) -> Result<PnpReport> {
+    let cal = crate::campaign::read_calibration(calibration)?;
+    let setup = match which {
+        "rgb" => cal.rgb,
+        "tir" => cal.tir,
+        other => return Err(Error::input(calibration, format!("no camera '{other}' (rgb or tir)"))),
+    };
+    let targets = read_targets(targets_path)?;
+    let points: Vec<[f64; 3]> = targets.iter().map(|t| t.lidar).collect();
+    let pixels: Vec<Pixel> = targets.iter().map(|t| t.pixel).collect();
+    let robust = ransac(&setup.camera, &points, &pixels, threshold_px, 10_000, 1, lm)
+        .ok_or_else(|| Error::input(targets_path, "no pose: degenerate targets, or pixels the lens model cannot undistort"))?;
+    let errors = reprojection_errors(&setup.camera, &robust.pose, &points, &pixels);
+    let inlier_errors: Vec<Option<f64>> = errors.iter().zip(&robust.inliers).filter(|(_, i)| **i).map(|(e, _)| *e).collect();
+    let rms_px = rms(&inlier_errors);
+    Ok(PnpReport {
+        camera: which.to_string(),
+        rotation: robust.pose.rotation,
+        translation: robust.pose.translation,
+        rms_px,
+        mse_px2: rms_px * rms_px,
+        threshold_px,
+        iterations: robust.iterations,
+        targets: targets
+            .iter()
+            .zip(&errors)
+            .zip(&robust.inliers)
+            .map(|((t, e), i)| TargetReport { target: t.name.clone(), error_px: *e, outlier: !i })
+            .collect(),
+    })
+}
+
+impl PnpReport {
+    /// A table for the terminal.
+    pub fn text(&self) -> String {
+        let mut s = String::from("target         error_px  outlier\n");
+        for t in &self.targets {
+            let e = t.error_px.map_or("-".to_string(), |e| format!("{e:.3}"));
+            s += &format!("{:<14} {:>8}  {}\n", t.target, e, if t.outlier { "yes" } else { "" });
+        }
+        let n_out = self.targets.iter().filter(|t| t.outlier).count();
+        s += &format!(
+            "{}: RMS {:.3} px (MSE {:.3} px²) over {} inliers, {} outliers (> {} px), {} RANSAC rounds\n",
+            self.camera,
+            self.rms_px,
+            self.mse_px2,
+            self.targets.len() - n_out,
+            n_out,
+            self.threshold_px,
+            self.iterations
+        );
+        s += &format!("rotation = {}\ntranslation = {}\n", fmt_matrix(&self.rotation), fmt_vec(&self.translation));
+        s
+    }
+}
+
+fn fmt_vec(v: &[f64; 3]) -> String {
+    format!("[{:?}, {:?}, {:?}]", v[0], v[1], v[2])
+}
+
+fn fmt_matrix(m: &[[f64; 3]; 3]) -> String {
+    format!("[{}, {}, {}]", fmt_vec(&m[0]), fmt_vec(&m[1]), fmt_vec(&m[2]))
+}
+
+/// Rewrites `rotation` and `translation` of `[cameras.<camera>]` in calibration.toml text,
+/// keeping every other line (comments included); the keys are added under the table's
+/// header when missing. Arrays spanning several lines are replaced whole.
+pub fn replace_extrinsics(text: &str, camera: &str, rotation: &[[f64; 3]; 3], translation: &[f64; 3]) -> Option<String> {
+    let header = format!("[cameras.{camera}]");
+    let lines: Vec<&str> = text.lines().collect();
+    let start = lines.iter().position(|l| l.trim() == header)?;
+    // A table header, not an array's continuation line such as `  [0, 1, 0],`.
+    let is_header = |l: &str| {
+        let t = l.trim_start();
+        t.starts_with('[') && t.trim_start_matches('[').chars().next().is_some_and(|c| c.is_alphabetic() || c == '_' || c == '"')
+    };
+    let end = lines[start + 1..].iter().position(|l| is_header(l)).map_or(lines.len(), |k| start + 1 + k);
+    let mut out: Vec<String> = lines[..=start].iter().map(|s| s.to_string()).collect();
+    let (mut wrote_r, mut wrote_t) = (false, false);
+    let mut i = start + 1;
+    while i < end {
+        let l = lines[i];
+        let key = l.split('=').next().map(str::trim).unwrap_or("");
+        if (key == "rotation" || key == "translation") && l.contains('=') {
+            // Skip to the line that closes the array (brackets balance).
+            let mut depth: i64 = 0;
+            let mut j = i;
+            loop {
+                let code = lines[j].split('#').next().unwrap_or("");
+                depth += code.matches('[').count() as i64 - code.matches(']').count() as i64;
+                if depth <= 0 || j + 1 >= end {
+                    break;
+                }
+                j += 1;
+            }
+            if key == "rotation" {
+                out.push(format!("rotation = {}", fmt_matrix(rotation)));
+                wrote_r = true;
+            } else {
+                out.push(format!("translation = {}", fmt_vec(translation)));
+                wrote_t = true;
+            }
+            i = j + 1;
+            continue;
+        }
+        out.push(l.to_string());
+        i += 1;
+    }
+    let mut insert = Vec::new();
+    if !wrote_r {
+        insert.push(format!("rotation = {}", fmt_matrix(rotation)));
+    }
+    if !wrote_t {
+        insert.push(format!("translation = {}", fmt_vec(translation)));
+    }
+    out.splice(start + 1..start + 1, insert);
+    out.extend(lines[end..].iter().map(|s| s.to_string()));
+    let mut s = out.join("\n");
+    if text.ends_with('\n') {
+        s.push('\n');
+    }
+    Some(s)
+}
+
+/// Writes the report's extrinsics into calibration.toml (atomically), then checks that the
+/// file still reads and carries them.
+pub fn write_extrinsics(calibration: &Path, report: &PnpReport) -> Result<()> {
+    let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
+    let new = replace_extrinsics(&text, &report.camera, &report.rotation, &report.translation)
+        .ok_or_else(|| Error::input(calibration, format!("no [cameras.{}] table", report.camera)))?;
+    crate::sink::write_atomic(calibration, |f| {
+        use std::io::Write;
+        f.write_all(new.as_bytes()).map_err(|e| Error::output(calibration, e))
+    })?;
+    crate::campaign::read_calibration(calibration).map(|_| ())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extrinsics_are_replaced_and_the_rest_kept() {
+        let text = "format_version = 1\n# rig\n[cameras.rgb]\nfx = 1.0 # focal\nrotation = [[1, 0, 0],\n  [0, 1, 0],\n  [0, 0, 1]]\ntranslation = [0.0, -0.06, 0.0]\n\n[cameras.tir]\nrotation = [[1,0,0],[0,1,0],[0,0,1]]\n";
+        let r = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+        let out = replace_extrinsics(text, "rgb", &r, &[0.1, 0.2, 0.3]).unwrap();
+        assert_eq!(
+            out,
+            "format_version = 1\n# rig\n[cameras.rgb]\nfx = 1.0 # focal\nrotation = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]\ntranslation = [0.1, 0.2, 0.3]\n\n[cameras.tir]\nrotation = [[1,0,0],[0,1,0],[0,0,1]]\n"
+        );
+        // Missing keys are added under the header; another table is untouched.
+        let out = replace_extrinsics("[cameras.tir]\nfx = 2.0\n[rig]\n", "tir", &r, &[0.0; 3]).unwrap();
+        assert!(out.starts_with("[cameras.tir]\nrotation = [[0.0, -1.0"), "{out}");
+        assert!(out.ends_with("fx = 2.0\n[rig]\n"), "{out}");
+        assert!(replace_extrinsics(text, "nir", &r, &[0.0; 3]).is_none());
+    }
+}
