@@ -147,10 +147,16 @@ fn fmt_matrix(m: &[[f64; 3]; 3]) -> String {
 }
 
 /// Rewrites `rotation` and `translation` of `[cameras.<camera>]` in calibration.toml text,
-/// keeping every other line (comments included); the keys are added under the table's
-/// header when missing. Arrays spanning several lines are replaced whole.
+/// keeping every other line (comments included); see [`replace_keys`].
 pub fn replace_extrinsics(text: &str, camera: &str, rotation: &[[f64; 3]; 3], translation: &[f64; 3]) -> Option<String> {
-    let header = format!("[cameras.{camera}]");
+    replace_keys(text, &format!("cameras.{camera}"), &[("rotation", fmt_matrix(rotation)), ("translation", fmt_vec(translation))])
+}
+
+/// Sets `keys` (name, TOML value text) in table `[table]`, keeping every other line
+/// (comments included); keys that are missing are added under the table's header, in the
+/// given order. Arrays spanning several lines are replaced whole. None without the table.
+pub fn replace_keys(text: &str, table: &str, keys: &[(&str, String)]) -> Option<String> {
+    let header = format!("[{table}]");
     let lines: Vec<&str> = text.lines().collect();
     let start = lines.iter().position(|l| l.trim() == header)?;
     // A table header, not an array's continuation line such as `  [0, 1, 0],`.
@@ -160,13 +166,13 @@ pub fn replace_extrinsics(text: &str, camera: &str, rotation: &[[f64; 3]; 3], tr
     };
     let end = lines[start + 1..].iter().position(|l| is_header(l)).map_or(lines.len(), |k| start + 1 + k);
     let mut out: Vec<String> = lines[..=start].iter().map(|s| s.to_string()).collect();
-    let (mut wrote_r, mut wrote_t) = (false, false);
+    let mut written = vec![false; keys.len()];
     let mut i = start + 1;
     while i < end {
         let l = lines[i];
         let key = l.split('=').next().map(str::trim).unwrap_or("");
-        if (key == "rotation" || key == "translation") && l.contains('=') {
-            // Skip to the line that closes the array (brackets balance).
+        if let Some(k) = keys.iter().position(|(name, _)| *name == key).filter(|_| l.contains('=')) {
+            // Skip to the line that closes the value (brackets balance).
             let mut depth: i64 = 0;
             let mut j = i;
             loop {
@@ -177,26 +183,15 @@ pub fn replace_extrinsics(text: &str, camera: &str, rotation: &[[f64; 3]; 3], tr
                 }
                 j += 1;
             }
-            if key == "rotation" {
-                out.push(format!("rotation = {}", fmt_matrix(rotation)));
-                wrote_r = true;
-            } else {
-                out.push(format!("translation = {}", fmt_vec(translation)));
-                wrote_t = true;
-            }
+            out.push(format!("{} = {}", keys[k].0, keys[k].1));
+            written[k] = true;
             i = j + 1;
             continue;
         }
         out.push(l.to_string());
         i += 1;
     }
-    let mut insert = Vec::new();
-    if !wrote_r {
-        insert.push(format!("rotation = {}", fmt_matrix(rotation)));
-    }
-    if !wrote_t {
-        insert.push(format!("translation = {}", fmt_vec(translation)));
-    }
+    let insert: Vec<String> = keys.iter().zip(&written).filter(|(_, w)| !**w).map(|((k, v), _)| format!("{k} = {v}")).collect();
     out.splice(start + 1..start + 1, insert);
     out.extend(lines[end..].iter().map(|s| s.to_string()));
     let mut s = out.join("\n");
@@ -237,5 +232,125 @@ mod tests {
         assert!(out.starts_with("[cameras.tir]\nrotation = [[0.0, -1.0"), "{out}");
         assert!(out.ends_with("fx = 2.0\n[rig]\n"), "{out}");
         assert!(replace_extrinsics(text, "nir", &r, &[0.0; 3]).is_none());
+    }
+}
+
+/// The result of an intrinsics calibration.
+#[derive(Debug, Clone, Serialize)]
+pub struct IntrinsicsReport {
+    /// Image size.
+    pub width: u32,
+    /// Image size.
+    pub height: u32,
+    /// Focal lengths and principal point, pixels.
+    pub fx: f64,
+    /// See fx.
+    pub fy: f64,
+    /// See fx.
+    pub cx: f64,
+    /// See fx.
+    pub cy: f64,
+    /// k1, k2, p1, p2, k3 (OpenCV order; `distortion` of calibration.toml).
+    pub distortion: [f64; 5],
+    /// RMS reprojection error over all corners, pixels.
+    pub rms_px: f64,
+    /// Per view (file order): name and RMS.
+    pub views: Vec<(String, f64)>,
+    /// LM iterations.
+    pub iterations: usize,
+}
+
+/// Reads detected corners: a JSON object `{ "<image>": [[u, v], …], … }`, each list the
+/// board's `cols`×`rows` inner corners in OpenCV's order (row by row).
+pub fn read_corners(path: &Path, cols: usize, rows: usize) -> Result<Vec<(String, Vec<Pixel>)>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::input(path, format!("invalid JSON: {e}")))?;
+    let obj = v.as_object().ok_or_else(|| Error::input(path, "expected an object of image name → [[u, v], …]"))?;
+    let mut views = Vec::new();
+    for (name, list) in obj {
+        let pts = list.as_array().ok_or_else(|| Error::input(path, format!("{name}: expected a list of [u, v]")))?;
+        if pts.len() != cols * rows {
+            return Err(Error::input(path, format!("{name}: {} corners, the {cols}x{rows} board has {}", pts.len(), cols * rows)));
+        }
+        let mut px = Vec::with_capacity(pts.len());
+        for (k, p) in pts.iter().enumerate() {
+            let uv = p.as_array().filter(|a| a.len() == 2).and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?)));
+            let (u, v) = uv
+                .filter(|(u, v)| u.is_finite() && v.is_finite())
+                .ok_or_else(|| Error::input(path, format!("{name}: corner {k} is not [u, v]")))?;
+            px.push(Pixel { u, v });
+        }
+        views.push((name.clone(), px));
+    }
+    Ok(views)
+}
+
+/// Zhang's calibration (Brown–Conrady k1 k2 p1 p2 k3) from a corners file.
+pub fn intrinsics(corners: &Path, board: (usize, usize), square_m: f64, size: (u32, u32)) -> Result<IntrinsicsReport> {
+    use thermoflow_operators::intrinsics::{calibrate, chessboard, View};
+    let detected = read_corners(corners, board.0, board.1)?;
+    let b = chessboard(board.0, board.1, square_m);
+    let views: Vec<View> = detected.iter().map(|(_, px)| View { board: b.clone(), pixels: px.clone() }).collect();
+    let c = calibrate(&views, size.0, size.1).map_err(|e| Error::input(corners, e))?;
+    Ok(IntrinsicsReport {
+        width: size.0,
+        height: size.1,
+        fx: c.intrinsics.fx,
+        fy: c.intrinsics.fy,
+        cx: c.intrinsics.cx,
+        cy: c.intrinsics.cy,
+        distortion: c.distortion,
+        rms_px: c.rms_px,
+        views: detected.iter().map(|(n, _)| n.clone()).zip(c.view_rms_px).collect(),
+        iterations: c.iterations,
+    })
+}
+
+impl IntrinsicsReport {
+    /// A summary for the terminal.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        for (n, r) in &self.views {
+            s += &format!("{n:<24} RMS {r:.4} px\n");
+        }
+        s += &format!(
+            "{} views: RMS {:.6} px ({} LM iterations)\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\ndistortion = [{:?}, {:?}, {:?}, {:?}, {:?}]\n",
+            self.views.len(),
+            self.rms_px,
+            self.iterations,
+            self.fx,
+            self.fy,
+            self.cx,
+            self.cy,
+            self.distortion[0],
+            self.distortion[1],
+            self.distortion[2],
+            self.distortion[3],
+            self.distortion[4]
+        );
+        s
+    }
+
+    /// Writes model, size, focal lengths, principal point and distortion of `[cameras.<camera>]`.
+    pub fn write(&self, calibration: &Path, camera: &str) -> Result<()> {
+        let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
+        let d = self.distortion;
+        let keys = [
+            ("model", "\"brown-conrady\"".to_string()),
+            ("width", self.width.to_string()),
+            ("height", self.height.to_string()),
+            ("fx", format!("{:?}", self.fx)),
+            ("fy", format!("{:?}", self.fy)),
+            ("cx", format!("{:?}", self.cx)),
+            ("cy", format!("{:?}", self.cy)),
+            ("distortion", format!("[{:?}, {:?}, {:?}, {:?}, {:?}]", d[0], d[1], d[2], d[3], d[4])),
+        ];
+        let new = replace_keys(&text, &format!("cameras.{camera}"), &keys)
+            .ok_or_else(|| Error::input(calibration, format!("no [cameras.{camera}] table")))?;
+        crate::sink::write_atomic(calibration, |f| {
+            use std::io::Write;
+            f.write_all(new.as_bytes()).map_err(|e| Error::output(calibration, e))
+        })?;
+        crate::campaign::read_calibration(calibration).map(|_| ())
     }
 }

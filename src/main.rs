@@ -181,6 +181,31 @@ enum ThermalCommand {
 
 #[derive(Subcommand)]
 enum CalibrateCommand {
+    /// Intrinsics (Brown-Conrady k1 k2 p1 p2 k3) by Zhang's method from detected chessboard
+    /// corners: a JSON object image name → [[u, v], …] in OpenCV's corner order.
+    Intrinsics {
+        /// The corners file.
+        #[arg(long)]
+        corners: PathBuf,
+        /// Inner corners of the board, COLSxROWS.
+        #[arg(long, value_parser = parse_board)]
+        board: (usize, usize),
+        /// Square size, metres.
+        #[arg(long)]
+        square: f64,
+        /// Image size, WxH.
+        #[arg(long, value_parser = parse_size)]
+        size: (u32, u32),
+        /// Write the result into this calibration.toml (with --camera), other lines kept.
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Which camera to write: rgb or tir.
+        #[arg(long)]
+        camera: Option<String>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// A camera's extrinsics from targets: SQPnP with RANSAC and Levenberg-Marquardt, from a
     /// CSV `target,x,y,z,u,v` (LiDAR-frame metres, pixel column/row); prints per-target
     /// errors, RMS and outliers; `--write` puts rotation/translation into calibration.toml.
@@ -266,6 +291,22 @@ fn real_main() -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 println!("{}", report.summary(&out));
+            }
+        }
+        Command::Calibrate(CalibrateCommand::Intrinsics { corners, board, square, size, calibration, camera, json }) => {
+            if !(square.is_finite() && square > 0.0) {
+                anyhow::bail!("--square must be > 0 (metres)");
+            }
+            let report = thermoflow::calibrate::intrinsics(&corners, board, square, size)?;
+            match (&calibration, &camera) {
+                (Some(cal), Some(cam)) if cam == "rgb" || cam == "tir" => report.write(cal, cam)?,
+                (None, None) => {}
+                _ => anyhow::bail!("--calibration and --camera (rgb or tir) go together"),
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.text());
             }
         }
         Command::Calibrate(CalibrateCommand::Pnp { calibration, camera, targets, threshold_px, write, no_refine, json }) => {
@@ -410,5 +451,11 @@ fn parse_angles(s: &str) -> Result<(f64, f64), String> {
 fn parse_weights(s: &str) -> Result<(f64, f64), String> {
     let (a, b) = s.split_once(',').ok_or_else(|| format!("{s}: expected W_YAW,W_PITCH, e.g. 1,1"))?;
     let p = |v: &str| v.trim().parse::<f64>().map_err(|_| format!("{s}: '{v}' is not a number"));
+    Ok((p(a)?, p(b)?))
+}
+
+fn parse_board(s: &str) -> Result<(usize, usize), String> {
+    let (a, b) = s.split_once(['x', 'X']).ok_or_else(|| format!("{s}: expected COLSxROWS, e.g. 9x6"))?;
+    let p = |v: &str| v.trim().parse::<usize>().ok().filter(|n| *n >= 2).ok_or_else(|| format!("{s}: '{v}' is not a count ≥ 2"));
     Ok((p(a)?, p(b)?))
 }

@@ -166,3 +166,56 @@ fn previous_output_survives_a_failed_run() {
     assert!(!run(&c, &out, &[]).status.success());
     assert_eq!(std::fs::read(out.join("scans/part-0.parquet")).unwrap(), before);
 }
+
+/// `calibrate pnp` and `plan` inputs: one line naming the file, calibration.toml untouched;
+/// with --write only the camera's two extrinsics keys change.
+#[test]
+fn calibration_and_plan_inputs() {
+    let t = tempfile::tempdir().unwrap();
+    let c = copy_campaign(t.path());
+    let cal = c.join("calibration.toml");
+    let before = std::fs::read_to_string(&cal).unwrap();
+    let targets = t.path().join("targets.csv");
+    std::fs::write(&targets, "target,x,y,z,u,v\na,1,2,3,10,20\nb,1,2,nan,10,20\nc,0,0,4,5,5\nd,1,1,4,6,6\n").unwrap();
+    let pnp = |extra: &[&str]| {
+        let mut args = vec!["calibrate", "pnp", "--calibration", cal.to_str().unwrap(), "--camera", "rgb", "--targets"];
+        args.extend(extra);
+        thermoflow(&args)
+    };
+    assert_fatal(&pnp(&[targets.to_str().unwrap(), "--write"]), &targets);
+    std::fs::write(&targets, "target,x,y,u,v\na,1,2,10,20\n").unwrap();
+    assert_fatal(&pnp(&[targets.to_str().unwrap()]), &targets);
+    std::fs::write(&targets, "target,x,y,z,u,v\na,1,2,3,10,20\n").unwrap();
+    assert_fatal(&pnp(&[targets.to_str().unwrap()]), &targets);
+    assert_eq!(std::fs::read_to_string(&cal).unwrap(), before);
+    // Exact targets from the campaign's own extrinsics: --write keeps every other line.
+    let setup = thermoflow::campaign::read_calibration(&cal).unwrap().rgb;
+    let mut csv = String::from("target,x,y,z,u,v\n");
+    for (i, p) in
+        [[0.3, 0.2, 3.0], [-0.5, 0.1, 4.0], [0.1, -0.4, 2.5], [0.6, 0.5, 5.0], [-0.2, -0.3, 3.5], [0.0, 0.1, 6.0]].iter().enumerate()
+    {
+        let (r, tr) = setup.camera_from_lidar.inverse().matrix_parts();
+        let x = thermoflow_operators::frames::apply_parts(&r, &tr, *p);
+        let px = setup.camera.project(*p).unwrap();
+        csv += &format!("t{i},{},{},{},{},{}\n", x[0], x[1], x[2], px.u, px.v);
+    }
+    std::fs::write(&targets, csv).unwrap();
+    let o = pnp(&[targets.to_str().unwrap(), "--write"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let after = std::fs::read_to_string(&cal).unwrap();
+    let changed: Vec<(&str, &str)> = before.lines().zip(after.lines()).filter(|(a, b)| a != b).collect();
+    assert_eq!(before.lines().count(), after.lines().count());
+    assert!(changed.iter().all(|(a, _)| a.starts_with("rotation") || a.starts_with("translation")), "{changed:?}");
+    let again = thermoflow::campaign::read_calibration(&cal).unwrap().rgb.camera_from_lidar.matrix_parts();
+    let (r0, t0) = setup.camera_from_lidar.matrix_parts();
+    for k in 0..3 {
+        assert!((again.1[k] - t0[k]).abs() < 1e-9);
+        for j in 0..3 {
+            assert!((again.0[k][j] - r0[k][j]).abs() < 1e-9);
+        }
+    }
+    // plan --poses with a bad row.
+    let poses = t.path().join("poses.csv");
+    std::fs::write(&poses, "yaw_deg,pitch_deg\n0,0\n45,x\n").unwrap();
+    assert_fatal(&thermoflow(&["plan", "--poses", poses.to_str().unwrap()]), &poses);
+}

@@ -63,3 +63,33 @@ fn opencv_chessboard_test_vectors() {
     }
     eprintln!("projectPoints max |Δ| = {worst:e} px; undistortPoints max |Δ| = {worst_u:e} (normalised, OpenCV default criteria)");
 }
+
+/// Zhang's calibration from OpenCV's own detected corners of its 13 chessboard samples
+/// reproduces OpenCV's calibrateCamera (default flags): K within 0.5 % (we reach ~1e-7) and
+/// RMS within 5 % (~1e-6).
+#[test]
+fn intrinsics_from_opencv_corners() {
+    let Some(r) = reference() else {
+        eprintln!("shared reference data not present; skipped");
+        return;
+    };
+    let corners =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard/detected_corners_subpix_opencv4.json");
+    let ours = thermoflow::calibrate::intrinsics(&corners, (9, 6), 0.025, (640, 480)).unwrap();
+    let run = &r["runs"]["default_flags_0"];
+    let k = &run["K"];
+    let rel = |a: f64, b: f64| ((a - b) / b).abs();
+    let dk = [rel(ours.fx, f(&k[0][0])), rel(ours.fy, f(&k[1][1])), rel(ours.cx, f(&k[0][2])), rel(ours.cy, f(&k[1][2]))];
+    let drms = rel(ours.rms_px, f(&run["rms"]));
+    eprintln!(
+        "intrinsics vs OpenCV: max relative ΔK {:.2e}, relative ΔRMS {drms:.2e} (RMS {:.6} px)",
+        dk.iter().cloned().fold(0.0, f64::max),
+        ours.rms_px
+    );
+    assert!(dk.iter().all(|d| *d < 0.005), "{dk:?}");
+    assert!(drms < 0.05, "{drms}");
+    let dist: Vec<f64> = run["dist_k1k2p1p2k3"].as_array().unwrap().iter().map(f).collect();
+    for (a, b) in ours.distortion.iter().zip(&dist) {
+        assert!((a - b).abs() < 1e-3, "{:?} vs {dist:?}", ours.distortion);
+    }
+}

@@ -15,6 +15,7 @@ pub mod clustering;
 pub mod elements;
 pub mod frames;
 pub mod fusion;
+pub mod intrinsics;
 pub mod metrics;
 pub mod planning;
 pub mod pnp;
