@@ -210,9 +210,7 @@ fn calibration_and_plan_inputs() {
     let (r0, t0) = setup.camera_from_lidar.matrix_parts();
     for k in 0..3 {
         assert!((again.1[k] - t0[k]).abs() < 1e-9);
-        for j in 0..3 {
-            assert!((again.0[k][j] - r0[k][j]).abs() < 1e-9);
-        }
+        assert!(again.0[k].iter().zip(&r0[k]).all(|(a, b)| (a - b).abs() < 1e-9), "{again:?}");
     }
     // plan --poses with a bad row.
     let poses = t.path().join("poses.csv");
