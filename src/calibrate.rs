@@ -354,3 +354,213 @@ impl IntrinsicsReport {
         crate::campaign::read_calibration(calibration).map(|_| ())
     }
 }
+
+/// A camera's intrinsics imported from another tool, in DESIGN §3's conventions.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImportedCamera {
+    /// "pinhole" | "brown-conrady" | "kannala-brandt".
+    pub model: String,
+    /// Image size.
+    pub width: u32,
+    /// Image size.
+    pub height: u32,
+    /// Focal lengths and principal point (top-left pixel centre at (0, 0)).
+    pub fx: f64,
+    /// See fx.
+    pub fy: f64,
+    /// See fx.
+    pub cx: f64,
+    /// See fx.
+    pub cy: f64,
+    /// Coefficients in OpenCV order.
+    pub distortion: Vec<f64>,
+}
+
+/// Reads an OpenCV FileStorage calibration, YAML (`%YAML:1.0`, `!!opencv-matrix`) or JSON:
+/// `camera_matrix` (or `cameraMatrix`, `K`), `distortion_coefficients` (or `dist_coeffs`,
+/// `distCoeffs`, `D`), `image_width` / `image_height`. 4, 5 or 8 coefficients: Brown–Conrady;
+/// none or all zero: pinhole. Set `fisheye` for cv::fisheye's 4 coefficients.
+pub fn read_opencv(path: &Path, fisheye: bool) -> Result<ImportedCamera> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let bad = |m: String| Error::input(path, m);
+    // Every `name: … data: [ … ]` matrix and every `name: number` scalar, YAML or JSON.
+    let mut matrices: std::collections::HashMap<String, Vec<f64>> = Default::default();
+    let mut scalars: std::collections::HashMap<String, f64> = Default::default();
+    if text.trim_start().starts_with('{') {
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("invalid JSON: {e}")))?;
+        for (k, val) in v.as_object().ok_or_else(|| bad("expected a JSON object".into()))? {
+            if let Some(d) = val.get("data").and_then(|d| d.as_array()) {
+                matrices.insert(k.clone(), d.iter().filter_map(|x| x.as_f64()).collect());
+            } else if let Some(x) = val.as_f64() {
+                scalars.insert(k.clone(), x);
+            }
+        }
+    } else {
+        let mut current: Option<String> = None;
+        let mut collecting: Option<String> = None;
+        for line in text.lines() {
+            if let Some(key) = &collecting {
+                let body = line.split(']').next().unwrap_or("");
+                matrices.entry(key.clone()).or_default().extend(body.split(',').filter_map(|x| x.trim().parse::<f64>().ok()));
+                if line.contains(']') {
+                    collecting = None;
+                }
+                continue;
+            }
+            let Some((k, v)) = line.split_once(':') else { continue };
+            let (k, v) = (k.trim(), v.trim());
+            if !line.starts_with(' ') {
+                current = Some(k.to_string());
+                if let Ok(x) = v.parse::<f64>() {
+                    scalars.insert(k.to_string(), x);
+                }
+            } else if k == "data" {
+                let name = current.clone().ok_or_else(|| bad("'data' outside a matrix".into()))?;
+                let body = v.trim_start_matches('[');
+                let part = body.split(']').next().unwrap_or("");
+                matrices.entry(name.clone()).or_default().extend(part.split(',').filter_map(|x| x.trim().parse::<f64>().ok()));
+                if !body.contains(']') {
+                    collecting = Some(name);
+                }
+            }
+        }
+    }
+    let find = |names: &[&str]| names.iter().find_map(|n| matrices.get(*n)).cloned();
+    let k = find(&["camera_matrix", "cameraMatrix", "K"]).ok_or_else(|| bad("no camera_matrix".into()))?;
+    if k.len() != 9 {
+        return Err(bad(format!("camera_matrix has {} values, expected 9", k.len())));
+    }
+    let dist = find(&["distortion_coefficients", "dist_coeffs", "distCoeffs", "D"]).unwrap_or_default();
+    let size = |names: &[&str]| names.iter().find_map(|n| scalars.get(*n)).map(|v| *v as u32);
+    let width = size(&["image_width", "width"]).ok_or_else(|| bad("no image_width".into()))?;
+    let height = size(&["image_height", "height"]).ok_or_else(|| bad("no image_height".into()))?;
+    let model = match (fisheye, dist.len()) {
+        (true, 4) => "kannala-brandt",
+        (true, n) => return Err(bad(format!("fisheye needs 4 coefficients, found {n}"))),
+        (false, 0) => "pinhole",
+        (false, _) if dist.iter().all(|d| *d == 0.0) => "pinhole",
+        (false, 4 | 5 | 8) => "brown-conrady",
+        (false, n) => return Err(bad(format!("{n} distortion coefficients (expected 4, 5 or 8)"))),
+    };
+    Ok(ImportedCamera {
+        model: model.into(),
+        width,
+        height,
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+        distortion: if model == "pinhole" { Vec::new() } else { dist },
+    })
+}
+
+/// Reads one camera of a COLMAP `cameras.txt` (`CAMERA_ID MODEL WIDTH HEIGHT PARAMS…`; the
+/// first, or `camera_id`). COLMAP puts (0, 0) at the top-left pixel's corner, DESIGN §3 at
+/// its centre: cx, cy are shifted by −0.5. Models: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL,
+/// RADIAL, OPENCV, FULL_OPENCV, OPENCV_FISHEYE.
+pub fn read_colmap(path: &Path, camera_id: Option<u32>) -> Result<ImportedCamera> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let bad = |m: String| Error::input(path, m);
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() < 5 {
+            return Err(bad(format!("line {}: expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS", n + 1)));
+        }
+        let id: u32 = f[0].parse().map_err(|_| bad(format!("line {}: camera id '{}'", n + 1, f[0])))?;
+        if camera_id.is_some_and(|c| c != id) {
+            continue;
+        }
+        let num =
+            |s: &str| s.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| bad(format!("line {}: '{s}' is not a number", n + 1)));
+        let (width, height) = (num(f[2])? as u32, num(f[3])? as u32);
+        let p: Vec<f64> = f[4..].iter().map(|s| num(s)).collect::<Result<_>>()?;
+        let count = match f[1] {
+            "SIMPLE_PINHOLE" => 3,
+            "PINHOLE" | "SIMPLE_RADIAL" => 4,
+            "RADIAL" => 5,
+            "OPENCV" | "OPENCV_FISHEYE" => 8,
+            "FULL_OPENCV" => 12,
+            other => return Err(bad(format!("line {}: camera model {other} is not supported", n + 1))),
+        };
+        if p.len() != count {
+            return Err(bad(format!("line {}: {} takes {count} parameters, found {}", n + 1, f[1], p.len())));
+        }
+        let (fx, fy, cx, cy, distortion) = match f[1] {
+            "SIMPLE_PINHOLE" => (p[0], p[0], p[1], p[2], vec![]),
+            "PINHOLE" => (p[0], p[1], p[2], p[3], vec![]),
+            "SIMPLE_RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], 0.0, 0.0, 0.0]),
+            "RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], p[4], 0.0, 0.0]),
+            _ => (p[0], p[1], p[2], p[3], p[4..].to_vec()),
+        };
+        let name = match f[1] {
+            "SIMPLE_PINHOLE" | "PINHOLE" => "pinhole",
+            "OPENCV_FISHEYE" => "kannala-brandt",
+            _ => "brown-conrady",
+        };
+        return Ok(ImportedCamera { model: name.into(), width, height, fx, fy, cx: cx - 0.5, cy: cy - 0.5, distortion });
+    }
+    Err(bad(match camera_id {
+        Some(c) => format!("no camera {c}"),
+        None => "no camera".into(),
+    }))
+}
+
+impl ImportedCamera {
+    /// Writes model, size, focal lengths, principal point and distortion of
+    /// `[cameras.<camera>]` (other lines kept), then re-reads the calibration.
+    pub fn write(&self, calibration: &Path, camera: &str) -> Result<()> {
+        let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
+        let list = self.distortion.iter().map(|d| format!("{d:?}")).collect::<Vec<_>>().join(", ");
+        let mut keys = vec![
+            ("model", format!("\"{}\"", self.model)),
+            ("width", self.width.to_string()),
+            ("height", self.height.to_string()),
+            ("fx", format!("{:?}", self.fx)),
+            ("fy", format!("{:?}", self.fy)),
+            ("cx", format!("{:?}", self.cx)),
+            ("cy", format!("{:?}", self.cy)),
+        ];
+        keys.push(("distortion", format!("[{list}]")));
+        let new = replace_keys(&text, &format!("cameras.{camera}"), &keys)
+            .ok_or_else(|| Error::input(calibration, format!("no [cameras.{camera}] table")))?;
+        crate::sink::write_atomic(calibration, |f| {
+            use std::io::Write;
+            f.write_all(new.as_bytes()).map_err(|e| Error::output(calibration, e))
+        })?;
+        crate::campaign::read_calibration(calibration).map(|_| ())
+    }
+}
+
+#[cfg(test)]
+mod import_tests {
+    use super::*;
+
+    #[test]
+    fn colmap_and_opencv_json() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("cameras.txt");
+        std::fs::write(
+            &p,
+            "# Camera list\n1 PINHOLE 640 480 500 501 320 240\n2 OPENCV 3840 2160 2900 2901 1920 1080 -0.1 0.02 0.001 -0.002\n3 PINHOLE 640 480 500\n",
+        )
+        .unwrap();
+        let c = read_colmap(&p, None).unwrap();
+        assert_eq!((c.model.as_str(), c.fx, c.fy, c.cx, c.cy), ("pinhole", 500.0, 501.0, 319.5, 239.5));
+        let c = read_colmap(&p, Some(2)).unwrap();
+        assert_eq!(
+            (c.model.as_str(), c.cx, c.cy, c.distortion.clone()),
+            ("brown-conrady", 1919.5, 1079.5, vec![-0.1, 0.02, 0.001, -0.002])
+        );
+        let e = read_colmap(&p, Some(3)).unwrap_err().to_string();
+        assert!(e.contains("cameras.txt") && e.contains("takes 4 parameters"), "{e}");
+        assert!(read_colmap(&p, Some(9)).is_err());
+        let j = d.path().join("cam.json");
+        std::fs::write(&j, r#"{"image_width": 464, "image_height": 348, "camera_matrix": {"type_id": "opencv-matrix", "rows": 3, "cols": 3, "dt": "d", "data": [400.0, 0.0, 231.5, 0.0, 401.0, 173.5, 0.0, 0.0, 1.0]}, "distortion_coefficients": {"type_id": "opencv-matrix", "rows": 1, "cols": 5, "dt": "d", "data": [-0.2, 0.1, 0.0, 0.0, 0.0]}}"#).unwrap();
+        let c = read_opencv(&j, false).unwrap();
+        assert_eq!((c.width, c.fy, c.cy, c.distortion.len()), (464, 401.0, 173.5, 5));
+    }
+}

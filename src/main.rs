@@ -181,6 +181,24 @@ enum ThermalCommand {
 
 #[derive(Subcommand)]
 enum CalibrateCommand {
+    /// Import a camera's intrinsics from OpenCV (FileStorage YAML/JSON) or COLMAP
+    /// (cameras.txt) into calibration.toml (other lines kept), or print them.
+    Import {
+        /// The OpenCV .yml/.yaml/.json or COLMAP cameras.txt.
+        from: PathBuf,
+        /// The source's camera model for OpenCV files: cv::fisheye's 4 coefficients.
+        #[arg(long)]
+        fisheye: bool,
+        /// COLMAP camera id (default: the first).
+        #[arg(long)]
+        camera_id: Option<u32>,
+        /// Write into this calibration.toml (with --camera).
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Which camera to write: rgb or tir.
+        #[arg(long)]
+        camera: Option<String>,
+    },
     /// Intrinsics (Brown-Conrady k1 k2 p1 p2 k3) by Zhang's method from detected chessboard
     /// corners: a JSON object image name → [[u, v], …] in OpenCV's corner order.
     Intrinsics {
@@ -292,6 +310,20 @@ fn real_main() -> anyhow::Result<()> {
             } else {
                 println!("{}", report.summary(&out));
             }
+        }
+        Command::Calibrate(CalibrateCommand::Import { from, fisheye, camera_id, calibration, camera }) => {
+            let colmap = from.file_name().is_some_and(|n| n.to_string_lossy().ends_with(".txt"));
+            let imported = if colmap {
+                thermoflow::calibrate::read_colmap(&from, camera_id)?
+            } else {
+                thermoflow::calibrate::read_opencv(&from, fisheye)?
+            };
+            match (&calibration, &camera) {
+                (Some(cal), Some(cam)) if cam == "rgb" || cam == "tir" => imported.write(cal, cam)?,
+                (None, None) => {}
+                _ => anyhow::bail!("--calibration and --camera (rgb or tir) go together"),
+            }
+            println!("{}", serde_json::to_string_pretty(&imported)?);
         }
         Command::Calibrate(CalibrateCommand::Intrinsics { corners, board, square, size, calibration, camera, json }) => {
             if !(square.is_finite() && square > 0.0) {

@@ -93,3 +93,28 @@ fn intrinsics_from_opencv_corners() {
         assert!((a - b).abs() < 1e-3, "{:?} vs {dist:?}", ours.distortion);
     }
 }
+
+/// OpenCV's committed left_intrinsics.yml (FileStorage YAML with !!opencv-matrix) imports
+/// with its values (PROVENANCE.md), and writes into a calibration.toml that reads back.
+#[test]
+fn import_opencv_yaml() {
+    let yml = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard/left_intrinsics.yml");
+    if !yml.exists() {
+        eprintln!("shared reference data not present; skipped");
+        return;
+    }
+    let c = thermoflow::calibrate::read_opencv(&yml, false).unwrap();
+    assert_eq!((c.model.as_str(), c.width, c.height), ("brown-conrady", 640, 480));
+    assert_eq!((c.fx, c.fy, c.cx, c.cy), (535.91573396163199, 535.91573396163199, 342.28315473308373, 235.57082909788173));
+    assert_eq!(
+        c.distortion,
+        vec![-0.26637260909660682, -0.038588898922304653, 0.0017831947042852964, -0.00028122100441115472, 0.23839153080878486]
+    );
+    let d = tempfile::tempdir().unwrap();
+    let cal = d.path().join("calibration.toml");
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/sample-campaign/calibration.toml");
+    std::fs::copy(src, &cal).unwrap();
+    c.write(&cal, "rgb").unwrap();
+    let rgb = thermoflow::campaign::read_calibration(&cal).unwrap().rgb;
+    assert_eq!((rgb.camera.intrinsics.fx, rgb.camera.intrinsics.width), (535.91573396163199, 640));
+}
