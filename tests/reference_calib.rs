@@ -97,6 +97,7 @@ fn intrinsics_from_opencv_corners() {
 /// OpenCV's committed left_intrinsics.yml (FileStorage YAML with !!opencv-matrix) imports
 /// with its values (PROVENANCE.md), and writes into a calibration.toml that reads back.
 #[test]
+#[allow(clippy::excessive_precision)] // the digits as the YAML file writes them
 fn import_opencv_yaml() {
     let yml = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard/left_intrinsics.yml");
     if !yml.exists() {
