@@ -4,7 +4,7 @@
 //! per-target errors and rewrites the two extrinsics keys of calibration.toml in place.
 use crate::error::{Error, Result};
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use thermoflow_operators::camera::Pixel;
 use thermoflow_operators::pnp::{ransac, reprojection_errors, rms};
 
@@ -261,8 +261,9 @@ pub struct IntrinsicsReport {
 }
 
 /// Reads detected corners: a JSON object `{ "<image>": [[u, v], …], … }`, each list the
-/// board's `cols`×`rows` inner corners in OpenCV's order (row by row).
-pub fn read_corners(path: &Path, cols: usize, rows: usize) -> Result<Vec<(String, Vec<Pixel>)>> {
+/// board's `cols`×`rows` inner corners in OpenCV's order (row by row); `null` for a corner
+/// that was not found (a coded target's marker hides some).
+pub fn read_corners(path: &Path, cols: usize, rows: usize) -> Result<Vec<(String, Vec<Option<Pixel>>)>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::input(path, format!("invalid JSON: {e}")))?;
     let obj = v.as_object().ok_or_else(|| Error::input(path, "expected an object of image name → [[u, v], …]"))?;
@@ -274,24 +275,53 @@ pub fn read_corners(path: &Path, cols: usize, rows: usize) -> Result<Vec<(String
         }
         let mut px = Vec::with_capacity(pts.len());
         for (k, p) in pts.iter().enumerate() {
+            if p.is_null() {
+                px.push(None);
+                continue;
+            }
             let uv = p.as_array().filter(|a| a.len() == 2).and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?)));
             let (u, v) = uv
                 .filter(|(u, v)| u.is_finite() && v.is_finite())
-                .ok_or_else(|| Error::input(path, format!("{name}: corner {k} is not [u, v]")))?;
-            px.push(Pixel { u, v });
+                .ok_or_else(|| Error::input(path, format!("{name}: corner {k} is not [u, v] or null")))?;
+            px.push(Some(Pixel { u, v }));
         }
         views.push((name.clone(), px));
     }
     Ok(views)
 }
 
+/// Corners as [`read_corners`] reads them.
+pub fn corners_json(views: &[(String, Vec<Option<Pixel>>)]) -> serde_json::Value {
+    let obj = views
+        .iter()
+        .map(|(n, px)| (n.clone(), serde_json::Value::from(px.iter().map(|p| p.map(|p| vec![p.u, p.v])).collect::<Vec<_>>())))
+        .collect();
+    serde_json::Value::Object(obj)
+}
+
 /// Zhang's calibration (Brown–Conrady k1 k2 p1 p2 k3) from a corners file.
 pub fn intrinsics(corners: &Path, board: (usize, usize), square_m: f64, size: (u32, u32)) -> Result<IntrinsicsReport> {
-    use thermoflow_operators::intrinsics::{calibrate, chessboard, View};
     let detected = read_corners(corners, board.0, board.1)?;
+    intrinsics_from_views(&detected, board, square_m, size).map_err(|e| Error::input(corners, e))
+}
+
+/// Zhang's calibration from detected corners per view (None where a corner was not found).
+pub fn intrinsics_from_views(
+    detected: &[(String, Vec<Option<Pixel>>)],
+    board: (usize, usize),
+    square_m: f64,
+    size: (u32, u32),
+) -> std::result::Result<IntrinsicsReport, String> {
+    use thermoflow_operators::intrinsics::{calibrate, chessboard, View};
     let b = chessboard(board.0, board.1, square_m);
-    let views: Vec<View> = detected.iter().map(|(_, px)| View { board: b.clone(), pixels: px.clone() }).collect();
-    let c = calibrate(&views, size.0, size.1).map_err(|e| Error::input(corners, e))?;
+    let views: Vec<View> = detected
+        .iter()
+        .map(|(_, px)| {
+            let (board, pixels) = b.iter().zip(px).filter_map(|(q, p)| Some((*q, (*p)?))).unzip();
+            View { board, pixels }
+        })
+        .collect();
+    let c = calibrate(&views, size.0, size.1).map_err(|e| e.to_string())?;
     Ok(IntrinsicsReport {
         width: size.0,
         height: size.1,
@@ -304,6 +334,99 @@ pub fn intrinsics(corners: &Path, board: (usize, usize), square_m: f64, size: (u
         views: detected.iter().map(|(n, _)| n.clone()).zip(c.view_rms_px).collect(),
         iterations: c.iterations,
     })
+}
+
+/// One view's board corners row by row, None where not found.
+pub type BoardCorners = Vec<Option<Pixel>>;
+
+/// Chessboard corners detected in image files, and the image size.
+#[derive(Debug, Clone)]
+pub struct Detections {
+    /// Per image with a board: file name and corners (None where not found).
+    pub views: Vec<(String, BoardCorners)>,
+    /// Images where no board was found.
+    pub missed: Vec<PathBuf>,
+    /// Width and height shared by all images.
+    pub size: (u32, u32),
+}
+
+/// Detects the board in every image (files, or the images of a directory in name order),
+/// at least `min_corners` of its corners (all of them for a plain chessboard), sub-pixel
+/// half-window at most `max_half`, `half_outer` where the outer squares are cut to half (see
+/// [`thermoflow_operators::chessboard::find_partial_chessboard`]). All images must have one size. Progress on stderr.
+pub fn detect_corners(
+    inputs: &[PathBuf],
+    board: (usize, usize),
+    max_half: i64,
+    min_corners: usize,
+    half_outer: bool,
+) -> Result<Detections> {
+    use rayon::prelude::*;
+    let mut files = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let mut v: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(|e| Error::input(p, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| {
+                    f.extension()
+                        .and_then(|x| x.to_str())
+                        .is_some_and(|x| matches!(x.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "tif" | "tiff" | "bmp" | "pgm"))
+                })
+                .collect();
+            v.sort();
+            files.extend(v);
+        } else {
+            files.push(p.clone());
+        }
+    }
+    if files.is_empty() {
+        let p = inputs.first().cloned().unwrap_or_default();
+        return Err(Error::input(p, "no images (png, jpg, tif, bmp, pgm) found"));
+    }
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let found: Vec<_> = files
+        .par_iter()
+        .map(|f| {
+            let r = detect_partial(f, board, max_half, min_corners, half_outer);
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if n % 10 == 0 || n == files.len() {
+                eprintln!("detecting corners: {n}/{} images", files.len());
+            }
+            r
+        })
+        .collect();
+    let mut out = Detections { views: Vec::new(), missed: Vec::new(), size: (0, 0) };
+    for (f, r) in files.iter().zip(found) {
+        let (size, corners) = r?;
+        if out.size == (0, 0) {
+            out.size = size;
+        } else if out.size != size {
+            return Err(Error::input(f, format!("{}x{} image, the others are {}x{}", size.0, size.1, out.size.0, out.size.1)));
+        }
+        let name = f.file_name().map_or_else(|| f.display().to_string(), |n| n.to_string_lossy().into_owned());
+        match corners {
+            Some(c) => out.views.push((name, c)),
+            None => out.missed.push(f.clone()),
+        }
+    }
+    Ok(out)
+}
+
+fn detect_partial(
+    path: &Path,
+    board: (usize, usize),
+    max_half: i64,
+    min_corners: usize,
+    half_outer: bool,
+) -> Result<((u32, u32), Option<BoardCorners>)> {
+    use thermoflow_operators::chessboard::{find_partial_chessboard, GrayImage};
+    let img = image::open(path).map_err(|e| Error::input(path, e))?;
+    let g = img.to_luma32f();
+    let size = (g.width(), g.height());
+    let gray = GrayImage { width: g.width() as usize, height: g.height() as usize, data: g.into_raw() };
+    let found = find_partial_chessboard(&gray, board.0, board.1, max_half, min_corners, half_outer);
+    Ok((size, found.map(|c| c.into_iter().map(|p| p.map(|(u, v)| Pixel { u, v })).collect())))
 }
 
 impl IntrinsicsReport {

@@ -199,21 +199,39 @@ enum CalibrateCommand {
         #[arg(long)]
         camera: Option<String>,
     },
-    /// Intrinsics (Brown-Conrady k1 k2 p1 p2 k3) by Zhang's method from detected chessboard
-    /// corners: a JSON object image name → [[u, v], …] in OpenCV's corner order.
+    /// Intrinsics (Brown-Conrady k1 k2 p1 p2 k3) by Zhang's method, from chessboard images
+    /// (corners detected with sub-pixel refinement; RGB or 8/16-bit thermal) or from a corners
+    /// file: a JSON object image name → [[u, v] or null, …] in OpenCV's corner order.
     Intrinsics {
-        /// The corners file.
-        #[arg(long)]
-        corners: PathBuf,
+        /// The corners file (instead of --images).
+        #[arg(long, conflicts_with = "images")]
+        corners: Option<PathBuf>,
+        /// Chessboard images: files or directories (png, jpg, tif, bmp, pgm).
+        #[arg(long, num_args = 1..)]
+        images: Vec<PathBuf>,
         /// Inner corners of the board, COLSxROWS.
         #[arg(long, value_parser = parse_board)]
         board: (usize, usize),
         /// Square size, metres.
         #[arg(long)]
         square: f64,
-        /// Image size, WxH.
+        /// Image size, WxH (with --corners; images give their own).
         #[arg(long, value_parser = parse_size)]
-        size: (u32, u32),
+        size: Option<(u32, u32)>,
+        /// With --images: a board counts with at least this many corners found (default: all;
+        /// fewer for a coded target whose marker hides some).
+        #[arg(long)]
+        min_corners: Option<usize>,
+        /// With --images: largest sub-pixel half-window, pixels (OpenCV's sample: 11).
+        #[arg(long, default_value_t = 11)]
+        window: i64,
+        /// With --images: the squares beyond the outer corners are cut to half (as on the MRT
+        /// coded target), so the outer corners' windows stay inside them.
+        #[arg(long)]
+        half_outer_squares: bool,
+        /// With --images: write the detected corners (the --corners format) to this file.
+        #[arg(long)]
+        save_corners: Option<PathBuf>,
         /// Write the result into this calibration.toml (with --camera), other lines kept.
         #[arg(long)]
         calibration: Option<PathBuf>,
@@ -325,11 +343,55 @@ fn real_main() -> anyhow::Result<()> {
             }
             println!("{}", serde_json::to_string_pretty(&imported)?);
         }
-        Command::Calibrate(CalibrateCommand::Intrinsics { corners, board, square, size, calibration, camera, json }) => {
+        Command::Calibrate(CalibrateCommand::Intrinsics {
+            corners,
+            images,
+            board,
+            square,
+            size,
+            min_corners,
+            window,
+            half_outer_squares,
+            save_corners,
+            calibration,
+            camera,
+            json,
+        }) => {
             if !(square.is_finite() && square > 0.0) {
                 anyhow::bail!("--square must be > 0 (metres)");
             }
-            let report = thermoflow::calibrate::intrinsics(&corners, board, square, size)?;
+            let report = match (corners, images.is_empty()) {
+                (Some(corners), true) => {
+                    let size = size.ok_or_else(|| anyhow::anyhow!("--corners needs --size WxH"))?;
+                    thermoflow::calibrate::intrinsics(&corners, board, square, size)?
+                }
+                (None, false) => {
+                    let all = board.0 * board.1;
+                    let min = min_corners.unwrap_or(all);
+                    if !(6..=all).contains(&min) || !(2..=50).contains(&window) {
+                        anyhow::bail!("--min-corners must be 6..={all} and --window 2..=50");
+                    }
+                    let d = thermoflow::calibrate::detect_corners(&images, board, window, min, half_outer_squares)?;
+                    for m in &d.missed {
+                        eprintln!("{}: no board found (at least {min} of {all} corners); skipped", m.display());
+                    }
+                    let n: usize = d.views.iter().map(|(_, c)| c.iter().flatten().count()).sum();
+                    eprintln!("{} of {} images with a board, {n} corners", d.views.len(), d.views.len() + d.missed.len());
+                    if let Some(f) = &save_corners {
+                        let text = thermoflow::calibrate::corners_json(&d.views).to_string();
+                        thermoflow::sink::write_atomic(f, |file| {
+                            std::io::Write::write_all(file, text.as_bytes()).map_err(|e| thermoflow::Error::output(f, e))
+                        })?;
+                    }
+                    if size.is_some_and(|s| s != d.size) {
+                        anyhow::bail!("--size differs from the images' {}x{}", d.size.0, d.size.1);
+                    }
+                    let first = images[0].clone();
+                    thermoflow::calibrate::intrinsics_from_views(&d.views, board, square, d.size)
+                        .map_err(|e| thermoflow::Error::input(first, e))?
+                }
+                _ => anyhow::bail!("give --corners FILE or --images FILE|DIR …"),
+            };
             match (&calibration, &camera) {
                 (Some(cal), Some(cam)) if cam == "rgb" || cam == "tir" => report.write(cal, cam)?,
                 (None, None) => {}

@@ -4,6 +4,7 @@
 use serde_json::Value;
 use std::path::PathBuf;
 use thermoflow_operators::camera::{Camera, Intrinsics, LensModel, Pixel};
+use thermoflow_operators::chessboard::{corner_subpix, GrayImage};
 use thermoflow_operators::frames::{Camera as CameraFrame, Transform};
 
 fn reference() -> Option<Value> {
@@ -118,4 +119,102 @@ fn import_opencv_yaml() {
     c.write(&cal, "rgb").unwrap();
     let rgb = thermoflow::campaign::read_calibration(&cal).unwrap().rgb;
     assert_eq!((rgb.camera.intrinsics.fx, rgb.camera.intrinsics.width), (535.91573396163199, 640));
+}
+
+/// Our chessboard detector on OpenCV's 13 sample images: every board found, each corner
+/// 99 % of the corners within 0.01 px of OpenCV's findChessboardCorners + cornerSubPix, the
+/// others shown to be better placed than OpenCV's; and the calibration from our corners
+/// matches OpenCV's (K within 0.5 %, RMS within 5 % or lower).
+fn gray(path: &std::path::Path) -> GrayImage {
+    let g = image::open(path).unwrap().to_luma32f();
+    GrayImage { width: g.width() as usize, height: g.height() as usize, data: g.into_raw() }
+}
+
+#[test]
+fn chessboard_detection_on_opencv_samples() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard");
+    let Some(r) = reference() else {
+        eprintln!("shared reference data not present; skipped");
+        return;
+    };
+    let theirs: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("detected_corners_subpix_opencv4.json")).unwrap()).unwrap();
+    let mut worst: f64 = 0.0;
+    let mut sum = 0.0;
+    let mut n = 0;
+    let mut off = 0;
+    let mut ours = serde_json::Map::new();
+    for (name, corners) in theirs.as_object().unwrap() {
+        let d = thermoflow::calibrate::detect_corners(&[dir.join(name)], (9, 6), 11, 54, false).unwrap();
+        assert!(d.missed.is_empty(), "{name}: no board found");
+        let found: Vec<_> = d.views[0].1.iter().map(|p| p.unwrap()).collect();
+        let mut image_worst: f64 = 0.0;
+        for c in corners.as_array().unwrap() {
+            let (u, v) = (f(&c[0]), f(&c[1]));
+            let d = found.iter().map(|p| (p.u - u).hypot(p.v - v)).fold(f64::INFINITY, f64::min);
+            image_worst = image_worst.max(d);
+            if d > 0.01 {
+                // Where they differ, which is the corner? Smaller windows (half 5 and 7) started
+                // from OpenCV's point must converge to ours.
+                let ours = found.iter().min_by(|a, b| (a.u - u).hypot(a.v - v).total_cmp(&(b.u - u).hypot(b.v - v))).unwrap();
+                for half in [5, 7] {
+                    let mut q = (u, v);
+                    corner_subpix(&gray(&dir.join(name)), std::slice::from_mut(&mut q), half, 30, 1e-4);
+                    let (to_ours, to_theirs) = ((q.0 - ours.u).hypot(q.1 - ours.v), (q.0 - u).hypot(q.1 - v));
+                    eprintln!("  {name} ({u:.2}, {v:.2}): ours {d:.3} px away; half-{half} refinement from OpenCV's ends {to_ours:.3} px from ours, {to_theirs:.3} from theirs");
+                    assert!(d < 0.05 || to_ours < to_theirs, "{name} ({u}, {v})");
+                }
+                off += 1;
+            }
+            sum += d;
+            n += 1;
+        }
+        eprintln!("{name}: max {image_worst:.4} px");
+        worst = worst.max(image_worst);
+        ours.insert(name.clone(), Value::from(found.iter().map(|p| vec![p.u, p.v]).collect::<Vec<_>>()));
+    }
+    eprintln!("corners vs OpenCV over {n}: mean {:.4} px, max {worst:.4} px, {off} beyond 0.01 px", sum / n as f64);
+    // Where a steeply inclined board brings its cut outer squares' edge into OpenCV's fixed
+    // 23×23 window (left02's bottom row), OpenCV's corner is pulled off by up to 3.6 px; our
+    // window follows the spacing, and smaller windows agree with us (checked above).
+    assert!(worst < 4.0 && off * 100 <= n, "{worst} {off}");
+    let t = tempfile::tempdir().unwrap();
+    let file = t.path().join("ours.json");
+    std::fs::write(&file, Value::Object(ours).to_string()).unwrap();
+    let cal = thermoflow::calibrate::intrinsics(&file, (9, 6), 0.025, (640, 480)).unwrap();
+    let run = &r["runs"]["default_flags_0"];
+    let k = &run["K"];
+    let rel = |a: f64, b: f64| ((a - b) / b).abs();
+    let dk = [rel(cal.fx, f(&k[0][0])), rel(cal.fy, f(&k[1][1])), rel(cal.cx, f(&k[0][2])), rel(cal.cy, f(&k[1][2]))];
+    let drms = rel(cal.rms_px, f(&run["rms"]));
+    eprintln!(
+        "calibration from our corners: max relative ΔK {:.2e}, RMS {:.4} px (ΔRMS {drms:.2e})",
+        dk.iter().cloned().fold(0.0, f64::max),
+        cal.rms_px
+    );
+    // Our RMS is the lower (0.387 against 0.409 px) by left02's better-placed bottom row:
+    // within 5 % or below.
+    assert!(dk.iter().all(|d| *d < 0.005) && cal.rms_px < 1.05 * f(&run["rms"]), "{dk:?} {drms}");
+}
+
+/// The real LWIR images of a coded target (11×9 corners, 50.5 mm squares, an ArUco marker
+/// hiding the centre): boards found with the marker's corners missing, and Zhang's
+/// calibration from them; no reference values exist (PROVENANCE.md), so the RMS is reported
+/// and bounded (0.53 px over 46 views).
+#[test]
+fn lwir_coded_target_calibrates() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_thermal_mrt_coded_target/imageDataset");
+    if !dir.exists() {
+        eprintln!("shared reference data not present; skipped");
+        return;
+    }
+    let d = thermoflow::calibrate::detect_corners(&[dir], (11, 9), 11, 40, true).unwrap();
+    let n: usize = d.views.iter().map(|(_, c)| c.iter().flatten().count()).sum();
+    eprintln!("{} of {} images with a board, {n} corners", d.views.len(), d.views.len() + d.missed.len());
+    // The marker hides 21 of the 99 corners; a corner found there would be a false one.
+    assert!(d.views.iter().all(|(_, c)| c.iter().flatten().count() <= 78));
+    assert!(d.views.len() >= 40 && n >= 40 * 50, "{} views, {n} corners", d.views.len());
+    let cal = thermoflow::calibrate::intrinsics_from_views(&d.views, (11, 9), 0.0505, d.size).unwrap();
+    eprint!("{}", cal.text());
+    // OpenCV's calibrateCamera on these corners gives the same (tests/python).
+    assert!(cal.rms_px < 0.6 && (cal.fx / cal.fy - 1.0).abs() < 0.02, "{}", cal.text());
 }

@@ -11,6 +11,7 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod chessboard;
 pub mod clustering;
 pub mod elements;
 pub mod frames;

@@ -1,0 +1,63 @@
+"""`thermoflow calibrate intrinsics --images` against OpenCV (opencv-python-headless): our
+corners, detected in the real LWIR images of the MRT coded target (an ArUco marker hides the
+board's centre, so plain findChessboardCorners cannot find it), calibrated by OpenCV's
+calibrateCamera give the camera and RMS we report; and on OpenCV's own chessboard samples
+our detection calibrates to OpenCV's K."""
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import SHARED, thermoflow
+
+LWIR = SHARED / "reference" / "calib_thermal_mrt_coded_target" / "imageDataset"
+SAMPLES = SHARED / "reference" / "calib_opencv_chessboard"
+
+
+def opencv_calibrate(corners, cols, square, size):
+    obj, img = [], []
+    for pts in corners.values():
+        o = [[k % cols * square, k // cols * square, 0.0] for k, p in enumerate(pts) if p is not None]
+        obj.append(np.array(o, np.float32))
+        img.append(np.array([p for p in pts if p is not None], np.float32))
+    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, size, None, None)
+    return rms, K, dist.ravel()
+
+
+@pytest.mark.skipif(not LWIR.exists(), reason="shared reference data not present")
+def test_lwir_coded_target_against_opencv(tmp_path):
+    saved = tmp_path / "corners.json"
+    p = thermoflow("calibrate", "intrinsics", "--images", LWIR, "--board", "11x9", "--square", 0.0505,
+                   "--min-corners", 40, "--half-outer-squares", "--save-corners", saved, "--json")
+    ours = json.loads(p.stdout)
+    corners = json.loads(saved.read_text())
+    found = sum(p is not None for v in corners.values() for p in v)
+    # 60 images; the marker hides 21 of the 99 corners: at most 78 per view.
+    assert len(corners) >= 40 and found >= 40 * 50
+    assert all(sum(p is not None for p in v) <= 78 for v in corners.values())
+    rms, K, dist = opencv_calibrate(corners, 11, 0.0505, (ours["width"], ours["height"]))
+    print(f"LWIR: {len(corners)} views, {found} corners; ours RMS {ours['rms_px']:.4f} px fx {ours['fx']:.3f}; "
+          f"OpenCV on our corners RMS {rms:.4f} px fx {K[0, 0]:.3f}")
+    for a, b in [(ours["fx"], K[0, 0]), (ours["fy"], K[1, 1]), (ours["cx"], K[0, 2]), (ours["cy"], K[1, 2])]:
+        assert abs(a - b) <= 1e-4 * abs(b)
+    assert abs(ours["rms_px"] - rms) <= 1e-4 * rms
+    # Sub-pixel corners on a 382x288 thermal camera: well under a pixel.
+    assert ours["rms_px"] < 0.6
+    assert abs(ours["fx"] / ours["fy"] - 1) < 0.02
+    assert abs(ours["cx"] - 191) < 40 and abs(ours["cy"] - 144) < 30
+
+
+@pytest.mark.skipif(not SAMPLES.exists(), reason="shared reference data not present")
+def test_samples_detected_and_calibrated_like_opencv(tmp_path):
+    saved = tmp_path / "corners.json"
+    p = thermoflow("calibrate", "intrinsics", "--images", SAMPLES, "--board", "9x6", "--square", 0.025,
+                   "--save-corners", saved, "--json")
+    ours = json.loads(p.stdout)
+    corners = json.loads(saved.read_text())
+    assert len(corners) == 13
+    theirs = json.loads((SAMPLES / "detected_corners_subpix_opencv4.json").read_text())
+    _, K_theirs, _ = opencv_calibrate(theirs, 9, 0.025, (640, 480))
+    for a, b in [(ours["fx"], K_theirs[0, 0]), (ours["fy"], K_theirs[1, 1]),
+                 (ours["cx"], K_theirs[0, 2]), (ours["cy"], K_theirs[1, 2])]:
+        assert abs(a - b) <= 5e-3 * abs(b)
