@@ -687,3 +687,132 @@ mod import_tests {
         assert_eq!((c.width, c.fy, c.cy, c.distortion.len()), (464, 401.0, 173.5, 5));
     }
 }
+
+/// Settings of `calibrate targets`.
+#[derive(Debug, Clone)]
+pub struct TargetSearch {
+    /// rgb or tir.
+    pub camera: String,
+    /// Only these rooms (all when empty).
+    pub rooms: Vec<String>,
+    /// Only these scans (all when empty).
+    pub scans: Vec<String>,
+    /// LiDAR intensity of retro-reflective points; None: automatic (see
+    /// [`thermoflow_operators::targets::auto_intensity_threshold`]).
+    pub min_intensity: Option<f64>,
+    /// Hot (above the background) or cold targets; RGB: bright or dark.
+    pub polarity: thermoflow_operators::targets::Polarity,
+    /// Largest distance between a projected LiDAR target and its blob, pixels.
+    pub max_px: f64,
+}
+
+/// One proposed correspondence.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProposedTarget {
+    /// `room/scan/k`.
+    pub target: String,
+    /// Room.
+    pub room: String,
+    /// Scan.
+    pub scan: String,
+    /// LiDAR-frame centre, metres.
+    pub lidar: [f64; 3],
+    /// Blob centroid in the image.
+    pub pixel: [f64; 2],
+    /// Where the current calibration projects the LiDAR centre.
+    pub projected: [f64; 2],
+    /// Distance between the two, pixels.
+    pub offset_px: f64,
+    /// LiDAR points of the target.
+    pub lidar_points: usize,
+    /// Blob area, pixels.
+    pub blob_area: usize,
+}
+
+/// What `calibrate targets` found.
+#[derive(Debug, Clone, Serialize)]
+pub struct TargetsReport {
+    /// Proposed correspondences, for the user to confirm (the `calibrate pnp` CSV).
+    pub proposed: Vec<ProposedTarget>,
+    /// Per scan: room/scan, LiDAR targets, blobs, correspondences.
+    pub scans: Vec<(String, usize, usize, usize)>,
+}
+
+impl TargetsReport {
+    /// The `calibrate pnp` input: `target,x,y,z,u,v` and the evidence.
+    pub fn csv(&self) -> String {
+        let mut s = String::from("target,x,y,z,u,v,offset_px,lidar_points,blob_area\n");
+        for t in &self.proposed {
+            s += &format!(
+                "{},{:?},{:?},{:?},{:?},{:?},{:.3},{},{}\n",
+                t.target, t.lidar[0], t.lidar[1], t.lidar[2], t.pixel[0], t.pixel[1], t.offset_px, t.lidar_points, t.blob_area
+            );
+        }
+        s
+    }
+
+    /// A summary for the terminal.
+    pub fn text(&self) -> String {
+        let mut s = String::from("scan                 lidar_targets  blobs  proposed\n");
+        for (n, l, b, p) in &self.scans {
+            s += &format!("{n:<20} {l:>13}  {b:>5}  {p:>8}\n");
+        }
+        s += &format!("{} proposed correspondences\n", self.proposed.len());
+        s
+    }
+}
+
+/// Finds retro-reflective targets in each scan's LiDAR points and hot/cold (TIR) or bright/dark
+/// (RGB) blobs in its image, projects the LiDAR targets with the campaign's current
+/// calibration and pairs them with blobs by mutual nearest neighbours. Correspondences of all
+/// the scans constrain the one camera-from-LiDAR transform (each in its own scan's LiDAR frame).
+pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<TargetsReport> {
+    use crate::campaign::{find_file, Campaign};
+    use thermoflow_operators::targets::{auto_intensity_threshold, find_blobs, lidar_targets, propose_correspondences, BlobParams};
+    let c = Campaign::open(campaign)?;
+    let setup = match search.camera.as_str() {
+        "rgb" => &c.calibration.rgb,
+        "tir" => &c.calibration.tir,
+        other => return Err(Error::input(campaign.join("calibration.toml"), format!("no camera '{other}' (rgb or tir)"))),
+    };
+    let size = (setup.camera.intrinsics.width, setup.camera.intrinsics.height);
+    let mut report = TargetsReport { proposed: Vec::new(), scans: Vec::new() };
+    let wanted = |list: &[String], name: &str| list.is_empty() || list.iter().any(|n| n == name);
+    for scan in c.scans().filter(|s| wanted(&search.rooms, &s.room) && wanted(&search.scans, &s.scan)) {
+        let lidar_path = find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?;
+        let lidar = crate::lidar::read_lidar(&lidar_path)?;
+        let Some(intensity) = &lidar.intensity else {
+            return Err(Error::input(lidar_path, "no intensity: retro-reflective targets cannot be told apart"));
+        };
+        let thr = search.min_intensity.or_else(|| auto_intensity_threshold(intensity)).unwrap_or(f64::INFINITY);
+        let found = lidar_targets(&lidar.xyz, intensity, thr, 0.05, 10, 0.5);
+        let (values, width, height) = if search.camera == "tir" {
+            let img = crate::images::read_raw16(&find_file(&scan.dir, "tir", &["png", "tiff", "tif"])?, size)?;
+            (img.data.iter().map(|&v| v as f32).collect::<Vec<f32>>(), img.width, img.height)
+        } else {
+            let img = crate::images::read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size)?;
+            let luma = img.data.chunks_exact(3).map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).collect();
+            (luma, img.width, img.height)
+        };
+        let blobs = find_blobs(&values, width as usize, height as usize, search.polarity, &BlobParams::default());
+        let projected: Vec<Option<Pixel>> =
+            found.iter().map(|t| setup.camera.project(setup.camera_from_lidar.apply(t.centre)).ok()).collect();
+        let pairs = propose_correspondences(&projected, &blobs, search.max_px);
+        for (k, (t, b, dist)) in pairs.iter().enumerate() {
+            let (tg, bl, pr) = (&found[*t], &blobs[*b], projected[*t].expect("paired targets project"));
+            report.proposed.push(ProposedTarget {
+                target: format!("{}/{}/{k}", scan.room, scan.scan),
+                room: scan.room.clone(),
+                scan: scan.scan.clone(),
+                lidar: tg.centre,
+                pixel: [bl.pixel.u, bl.pixel.v],
+                projected: [pr.u, pr.v],
+                offset_px: *dist,
+                lidar_points: tg.points,
+                blob_area: bl.area,
+            });
+        }
+        report.scans.push((format!("{}/{}", scan.room, scan.scan), found.len(), blobs.len(), pairs.len()));
+    }
+    Ok(report)
+}

@@ -159,6 +159,10 @@ enum Command {
         /// TIR noise (NETD) in millikelvin; 0 for noise-free counts.
         #[arg(long, default_value_t = synth::DEFAULT_NETD_MK)]
         netd_mk: f64,
+        /// Calibration targets per room: 20 cm retro-reflective heated squares on the walls
+        /// (ground_truth/targets.csv), for `calibrate targets`.
+        #[arg(long, default_value_t = 0)]
+        targets: usize,
     },
 }
 
@@ -238,6 +242,38 @@ enum CalibrateCommand {
         /// Which camera to write: rgb or tir.
         #[arg(long)]
         camera: Option<String>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Target extraction: retro-reflective targets as clusters of high-intensity LiDAR points,
+    /// hot/cold (TIR) or bright/dark (RGB) blobs in the images, paired by projecting the LiDAR
+    /// targets with the current calibration (mutual nearest within --max-px). Writes the
+    /// proposed correspondences as the `calibrate pnp` CSV, for the user to confirm.
+    Targets {
+        /// The campaign.
+        campaign: PathBuf,
+        /// Which camera: rgb or tir.
+        #[arg(long)]
+        camera: String,
+        /// Only this room (repeatable).
+        #[arg(long = "room")]
+        rooms: Vec<String>,
+        /// Only this scan (repeatable).
+        #[arg(long = "scan")]
+        scans: Vec<String>,
+        /// LiDAR intensity of retro-reflective points (default: median + 10 robust σ).
+        #[arg(long)]
+        min_intensity: Option<f64>,
+        /// Cooled targets (TIR) or dark ones (RGB) instead of heated / bright.
+        #[arg(long)]
+        cold: bool,
+        /// Largest offset between a projected LiDAR target and its blob, pixels.
+        #[arg(long, default_value_t = 25.0)]
+        max_px: f64,
+        /// Write the correspondences CSV here (default: print it).
+        #[arg(long)]
+        out: Option<PathBuf>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -403,6 +439,37 @@ fn real_main() -> anyhow::Result<()> {
                 print!("{}", report.text());
             }
         }
+        Command::Calibrate(CalibrateCommand::Targets { campaign, camera, rooms, scans, min_intensity, cold, max_px, out, json }) => {
+            use thermoflow_operators::targets::Polarity;
+            if !(max_px.is_finite() && max_px > 0.0) || min_intensity.is_some_and(|v| !v.is_finite()) {
+                anyhow::bail!("--max-px must be > 0 and --min-intensity finite");
+            }
+            let search = thermoflow::calibrate::TargetSearch {
+                camera,
+                rooms,
+                scans,
+                min_intensity,
+                polarity: if cold { Polarity::Below } else { Polarity::Above },
+                max_px,
+            };
+            let report = thermoflow::calibrate::extract_targets(&campaign, &search)?;
+            if report.scans.is_empty() {
+                anyhow::bail!("{}: no scans match --room/--scan", campaign.display());
+            }
+            let csv = report.csv();
+            match &out {
+                Some(f) => thermoflow::sink::write_atomic(f, |file| {
+                    std::io::Write::write_all(file, csv.as_bytes()).map_err(|e| thermoflow::Error::output(f, e))
+                })?,
+                None if !json => print!("{csv}"),
+                None => {}
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                eprint!("{}", report.text());
+            }
+        }
         Command::Calibrate(CalibrateCommand::Pnp { calibration, camera, targets, threshold_px, write, no_refine, json }) => {
             if !(threshold_px.is_finite() && threshold_px > 0.0) {
                 anyhow::bail!("--threshold-px must be > 0");
@@ -526,9 +593,18 @@ fn real_main() -> anyhow::Result<()> {
                 std::fs::write(&path, body).with_context(|| format!("{}: cannot write", path.display()))?;
             }
         }
-        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset, netd_mk } => {
-            let cfg =
-                SynthConfig { rooms, seed, poses, points_per_scan: points, rgb_size, tir_size, camera_offset_m: camera_offset, netd_mk };
+        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset, netd_mk, targets } => {
+            let cfg = SynthConfig {
+                rooms,
+                seed,
+                poses,
+                points_per_scan: points,
+                rgb_size,
+                tir_size,
+                camera_offset_m: camera_offset,
+                netd_mk,
+                targets,
+            };
             synth::write_campaign(&out, &cfg).with_context(|| format!("writing {}", out.display()))?;
             println!("wrote synthetic campaign ({rooms} rooms × {poses} scans, seed {seed}) to {}", out.display());
         }

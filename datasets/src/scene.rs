@@ -26,6 +26,8 @@ pub mod label {
     pub const COOLING_PANEL: i32 = 9;
     /// Pipe.
     pub const PIPE: i32 = 10;
+    /// Calibration target: retro-reflective (high LiDAR intensity), heated, white.
+    pub const TARGET: i32 = 11;
 }
 
 /// Hits closer than this along a ray are ignored (self-intersection guard), metres.
@@ -475,6 +477,65 @@ impl Scene {
             reflected_temp_c: wall_t + rng.range(-0.5, 0.5),
             relative_humidity: rng.range(0.35, 0.65),
         }
+    }
+}
+
+impl Scene {
+    /// Adds `n` calibration targets (square, `side` metres, 3 mm in front of a wall, heated
+    /// `heat_k` above the wall, white, retro-reflective) where the tripod sees their centre,
+    /// between 0.9 m and 0.6 m below the ceiling; returns their centres (room frame).
+    pub fn add_targets(&mut self, n: usize, side: f64, heat_k: f64, emissivity: f64, rng: &mut Rng) -> Vec<[f64; 3]> {
+        let [w, d, h] = self.dims;
+        let mut centres: Vec<[f64; 3]> = Vec::new();
+        let mut tries = 0;
+        while centres.len() < n && tries < 100 * n.max(1) {
+            tries += 1;
+            let wall = rng.int(0, 3);
+            let z = rng.range(0.9, h - 0.6);
+            let (axis, pos, along) = match wall {
+                0 => (1, 0.003, rng.range(0.4, w - 0.4)),
+                1 => (1, d - 0.003, rng.range(0.4, w - 0.4)),
+                2 => (0, 0.003, rng.range(0.4, d - 0.4)),
+                _ => (0, w - 0.003, rng.range(0.4, d - 0.4)),
+            };
+            let c = if axis == 1 { [along, pos, z] } else { [pos, along, z] };
+            // Apart from each other, seen by the tripod (not behind furniture, the column or
+            // inside the board).
+            if centres.iter().any(|q| (0..3).map(|k| (q[k] - c[k]).powi(2)).sum::<f64>() < 0.8f64.powi(2)) {
+                continue;
+            }
+            let half = side / 2.0;
+            let (lo, hi) = if axis == 1 {
+                ([c[0] - half, z - half], [c[0] + half, z + half])
+            } else {
+                ([c[1] - half, z - half], [c[1] + half, z + half])
+            };
+            let object = Object {
+                shape: Shape::Rect { axis, pos, lo, hi },
+                material: Material {
+                    label: label::TARGET,
+                    emissivity,
+                    colour: [1.0, 1.0, 1.0],
+                    temperature: TempField::Const(self.wall_temp_c + heat_k),
+                },
+                element: None,
+            };
+            self.objects.push(object);
+            let oi = self.objects.len() - 1;
+            let corners_seen = [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0), (0.0, 0.0)].iter().all(|(a, b)| {
+                let mut p = c;
+                let (i, j) = if axis == 1 { (0, 2) } else { (1, 2) };
+                p[i] += a * half * 0.9;
+                p[j] += b * half * 0.9;
+                self.cast_hits_object(&p, oi) && self.sees(self.tripod, p, 0.01)
+            });
+            if corners_seen {
+                centres.push(c);
+            } else {
+                self.objects.pop();
+            }
+        }
+        centres
     }
 }
 

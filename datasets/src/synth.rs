@@ -34,6 +34,10 @@ pub const DEFAULT_CAMERA_OFFSET_M: f64 = 0.08;
 pub const RANGE_NOISE_M: f64 = 0.004;
 /// Default TIR noise-equivalent temperature difference, mK (the seed's FLIR A50: 35 mK).
 pub const DEFAULT_NETD_MK: f64 = 35.0;
+/// Side of a synthetic calibration target, metres.
+pub const TARGET_SIDE_M: f64 = 0.2;
+/// LiDAR intensity of a retro-reflective target (diffuse surfaces: 255 × albedo).
+pub const RETROREFLECTIVE_INTENSITY: f32 = 2000.0;
 /// RGB noise, standard deviation in 8-bit levels.
 pub const RGB_NOISE: f64 = 2.0;
 /// LiDAR half field of view across x and y of its frame, degrees.
@@ -70,6 +74,10 @@ pub struct SynthConfig {
     pub camera_offset_m: f64,
     /// TIR noise (NETD), millikelvin; 0 for noise-free counts.
     pub netd_mk: f64,
+    /// Calibration targets per room (0: none): 20 cm squares on the walls, retro-reflective
+    /// (LiDAR intensity 2000, other surfaces ≤ 255), heated 15 K, white; their centres in
+    /// `ground_truth/targets.csv`.
+    pub targets: usize,
 }
 
 impl Default for SynthConfig {
@@ -83,6 +91,7 @@ impl Default for SynthConfig {
             tir_size: (464, 348),
             camera_offset_m: DEFAULT_CAMERA_OFFSET_M,
             netd_mk: DEFAULT_NETD_MK,
+            targets: 0,
         }
     }
 }
@@ -102,7 +111,12 @@ impl SynthConfig {
             self.camera_offset_m.to_bits(),
             self.netd_mk.to_bits(),
         ];
-        parts.iter().fold(GENERATOR_VERSION as u64, |h, p| mix(h ^ p))
+        let h = parts.iter().fold(GENERATOR_VERSION as u64, |h, p| mix(h ^ p));
+        if self.targets > 0 {
+            mix(h ^ mix(self.targets as u64 ^ 0x7461_7267))
+        } else {
+            h
+        }
     }
 }
 
@@ -404,7 +418,11 @@ fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usiz
             let c = obj.material.colour;
             P {
                 xyz: [(d[0] * range) as f32, (d[1] * range) as f32, (d[2] * range) as f32],
-                intensity: (255.0 * (0.3 * c[0] + 0.59 * c[1] + 0.11 * c[2])) as f32,
+                intensity: if obj.material.label == label::TARGET {
+                    RETROREFLECTIVE_INTENSITY
+                } else {
+                    (255.0 * (0.3 * c[0] + 0.59 * c[1] + 0.11 * c[2])) as f32
+                },
                 label: obj.material.label,
                 temp: obj.material.temperature.at(p_true) as f32,
                 rgb_vis: geo.truly_visible(scene, &rig.rgb, p_true),
@@ -512,11 +530,18 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
     write_file(&dir.join("calibration.toml"), calibration_toml(&rig).as_bytes())?;
     let gt = dir.join("ground_truth");
     let mut elements_csv = String::from("room,element,kind,cx,cy,cz\n");
+    let mut targets_csv = String::from("room,target,x,y,z\n");
     let mut poses_csv = String::from("room,scan,m00,m01,m02,m03,m10,m11,m12,m13,m20,m21,m22,m23,m30,m31,m32,m33\n");
     for r in 0..cfg.rooms {
         let room = format!("room{r:02}");
         let mut room_rng = Rng::new(mix(cfg.seed ^ mix(r as u64 + 1)));
-        let scene = Scene::generate(&mut room_rng, SURFACE_EMISSIVITY, BOARD_EMISSIVITY);
+        let mut scene = Scene::generate(&mut room_rng, SURFACE_EMISSIVITY, BOARD_EMISSIVITY);
+        if cfg.targets > 0 {
+            let mut target_rng = Rng::new(mix(cfg.seed ^ mix(r as u64 + 1) ^ 0x7461_7267));
+            for (k, c) in scene.add_targets(cfg.targets, TARGET_SIDE_M, 15.0, SURFACE_EMISSIVITY, &mut target_rng).iter().enumerate() {
+                let _ = writeln!(targets_csv, "{room},t{k:02},{:?},{:?},{:?}", c[0], c[1], c[2]);
+            }
+        }
         let (c, s) = (scene.heading.cos(), scene.heading.sin());
         let station = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         let room_from_world = Transform::<Room, World>::from_rotation_translation(station, scene.tripod).expect("rotation about z");
@@ -618,6 +643,9 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
         )?;
     }
     write_file(&gt.join("elements.csv"), elements_csv.as_bytes())?;
+    if cfg.targets > 0 {
+        write_file(&gt.join("targets.csv"), targets_csv.as_bytes())?;
+    }
     write_file(&gt.join("poses.csv"), poses_csv.as_bytes())?;
     io::stdout().flush()
 }
@@ -626,7 +654,7 @@ impl Scene {
     /// False for surface samples buried inside another solid (e.g. a light's top face
     /// against the ceiling): a short ray along no direction can tell, so test the nearest
     /// surface from just in front of the sample along each axis.
-    fn cast_hits_object(&self, p: &[f64; 3], object: usize) -> bool {
+    pub(crate) fn cast_hits_object(&self, p: &[f64; 3], object: usize) -> bool {
         // A sample is exposed when some axis direction leaves it into free space.
         for k in 0..3 {
             for s in [-1.0, 1.0] {

@@ -24,4 +24,5 @@ pub mod radiometry;
 pub mod rig;
 pub mod sampling;
 pub mod selection;
+pub mod targets;
 pub mod visibility;
