@@ -138,11 +138,11 @@ impl PnpReport {
     }
 }
 
-fn fmt_vec(v: &[f64; 3]) -> String {
+pub(crate) fn fmt_vec(v: &[f64; 3]) -> String {
     format!("[{:?}, {:?}, {:?}]", v[0], v[1], v[2])
 }
 
-fn fmt_matrix(m: &[[f64; 3]; 3]) -> String {
+pub(crate) fn fmt_matrix(m: &[[f64; 3]; 3]) -> String {
     format!("[{}, {}, {}]", fmt_vec(&m[0]), fmt_vec(&m[1]), fmt_vec(&m[2]))
 }
 

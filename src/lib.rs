@@ -20,6 +20,7 @@ pub mod pipeline;
 pub mod plan;
 pub mod ply;
 pub mod process;
+pub mod register;
 pub mod render;
 pub mod run;
 pub mod schema;

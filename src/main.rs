@@ -130,6 +130,28 @@ enum Command {
         #[arg(long)]
         poses: Option<PathBuf>,
     },
+    /// A room's [station] from control points (CSV `name,station_x,station_y,station_z,
+    /// room_x,room_y,room_z`: the station's frame W ↔ the room frame) by absolute orientation
+    /// (Umeyama); prints residuals; `--write` puts rotation/translation into room.toml.
+    RegisterStations {
+        /// The campaign.
+        campaign: PathBuf,
+        /// The room.
+        #[arg(long)]
+        room: String,
+        /// The control points.
+        #[arg(long)]
+        control: PathBuf,
+        /// Fit a scale too (7 DoF); reported, not writable ([station] is rigid).
+        #[arg(long)]
+        with_scale: bool,
+        /// Write [station] into the room's room.toml, other lines kept.
+        #[arg(long)]
+        write: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Write a synthetic campaign with ground truth.
     Synth {
         /// Output directory (must not exist or be empty).
@@ -591,6 +613,22 @@ fn real_main() -> anyhow::Result<()> {
             if let Some(path) = json {
                 let body = serde_json::to_vec_pretty(&report)?;
                 std::fs::write(&path, body).with_context(|| format!("{}: cannot write", path.display()))?;
+            }
+        }
+        Command::RegisterStations { campaign, room, control, with_scale, write, json } => {
+            let c = thermoflow::campaign::Campaign::open(&campaign)?;
+            if !c.rooms.iter().any(|r| r.name == room) {
+                anyhow::bail!("{}: no room '{room}'", campaign.join("rooms").display());
+            }
+            let fit = thermoflow::register::fit_station(&room, &control, with_scale)?;
+            if write {
+                let path = fit.write(&campaign)?;
+                eprintln!("wrote [station] of {}", path.display());
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&fit)?);
+            } else {
+                print!("{}", fit.text());
             }
         }
         Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset, netd_mk, targets } => {

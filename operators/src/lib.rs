@@ -21,6 +21,7 @@ pub mod metrics;
 pub mod planning;
 pub mod pnp;
 pub mod radiometry;
+pub mod registration;
 pub mod rig;
 pub mod sampling;
 pub mod selection;

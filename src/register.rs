@@ -1,0 +1,124 @@
+//! `thermoflow register-stations`: a room's [station] (DESIGN §2) from control points by
+//! absolute orientation (Umeyama), with residuals.
+use crate::calibrate::{fmt_matrix, fmt_vec, replace_keys};
+use crate::error::{Error, Result};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use thermoflow_operators::registration::absolute_orientation;
+
+/// A station fit.
+#[derive(Debug, Clone, Serialize)]
+pub struct StationFit {
+    /// Room.
+    pub room: String,
+    /// Scale (1 unless fitted with scale).
+    pub scale: f64,
+    /// `X_room = scale · rotation · X_W + translation`, row-major.
+    pub rotation: [[f64; 3]; 3],
+    /// See rotation, metres.
+    pub translation: [f64; 3],
+    /// RMS of the control point residuals, metres.
+    pub rms_m: f64,
+    /// Per control point: name and residual, metres.
+    pub residuals: Vec<(String, f64)>,
+}
+
+/// A control point: name, station-frame position, room-frame position (metres).
+pub type ControlPoint = (String, [f64; 3], [f64; 3]);
+
+/// Reads `name,station_x,station_y,station_z,room_x,room_y,room_z` (station frame W ↔ room
+/// frame, metres); columns found by name, `name` optional.
+pub fn read_control(path: &Path) -> Result<Vec<ControlPoint>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+    let (_, header) = lines.next().ok_or_else(|| Error::input(path, "empty file"))?;
+    let header: Vec<&str> = header.split(',').map(str::trim).collect();
+    let names = ["station_x", "station_y", "station_z", "room_x", "room_y", "room_z"];
+    let mut cols = [0usize; 6];
+    for (k, n) in names.iter().enumerate() {
+        cols[k] = header.iter().position(|h| h == n).ok_or_else(|| Error::input(path, format!("no column '{n}'")))?;
+    }
+    let name_col = header.iter().position(|h| *h == "name");
+    let mut out = Vec::new();
+    for (line, l) in lines {
+        let f: Vec<&str> = l.split(',').map(str::trim).collect();
+        let mut v = [0.0; 6];
+        for (k, &c) in cols.iter().enumerate() {
+            v[k] = f.get(c).and_then(|s| s.parse::<f64>().ok()).filter(|x| x.is_finite()).ok_or_else(|| {
+                Error::input(
+                    path,
+                    format!("line {}: '{}' in column {} is not a finite number", line + 1, f.get(c).unwrap_or(&""), names[k]),
+                )
+            })?;
+        }
+        let name = name_col.and_then(|c| f.get(c)).map_or_else(|| format!("{}", out.len()), |s| s.to_string());
+        out.push((name, [v[0], v[1], v[2]], [v[3], v[4], v[5]]));
+    }
+    Ok(out)
+}
+
+/// Fits the room's station from the control points.
+pub fn fit_station(room: &str, control: &Path, with_scale: bool) -> Result<StationFit> {
+    let pts = read_control(control)?;
+    let src: Vec<[f64; 3]> = pts.iter().map(|p| p.1).collect();
+    let dst: Vec<[f64; 3]> = pts.iter().map(|p| p.2).collect();
+    let sim = absolute_orientation(&src, &dst, with_scale).map_err(|e| Error::input(control, e))?;
+    let res = sim.residuals(&src, &dst);
+    let rms_m = (res.iter().map(|e| e * e).sum::<f64>() / res.len() as f64).sqrt();
+    Ok(StationFit {
+        room: room.to_string(),
+        scale: sim.scale,
+        rotation: sim.rotation,
+        translation: sim.translation,
+        rms_m,
+        residuals: pts.iter().map(|p| p.0.clone()).zip(res).collect(),
+    })
+}
+
+impl StationFit {
+    /// A table for the terminal.
+    pub fn text(&self) -> String {
+        let mut s = String::from("control point    residual_m\n");
+        for (n, r) in &self.residuals {
+            s += &format!("{n:<16} {r:.4}\n");
+        }
+        s += &format!(
+            "{}: RMS {:.4} m over {} points, scale {:?}\nrotation = {}\ntranslation = {}\n",
+            self.room,
+            self.rms_m,
+            self.residuals.len(),
+            self.scale,
+            fmt_matrix(&self.rotation),
+            fmt_vec(&self.translation)
+        );
+        s
+    }
+
+    /// Writes `[station]` into the room's room.toml (created if missing), other lines kept.
+    /// DESIGN's [station] is rigid: a fit with a scale other than 1 cannot be written.
+    pub fn write(&self, campaign: &Path) -> Result<PathBuf> {
+        let path = campaign.join("rooms").join(&self.room).join("room.toml");
+        if (self.scale - 1.0).abs() > 1e-9 {
+            return Err(Error::input(
+                &path,
+                format!("[station] is rigid (DESIGN §2) but the fit has scale {:?}; fit without --with-scale", self.scale),
+            ));
+        }
+        let old = if path.exists() { std::fs::read_to_string(&path).map_err(|e| Error::input(&path, e))? } else { String::new() };
+        let keys = [("rotation", fmt_matrix(&self.rotation)), ("translation", fmt_vec(&self.translation))];
+        let new = replace_keys(&old, "station", &keys).unwrap_or_else(|| {
+            let sep = if old.is_empty() || old.ends_with("\n\n") {
+                ""
+            } else if old.ends_with('\n') {
+                "\n"
+            } else {
+                "\n\n"
+            };
+            format!("{old}{sep}[station]\nrotation = {}\ntranslation = {}\n", keys[0].1, keys[1].1)
+        });
+        crate::sink::write_atomic(&path, |f| std::io::Write::write_all(f, new.as_bytes()).map_err(|e| Error::output(&path, e)))?;
+        // The result must read back as a valid room.
+        crate::campaign::Campaign::open(campaign)?;
+        Ok(path)
+    }
+}
