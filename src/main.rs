@@ -185,6 +185,13 @@ enum Command {
         /// (ground_truth/targets.csv), for `calibrate targets`.
         #[arg(long, default_value_t = 0)]
         targets: usize,
+        /// The head as built differs from calibration.toml's design values: each axis point
+        /// moved by this much, metres (ground_truth/rig.toml holds the truth).
+        #[arg(long, default_value_t = 0.0)]
+        head_offset: f64,
+        /// …and each axis tilted by this much, degrees.
+        #[arg(long, default_value_t = 0.0)]
+        head_tilt: f64,
     },
 }
 
@@ -631,7 +638,10 @@ fn real_main() -> anyhow::Result<()> {
                 print!("{}", fit.text());
             }
         }
-        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset, netd_mk, targets } => {
+        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset, netd_mk, targets, head_offset, head_tilt } => {
+            if !(head_offset.is_finite() && head_tilt.is_finite() && head_offset.abs() <= 0.5 && head_tilt.abs() <= 20.0) {
+                anyhow::bail!("--head-offset must be within ±0.5 m and --head-tilt within ±20°");
+            }
             let cfg = SynthConfig {
                 rooms,
                 seed,
@@ -642,6 +652,8 @@ fn real_main() -> anyhow::Result<()> {
                 camera_offset_m: camera_offset,
                 netd_mk,
                 targets,
+                head_offset_m: head_offset,
+                head_tilt_deg: head_tilt,
             };
             synth::write_campaign(&out, &cfg).with_context(|| format!("writing {}", out.display()))?;
             println!("wrote synthetic campaign ({rooms} rooms × {poses} scans, seed {seed}) to {}", out.display());

@@ -78,6 +78,12 @@ pub struct SynthConfig {
     /// (LiDAR intensity 2000, other surfaces ≤ 255), heated 15 K, white; their centres in
     /// `ground_truth/targets.csv`.
     pub targets: usize,
+    /// The true head geometry differs from the design values written to calibration.toml
+    /// (as the seed's hardware did): each axis point moved by this much in a random
+    /// direction, metres…
+    pub head_offset_m: f64,
+    /// …and each axis tilted by this much, degrees. The true axes are in ground_truth/rig.toml.
+    pub head_tilt_deg: f64,
 }
 
 impl Default for SynthConfig {
@@ -92,6 +98,8 @@ impl Default for SynthConfig {
             camera_offset_m: DEFAULT_CAMERA_OFFSET_M,
             netd_mk: DEFAULT_NETD_MK,
             targets: 0,
+            head_offset_m: 0.0,
+            head_tilt_deg: 0.0,
         }
     }
 }
@@ -112,8 +120,9 @@ impl SynthConfig {
             self.netd_mk.to_bits(),
         ];
         let h = parts.iter().fold(GENERATOR_VERSION as u64, |h, p| mix(h ^ p));
-        if self.targets > 0 {
-            mix(h ^ mix(self.targets as u64 ^ 0x7461_7267))
+        let h = if self.targets > 0 { mix(h ^ mix(self.targets as u64 ^ 0x7461_7267)) } else { h };
+        if self.head_offset_m != 0.0 || self.head_tilt_deg != 0.0 {
+            mix(h ^ mix(self.head_offset_m.to_bits() ^ mix(self.head_tilt_deg.to_bits())))
         } else {
             h
         }
@@ -518,6 +527,28 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
     }
     let mut rng = Rng::new(cfg.seed);
     let rig = SynthRig::generate(&mut rng, cfg);
+    // The head as built: the design axes moved and tilted (rendering and poses.csv use it).
+    let true_axes_raw = if cfg.head_offset_m != 0.0 || cfg.head_tilt_deg != 0.0 {
+        let mut hrng = Rng::new(mix(cfg.seed ^ 0x6865_6164));
+        let mut unit = || {
+            let v = nalgebra::Vector3::new(hrng.range(-1.0, 1.0), hrng.range(-1.0, 1.0), hrng.range(-1.0, 1.0));
+            v / v.norm().max(1e-12)
+        };
+        let a = rig.axes_raw;
+        let tilt = |axis: [f64; 3], dir: nalgebra::Vector3<f64>| {
+            let ax = nalgebra::Vector3::from(axis).normalize();
+            let about = ax.cross(&dir).normalize();
+            let r = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(about), cfg.head_tilt_deg.to_radians());
+            let t = r * ax;
+            [t[0], t[1], t[2]]
+        };
+        let shift = |p: [f64; 3], dir: nalgebra::Vector3<f64>| [0, 1, 2].map(|k| p[k] + cfg.head_offset_m * dir[k]);
+        let (d0, d1, d2, d3) = (unit(), unit(), unit(), unit());
+        [tilt(a[0], d0), shift(a[1], d1), tilt(a[2], d2), shift(a[3], d3)]
+    } else {
+        rig.axes_raw
+    };
+    let true_axes = RigAxes::new(true_axes_raw[0], true_axes_raw[1], true_axes_raw[2], true_axes_raw[3]).expect("valid synthetic axes");
     write_file(
         &dir.join("campaign.toml"),
         format!(
@@ -562,7 +593,7 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
         let mut element_points = vec![0usize; scene.elements.len()];
         for (k, (yaw, pitch)) in poses(cfg.poses).into_iter().enumerate() {
             let scan = format!("s{k:03}");
-            let geo = ScanGeometry { room_from_lidar: room_from_world * rig.axes.world_from_lidar(yaw.to_radians(), pitch.to_radians()) };
+            let geo = ScanGeometry { room_from_lidar: room_from_world * true_axes.world_from_lidar(yaw.to_radians(), pitch.to_radians()) };
             let seed = mix(cfg.seed ^ mix((r as u64) << 32 | k as u64));
             let rs = render_scan(&scene, &rig, &geo, cfg.points_per_scan, seed, cfg.netd_mk);
             let sdir = room_dir.join("scans").join(&scan);
@@ -647,6 +678,18 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
         write_file(&gt.join("targets.csv"), targets_csv.as_bytes())?;
     }
     write_file(&gt.join("poses.csv"), poses_csv.as_bytes())?;
+    let a = &true_axes_raw;
+    write_file(
+        &gt.join("rig.toml"),
+        format!(
+            "# the head as built (calibration.toml holds the design values)\nyaw_axis = {}\nyaw_axis_point_m = {}\npitch_axis = {}\npitch_axis_point_m = {}\n",
+            fmt_vec(&a[0]),
+            fmt_vec(&a[1]),
+            fmt_vec(&a[2]),
+            fmt_vec(&a[3])
+        )
+        .as_bytes(),
+    )?;
     io::stdout().flush()
 }
 
