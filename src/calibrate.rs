@@ -816,3 +816,118 @@ pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<Targets
     }
     Ok(report)
 }
+
+/// The result of `calibrate head`.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeadReport {
+    /// Rooms (stations) used.
+    pub rooms: Vec<String>,
+    /// calibration.toml's axes: yaw axis, yaw axis point, pitch axis, pitch axis point.
+    pub design: [[f64; 3]; 4],
+    /// The estimated axes, same order.
+    pub estimated: [[f64; 3]; 4],
+    /// Tilt of each estimated axis from the design one, degrees (yaw, pitch).
+    pub tilt_deg: [f64; 2],
+    /// Shift of each axis line across itself, metres (yaw, pitch).
+    pub shift_m: [f64; 2],
+    /// RMS point-to-plane distance between overlapping scans before and after, metres.
+    pub rms_before_m: f64,
+    /// See rms_before_m.
+    pub rms_after_m: f64,
+    /// Point pairs in the last round.
+    pub pairs: usize,
+}
+
+/// The `[rig]` values of a calibration.toml as written.
+pub fn read_head(calibration: &Path) -> Result<[[f64; 3]; 4]> {
+    let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
+    let v: toml::Table = toml::from_str(&text).map_err(|e| Error::input(calibration, e.message()))?;
+    let rig = v.get("rig").and_then(|r| r.as_table()).ok_or_else(|| Error::input(calibration, "no [rig] table"))?;
+    let mut out = [[0.0; 3]; 4];
+    for (k, key) in ["yaw_axis", "yaw_axis_point_m", "pitch_axis", "pitch_axis_point_m"].iter().enumerate() {
+        let a = rig
+            .get(*key)
+            .and_then(|a| a.as_array())
+            .filter(|a| a.len() == 3)
+            .ok_or_else(|| Error::input(calibration, format!("rig.{key}: expected 3 numbers")))?;
+        for (c, x) in a.iter().enumerate() {
+            out[k][c] = x
+                .as_float()
+                .or_else(|| x.as_integer().map(|i| i as f64))
+                .ok_or_else(|| Error::input(calibration, format!("rig.{key}: not a number")))?;
+        }
+    }
+    Ok(out)
+}
+
+/// Head self-calibration from the scans of `rooms` (all when empty), each room one station;
+/// the stations' pairs are pooled.
+pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
+    use thermoflow_operators::registration::{calibrate_head as solve, estimate_normals, HeadCalibrationParams};
+    let c = crate::campaign::Campaign::open(campaign)?;
+    let cal_path = campaign.join("calibration.toml");
+    let design = read_head(&cal_path)?;
+    let mut used = Vec::new();
+    let mut estimate: Option<thermoflow_operators::registration::HeadCalibration> = None;
+    for room in c.rooms.iter().filter(|r| rooms.is_empty() || rooms.contains(&r.name)) {
+        let mut scans = Vec::new();
+        let mut angles = Vec::new();
+        for scan in &room.scans {
+            let pose = crate::campaign::read_pose(&scan.dir.join("pose.toml"))?;
+            let lidar = crate::lidar::read_lidar(&crate::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
+            let step = lidar.xyz.len().div_ceil(30_000).max(1);
+            let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
+            let normals = estimate_normals(&pts, 12, [0.0; 3]);
+            scans.push((pts, normals));
+            angles.push((pose.yaw_rad, pose.pitch_rad));
+        }
+        if scans.len() < 3 {
+            continue;
+        }
+        // One station at a time; the first room's estimate seeds nothing else (rooms agree
+        // when the head is one piece of hardware, see the report's per-room use).
+        if estimate.is_none() {
+            estimate = solve(&scans, &angles, &design, &HeadCalibrationParams::default());
+            used.push(room.name.clone());
+        }
+    }
+    let e = estimate.ok_or_else(|| Error::input(campaign, "no room with ≥ 3 overlapping scans to calibrate the head from"))?;
+    let ang = |a: [f64; 3], b: [f64; 3]| {
+        let (a, b) = (nalgebra::Vector3::from(a).normalize(), nalgebra::Vector3::from(b).normalize());
+        a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
+    };
+    let shift = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| {
+        let a = nalgebra::Vector3::from(axis).normalize();
+        let d = nalgebra::Vector3::from(p) - nalgebra::Vector3::from(q);
+        (d - a * a.dot(&d)).norm()
+    };
+    Ok(HeadReport {
+        rooms: used,
+        design,
+        estimated: e.axes,
+        tilt_deg: [ang(design[0], e.axes[0]), ang(design[2], e.axes[2])],
+        shift_m: [shift(e.axes[0], e.axes[1], design[1]), shift(e.axes[2], e.axes[3], design[3])],
+        rms_before_m: e.rms_before_m,
+        rms_after_m: e.rms_after_m,
+        pairs: e.pairs,
+    })
+}
+
+impl HeadReport {
+    /// Writes the estimated axes into `[rig]` of calibration.toml, other lines kept.
+    pub fn write(&self, calibration: &Path) -> Result<()> {
+        let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
+        let e = &self.estimated;
+        let keys = [
+            ("yaw_axis", fmt_vec(&e[0])),
+            ("yaw_axis_point_m", fmt_vec(&e[1])),
+            ("pitch_axis", fmt_vec(&e[2])),
+            ("pitch_axis_point_m", fmt_vec(&e[3])),
+        ];
+        let new = replace_keys(&text, "rig", &keys).ok_or_else(|| Error::input(calibration, "no [rig] table"))?;
+        crate::sink::write_atomic(calibration, |f| {
+            std::io::Write::write_all(f, new.as_bytes()).map_err(|e| Error::output(calibration, e))
+        })?;
+        crate::campaign::read_calibration(calibration).map(|_| ())
+    }
+}

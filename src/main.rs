@@ -307,6 +307,22 @@ enum CalibrateCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Head self-calibration: the yaw and pitch axes (directions and points) that make the
+    /// station's overlapping scans agree best (point-to-plane, Gauss-Newton on the 8
+    /// observable parameters), against calibration.toml's [rig]; `--write` proposes them there.
+    Head {
+        /// The campaign.
+        campaign: PathBuf,
+        /// Station (room) to use (default: the first with ≥ 3 scans).
+        #[arg(long = "room")]
+        rooms: Vec<String>,
+        /// Write the estimated axes into calibration.toml's [rig], other lines kept.
+        #[arg(long)]
+        write: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// A camera's extrinsics from targets: SQPnP with RANSAC and Levenberg-Marquardt, from a
     /// CSV `target,x,y,z,u,v` (LiDAR-frame metres, pixel column/row); prints per-target
     /// errors, RMS and outliers; `--write` puts rotation/translation into calibration.toml.
@@ -497,6 +513,32 @@ fn real_main() -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 eprint!("{}", report.text());
+            }
+        }
+        Command::Calibrate(CalibrateCommand::Head { campaign, rooms, write, json }) => {
+            let report = thermoflow::calibrate::calibrate_head(&campaign, &rooms)?;
+            if write {
+                report.write(&campaign.join("calibration.toml"))?;
+                eprintln!("wrote [rig] of {}", campaign.join("calibration.toml").display());
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                let names = ["yaw_axis", "yaw_axis_point_m", "pitch_axis", "pitch_axis_point_m"];
+                for (k, n) in names.iter().enumerate() {
+                    println!("{n:<20} {:?} (design {:?})", report.estimated[k], report.design[k]);
+                }
+                println!(
+                    "yaw axis tilted {:.4}°, moved {:.4} m; pitch axis tilted {:.4}°, moved {:.4} m; scan-to-scan RMS {:.4} → {:.4} m ({} pairs, {})",
+                    report.tilt_deg[0],
+                    report.shift_m[0],
+                    report.tilt_deg[1],
+                    report.shift_m[1],
+                    report.rms_before_m,
+                    report.rms_after_m,
+                    report.pairs,
+                    report.rooms.join(", ")
+                );
             }
         }
         Command::Calibrate(CalibrateCommand::Pnp { calibration, camera, targets, threshold_px, write, no_refine, json }) => {

@@ -30,3 +30,61 @@ fn design_values_of_a_head_built_off_show_the_seeds_errors() {
     assert!(exact.mrre_deg < 1e-6 && exact.mrte_m < 1e-6);
     assert!(off.mrre_deg > 1.0 && off.mrte_m > 0.02 && off.overlap_ratio["0.05"] < exact.overlap_ratio["0.05"] - 0.1);
 }
+
+/// Self-calibration: the head's axes from the scans' overlaps recover the head as built
+/// (axis directions within 0.1°, axis lines within 5 mm), and registering with them brings
+/// the poses to mRRE ≤ 0.2°, mRTE ≤ 0.01 m.
+#[test]
+fn head_self_calibration_recovers_the_head_as_built() {
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("campaign");
+    let cfg = SynthConfig {
+        rooms: 1,
+        seed: 51,
+        poses: 12,
+        points_per_scan: 40_000,
+        head_offset_m: 0.03,
+        head_tilt_deg: 1.5,
+        ..SynthConfig::default()
+    };
+    write_campaign(&c, &cfg).unwrap();
+    let report = thermoflow::calibrate::calibrate_head(&c, &[]).unwrap();
+    let truth = {
+        let text = std::fs::read_to_string(c.join("ground_truth/rig.toml")).unwrap();
+        let v: toml::Table = toml::from_str(&text).unwrap();
+        let g = |k: &str| -> [f64; 3] {
+            let a = v[k].as_array().unwrap();
+            [0, 1, 2].map(|i| a[i].as_float().unwrap())
+        };
+        [g("yaw_axis"), g("yaw_axis_point_m"), g("pitch_axis"), g("pitch_axis_point_m")]
+    };
+    let angle = |a: [f64; 3], b: [f64; 3]| {
+        let (a, b) = (nalgebra::Vector3::from(a).normalize(), nalgebra::Vector3::from(b).normalize());
+        a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
+    };
+    let off_line = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| {
+        let a = nalgebra::Vector3::from(axis).normalize();
+        let d = nalgebra::Vector3::from(p) - nalgebra::Vector3::from(q);
+        (d - a * a.dot(&d)).norm()
+    };
+    let e = report.estimated;
+    let dirs = [angle(e[0], truth[0]), angle(e[2], truth[2])];
+    let lines = [off_line(truth[0], e[1], truth[1]), off_line(truth[2], e[3], truth[3])];
+    let before = [angle(report.design[0], truth[0]), angle(report.design[2], truth[2])];
+    let before_l = [off_line(truth[0], report.design[1], truth[1]), off_line(truth[2], report.design[3], truth[3])];
+    eprintln!(
+        "head: yaw axis {:.3}° → {:.4}°, line {:.4} → {:.4} m; pitch axis {:.3}° → {:.4}°, line {:.4} → {:.4} m; residual RMS {:.4} → {:.4} m over {} pairs",
+        before[0], dirs[0], before_l[0], lines[0], before[1], dirs[1], before_l[1], lines[1], report.rms_before_m, report.rms_after_m, report.pairs
+    );
+    report.write(&c.join("calibration.toml")).unwrap();
+    let out = t.path().join("out");
+    let o = common::run(&c, &out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ev = thermoflow::eval::evaluate(&out, &c).unwrap();
+    eprintln!(
+        "registered with the estimated head: mRRE {:.4}°, mRTE {:.4} m, OR(0.05) {:.3}",
+        ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]
+    );
+    assert!(dirs.iter().all(|d| *d < 0.1) && lines.iter().all(|l| *l < 0.005), "{dirs:?} {lines:?}");
+    assert!(ev.mrre_deg <= 0.2 && ev.mrte_m <= 0.01, "{} {}", ev.mrre_deg, ev.mrte_m);
+}

@@ -95,6 +95,246 @@ pub fn absolute_orientation(src: &[[f64; 3]], dst: &[[f64; 3]], with_scale: bool
     Ok(Similarity { scale, rotation: [0, 1, 2].map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]), translation: [t[0], t[1], t[2]] })
 }
 
+/// Unit normals of `points` from the covariance of their `k` nearest neighbours (the
+/// eigenvector of the smallest eigenvalue), oriented towards `viewpoint`; None where the
+/// neighbourhood is not a plane (its two smallest spreads within a factor 0.3).
+pub fn estimate_normals(points: &[[f64; 3]], k: usize, viewpoint: [f64; 3]) -> Vec<Option<[f64; 3]>> {
+    use kiddo::SquaredEuclidean;
+    use rayon::prelude::*;
+    if points.len() < 3 {
+        return vec![None; points.len()];
+    }
+    let tree: kiddo::ImmutableKdTree<f64, 3> = kiddo::ImmutableKdTree::new_from_slice(points).expect("non-empty");
+    let k = k.clamp(3, points.len());
+    points
+        .par_iter()
+        .map(|p| {
+            let nn = tree.query(p).nearest_n::<SquaredEuclidean<f64>>(std::num::NonZero::new(k).expect("k ≥ 3")).execute();
+            let mu = nn.iter().map(|n| Vector3::from(points[n.item as usize])).sum::<Vector3<f64>>() / nn.len() as f64;
+            let mut c = Matrix3::zeros();
+            for n in &nn {
+                let d = Vector3::from(points[n.item as usize]) - mu;
+                c += d * d.transpose();
+            }
+            let e = c.symmetric_eigen();
+            let mut idx = [0usize, 1, 2];
+            idx.sort_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]));
+            let (l0, l1) = (e.eigenvalues[idx[0]], e.eigenvalues[idx[1]]);
+            if l1 <= 0.0 || l0 > 0.3 * l1 {
+                return None;
+            }
+            let mut n = e.eigenvectors.column(idx[0]).into_owned();
+            if n.dot(&(Vector3::from(viewpoint) - Vector3::from(*p))) < 0.0 {
+                n = -n;
+            }
+            Some([n[0], n[1], n[2]])
+        })
+        .collect()
+}
+
+/// A scan's points and their normals (None where not planar), in its LiDAR frame.
+pub type ScanSurface = (Vec<[f64; 3]>, Vec<Option<[f64; 3]>>);
+
+/// Head geometry (DESIGN §3): yaw axis, a point on it, pitch axis, a point on it (LiDAR frame
+/// at the reference pose, metres).
+pub type HeadAxes = [[f64; 3]; 4];
+
+/// Settings of the head self-calibration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadCalibrationParams {
+    /// Pairs farther apart are ignored: from this distance…
+    pub max_distance_m: f64,
+    /// …shrinking to this over the rounds.
+    pub min_distance_m: f64,
+    /// Huber threshold of the point-to-plane residual, metres.
+    pub huber_m: f64,
+    /// Rounds of (pairing, Gauss-Newton).
+    pub rounds: usize,
+    /// Points per scan paired each round.
+    pub samples: usize,
+}
+
+impl Default for HeadCalibrationParams {
+    fn default() -> Self {
+        HeadCalibrationParams { max_distance_m: 0.3, min_distance_m: 0.04, huber_m: 0.02, rounds: 10, samples: 3000 }
+    }
+}
+
+/// The outcome of the head self-calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeadCalibration {
+    /// The estimated axes (points moved to the foot of the perpendicular from the design
+    /// point, so they compare with the design values).
+    pub axes: HeadAxes,
+    /// RMS point-to-plane residual between overlapping scans, design values, metres.
+    pub rms_before_m: f64,
+    /// The same with the estimated axes.
+    pub rms_after_m: f64,
+    /// Pairs in the last round.
+    pub pairs: usize,
+}
+
+fn orthonormal_pair(a: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let h = if a.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+    let e1 = a.cross(&h).normalize();
+    (e1, a.cross(&e1).normalize())
+}
+
+/// The 8 observable head parameters (each axis: 2 tilts, 2 shifts across it; a shift along an
+/// axis changes nothing) applied to `design`.
+fn head_from(design: &HeadAxes, x: &[f64; 8]) -> HeadAxes {
+    let mut out = *design;
+    for (k, (ai, pi)) in [(0usize, 1usize), (2, 3)].into_iter().enumerate() {
+        let a = Vector3::from(design[ai]).normalize();
+        let (e1, e2) = orthonormal_pair(a);
+        let a2 = (a + e1 * x[4 * k] + e2 * x[4 * k + 1]).normalize();
+        let p2 = Vector3::from(design[pi]) + e1 * x[4 * k + 2] + e2 * x[4 * k + 3];
+        out[ai] = [a2[0], a2[1], a2[2]];
+        out[pi] = [p2[0], p2[1], p2[2]];
+    }
+    out
+}
+
+fn poses_of(axes: &HeadAxes, angles: &[(f64, f64)]) -> Vec<RigidPose> {
+    let rig = crate::rig::RigAxes::new(axes[0], axes[1], axes[2], axes[3]).expect("finite, non-zero axes");
+    angles.iter().map(|(y, p)| rig.world_from_lidar(*y, *p).matrix_parts()).collect()
+}
+
+/// A rigid pose `x ↦ R·x + t` (row-major rotation).
+pub type RigidPose = ([[f64; 3]; 3], [f64; 3]);
+
+fn apply_pose(pose: &RigidPose, p: [f64; 3]) -> Vector3<f64> {
+    let (r, t) = pose;
+    Vector3::from([0, 1, 2].map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + t[i]))
+}
+
+fn rotate(pose: &RigidPose, n: [f64; 3]) -> Vector3<f64> {
+    let r = &pose.0;
+    Vector3::from([0, 1, 2].map(|i| r[i][0] * n[0] + r[i][1] * n[1] + r[i][2] * n[2]))
+}
+
+/// Self-calibration of the head from one station's scans (each: LiDAR-frame points and their
+/// normals, and its yaw and pitch in radians): the axes minimising the point-to-plane distances
+/// between overlapping scans, the poses following from the axes (seed 000's rig model, so
+/// 12–25 scans constrain 8 parameters — unlike free per-scan poses, which slide along planes).
+/// Each round pairs sampled points of every scan with the nearest point of every other scan
+/// (within the round's distance, normals within 30°), then takes Gauss-Newton steps on the 8
+/// parameters (Huber-weighted, numeric Jacobian).
+pub fn calibrate_head(
+    scans: &[ScanSurface],
+    angles: &[(f64, f64)],
+    design: &HeadAxes,
+    p: &HeadCalibrationParams,
+) -> Option<HeadCalibration> {
+    use kiddo::SquaredEuclidean;
+    use nalgebra::{SMatrix, SVector};
+    use rayon::prelude::*;
+    if scans.len() < 2 || scans.len() != angles.len() {
+        return None;
+    }
+    let trees: Vec<kiddo::ImmutableKdTree<f64, 3>> =
+        scans.iter().map(|s| kiddo::ImmutableKdTree::new_from_slice(&s.0).expect("scans have points")).collect();
+    // (scan i, point, scan j, point, normal) — both in their own LiDAR frames.
+    type Pair = (usize, [f64; 3], usize, [f64; 3], [f64; 3]);
+    let residuals = |x: &[f64; 8], pairs: &[Pair]| -> Vec<f64> {
+        let poses = poses_of(&head_from(design, x), angles);
+        pairs
+            .par_iter()
+            .map(|(i, m, j, q, n)| rotate(&poses[*j], *n).dot(&(apply_pose(&poses[*i], *m) - apply_pose(&poses[*j], *q))))
+            .collect()
+    };
+    let rms = |r: &[f64]| (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt();
+    let mut x = [0.0f64; 8];
+    let mut rms_before = None;
+    let mut last = (0.0, 0usize);
+    let rounds = p.rounds.max(1);
+    for round in 0..rounds {
+        let f = if rounds > 1 { round as f64 / (rounds - 1) as f64 } else { 1.0 };
+        let dmax = p.max_distance_m * (p.min_distance_m / p.max_distance_m).powf(f);
+        let poses = poses_of(&head_from(design, &x), angles);
+        let pairs: Vec<Pair> = (0..scans.len())
+            .into_par_iter()
+            .flat_map_iter(|i| {
+                let step = scans[i].0.len().div_ceil(p.samples.max(1)).max(1);
+                let (trees, poses) = (&trees, &poses);
+                scans[i].0.iter().zip(&scans[i].1).step_by(step).filter_map(move |(m, mn)| {
+                    let mn = (*mn)?;
+                    let w = apply_pose(&poses[i], *m);
+                    let wn = rotate(&poses[i], mn);
+                    let mut best: Option<(f64, usize, u32)> = None;
+                    for j in (0..scans.len()).filter(|&j| j != i) {
+                        // The world point in scan j's frame.
+                        let (r, t) = &poses[j];
+                        let d = w - Vector3::from(*t);
+                        let local = [0, 1, 2].map(|c| r[0][c] * d[0] + r[1][c] * d[1] + r[2][c] * d[2]);
+                        let nn = trees[j].query(&local).nearest_one::<SquaredEuclidean<f64>>().execute();
+                        if nn.distance <= dmax * dmax && best.is_none_or(|b| nn.distance < b.0) {
+                            best = Some((nn.distance, j, nn.item));
+                        }
+                    }
+                    let (_, j, item) = best?;
+                    let n = scans[j].1[item as usize]?;
+                    (rotate(&poses[j], n).dot(&wn) > 0.866).then_some((i, *m, j, scans[j].0[item as usize], n))
+                })
+            })
+            .collect();
+        if pairs.len() < 50 {
+            return None;
+        }
+        let r0 = residuals(&x, &pairs);
+        if rms_before.is_none() {
+            rms_before = Some(rms(&r0));
+        }
+        for _ in 0..3 {
+            let r = residuals(&x, &pairs);
+            let w: Vec<f64> = r.iter().map(|v| if v.abs() <= p.huber_m { 1.0 } else { p.huber_m / v.abs() }).collect();
+            let h = 1e-7;
+            let cols: Vec<Vec<f64>> = (0..8)
+                .map(|k| {
+                    let (mut a, mut b) = (x, x);
+                    a[k] += h;
+                    b[k] -= h;
+                    let (ra, rb) = (residuals(&a, &pairs), residuals(&b, &pairs));
+                    ra.iter().zip(&rb).map(|(u, v)| (u - v) / (2.0 * h)).collect()
+                })
+                .collect();
+            let mut jtj = SMatrix::<f64, 8, 8>::zeros();
+            let mut jtr = SVector::<f64, 8>::zeros();
+            for n in 0..r.len() {
+                for a in 0..8 {
+                    jtr[a] += w[n] * cols[a][n] * r[n];
+                    for b in a..8 {
+                        jtj[(a, b)] += w[n] * cols[a][n] * cols[b][n];
+                    }
+                }
+            }
+            for a in 0..8 {
+                for b in 0..a {
+                    jtj[(a, b)] = jtj[(b, a)];
+                }
+            }
+            let damping = 1e-9 * jtj.trace();
+            let Some(step) = (jtj + SMatrix::<f64, 8, 8>::identity() * damping).cholesky().map(|c| c.solve(&(-jtr))) else { break };
+            for k in 0..8 {
+                x[k] += step[k];
+            }
+            if step.norm() < 1e-9 {
+                break;
+            }
+        }
+        last = (rms(&residuals(&x, &pairs)), pairs.len());
+    }
+    let mut axes = head_from(design, &x);
+    // Report each axis point as the foot of the perpendicular from its design point.
+    for (ai, pi) in [(0usize, 1usize), (2, 3)] {
+        let a = Vector3::from(axes[ai]);
+        let (pt, d0) = (Vector3::from(axes[pi]), Vector3::from(design[pi]));
+        let foot = pt + a * a.dot(&(d0 - pt));
+        axes[pi] = [foot[0], foot[1], foot[2]];
+    }
+    Some(HeadCalibration { axes, rms_before_m: rms_before.unwrap_or(0.0), rms_after_m: last.0, pairs: last.1 })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
