@@ -24,6 +24,15 @@ struct SpecFile {
     fusion: FusionFile,
     #[serde(default)]
     elements: ElementsFile,
+    #[serde(default)]
+    registration: RegistrationFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RegistrationFile {
+    /// Self-calibrate the head per room and register with it.
+    head: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -254,6 +263,7 @@ pub fn read_pipeline(path: &Path) -> Result<Pipeline> {
                 selection,
                 clustering,
                 merge,
+                register_head: f.registration.head.unwrap_or(false),
             }
         },
     })

@@ -67,6 +67,9 @@ pub struct StageParams {
     pub clustering: ClusterParams,
     /// Merging of a room's clusters that are fragments of one element.
     pub merge: MergeParams,
+    /// Stage "Head": register each room's scans with the head's axes self-calibrated from
+    /// that room's scans (calibration.toml untouched) instead of its design values.
+    pub register_head: bool,
 }
 
 impl StageParams {
@@ -134,6 +137,9 @@ pub struct RunContext {
     pub params: StageParams,
     /// Output directory.
     pub out: PathBuf,
+    /// Per room, the head's axes estimated from its scans (stage "Head"); others use the
+    /// calibration's.
+    pub heads: std::collections::HashMap<String, thermoflow_operators::rig::RigAxes>,
 }
 
 impl RunContext {
@@ -329,7 +335,8 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
 pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     let room = ctx.room(&w.scan.room);
-    let world_from_lidar = ctx.campaign.calibration.rig.world_from_lidar(w.pose.yaw_rad, w.pose.pitch_rad);
+    let rig = ctx.heads.get(&w.scan.room).unwrap_or(&ctx.campaign.calibration.rig);
+    let world_from_lidar = rig.world_from_lidar(w.pose.yaw_rad, w.pose.pitch_rad);
     let room_from_lidar = room.room_from_world * world_from_lidar;
     let (r, t) = room_from_lidar.matrix_parts();
     w.xyz_room = w.lidar.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect();

@@ -241,7 +241,32 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let scans: Vec<_> = campaign.scans().cloned().collect();
     let (tx, rx) = crossbeam::channel::bounded(1024);
     let printer = progress_printer(rx, &campaign, opts.progress);
-    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone() });
+    let mut heads = std::collections::HashMap::new();
+    if opts.params.register_head {
+        for room in &campaign.rooms {
+            let t = std::time::Instant::now();
+            // A room with too few scans to calibrate from keeps the calibration's head.
+            let Ok(h) = crate::calibrate::calibrate_head(&campaign.root, std::slice::from_ref(&room.name)) else { continue };
+            let e = h.estimated;
+            if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e[0], e[1], e[2], e[3]) {
+                if opts.progress {
+                    eprintln!(
+                        "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
+                        room.name,
+                        h.tilt_deg[0],
+                        h.shift_m[0],
+                        h.tilt_deg[1],
+                        h.shift_m[1],
+                        h.rms_before_m,
+                        h.rms_after_m,
+                        t.elapsed().as_secs_f64()
+                    );
+                }
+                heads.insert(room.name.clone(), axes);
+            }
+        }
+    }
+    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads });
     let outcomes = engine::run_scans(ctx, scans.clone(), opts.workers, tx);
     let _ = printer.join();
     let engine::RunOutput { outcomes, selections, labels } = outcomes?;

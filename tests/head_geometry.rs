@@ -76,6 +76,14 @@ fn head_self_calibration_recovers_the_head_as_built() {
         "head: yaw axis {:.3}° → {:.4}°, line {:.4} → {:.4} m; pitch axis {:.3}° → {:.4}°, line {:.4} → {:.4} m; residual RMS {:.4} → {:.4} m over {} pairs",
         before[0], dirs[0], before_l[0], lines[0], before[1], dirs[1], before_l[1], lines[1], report.rms_before_m, report.rms_after_m, report.pairs
     );
+    // The pipeline stage does the same within a run, calibration.toml untouched.
+    let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-selfcal.toml");
+    let staged = t.path().join("staged");
+    let o = common::run(&c, &staged, &["--pipeline", spec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ev = thermoflow::eval::evaluate(&staged, &c).unwrap();
+    eprintln!("trimodal-360-selfcal: mRRE {:.4}°, mRTE {:.4} m, OR(0.05) {:.3}", ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]);
+    assert!(ev.mrre_deg <= 0.2 && ev.mrte_m <= 0.01, "{} {}", ev.mrre_deg, ev.mrte_m);
     report.write(&c.join("calibration.toml")).unwrap();
     let out = t.path().join("out");
     let o = common::run(&c, &out, &[]);
