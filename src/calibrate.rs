@@ -860,8 +860,8 @@ pub fn read_head(calibration: &Path) -> Result<[[f64; 3]; 4]> {
     Ok(out)
 }
 
-/// Head self-calibration from the scans of `rooms` (all when empty), each room one station;
-/// the stations' pairs are pooled.
+/// Head self-calibration from one station's scans: the first room of `rooms` (all rooms when
+/// empty) with at least 3 scans whose overlaps give an estimate.
 pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
     use thermoflow_operators::registration::{calibrate_head as solve, estimate_normals, HeadCalibrationParams};
     let c = crate::campaign::Campaign::open(campaign)?;
@@ -869,7 +869,8 @@ pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
     let design = read_head(&cal_path)?;
     let mut used = Vec::new();
     let mut estimate: Option<thermoflow_operators::registration::HeadCalibration> = None;
-    for room in c.rooms.iter().filter(|r| rooms.is_empty() || rooms.contains(&r.name)) {
+    // One station: the first of `rooms` (all rooms when empty) with at least 3 scans.
+    for room in c.rooms.iter().filter(|r| (rooms.is_empty() || rooms.contains(&r.name)) && r.scans.len() >= 3) {
         let mut scans = Vec::new();
         let mut angles = Vec::new();
         for scan in &room.scans {
@@ -881,14 +882,10 @@ pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
             scans.push((pts, normals));
             angles.push((pose.yaw_rad, pose.pitch_rad));
         }
-        if scans.len() < 3 {
-            continue;
-        }
-        // One station at a time; the first room's estimate seeds nothing else (rooms agree
-        // when the head is one piece of hardware, see the report's per-room use).
-        if estimate.is_none() {
-            estimate = solve(&scans, &angles, &design, &HeadCalibrationParams::default());
+        estimate = solve(&scans, &angles, &design, &HeadCalibrationParams::default());
+        if estimate.is_some() {
             used.push(room.name.clone());
+            break;
         }
     }
     let e = estimate.ok_or_else(|| Error::input(campaign, "no room with ≥ 3 overlapping scans to calibrate the head from"))?;
