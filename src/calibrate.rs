@@ -19,30 +19,43 @@ pub struct Target {
     pub pixel: Pixel,
 }
 
-/// Reads `target,x,y,z,u,v` (header required; extra columns ignored).
-pub fn read_targets(path: &Path) -> Result<Vec<Target>> {
+/// Rows of a CSV with a header: per row, the text of the optional `name_column` (else the row
+/// index) and the finite numbers of `columns`, found by name (extra columns ignored; blank
+/// lines and lines starting with `#` skipped). Errors name the file, line and column.
+pub fn read_csv_columns(path: &Path, columns: &[&str], name_column: &str) -> Result<Vec<(String, Vec<f64>)>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
     let (_, header) = lines.next().ok_or_else(|| Error::input(path, "empty file"))?;
     let header: Vec<&str> = header.split(',').map(str::trim).collect();
     let col = |name: &str| header.iter().position(|h| *h == name).ok_or_else(|| Error::input(path, format!("no column '{name}'")));
-    let cols = [col("x")?, col("y")?, col("z")?, col("u")?, col("v")?];
-    let name_col = col("target").ok();
+    let cols = columns.iter().map(|c| col(c)).collect::<Result<Vec<usize>>>()?;
+    let name_col = col(name_column).ok();
     let mut out = Vec::new();
     for (line, l) in lines {
         let f: Vec<&str> = l.split(',').map(str::trim).collect();
-        let mut v = [0.0; 5];
-        for (k, &c) in cols.iter().enumerate() {
-            v[k] = f.get(c).and_then(|s| s.parse::<f64>().ok()).filter(|x| x.is_finite()).ok_or_else(|| {
-                Error::input(
-                    path,
-                    format!("line {}: '{}' in column {} is not a finite number", line + 1, f.get(c).unwrap_or(&""), header[c]),
-                )
-            })?;
-        }
+        let v = cols
+            .iter()
+            .map(|&c| {
+                f.get(c).and_then(|s| s.parse::<f64>().ok()).filter(|x| x.is_finite()).ok_or_else(|| {
+                    Error::input(
+                        path,
+                        format!("line {}: '{}' in column {} is not a finite number", line + 1, f.get(c).unwrap_or(&""), header[c]),
+                    )
+                })
+            })
+            .collect::<Result<Vec<f64>>>()?;
         let name = name_col.and_then(|c| f.get(c)).map_or_else(|| format!("{}", out.len()), |s| s.to_string());
-        out.push(Target { name, lidar: [v[0], v[1], v[2]], pixel: Pixel { u: v[3], v: v[4] } });
+        out.push((name, v));
     }
+    Ok(out)
+}
+
+/// Reads `target,x,y,z,u,v` (header required; extra columns ignored).
+pub fn read_targets(path: &Path) -> Result<Vec<Target>> {
+    let out: Vec<Target> = read_csv_columns(path, &["x", "y", "z", "u", "v"], "target")?
+        .into_iter()
+        .map(|(name, v)| Target { name, lidar: [v[0], v[1], v[2]], pixel: Pixel { u: v[3], v: v[4] } })
+        .collect();
     if out.len() < 4 {
         return Err(Error::input(path, format!("{} targets: PnP with outlier rejection needs at least 4", out.len())));
     }
@@ -149,7 +162,11 @@ pub(crate) fn fmt_matrix(m: &[[f64; 3]; 3]) -> String {
 /// Rewrites `rotation` and `translation` of `[cameras.<camera>]` in calibration.toml text,
 /// keeping every other line (comments included); see [`replace_keys`].
 pub fn replace_extrinsics(text: &str, camera: &str, rotation: &[[f64; 3]; 3], translation: &[f64; 3]) -> Option<String> {
-    replace_keys(text, &format!("cameras.{camera}"), &[("rotation", fmt_matrix(rotation)), ("translation", fmt_vec(translation))])
+    replace_keys(text, &format!("cameras.{camera}"), &extrinsic_keys(rotation, translation))
+}
+
+fn extrinsic_keys(rotation: &[[f64; 3]; 3], translation: &[f64; 3]) -> [(&'static str, String); 2] {
+    [("rotation", fmt_matrix(rotation)), ("translation", fmt_vec(translation))]
 }
 
 /// Sets `keys` (name, TOML value text) in table `[table]`, keeping every other line
@@ -204,13 +221,15 @@ pub fn replace_keys(text: &str, table: &str, keys: &[(&str, String)]) -> Option<
 /// Writes the report's extrinsics into calibration.toml (atomically), then checks that the
 /// file still reads and carries them.
 pub fn write_extrinsics(calibration: &Path, report: &PnpReport) -> Result<()> {
+    rewrite_calibration(calibration, &format!("cameras.{}", report.camera), &extrinsic_keys(&report.rotation, &report.translation))
+}
+
+/// Sets `keys` of `[table]` in calibration.toml (see [`replace_keys`]), writes it atomically,
+/// and checks that the file still reads as a calibration.
+pub fn rewrite_calibration(calibration: &Path, table: &str, keys: &[(&str, String)]) -> Result<()> {
     let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
-    let new = replace_extrinsics(&text, &report.camera, &report.rotation, &report.translation)
-        .ok_or_else(|| Error::input(calibration, format!("no [cameras.{}] table", report.camera)))?;
-    crate::sink::write_atomic(calibration, |f| {
-        use std::io::Write;
-        f.write_all(new.as_bytes()).map_err(|e| Error::output(calibration, e))
-    })?;
+    let new = replace_keys(&text, table, keys).ok_or_else(|| Error::input(calibration, format!("no [{table}] table")))?;
+    crate::sink::write_bytes(calibration, new.as_bytes())?;
     crate::campaign::read_calibration(calibration).map(|_| ())
 }
 
@@ -456,7 +475,6 @@ impl IntrinsicsReport {
 
     /// Writes model, size, focal lengths, principal point and distortion of `[cameras.<camera>]`.
     pub fn write(&self, calibration: &Path, camera: &str) -> Result<()> {
-        let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
         let d = self.distortion;
         let keys = [
             ("model", "\"brown-conrady\"".to_string()),
@@ -468,13 +486,7 @@ impl IntrinsicsReport {
             ("cy", format!("{:?}", self.cy)),
             ("distortion", format!("[{:?}, {:?}, {:?}, {:?}, {:?}]", d[0], d[1], d[2], d[3], d[4])),
         ];
-        let new = replace_keys(&text, &format!("cameras.{camera}"), &keys)
-            .ok_or_else(|| Error::input(calibration, format!("no [cameras.{camera}] table")))?;
-        crate::sink::write_atomic(calibration, |f| {
-            use std::io::Write;
-            f.write_all(new.as_bytes()).map_err(|e| Error::output(calibration, e))
-        })?;
-        crate::campaign::read_calibration(calibration).map(|_| ())
+        rewrite_calibration(calibration, &format!("cameras.{camera}"), &keys)
     }
 }
 
@@ -636,7 +648,6 @@ impl ImportedCamera {
     /// Writes model, size, focal lengths, principal point and distortion of
     /// `[cameras.<camera>]` (other lines kept), then re-reads the calibration.
     pub fn write(&self, calibration: &Path, camera: &str) -> Result<()> {
-        let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
         let list = self.distortion.iter().map(|d| format!("{d:?}")).collect::<Vec<_>>().join(", ");
         let mut keys = vec![
             ("model", format!("\"{}\"", self.model)),
@@ -648,13 +659,7 @@ impl ImportedCamera {
             ("cy", format!("{:?}", self.cy)),
         ];
         keys.push(("distortion", format!("[{list}]")));
-        let new = replace_keys(&text, &format!("cameras.{camera}"), &keys)
-            .ok_or_else(|| Error::input(calibration, format!("no [cameras.{camera}] table")))?;
-        crate::sink::write_atomic(calibration, |f| {
-            use std::io::Write;
-            f.write_all(new.as_bytes()).map_err(|e| Error::output(calibration, e))
-        })?;
-        crate::campaign::read_calibration(calibration).map(|_| ())
+        rewrite_calibration(calibration, &format!("cameras.{camera}"), &keys)
     }
 }
 
@@ -863,8 +868,13 @@ pub fn read_head(calibration: &Path) -> Result<[[f64; 3]; 4]> {
 /// Head self-calibration from one station's scans: the first room of `rooms` (all rooms when
 /// empty) with at least 3 scans whose overlaps give an estimate.
 pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
+    calibrate_head_of(&crate::campaign::Campaign::open(campaign)?, rooms)
+}
+
+/// [`calibrate_head`] on an opened campaign.
+pub fn calibrate_head_of(c: &crate::campaign::Campaign, rooms: &[String]) -> Result<HeadReport> {
     use thermoflow_operators::registration::{calibrate_head as solve, estimate_normals, HeadCalibrationParams};
-    let c = crate::campaign::Campaign::open(campaign)?;
+    let campaign = c.root.as_path();
     let cal_path = campaign.join("calibration.toml");
     let design = read_head(&cal_path)?;
     let mut used = Vec::new();
@@ -889,15 +899,8 @@ pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
         }
     }
     let e = estimate.ok_or_else(|| Error::input(campaign, "no room with ≥ 3 overlapping scans to calibrate the head from"))?;
-    let ang = |a: [f64; 3], b: [f64; 3]| {
-        let (a, b) = (nalgebra::Vector3::from(a).normalize(), nalgebra::Vector3::from(b).normalize());
-        a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
-    };
-    let shift = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| {
-        let a = nalgebra::Vector3::from(axis).normalize();
-        let d = nalgebra::Vector3::from(p) - nalgebra::Vector3::from(q);
-        (d - a * a.dot(&d)).norm()
-    };
+    use thermoflow_operators::registration::{axis_angle_deg as ang, distance_to_axis_m};
+    let shift = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| distance_to_axis_m(axis, q, p);
     Ok(HeadReport {
         rooms: used,
         design,
@@ -913,7 +916,6 @@ pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
 impl HeadReport {
     /// Writes the estimated axes into `[rig]` of calibration.toml, other lines kept.
     pub fn write(&self, calibration: &Path) -> Result<()> {
-        let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
         let e = &self.estimated;
         let keys = [
             ("yaw_axis", fmt_vec(&e[0])),
@@ -921,10 +923,6 @@ impl HeadReport {
             ("pitch_axis", fmt_vec(&e[2])),
             ("pitch_axis_point_m", fmt_vec(&e[3])),
         ];
-        let new = replace_keys(&text, "rig", &keys).ok_or_else(|| Error::input(calibration, "no [rig] table"))?;
-        crate::sink::write_atomic(calibration, |f| {
-            std::io::Write::write_all(f, new.as_bytes()).map_err(|e| Error::output(calibration, e))
-        })?;
-        crate::campaign::read_calibration(calibration).map(|_| ())
+        rewrite_calibration(calibration, "rig", &keys)
     }
 }

@@ -459,10 +459,7 @@ fn real_main() -> anyhow::Result<()> {
                     let n: usize = d.views.iter().map(|(_, c)| c.iter().flatten().count()).sum();
                     eprintln!("{} of {} images with a board, {n} corners", d.views.len(), d.views.len() + d.missed.len());
                     if let Some(f) = &save_corners {
-                        let text = thermoflow::calibrate::corners_json(&d.views).to_string();
-                        thermoflow::sink::write_atomic(f, |file| {
-                            std::io::Write::write_all(file, text.as_bytes()).map_err(|e| thermoflow::Error::output(f, e))
-                        })?;
+                        thermoflow::sink::write_bytes(f, thermoflow::calibrate::corners_json(&d.views).to_string().as_bytes())?;
                     }
                     if size.is_some_and(|s| s != d.size) {
                         anyhow::bail!("--size differs from the images' {}x{}", d.size.0, d.size.1);
@@ -503,9 +500,7 @@ fn real_main() -> anyhow::Result<()> {
             }
             let csv = report.csv();
             match &out {
-                Some(f) => thermoflow::sink::write_atomic(f, |file| {
-                    std::io::Write::write_all(file, csv.as_bytes()).map_err(|e| thermoflow::Error::output(f, e))
-                })?,
+                Some(f) => thermoflow::sink::write_bytes(f, csv.as_bytes())?,
                 None if !json => print!("{csv}"),
                 None => {}
             }

@@ -27,34 +27,13 @@ pub struct StationFit {
 pub type ControlPoint = (String, [f64; 3], [f64; 3]);
 
 /// Reads `name,station_x,station_y,station_z,room_x,room_y,room_z` (station frame W ↔ room
-/// frame, metres); columns found by name, `name` optional.
+/// frame, metres); columns found by name, `name` optional, `#` lines skipped.
 pub fn read_control(path: &Path) -> Result<Vec<ControlPoint>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
-    let (_, header) = lines.next().ok_or_else(|| Error::input(path, "empty file"))?;
-    let header: Vec<&str> = header.split(',').map(str::trim).collect();
-    let names = ["station_x", "station_y", "station_z", "room_x", "room_y", "room_z"];
-    let mut cols = [0usize; 6];
-    for (k, n) in names.iter().enumerate() {
-        cols[k] = header.iter().position(|h| h == n).ok_or_else(|| Error::input(path, format!("no column '{n}'")))?;
-    }
-    let name_col = header.iter().position(|h| *h == "name");
-    let mut out = Vec::new();
-    for (line, l) in lines {
-        let f: Vec<&str> = l.split(',').map(str::trim).collect();
-        let mut v = [0.0; 6];
-        for (k, &c) in cols.iter().enumerate() {
-            v[k] = f.get(c).and_then(|s| s.parse::<f64>().ok()).filter(|x| x.is_finite()).ok_or_else(|| {
-                Error::input(
-                    path,
-                    format!("line {}: '{}' in column {} is not a finite number", line + 1, f.get(c).unwrap_or(&""), names[k]),
-                )
-            })?;
-        }
-        let name = name_col.and_then(|c| f.get(c)).map_or_else(|| format!("{}", out.len()), |s| s.to_string());
-        out.push((name, [v[0], v[1], v[2]], [v[3], v[4], v[5]]));
-    }
-    Ok(out)
+    let cols = ["station_x", "station_y", "station_z", "room_x", "room_y", "room_z"];
+    Ok(crate::calibrate::read_csv_columns(path, &cols, "name")?
+        .into_iter()
+        .map(|(n, v)| (n, [v[0], v[1], v[2]], [v[3], v[4], v[5]]))
+        .collect())
 }
 
 /// Fits the room's station from the control points.
@@ -116,7 +95,7 @@ impl StationFit {
             };
             format!("{old}{sep}[station]\nrotation = {}\ntranslation = {}\n", keys[0].1, keys[1].1)
         });
-        crate::sink::write_atomic(&path, |f| std::io::Write::write_all(f, new.as_bytes()).map_err(|e| Error::output(&path, e)))?;
+        crate::sink::write_bytes(&path, new.as_bytes())?;
         // The result must read back as a valid room.
         crate::campaign::Campaign::open(campaign)?;
         Ok(path)

@@ -246,7 +246,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         for room in &campaign.rooms {
             let t = std::time::Instant::now();
             // A room with too few scans to calibrate from keeps the calibration's head.
-            let Ok(h) = crate::calibrate::calibrate_head(&campaign.root, std::slice::from_ref(&room.name)) else { continue };
+            let Ok(h) = crate::calibrate::calibrate_head_of(&campaign, std::slice::from_ref(&room.name)) else { continue };
             let e = h.estimated;
             if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e[0], e[1], e[2], e[3]) {
                 if opts.progress {

@@ -58,15 +58,8 @@ fn head_self_calibration_recovers_the_head_as_built() {
         };
         [g("yaw_axis"), g("yaw_axis_point_m"), g("pitch_axis"), g("pitch_axis_point_m")]
     };
-    let angle = |a: [f64; 3], b: [f64; 3]| {
-        let (a, b) = (nalgebra::Vector3::from(a).normalize(), nalgebra::Vector3::from(b).normalize());
-        a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
-    };
-    let off_line = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| {
-        let a = nalgebra::Vector3::from(axis).normalize();
-        let d = nalgebra::Vector3::from(p) - nalgebra::Vector3::from(q);
-        (d - a * a.dot(&d)).norm()
-    };
+    use thermoflow_operators::registration::{axis_angle_deg as angle, distance_to_axis_m};
+    let off_line = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| distance_to_axis_m(axis, q, p);
     let e = report.estimated;
     let dirs = [angle(e[0], truth[0]), angle(e[2], truth[2])];
     let lines = [off_line(truth[0], e[1], truth[1]), off_line(truth[2], e[3], truth[3])];

@@ -174,6 +174,18 @@ pub struct HeadCalibration {
     pub pairs: usize,
 }
 
+/// Angle between two axis directions, degrees.
+pub fn axis_angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
+    Vector3::from(a).normalize().dot(&Vector3::from(b).normalize()).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Distance of `p` from the line through `q` along `axis`, metres.
+pub fn distance_to_axis_m(axis: [f64; 3], q: [f64; 3], p: [f64; 3]) -> f64 {
+    let a = Vector3::from(axis).normalize();
+    let d = Vector3::from(p) - Vector3::from(q);
+    (d - a * a.dot(&d)).norm()
+}
+
 fn orthonormal_pair(a: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let h = if a.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
     let e1 = a.cross(&h).normalize();
