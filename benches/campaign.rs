@@ -28,7 +28,7 @@ fn bench_campaign(c: &mut Criterion) {
         let opts = RunOptions {
             campaign: campaign.clone(),
             out: dir.path().join(format!("out{workers}")),
-            workers,
+            layout: thermoflow::engine::Layout::local(workers),
             pipeline: "trimodal-360".into(),
             params: Default::default(),
             progress: false,

@@ -2,25 +2,40 @@
 //! worker 0, which collects them for the run-level sinks (scans table, run.json).
 //!
 //! ```text
-//! scans ─► Load scan ─► Register ─► Surface ─► [Gather room] ─► Project RGB ─► Project TIR ─► Planck ─► Select ─► Write points ─┬► Exchange → worker 0
-//!                                                                                                                              └► cube records ─► Cluster (differential, crate::elements) ─► Exchange → worker 0
+//! loader ─► tokens ─► Load scan ─► Register ─► Surface ─► [Gather room] ─► Project RGB ─► Project TIR ─► Planck ─► Select ─► Write points ─┬► Exchange → worker 0
+//!        └► reused scans (written earlier) ─► Read back ──────────────────────────────────────────────────────────────────────────────────┤
+//!                                                                                                                                         └► Select room (exchange by room) ─► Cluster (differential, crate::elements) ─► Exchange → worker 0
 //! ```
+//!
+//! Streaming with bounded memory: a loader thread per process reads and decodes scans ahead
+//! of the workers through bounded channels (one decoded scan waiting per worker), and a worker
+//! admits the next scan into its dataflow only when the previous one has been written (for
+//! room-level pipelines: the next room when the previous room has been written). Peak memory
+//! thus follows the largest scan (room) and the number of workers, not the campaign's size.
+//!
+//! Scans are spread over the workers of all processes: process `i % processes` owns scan `i`
+//! and its workers take scans from a shared queue as they become free; a room-level pipeline
+//! pins each room to worker `room index % workers`. Per-room state (the hot/cold selection,
+//! the clustering) is exchanged by room.
 use crate::campaign::ScanRef;
 use crate::elements::{self, GridKey, ScanSelection, ScanThermal};
-use crate::process::{self, RunContext, ScanOutcome};
+use crate::error::{Error, Result};
+use crate::process::{self, RunContext, ScanOutcome, ScanSummary};
+use crossbeam::channel::{bounded, Receiver, Sender};
 use differential_dataflow::AsCollection;
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::collections::BTreeMap;
 use std::collections::HashMap;
 use std::rc::Rc;
 use std::sync::Arc;
+use std::time::Duration;
 use thermoflow_operators::selection::SelectionParams;
 use timely::dataflow::channels::pact::Exchange as ExchangePact;
 use timely::dataflow::channels::pact::Pipeline;
 use timely::dataflow::operators::generic::operator::Operator;
-use timely::dataflow::operators::vec::{Map, ToStream};
-use timely::dataflow::operators::{Capability, Exchange, Inspect};
-use timely::dataflow::StreamVec;
+use timely::dataflow::operators::vec::{Map, Partition};
+use timely::dataflow::operators::{Capability, Concat, Exchange, Input, Inspect};
+use timely::dataflow::{InputHandle, StreamVec};
 
 /// A progress event: one scan finished (or was skipped).
 #[derive(Debug, Clone)]
@@ -31,7 +46,7 @@ pub struct Progress {
     pub line: String,
 }
 
-/// What the dataflow returns.
+/// What the dataflow returns (on process 0; other processes return empty outputs).
 #[derive(Debug, Default)]
 pub struct RunOutput {
     /// Every scan's outcome in (room, scan) order.
@@ -42,123 +57,314 @@ pub struct RunOutput {
     pub labels: HashMap<GridKey, GridKey>,
 }
 
-/// Runs the per-scan dataflow on `workers` timely workers.
+/// How the dataflow is laid out over threads and processes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Layout {
+    /// Timely worker threads per process.
+    pub workers: usize,
+    /// This process's index.
+    pub process: usize,
+    /// `host:port` of every process (empty: a single process).
+    pub addresses: Vec<String>,
+}
+
+impl Layout {
+    /// One process with `workers` threads.
+    pub fn local(workers: usize) -> Self {
+        Self { workers: workers.max(1), process: 0, addresses: Vec::new() }
+    }
+
+    /// Number of processes.
+    pub fn processes(&self) -> usize {
+        self.addresses.len().max(1)
+    }
+
+    /// True on the process that collects the run-level outputs.
+    pub fn is_leader(&self) -> bool {
+        self.process == 0
+    }
+
+    fn config(&self) -> timely::Config {
+        let communication = if self.addresses.len() > 1 {
+            timely::CommunicationConfig::Cluster {
+                threads: self.workers,
+                process: self.process,
+                addresses: self.addresses.clone(),
+                report: false,
+                zerocopy: false,
+            }
+        } else if self.workers > 1 {
+            timely::CommunicationConfig::Process(self.workers)
+        } else {
+            timely::CommunicationConfig::Thread
+        };
+        timely::Config { communication, worker: timely::WorkerConfig::default() }
+    }
+}
+
+/// Reads a hostfile: one `host:port` per line (blank lines and `#` comments ignored).
+pub fn read_hostfile(path: &std::path::Path, processes: usize) -> Result<Vec<String>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
+    let hosts: Vec<String> =
+        text.lines().map(|l| l.split('#').next().unwrap_or("").trim()).filter(|l| !l.is_empty()).map(str::to_string).collect();
+    for h in &hosts {
+        if h.rsplit_once(':').is_none_or(|(host, port)| host.is_empty() || port.parse::<u16>().is_err()) {
+            return Err(Error::input(path, format!("'{h}' is not host:port")));
+        }
+    }
+    if hosts.len() < processes {
+        return Err(Error::input(path, format!("{} addresses for --processes {processes}", hosts.len())));
+    }
+    Ok(hosts.into_iter().take(processes).collect())
+}
+
+/// A scan the run covers: processed from its files, or (`reuse`) already written by this
+/// output's earlier work and only read back for the room-level stages.
+#[derive(Debug, Clone)]
+pub struct Unit {
+    /// Which scan.
+    pub scan: ScanRef,
+    /// Its summary when its points partition is already written and current.
+    pub reuse: Option<ScanSummary>,
+}
+
+/// What a worker finds in its local stash under a token.
+enum Slot {
+    Fresh(Box<Work>),
+    Reused(Box<(ScanRef, ScanSummary)>),
+}
+
+/// A token (the unit's place in the run) and its decoded scan, loader → worker.
+type Handoff = (u64, Loaded);
+
+/// A decoded scan handed from the loader to a worker.
+struct Loaded {
+    slot: Slot,
+    room: String,
+}
+
+/// Runs the per-scan dataflow on `layout`; with `elements` also the room-level element
+/// recognition.
 pub fn run_scans(
     ctx: Arc<RunContext>,
-    scans: Vec<ScanRef>,
-    workers: usize,
-    progress: crossbeam::channel::Sender<Progress>,
-) -> crate::error::Result<RunOutput> {
-    let scans = Arc::new(scans);
-    let guards = timely::execute(timely::Config::process(workers.max(1)), move |worker| {
+    units: Vec<Unit>,
+    layout: &Layout,
+    elements_on: bool,
+    progress: Sender<Progress>,
+) -> Result<RunOutput> {
+    let threads = layout.workers;
+    let peers = threads * layout.processes();
+    let room_level = ctx.params.needs_room();
+    let elements_on = elements_on && ctx.params.elements;
+    // Units of each room (Gather room releases a room when all of them arrived) and the
+    // number of scans each room expects in Select room.
+    let mut room_units: HashMap<String, usize> = HashMap::new();
+    for u in &units {
+        *room_units.entry(u.scan.room.clone()).or_default() += 1;
+    }
+    let room_index = |room: &str| ctx.room_index(room) as usize;
+    let target = |i: usize, u: &Unit| -> usize {
+        if room_level {
+            room_index(&u.scan.room) % peers
+        } else {
+            (i % layout.processes()) * threads
+        }
+    };
+    let first = layout.process * threads;
+    let mine: Vec<(usize, Unit)> =
+        units.iter().enumerate().filter(|(i, u)| (first..first + threads).contains(&target(*i, u))).map(|(i, u)| (i, u.clone())).collect();
+    // Channels loader → workers: one shared queue, or one per worker for pinned rooms.
+    let (senders, receivers): (Vec<Sender<Handoff>>, Vec<Receiver<Handoff>>) = if room_level {
+        (0..threads).map(|_| bounded(1)).unzip()
+    } else {
+        let (s, r) = bounded(threads);
+        (vec![s], vec![r; threads])
+    };
+    let loader_ctx = ctx.clone();
+    let routes: Vec<usize> = mine.iter().map(|(i, u)| if room_level { target(*i, u) - first } else { 0 }).collect();
+    let loader = std::thread::Builder::new()
+        .name("thermoflow-loader".into())
+        .spawn(move || {
+            for ((seq, unit), route) in mine.into_iter().zip(routes) {
+                let room = unit.scan.room.clone();
+                let slot = match unit.reuse {
+                    Some(summary) => Slot::Reused(Box::new((unit.scan, summary))),
+                    None => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan))),
+                };
+                if senders[route].send((seq as u64, Loaded { slot, room })).is_err() {
+                    return; // the workers stopped (a failure is reported by timely)
+                }
+            }
+        })
+        .map_err(|e| Error::Internal(format!("loader thread: {e}")))?;
+    let receivers = Arc::new(receivers);
+    // The kernels' data parallelism (rayon) runs in a pool of as many threads as workers: a
+    // worker is one core's worth of compute, so runs scale with --workers.
+    let pool = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("thermoflow-kernel-{i}"))
+            .build()
+            .map_err(|e| Error::Internal(format!("thread pool: {e}")))?,
+    );
+    let room_units = Arc::new(room_units);
+    let guards = timely::execute(layout.config(), move |worker| {
         let index = worker.index();
-        let peers = worker.peers();
+        let rx = receivers[index % threads].clone();
         let collected: Rc<RefCell<Vec<ScanOutcome>>> = Rc::new(RefCell::new(Vec::new()));
         let labels: elements::Labels = Rc::default();
         let label_sink = labels.clone();
         let cluster_params = elements::component_params(&ctx.params.clustering, &ctx.params.merge);
         let selection_params = ctx.params.selection;
-        let expected: Vec<usize> = ctx.campaign.rooms.iter().map(|r| r.scans.len()).collect();
+        let expected: Vec<usize> = ctx.campaign.rooms.iter().map(|r| room_units.get(&r.name).copied().unwrap_or(0)).collect();
         let selected: Rc<RefCell<Vec<Arc<ScanSelection>>>> = Rc::default();
         let selection_sink = selected.clone();
-        // With room-level occluders a room's scans stay on one worker; otherwise scans spread.
-        let room_level = ctx.params.needs_room();
-        let rooms: Vec<&str> = {
-            let mut r: Vec<&str> = scans.iter().map(|s| s.room.as_str()).collect();
-            r.dedup();
-            r
-        };
-        let owner =
-            |i: usize, s: &ScanRef| if room_level { rooms.iter().position(|r| *r == s.room).unwrap_or(0) % peers } else { i % peers };
-        let mine: Vec<ScanRef> = scans.iter().enumerate().filter(|(i, s)| owner(*i, s) == index).map(|(_, s)| s.clone()).collect();
+        let stash: Rc<RefCell<HashMap<u64, Slot>>> = Rc::default();
+        let finished = Rc::new(Cell::new(0usize));
         let progress = progress.clone();
         let sink = collected.clone();
-        let (c1, c2, c3, c4, c5, c6, c7, c8, c9) =
-            (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
-        let c5b = ctx.clone();
+        let mut input: InputHandle<u64, timely::container::CapacityContainerBuilder<Vec<u64>>> = InputHandle::new();
+        let (c2, c3, c4, c5, c6, c7, c8, c9) =
+            (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
+        let (c5b, c10) = (ctx.clone(), ctx.clone());
+        let (stash_fresh, stash_reused, stash_take) = (stash.clone(), stash.clone(), stash.clone());
+        let done = finished.clone();
+        let room_units = room_units.clone();
+        let (p1, p2, p3) = (pool.clone(), pool.clone(), pool.clone());
+        let input_ref = &mut input;
         worker.dataflow::<u64, _, _>(move |scope| {
-            let surfaced = mine
-                .to_stream(scope)
-                .map(move |s| process::load(&c1, s))
-                .map(move |r| r.map(|w| process::register(&c2, w)))
-                .map(move |r| r.map(|w| process::surface(&c3, w)));
-            let ready = if room_level { gather_rooms(surfaced) } else { surfaced };
-            let outcomes = ready
-                .map(move |r| r.map(|w| process::project_rgb(&c4, w)))
-                .map(move |r| r.map(|w| process::project_tir(&c5, w)))
-                .map(move |r| r.map(|w| process::fuse(&c5b, w)))
-                .map(move |r| r.map(|w| process::planck(&c6, w)))
-                .map(move |r| r.map(|w| process::thermal_points(&c7, w)))
-                .map(move |r| match r {
-                    Ok(w) => process::write_points(&c8, w),
-                    Err(s) => ScanOutcome::Skipped(s),
-                })
-                .inspect(move |o: &ScanOutcome| {
-                    let _ = progress.send(progress_of(o));
-                });
-            let parts = outcomes.clone().map(move |o| match o {
-                ScanOutcome::Done(s) => (c9.room_index(&s.room), s.thermal),
-                ScanOutcome::Skipped(s) => (c9.room_index(&s.room), None),
+            let tokens = scope.input_from(input_ref).container::<Vec<u64>>();
+            let mut parts = tokens.partition(2, move |seq| {
+                let fresh = matches!(stash_fresh.borrow().get(&seq), Some(Slot::Fresh(_)));
+                (u64::from(!fresh), seq)
             });
-            let selections = select_rooms(parts, expected, selection_params);
-            // The run is one epoch (time 0): every record is an insertion at 0.
-            let records =
-                selections.clone().flat_map(move |sel| elements::records(&sel, &cluster_params)).map(|r| (r, 0u64, 1isize)).as_collection();
-            selections.exchange(|_| 0).inspect(move |s| selection_sink.borrow_mut().push(s.clone()));
-            elements::cluster_dataflow(records, cluster_params)
-                .inner
-                .exchange(|_| 0)
-                .inspect(move |u| elements::accumulate(&label_sink, u));
+            let reused_tokens = parts.pop().expect("two parts");
+            let fresh_tokens = parts.pop().expect("two parts");
+            let surfaced = fresh_tokens
+                .map(move |seq| match stash_take.borrow_mut().remove(&seq) {
+                    Some(Slot::Fresh(w)) => *w,
+                    _ => unreachable!("partitioned on the slot kind"),
+                })
+                .map(move |r| p1.install(|| r.map(|w| process::surface(&c3, process::register(&c2, w)))));
+            let ready = if room_level { gather_rooms(surfaced, room_units.clone()) } else { surfaced };
+            let fresh = ready
+                .map(move |r| p2.install(|| r.map(|w| process::fuse(&c5b, process::project_tir(&c5, process::project_rgb(&c4, w))))))
+                .map(move |r| {
+                    p3.install(|| match r.map(|w| process::thermal_points(&c7, process::planck(&c6, w))) {
+                        Ok(w) => process::write_points(&c8, w),
+                        Err(s) => ScanOutcome::Skipped(s),
+                    })
+                });
+            let reused = reused_tokens.map(move |seq| match stash_reused.borrow_mut().remove(&seq) {
+                Some(Slot::Reused(r)) => process::read_back(&c10, &r.0, r.1),
+                _ => unreachable!("partitioned on the slot kind"),
+            });
+            let outcomes = fresh.concat(reused).inspect(move |o: &ScanOutcome| {
+                done.set(done.get() + 1);
+                let _ = progress.send(progress_of(o));
+            });
+            if elements_on {
+                let parts = outcomes.clone().map(move |o| match o {
+                    ScanOutcome::Done(s) => (c9.room_index(&s.room), s.thermal),
+                    ScanOutcome::Skipped(s) => (c9.room_index(&s.room), None),
+                });
+                let selections = select_rooms(parts, expected, selection_params);
+                // The run is one epoch (time 0): every record is an insertion at 0.
+                let records = selections
+                    .clone()
+                    .flat_map(move |sel| elements::records(&sel, &cluster_params))
+                    .map(|r| (r, 0u64, 1isize))
+                    .as_collection();
+                selections.exchange(|_| 0).inspect(move |s| selection_sink.borrow_mut().push(s.clone()));
+                elements::cluster_dataflow(records, cluster_params)
+                    .inner
+                    .exchange(|_| 0)
+                    .inspect(move |u| elements::accumulate(&label_sink, u));
+            }
             outcomes.exchange(|_| 0).inspect(move |o: &ScanOutcome| sink.borrow_mut().push(o.clone()));
         });
-        while worker.step() {}
+        // Admission: one scan (room-level: one room) in the dataflow at a time per worker.
+        let mut admitted = 0usize;
+        let mut current_room: Option<String> = None;
+        let mut pending: Option<Handoff> = None;
+        let mut open = true;
+        while open {
+            if pending.is_none() {
+                match rx.try_recv() {
+                    Ok(item) => pending = Some(item),
+                    Err(crossbeam::channel::TryRecvError::Empty) => {}
+                    Err(crossbeam::channel::TryRecvError::Disconnected) => open = false,
+                }
+            }
+            let idle = finished.get() == admitted;
+            if let Some((seq, loaded)) = pending.take() {
+                let same_room = room_level && current_room.as_deref() == Some(loaded.room.as_str());
+                if idle || same_room {
+                    current_room = Some(loaded.room.clone());
+                    stash.borrow_mut().insert(seq, loaded.slot);
+                    input.send_batch(&mut vec![seq]);
+                    admitted += 1;
+                    worker.step();
+                    continue;
+                }
+                pending = Some((seq, loaded));
+            }
+            worker.step_or_park(Some(Duration::from_millis(2)));
+        }
+        drop(input);
+        while worker.step_or_park(Some(Duration::from_millis(2))) {}
         let labels = elements::label_map(&labels.borrow());
         (collected.take(), selected.take(), labels)
     })
-    .map_err(|e| crate::error::Error::Internal(format!("timely: {e}")))?;
+    .map_err(|e| Error::Internal(format!("timely: {e}")))?;
     let mut all = RunOutput::default();
     for r in guards.join() {
-        let (outcomes, selections, labels) = r.map_err(|e| crate::error::Error::Internal(format!("worker failed: {e}")))?;
+        let (outcomes, selections, labels) = r.map_err(|e| Error::Internal(format!("worker failed: {e}")))?;
         all.outcomes.extend(outcomes);
         all.selections.extend(selections);
         all.labels.extend(labels);
     }
+    let _ = loader.join();
     all.outcomes.sort_by(|a, b| key(a).cmp(&key(b)));
     all.selections.sort_by_key(|s| (s.room, s.scan));
     Ok(all)
 }
 
-/// Operator "Gather room": holds this worker's scans until its input is complete, then
-/// attaches each room's surfaces to the room's scans (see [`process::attach_room`]).
-fn gather_rooms<'scope>(stream: StreamVec<'scope, u64, Work>) -> StreamVec<'scope, u64, Work> {
+/// Operator "Gather room": holds a room's scans until all of its units arrived (or the input
+/// ends), then attaches the room's surfaces to each of them (see [`process::attach_room`]).
+fn gather_rooms<'scope>(stream: StreamVec<'scope, u64, Work>, room_units: Arc<HashMap<String, usize>>) -> StreamVec<'scope, u64, Work> {
     stream
-        .unary_frontier(Pipeline, "Gather room", |_cap, _info| {
-            // One entry per capability time (a run uses a single time).
-            let mut stash: Vec<(Capability<u64>, Vec<Work>)> = Vec::new();
+        .unary_frontier(Pipeline, "Gather room", move |_cap, _info| {
+            let mut stash: BTreeMap<String, (Capability<u64>, Vec<Work>)> = BTreeMap::new();
             move |(input, frontier), output| {
                 input.for_each_stamp(|cap, data| {
                     if let Some(cap) = cap.retain_least(output.output_index()) {
-                        let items = data.flat_map(|d| d.drain(..));
-                        match stash.iter_mut().find(|(c, _)| c.time() == cap.time()) {
-                            Some((_, works)) => works.extend(items),
-                            None => stash.push((cap, items.collect())),
+                        for w in data.flat_map(|d| d.drain(..)) {
+                            let room = match &w {
+                                Ok(w) => w.scan.room.clone(),
+                                Err(s) => s.room.clone(),
+                            };
+                            stash.entry(room).or_insert_with(|| (cap.clone(), Vec::new())).1.push(w);
                         }
                     }
                 });
-                stash.retain_mut(|(cap, works)| {
-                    if frontier.frontier().less_equal(cap.time()) {
-                        true
-                    } else {
-                        output.session(cap).give_iterator(process::attach_room(std::mem::take(works)).into_iter());
-                        false
-                    }
-                });
+                let ready: Vec<String> = stash
+                    .iter()
+                    .filter(|(room, (cap, works))| {
+                        works.len() >= room_units.get(*room).copied().unwrap_or(0) || !frontier.frontier().less_equal(cap.time())
+                    })
+                    .map(|(room, _)| room.clone())
+                    .collect();
+                for room in ready {
+                    let (cap, works) = stash.remove(&room).expect("listed above");
+                    output.session(&cap).give_iterator(process::attach_room(works).into_iter());
+                }
             }
         })
         .container::<Vec<_>>()
 }
 
-type Work = Result<process::ScanWork, process::Skipped>;
+type Work = std::result::Result<process::ScanWork, process::Skipped>;
 
 /// A scan's contribution to its room's selection: room index and its thermal points
 /// (None when the scan was skipped).

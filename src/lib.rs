@@ -27,5 +27,6 @@ pub mod schema;
 pub mod sensitivity;
 pub mod sink;
 pub mod thermal_tool;
+pub mod watch;
 
 pub use error::{Error, Result};

@@ -14,6 +14,16 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+enum PipelineCommand {
+    /// Validates a spec and prints its graph and every parameter with its value, default,
+    /// range and doc (no FILE: the built-in trimodal-360).
+    Show {
+        /// Pipeline spec (pipelines/*.toml).
+        file: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
 enum Command {
     /// Process a campaign into points and scans tables (no CAMPAIGN: the built-in demo).
     Run {
@@ -25,9 +35,30 @@ enum Command {
         /// Pipeline spec (default: the built-in trimodal-360, pipelines/trimodal-360.toml).
         #[arg(long)]
         pipeline: Option<PathBuf>,
-        /// Timely worker threads.
+        /// Timely worker threads (per process).
         #[arg(long, default_value_t = 1)]
         workers: usize,
+        /// Processes of a timely cluster (each started with its own --process).
+        #[arg(long, default_value_t = 1)]
+        processes: usize,
+        /// This process's index in the cluster, 0..processes; process 0 writes the run-level
+        /// tables and run.json, every process writes the points partitions of its scans.
+        #[arg(long, default_value_t = 0)]
+        process: usize,
+        /// The cluster's addresses: one host:port per line, process 0 first.
+        #[arg(long)]
+        hostfile: Option<PathBuf>,
+        /// Process scans as they appear while the rig is still capturing (a scan is taken
+        /// when its pose.toml exists and its files stay unchanged for one poll interval);
+        /// Ctrl-C or --idle-exit ends the watch and writes the final tables.
+        #[arg(long)]
+        watch: bool,
+        /// With --watch: seconds between looks at the campaign.
+        #[arg(long, default_value_t = 0.5)]
+        poll: f64,
+        /// With --watch: finish when no new scan completed for this many seconds.
+        #[arg(long)]
+        idle_exit: Option<f64>,
         /// No progress output.
         #[arg(long)]
         quiet: bool,
@@ -35,6 +66,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Pipeline specs: show the graph and every parameter.
+    #[command(subcommand)]
+    Pipeline(PipelineCommand),
     /// Camera-model tools.
     #[command(subcommand)]
     Camera(CameraCommand),
@@ -192,6 +226,9 @@ enum Command {
         /// …and each axis tilted by this much, degrees.
         #[arg(long, default_value_t = 0.0)]
         head_tilt: f64,
+        /// Write RGB images as rgb.jpg (quality 90) instead of rgb.png.
+        #[arg(long)]
+        rgb_jpeg: bool,
     },
 }
 
@@ -392,7 +429,7 @@ fn main() -> ExitCode {
 
 fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Run { campaign, out, pipeline, workers, quiet, json } => {
+        Command::Run { campaign, out, pipeline, workers, processes, process, hostfile, watch, poll, idle_exit, quiet, json } => {
             let pipeline = match pipeline {
                 Some(p) => thermoflow::pipeline::read_pipeline(&p)?,
                 None => thermoflow::pipeline::Pipeline::default(),
@@ -401,14 +438,53 @@ fn real_main() -> anyhow::Result<()> {
                 Some(c) => c,
                 None => thermoflow::demo::ensure_demo()?,
             };
+            if workers == 0 || processes == 0 {
+                anyhow::bail!("--workers and --processes must be at least 1");
+            }
+            if process >= processes {
+                anyhow::bail!("--process {process} is not below --processes {processes}");
+            }
+            let addresses = match (processes, hostfile) {
+                (1, _) => Vec::new(),
+                (_, Some(h)) => thermoflow::engine::read_hostfile(&h, processes)?,
+                (_, None) => anyhow::bail!("--processes {processes} needs --hostfile"),
+            };
+            if watch && processes > 1 {
+                anyhow::bail!("--watch runs in one process (use --workers)");
+            }
+            if !(poll.is_finite() && poll > 0.0) || idle_exit.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
+                anyhow::bail!("--poll must be > 0 and --idle-exit ≥ 0 seconds");
+            }
+            let layout = thermoflow::engine::Layout { workers, process, addresses };
             let opts =
-                RunOptions { campaign, out: out.clone(), workers, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
-            let report = run(&opts)?;
-            if json {
+                RunOptions { campaign, out: out.clone(), layout, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
+            let report = if watch {
+                let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+                let flag = stop.clone();
+                ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))?;
+                let w = thermoflow::watch::WatchOptions {
+                    poll: std::time::Duration::from_secs_f64(poll),
+                    idle_exit: idle_exit.map(std::time::Duration::from_secs_f64),
+                    stop,
+                };
+                thermoflow::watch::watch(&opts, &w)?
+            } else {
+                run(&opts)?
+            };
+            if process > 0 {
+                println!("process {process}: done; process 0 writes the run-level tables and run.json");
+            } else if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 println!("{}", report.summary(&out));
             }
+        }
+        Command::Pipeline(PipelineCommand::Show { file }) => {
+            let (p, source) = match &file {
+                Some(f) => (thermoflow::pipeline::read_pipeline(f)?, f.display().to_string()),
+                None => (thermoflow::pipeline::Pipeline::default(), "built in: pipelines/trimodal-360.toml".into()),
+            };
+            print!("{}", p.show(&source));
         }
         Command::Calibrate(CalibrateCommand::Import { from, fisheye, camera_id, calibration, camera }) => {
             let colmap = from.file_name().is_some_and(|n| n.to_string_lossy().ends_with(".txt"));
@@ -675,7 +751,21 @@ fn real_main() -> anyhow::Result<()> {
                 print!("{}", fit.text());
             }
         }
-        Command::Synth { out, rooms, seed, poses, points, rgb_size, tir_size, camera_offset, netd_mk, targets, head_offset, head_tilt } => {
+        Command::Synth {
+            out,
+            rooms,
+            seed,
+            poses,
+            points,
+            rgb_size,
+            tir_size,
+            camera_offset,
+            netd_mk,
+            targets,
+            head_offset,
+            head_tilt,
+            rgb_jpeg,
+        } => {
             if !(head_offset.is_finite() && head_tilt.is_finite() && head_offset.abs() <= 0.5 && head_tilt.abs() <= 20.0) {
                 anyhow::bail!("--head-offset must be within ±0.5 m and --head-tilt within ±20°");
             }
@@ -691,6 +781,7 @@ fn real_main() -> anyhow::Result<()> {
                 targets,
                 head_offset_m: head_offset,
                 head_tilt_deg: head_tilt,
+                rgb_jpeg,
             };
             synth::write_campaign(&out, &cfg).with_context(|| format!("writing {}", out.display()))?;
             println!("wrote synthetic campaign ({rooms} rooms × {poses} scans, seed {seed}) to {}", out.display());

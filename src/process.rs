@@ -45,8 +45,16 @@ pub enum Sampling {
 }
 
 /// Pipeline parameters the stages read.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StageParams {
+    /// Project into the RGB camera (false: the RGB columns are null, rgb_visible false, and
+    /// no RGB image is read).
+    pub rgb: bool,
+    /// Project into the TIR camera and convert to temperatures (false: TIR columns and
+    /// temperatures are null, no TIR image is read).
+    pub tir: bool,
+    /// Find elements (the elements and element_points tables).
+    pub elements: bool,
     /// Occlusion test of the RGB camera.
     pub rgb_visibility: VisibilityParams,
     /// Occlusion test of the TIR camera.
@@ -55,8 +63,10 @@ pub struct StageParams {
     pub rgb_scope: OccluderScope,
     /// Occluders of the TIR camera.
     pub tir_scope: OccluderScope,
-    /// Pixel sampling of both images.
-    pub sampling: Sampling,
+    /// Pixel sampling of the RGB image.
+    pub rgb_sampling: Sampling,
+    /// Pixel sampling of the TIR image.
+    pub tir_sampling: Sampling,
     /// Multi-view fusion of the RGB samples.
     pub rgb_fusion: Fusion,
     /// Multi-view fusion of the TIR samples.
@@ -72,13 +82,34 @@ pub struct StageParams {
     pub register_head: bool,
 }
 
+impl Default for StageParams {
+    /// The trimodal-360 pipeline: both cameras, elements, the operators' default parameters.
+    fn default() -> Self {
+        Self {
+            rgb: true,
+            tir: true,
+            elements: true,
+            rgb_visibility: VisibilityParams::default(),
+            tir_visibility: VisibilityParams::default(),
+            rgb_scope: OccluderScope::default(),
+            tir_scope: OccluderScope::default(),
+            rgb_sampling: Sampling::default(),
+            tir_sampling: Sampling::default(),
+            rgb_fusion: Fusion::Off,
+            tir_fusion: Fusion::Off,
+            selection: SelectionParams::default(),
+            clustering: ClusterParams::default(),
+            merge: MergeParams::default(),
+            register_head: false,
+        }
+    }
+}
+
 impl StageParams {
     /// True when some camera needs the room's other scans.
     pub fn needs_room(&self) -> bool {
-        self.rgb_scope == OccluderScope::Room
-            || self.tir_scope == OccluderScope::Room
-            || self.rgb_fusion != Fusion::Off
-            || self.tir_fusion != Fusion::Off
+        (self.rgb && (self.rgb_scope == OccluderScope::Room || self.rgb_fusion != Fusion::Off))
+            || (self.tir && (self.tir_scope == OccluderScope::Room || self.tir_fusion != Fusion::Off))
     }
 }
 
@@ -216,6 +247,14 @@ struct CameraColumns<S> {
     n_occluded: u64,
 }
 
+impl<S: Clone> CameraColumns<S> {
+    /// The columns of a camera the pipeline does not use: null pixels and samples, nothing
+    /// visible.
+    fn absent(n: usize) -> Self {
+        Self { pixel: vec![None; n], visible: vec![false; n], sample: vec![None; n], n_occluded: 0 }
+    }
+}
+
 /// A scan that could not be processed, and why.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Skipped {
@@ -256,6 +295,8 @@ pub struct ScanSummary {
     pub t_max_c: Option<f32>,
     /// LiDAR → room frame, row-major 4×4.
     pub lidar_to_world: Vec<f64>,
+    /// The scan's angular point spacing, radians (for the element recognition).
+    pub spacing_rad: f64,
     /// Seconds per stage.
     pub times: StageTimes,
     /// Points with a temperature, for the element recognition (not in run.json).
@@ -277,7 +318,13 @@ pub fn points_path(out: &Path, room: &str, scan: &str) -> PathBuf {
     out.join("points").join(format!("room={room}")).join(format!("scan={scan}")).join("part-0.parquet")
 }
 
-/// Stage "Load scan": pose, LiDAR and both images, validated against the calibration.
+/// Extensions of the RGB image, in the order looked for.
+pub const RGB_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+/// Extensions of the TIR image, in the order looked for.
+pub const TIR_EXTENSIONS: [&str; 4] = ["png", "tiff", "tif", "jpg"];
+
+/// Stage "Load scan": pose, LiDAR and the images the pipeline uses, validated against the
+/// calibration.
 pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
     let t0 = Instant::now();
     let skip = |e: Error| Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() };
@@ -287,21 +334,27 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
     let read = || -> Result<(Pose, LidarPoints, Arc<RgbImage>, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
         let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
-        let rgb = Arc::new(read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size(&cal.rgb))?);
-        let tir_path = find_file(&scan.dir, "tir", &["png", "tiff", "tif", "jpg"])?;
-        let tir = if tir_path.extension().is_some_and(|e| e == "jpg") {
+        let rgb = if ctx.params.rgb {
+            Arc::new(read_rgb(&find_file(&scan.dir, "rgb", &RGB_EXTENSIONS)?, size(&cal.rgb))?)
+        } else {
+            Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() })
+        };
+        let tir_path = find_file(&scan.dir, "tir", &TIR_EXTENSIONS);
+        let tir = if !ctx.params.tir {
+            (Arc::new(RawImage { width: 0, height: 0, data: Vec::new() }), None)
+        } else if let Some(tir_path) = tir_path.as_ref().ok().filter(|p| p.extension().is_some_and(|e| e == "jpg")) {
             // A FLIR radiometric JPEG: raw counts plus the camera's embedded constants.
-            let f = crate::flir::read_flir_jpeg(&tir_path)?;
+            let f = crate::flir::read_flir_jpeg(tir_path)?;
             let expect = size(&cal.tir);
             if (f.width, f.height) != expect {
                 return Err(Error::input(
-                    &tir_path,
+                    tir_path,
                     format!("raw image is {}×{} but the calibration says {}×{}", f.width, f.height, expect.0, expect.1),
                 ));
             }
             (Arc::new(RawImage { width: f.width, height: f.height, data: f.raw }), Some(f.constants))
         } else {
-            (Arc::new(read_raw16(&tir_path, size(&cal.tir))?), None)
+            (Arc::new(read_raw16(&tir_path?, size(&cal.tir))?), None)
         };
         Ok((pose, lidar, rgb, tir))
     };
@@ -353,8 +406,13 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     w.spacing_rad = angular_spacing(&w.lidar.xyz);
     let uses_mesh = |v: &VisibilityParams| v.occlusion && v.occluders == Occluders::Mesh;
     let p = &ctx.params;
-    if uses_mesh(&p.rgb_visibility) || uses_mesh(&p.tir_visibility) {
-        let edge = p.tir_visibility.max_edge_spacings.max(p.rgb_visibility.max_edge_spacings);
+    let (rgb, tir) = (p.rgb && uses_mesh(&p.rgb_visibility), p.tir && uses_mesh(&p.tir_visibility));
+    if rgb || tir {
+        let edge = match (rgb, tir) {
+            (true, true) => p.tir_visibility.max_edge_spacings.max(p.rgb_visibility.max_edge_spacings),
+            (true, false) => p.rgb_visibility.max_edge_spacings,
+            _ => p.tir_visibility.max_edge_spacings,
+        };
         w.mesh = Some(scan_mesh(&w.lidar.xyz, w.spacing_rad, edge));
     }
     w.times.surface = t0.elapsed().as_secs_f64();
@@ -391,8 +449,12 @@ fn project<S: Copy + Send + Sync>(
 /// Stage "Project RGB": visibility-checked projection and nearest-pixel colour.
 pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
+    if !ctx.params.rgb {
+        w.rgb_cols = Some(CameraColumns::absent(w.lidar.len()));
+        return w;
+    }
     let (cols, _) =
-        project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, ctx.params.rgb_scope, &w, |p| match ctx.params.sampling {
+        project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, ctx.params.rgb_scope, &w, |p| match ctx.params.rgb_sampling {
             Sampling::Nearest => w.rgb.nearest(p.pixel?),
             Sampling::Bilinear => w.rgb.bilinear(p.pixel?, p.same_surface),
         });
@@ -406,8 +468,12 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 /// radiometric distance of each point.
 pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
+    if !ctx.params.tir {
+        w.tir_cols = Some(CameraColumns::absent(w.lidar.len()));
+        return w;
+    }
     let (cols, proj) =
-        project(&ctx.campaign.calibration.tir, &ctx.params.tir_visibility, ctx.params.tir_scope, &w, |p| match ctx.params.sampling {
+        project(&ctx.campaign.calibration.tir, &ctx.params.tir_visibility, ctx.params.tir_scope, &w, |p| match ctx.params.tir_sampling {
             Sampling::Nearest => w.tir.nearest(p.pixel?).map(f64::from),
             Sampling::Bilinear => w.tir.bilinear(p.pixel?, p.same_surface),
         });
@@ -517,8 +583,8 @@ pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     let p = &ctx.params;
     let cal = &ctx.campaign.calibration;
-    let bilinear = p.sampling == Sampling::Bilinear;
-    if p.rgb_fusion != Fusion::Off && w.room.is_some() {
+    if p.rgb && p.rgb_fusion != Fusion::Off && w.room.is_some() {
+        let bilinear = p.rgb_sampling == Sampling::Bilinear;
         let mut cols = w.rgb_cols.take().expect("project_rgb runs before fuse");
         let luminance = |c: &[u8; 3]| 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
         fuse_camera(&cal.rgb, &p.rgb_visibility, p.rgb_fusion, &w, &mut cols, luminance, |m, pr| {
@@ -531,7 +597,8 @@ pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         });
         w.rgb_cols = Some(cols);
     }
-    if p.tir_fusion != Fusion::Off && w.room.is_some() {
+    if p.tir && p.tir_fusion != Fusion::Off && w.room.is_some() {
+        let bilinear = p.tir_sampling == Sampling::Bilinear;
         let mut cols = w.tir_cols.take().expect("project_tir runs before fuse");
         let replaced = fuse_camera(
             &cal.tir,
@@ -633,6 +700,63 @@ pub fn thermal_points(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     w
 }
 
+/// Stage "Read back": a scan whose points partition this output already holds (written
+/// earlier in a watched capture) contributes its points with a temperature to the room-level
+/// stages, read from the partition: positions and temperatures are stored exactly, so the
+/// element recognition sees what it would have seen had the scan been processed now.
+pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> ScanOutcome {
+    let t0 = Instant::now();
+    let path = points_path(&ctx.out, &scan.room, &scan.scan);
+    let skip = |e: Error| ScanOutcome::Skipped(Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() });
+    let points = match read_thermal_points(&path) {
+        Ok(p) => p,
+        Err(e) => return skip(e),
+    };
+    let room = ctx.room_index(&scan.room);
+    let index = ctx.campaign.rooms[room as usize].scans.iter().position(|s| s.scan == scan.scan).unwrap_or(0);
+    let m = &summary.lidar_to_world;
+    let origin = if m.len() == 16 { [m[3], m[7], m[11]] } else { [0.0; 3] };
+    summary.thermal =
+        Some(Arc::new(ScanThermal { room, scan: index as u32, name: scan.scan.clone(), origin, spacing_rad: summary.spacing_rad, points }));
+    summary.times.load += t0.elapsed().as_secs_f64();
+    ScanOutcome::Done(summary)
+}
+
+/// The rows of a points partition that have a temperature.
+fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float32Type, Float64Type, UInt32Type};
+    use arrow_array::Array;
+    let file = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+        .and_then(|b| b.build())
+        .map_err(|e| Error::input(path, e))?;
+    let mut out = Vec::new();
+    for batch in reader {
+        let b = batch.map_err(|e| Error::input(path, e))?;
+        let col = |name: &str| b.column_by_name(name).ok_or_else(|| Error::input(path, format!("no column {name}")));
+        let point = col("point")?.as_primitive_opt::<UInt32Type>().ok_or_else(|| Error::input(path, "point is not uint32"))?.clone();
+        let xyz: Vec<_> = ["x", "y", "z"]
+            .iter()
+            .map(|c| col(c)?.as_primitive_opt::<Float64Type>().cloned().ok_or_else(|| Error::input(path, format!("{c} is not float64"))))
+            .collect::<Result<_>>()?;
+        let t = col("temperature_c")?
+            .as_primitive_opt::<Float32Type>()
+            .ok_or_else(|| Error::input(path, "temperature_c is not float32"))?
+            .clone();
+        for i in 0..b.num_rows() {
+            if t.is_valid(i) {
+                out.push(ThermalPoint {
+                    point: point.value(i),
+                    position: [xyz[0].value(i), xyz[1].value(i), xyz[2].value(i)],
+                    temperature_c: t.value(i),
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Builds the points table of a scan (DESIGN §4).
 fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
     let n = w.lidar.len();
@@ -713,6 +837,7 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
         t_min_c: t_min,
         t_max_c: t_max,
         lidar_to_world: w.room_from_lidar.expect("register ran").to_row_major().to_vec(),
+        spacing_rad: w.spacing_rad,
         times: w.times,
         thermal: w.thermal.take(),
     })

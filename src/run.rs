@@ -2,7 +2,7 @@
 //! (scans, run.json) and returns the closing summary.
 use crate::campaign::Campaign;
 use crate::elements::{self, ScanSelection};
-use crate::engine::{self, Progress};
+use crate::engine::{self, Layout, Progress, Unit};
 use crate::error::{Error, Result};
 use crate::process::{RunContext, ScanOutcome, ScanSummary, Skipped, StageParams, StageTimes};
 use crate::schema;
@@ -22,8 +22,8 @@ pub struct RunOptions {
     pub campaign: PathBuf,
     /// Output directory.
     pub out: PathBuf,
-    /// Timely workers.
-    pub workers: usize,
+    /// Worker threads and processes.
+    pub layout: Layout,
     /// Pipeline name recorded in run.json.
     pub pipeline: String,
     /// Stage parameters.
@@ -45,8 +45,10 @@ pub struct RunReport {
     pub campaign_name: String,
     /// Pipeline.
     pub pipeline: String,
-    /// Timely workers.
+    /// Timely workers per process.
     pub workers: usize,
+    /// Processes of the timely cluster.
+    pub processes: usize,
     /// UTC start time, RFC 3339.
     pub start_time: String,
     /// UTC end time, RFC 3339.
@@ -195,15 +197,23 @@ fn remove_stale_partitions(out: &Path, done: &[&ScanSummary]) -> Result<()> {
     Ok(())
 }
 
-fn progress_printer(rx: crossbeam::channel::Receiver<Progress>, campaign: &Campaign, enabled: bool) -> std::thread::JoinHandle<()> {
-    let totals: Vec<(String, u64)> = campaign.rooms.iter().map(|r| (r.name.clone(), r.scans.len() as u64)).collect();
+/// Prints progress events: a bar per room on a terminal when the campaign's scans are
+/// known (`campaign`), numbered lines otherwise.
+pub(crate) fn progress_printer(
+    rx: crossbeam::channel::Receiver<Progress>,
+    campaign: Option<&Campaign>,
+    enabled: bool,
+) -> std::thread::JoinHandle<()> {
+    let totals: Vec<(String, u64)> =
+        campaign.map(|c| c.rooms.iter().map(|r| (r.name.clone(), r.scans.len() as u64)).collect()).unwrap_or_default();
+    let known = campaign.is_some();
     let all: u64 = totals.iter().map(|t| t.1).sum();
     std::thread::spawn(move || {
         if !enabled {
             for _ in rx {}
             return;
         }
-        if std::io::stderr().is_terminal() {
+        if known && std::io::stderr().is_terminal() {
             let multi = indicatif::MultiProgress::new();
             let style = indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} scans {msg}")
                 .expect("static template")
@@ -226,10 +236,78 @@ fn progress_printer(rx: crossbeam::channel::Receiver<Progress>, campaign: &Campa
             }
         } else {
             for (i, p) in rx.into_iter().enumerate() {
-                eprintln!("[{}/{all}] {}", i + 1, p.line);
+                if known {
+                    eprintln!("[{}/{all}] {}", i + 1, p.line);
+                } else {
+                    eprintln!("[{}] {}", i + 1, p.line);
+                }
             }
         }
     })
+}
+
+/// Per room, the head's axes self-calibrated from its scans (stage "Head"), when the
+/// pipeline asks for them.
+pub(crate) fn calibrate_heads(
+    opts: &RunOptions,
+    campaign: &Campaign,
+) -> std::collections::HashMap<String, thermoflow_operators::rig::RigAxes> {
+    let mut heads = std::collections::HashMap::new();
+    if !opts.params.register_head {
+        return heads;
+    }
+    for room in &campaign.rooms {
+        let t = std::time::Instant::now();
+        // A room with too few scans to calibrate from keeps the calibration's head.
+        let Ok(h) = crate::calibrate::calibrate_head_of(campaign, std::slice::from_ref(&room.name)) else { continue };
+        let e = h.estimated;
+        if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e[0], e[1], e[2], e[3]) {
+            if opts.progress && opts.layout.is_leader() {
+                eprintln!(
+                    "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
+                    room.name,
+                    h.tilt_deg[0],
+                    h.shift_m[0],
+                    h.tilt_deg[1],
+                    h.shift_m[1],
+                    h.rms_before_m,
+                    h.rms_after_m,
+                    t.elapsed().as_secs_f64()
+                );
+            }
+            heads.insert(room.name.clone(), axes);
+        }
+    }
+    heads
+}
+
+/// Before anything runs: a pipeline that computes a camera's columns needs that camera's
+/// images. When no scan of the campaign has them, the pipeline does not fit the campaign (a
+/// single scan without them is skipped with its error, as any bad scan).
+pub fn check_inputs(opts: &RunOptions, campaign: &Campaign) -> Result<()> {
+    use crate::process::{RGB_EXTENSIONS, TIR_EXTENSIONS};
+    let has = |dir: &Path, stem: &str, exts: &[&str]| exts.iter().any(|e| dir.join(format!("{stem}.{e}")).is_file());
+    let scans: Vec<_> = campaign.scans().collect();
+    if scans.is_empty() {
+        return Ok(());
+    }
+    for (on, stem, exts, camera, instead) in [
+        (opts.params.rgb, "rgb", &RGB_EXTENSIONS[..], "RGB", "pipelines/lidar-thermal.toml computes no RGB columns"),
+        (opts.params.tir, "tir", &TIR_EXTENSIONS[..], "TIR", "pipelines/rgb-only.toml computes no TIR columns"),
+    ] {
+        if on && !scans.iter().any(|s| has(&s.dir, stem, exts)) {
+            return Err(Error::input(
+                &scans[0].dir,
+                format!(
+                    "pipeline '{}' computes {camera} columns, but none of the campaign's {} scans has a {stem} image ({stem}.{{{}}}); {instead}",
+                    opts.pipeline,
+                    scans.len(),
+                    exts.join(",")
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Runs a campaign end to end.
@@ -237,39 +315,49 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let start = SystemTime::now();
     let t0 = Instant::now();
     let campaign = Campaign::open(&opts.campaign)?;
+    check_inputs(opts, &campaign)?;
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::output(&opts.out, e))?;
-    let scans: Vec<_> = campaign.scans().cloned().collect();
+    let units: Vec<Unit> = campaign.scans().map(|s| Unit { scan: s.clone(), reuse: None }).collect();
     let (tx, rx) = crossbeam::channel::bounded(1024);
-    let printer = progress_printer(rx, &campaign, opts.progress);
-    let mut heads = std::collections::HashMap::new();
-    if opts.params.register_head {
-        for room in &campaign.rooms {
-            let t = std::time::Instant::now();
-            // A room with too few scans to calibrate from keeps the calibration's head.
-            let Ok(h) = crate::calibrate::calibrate_head_of(&campaign, std::slice::from_ref(&room.name)) else { continue };
-            let e = h.estimated;
-            if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e[0], e[1], e[2], e[3]) {
-                if opts.progress {
-                    eprintln!(
-                        "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
-                        room.name,
-                        h.tilt_deg[0],
-                        h.shift_m[0],
-                        h.tilt_deg[1],
-                        h.shift_m[1],
-                        h.rms_before_m,
-                        h.rms_after_m,
-                        t.elapsed().as_secs_f64()
-                    );
-                }
-                heads.insert(room.name.clone(), axes);
-            }
-        }
-    }
+    let printer = progress_printer(rx, Some(&campaign), opts.progress);
+    let heads = calibrate_heads(opts, &campaign);
     let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads });
-    let outcomes = engine::run_scans(ctx, scans.clone(), opts.workers, tx);
+    let output = engine::run_scans(ctx, units, &opts.layout, true, tx);
     let _ = printer.join();
-    let engine::RunOutput { outcomes, selections, labels } = outcomes?;
+    finish(opts, &campaign, output?, start, t0)
+}
+
+/// The run-level stages after the dataflow (on process 0; the others only report): the
+/// scans table, the elements tables, stale partitions removed, run.json.
+pub(crate) fn finish(
+    opts: &RunOptions,
+    campaign: &Campaign,
+    output: engine::RunOutput,
+    start: SystemTime,
+    t0: Instant,
+) -> Result<RunReport> {
+    let n_scans = campaign.scans().count() as u64;
+    let engine::RunOutput { outcomes, selections, labels } = output;
+    let mut report = RunReport {
+        format_version: crate::campaign::FORMAT_VERSION,
+        thermoflow_version: env!("CARGO_PKG_VERSION").to_string(),
+        campaign: opts.campaign.display().to_string(),
+        campaign_name: campaign.name.clone(),
+        pipeline: opts.pipeline.clone(),
+        workers: opts.layout.workers,
+        processes: opts.layout.processes(),
+        start_time: rfc3339(start),
+        end_time: String::new(),
+        wall_seconds: 0.0,
+        stage_seconds: StageTimes::default(),
+        counts: Counts { rooms: campaign.rooms.len() as u64, scans: n_scans, ..Default::default() },
+        skipped: Vec::new(),
+    };
+    if !opts.layout.is_leader() {
+        report.end_time = rfc3339(SystemTime::now());
+        report.wall_seconds = t0.elapsed().as_secs_f64();
+        return Ok(report);
+    }
     let done: Vec<&ScanSummary> = outcomes.iter().filter_map(|o| if let ScanOutcome::Done(s) = o { Some(s) } else { None }).collect();
     let skipped: Vec<Skipped> =
         outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
@@ -277,7 +365,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     remove_stale_partitions(&opts.out, &done)?;
     let t_elements = Instant::now();
     let mut elements_found = ElementCounts::default();
-    for (ri, room) in campaign.rooms.iter().enumerate() {
+    for (ri, room) in campaign.rooms.iter().enumerate().filter(|_| opts.params.elements) {
         let selections: Vec<&ScanSelection> = selections.iter().filter(|s| s.room as usize == ri).map(|s| s.as_ref()).collect();
         for sel in &selections {
             for p in &sel.points {
@@ -296,10 +384,16 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         }
         elements::write_room(&opts.out, &room.name, &found)?;
     }
-    let rooms: Vec<&str> = campaign.rooms.iter().map(|r| r.name.as_str()).collect();
+    // Without an elements operator no elements tables are written (and none of an earlier run stay).
+    let rooms: Vec<&str> = if opts.params.elements { campaign.rooms.iter().map(|r| r.name.as_str()).collect() } else { Vec::new() };
     remove_stale_rooms(&opts.out.join("elements"), &rooms)?;
     remove_stale_rooms(&opts.out.join("element_points"), &rooms)?;
-    let mut counts = Counts { rooms: campaign.rooms.len() as u64, scans: scans.len() as u64, ..Default::default() };
+    if !opts.params.elements {
+        for table in ["elements", "element_points"] {
+            let _ = std::fs::remove_dir(opts.out.join(table)); // only when empty
+        }
+    }
+    let counts = &mut report.counts;
     let mut stage = StageTimes::default();
     for s in &done {
         counts.scans_processed += 1;
@@ -317,20 +411,10 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     counts.scans_skipped = skipped.len() as u64;
     counts.elements = elements_found;
     stage.elements = t_elements.elapsed().as_secs_f64();
-    let report = RunReport {
-        format_version: crate::campaign::FORMAT_VERSION,
-        thermoflow_version: env!("CARGO_PKG_VERSION").to_string(),
-        campaign: opts.campaign.display().to_string(),
-        campaign_name: campaign.name.clone(),
-        pipeline: opts.pipeline.clone(),
-        workers: opts.workers,
-        start_time: rfc3339(start),
-        end_time: rfc3339(SystemTime::now()),
-        wall_seconds: t0.elapsed().as_secs_f64(),
-        stage_seconds: stage,
-        counts,
-        skipped,
-    };
+    report.stage_seconds = stage;
+    report.skipped = skipped;
+    report.end_time = rfc3339(SystemTime::now());
+    report.wall_seconds = t0.elapsed().as_secs_f64();
     let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::Internal(e.to_string()))?;
     let path = opts.out.join("run.json");
     crate::sink::write_atomic(&path, |f| std::io::Write::write_all(f, &json).map_err(|e| Error::output(&path, e)))?;
@@ -368,11 +452,12 @@ impl RunReport {
             s += &format!("    skipped {}/{}: {}\n", k.room, k.scan, k.error);
         }
         s += &format!(
-            "  time         {:.2} s, {:.0} points/s, {} worker{}",
+            "  time         {:.2} s, {:.0} points/s, {} worker{}{}",
             self.wall_seconds,
             c.points as f64 / self.wall_seconds.max(1e-9),
             self.workers,
-            if self.workers == 1 { "" } else { "s" }
+            if self.workers == 1 { "" } else { "s" },
+            if self.processes > 1 { format!(" × {} processes", self.processes) } else { String::new() }
         );
         s
     }

@@ -2,6 +2,7 @@
 //! the occlusion test must be right on almost every point and clearly beat no test at all.
 mod common;
 use common::*;
+use std::path::Path;
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 
 fn eval(campaign: &std::path::Path, out: &std::path::Path, pipeline: Option<&std::path::Path>) -> thermoflow::eval::EvalReport {
@@ -30,15 +31,9 @@ fn occlusion_test_against_truth_with_parallax() {
     };
     write_campaign(&c, &cfg).unwrap();
     let on = eval(&c, &t.path().join("on"), None);
-    let off_spec = t.path().join("off.toml");
-    std::fs::write(&off_spec, "[visibility.rgb]\nocclusion = false\n[visibility.tir]\nocclusion = false\n").unwrap();
+    let off_spec = spec_with(t.path(), "off", &[("rgb.occlusion", "false"), ("tir.occlusion", "false")]);
     let off = eval(&c, &t.path().join("off"), Some(&off_spec));
-    let room_spec = t.path().join("room.toml");
-    std::fs::write(
-        &room_spec,
-        "[visibility.rgb]\nscope = \"room\"\n[visibility.tir]\nscope = \"room\"\n[sampling]\nmethod = \"bilinear\"\n",
-    )
-    .unwrap();
+    let room_spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-room.toml");
     let room = eval(&c, &t.path().join("room"), Some(&room_spec));
     eprintln!("occlusion on:  {}", on.text());
     eprintln!("occlusion off: {}", off.text());
@@ -77,11 +72,7 @@ fn median_fusion_outvotes_a_wrong_image() {
     let mut img = image::open(&tir).unwrap().into_luma16();
     img.pixels_mut().for_each(|p| p.0[0] = p.0[0].saturating_add(3000));
     img.save(&tir).unwrap();
-    let spec = |name: &str, fusion: &str| {
-        let p = t.path().join(format!("{name}.toml"));
-        std::fs::write(&p, format!("[visibility.tir]\nscope = \"room\"\n[fusion]\ntir = \"{fusion}\"\n")).unwrap();
-        p
-    };
+    let spec = |name: &str, fusion: &str| spec_with(t.path(), name, &[("tir.scope", "\"room\""), ("tir.fusion", &format!("\"{fusion}\""))]);
     let scan = |out: &str| temperatures(&t.path().join(out).join("points/room=room00/scan=s006/part-0.parquet"));
     let truth = temperatures(&c.join("ground_truth/points/room=room00/scan=s006/part-0.parquet"));
     for (name, fusion) in [("off", "off"), ("median", "median")] {

@@ -84,6 +84,9 @@ pub struct SynthConfig {
     pub head_offset_m: f64,
     /// …and each axis tilted by this much, degrees. The true axes are in ground_truth/rig.toml.
     pub head_tilt_deg: f64,
+    /// Write the RGB images as `rgb.jpg` (quality 90, as a camera writes them) instead of
+    /// lossless `rgb.png`; the truth is the same (colours are not part of it).
+    pub rgb_jpeg: bool,
 }
 
 impl Default for SynthConfig {
@@ -100,6 +103,7 @@ impl Default for SynthConfig {
             targets: 0,
             head_offset_m: 0.0,
             head_tilt_deg: 0.0,
+            rgb_jpeg: false,
         }
     }
 }
@@ -121,8 +125,13 @@ impl SynthConfig {
         ];
         let h = parts.iter().fold(GENERATOR_VERSION as u64, |h, p| mix(h ^ p));
         let h = if self.targets > 0 { mix(h ^ mix(self.targets as u64 ^ 0x7461_7267)) } else { h };
-        if self.head_offset_m != 0.0 || self.head_tilt_deg != 0.0 {
+        let h = if self.head_offset_m != 0.0 || self.head_tilt_deg != 0.0 {
             mix(h ^ mix(self.head_offset_m.to_bits() ^ mix(self.head_tilt_deg.to_bits())))
+        } else {
+            h
+        };
+        if self.rgb_jpeg {
+            mix(h ^ 0x6a70_6567)
         } else {
             h
         }
@@ -599,8 +608,16 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
             let sdir = room_dir.join("scans").join(&scan);
             write_file(&sdir.join("pose.toml"), format!("yaw_deg = {yaw:?}\npitch_deg = {pitch:?}\n").as_bytes())?;
             write_ply(&sdir.join("lidar.ply"), &rs.xyz_lidar, &rs.intensity, &rs.labels)?;
-            image::save_buffer(sdir.join("rgb.png"), &rs.rgb, cfg.rgb_size.0, cfg.rgb_size.1, image::ExtendedColorType::Rgb8)
-                .map_err(io::Error::other)?;
+            if cfg.rgb_jpeg {
+                let mut f = io::BufWriter::new(std::fs::File::create(sdir.join("rgb.jpg"))?);
+                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut f, 90)
+                    .encode(&rs.rgb, cfg.rgb_size.0, cfg.rgb_size.1, image::ExtendedColorType::Rgb8)
+                    .map_err(io::Error::other)?;
+                io::Write::flush(&mut f)?;
+            } else {
+                image::save_buffer(sdir.join("rgb.png"), &rs.rgb, cfg.rgb_size.0, cfg.rgb_size.1, image::ExtendedColorType::Rgb8)
+                    .map_err(io::Error::other)?;
+            }
             let tir =
                 image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(cfg.tir_size.0, cfg.tir_size.1, rs.tir).expect("buffer size");
             tir.save(sdir.join("tir.png")).map_err(io::Error::other)?;

@@ -86,3 +86,19 @@ pub fn files(dir: &Path) -> Vec<PathBuf> {
     out.sort();
     out
 }
+
+/// Writes `dir/NAME.toml`: the trimodal-360 spec with parameters set, each as
+/// ("operator.key", TOML value), e.g. ("tir.scope", "\"room\"").
+pub fn spec_with(dir: &Path, name: &str, set: &[(&str, &str)]) -> PathBuf {
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360.toml");
+    let mut doc: toml::Table = toml::from_str(&std::fs::read_to_string(base).unwrap()).unwrap();
+    doc.insert("name".into(), toml::Value::String(name.into()));
+    for (key, lit) in set {
+        let (op, param) = key.split_once('.').unwrap();
+        let v: toml::Table = toml::from_str(&format!("v = {lit}")).unwrap();
+        doc["operators"][op].as_table_mut().unwrap().insert(param.into(), v["v"].clone());
+    }
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(&p, toml::to_string(&doc).unwrap()).unwrap();
+    p
+}

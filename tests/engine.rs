@@ -1,0 +1,154 @@
+//! The engine's execution modes give the tables of a plain run: a timely cluster of two
+//! processes on loopback, several workers, and a watch over a campaign captured scan by scan.
+mod common;
+use common::{campaign, copy_campaign, files, run};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+/// Asserts that `a` and `b` hold the same Parquet files with the same bytes.
+fn assert_same_tables(a: &Path, b: &Path) {
+    let tables = |d: &Path| -> Vec<PathBuf> { files(d).into_iter().filter(|f| f.extension().is_some_and(|e| e == "parquet")).collect() };
+    let (ta, tb) = (tables(a), tables(b));
+    assert_eq!(ta, tb, "different partitions");
+    assert!(ta.len() >= 11, "{} tables", ta.len());
+    for f in ta {
+        assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{} differs", f.display());
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+#[test]
+fn two_processes_on_loopback_equal_one_process() {
+    let t = tempfile::tempdir().unwrap();
+    let (one, two_workers, cluster) = (t.path().join("one"), t.path().join("two-workers"), t.path().join("cluster"));
+    assert!(run(campaign(), &one, &["--workers", "1"]).status.success());
+    assert!(run(campaign(), &two_workers, &["--workers", "2"]).status.success());
+    let hostfile = t.path().join("hosts");
+    std::fs::write(&hostfile, format!("# two processes on loopback\n127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
+    let spawn = |i: usize| {
+        Command::new(env!("CARGO_BIN_EXE_thermoflow"))
+            .args(["run", campaign().to_str().unwrap(), "--out", cluster.to_str().unwrap(), "--quiet"])
+            .args(["--processes", "2", "--process", &i.to_string(), "--hostfile", hostfile.to_str().unwrap()])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (p0, p1) = (spawn(0), spawn(1));
+    let (o0, o1) = (p0.wait_with_output().unwrap(), p1.wait_with_output().unwrap());
+    assert!(o0.status.success(), "process 0: {}", String::from_utf8_lossy(&o0.stderr));
+    assert!(o1.status.success(), "process 1: {}", String::from_utf8_lossy(&o1.stderr));
+    assert!(String::from_utf8_lossy(&o1.stdout).contains("process 0 writes"));
+    assert_same_tables(&one, &two_workers);
+    assert_same_tables(&one, &cluster);
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(cluster.join("run.json")).unwrap()).unwrap();
+    assert_eq!(report["processes"], 2);
+    assert_eq!(report["counts"]["scans_processed"], 6);
+}
+
+#[test]
+fn cluster_flags_are_checked() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("o");
+    let o = run(campaign(), &out, &["--processes", "2"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--hostfile"));
+    let hosts = t.path().join("hosts");
+    std::fs::write(&hosts, "127.0.0.1:2101\nnot-an-address\n").unwrap();
+    let o = run(campaign(), &out, &["--processes", "2", "--hostfile", hosts.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("hosts") && err.contains("not-an-address"), "{err}");
+    let o = run(campaign(), &out, &["--processes", "2", "--process", "2", "--hostfile", hosts.to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--process 2"));
+}
+
+/// Copies a scan into place the way a slow rig writes it: the LiDAR file in pieces (pausing
+/// longer than the poll interval, before pose.toml exists), the images, pose.toml last.
+fn capture_scan(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    let ply = std::fs::read(from.join("lidar.ply")).unwrap();
+    let mut f = std::fs::File::create(to.join("lidar.ply")).unwrap();
+    let half = ply.len() / 2;
+    f.write_all(&ply[..half]).unwrap();
+    f.flush().unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    f.write_all(&ply[half..]).unwrap();
+    drop(f);
+    for name in ["rgb.png", "tir.png"] {
+        std::fs::copy(from.join(name), to.join(name)).unwrap();
+    }
+    std::fs::copy(from.join("pose.toml"), to.join("pose.toml")).unwrap();
+}
+
+/// A scan whose pose.toml is there before its images, which keep growing for a while in
+/// small steps (faster than the poll interval): it must not be taken until they stop.
+fn capture_scan_pose_first(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    std::fs::copy(from.join("pose.toml"), to.join("pose.toml")).unwrap();
+    std::fs::copy(from.join("lidar.ply"), to.join("lidar.ply")).unwrap();
+    std::fs::copy(from.join("rgb.png"), to.join("rgb.png")).unwrap();
+    let tir = std::fs::read(from.join("tir.png")).unwrap();
+    let mut f = std::fs::File::create(to.join("tir.png")).unwrap();
+    for chunk in tir.chunks(tir.len().div_ceil(12)) {
+        f.write_all(chunk).unwrap();
+        f.flush().unwrap();
+        std::thread::sleep(Duration::from_millis(60));
+    }
+}
+
+#[test]
+fn watch_mode_equals_a_batch_run() {
+    let t = tempfile::tempdir().unwrap();
+    let full = copy_campaign(t.path());
+    let live = t.path().join("live");
+    // The campaign without its scans: what exists before the rig starts.
+    std::fs::create_dir_all(&live).unwrap();
+    for f in ["campaign.toml", "calibration.toml"] {
+        std::fs::copy(full.join(f), live.join(f)).unwrap();
+    }
+    let mut scans = Vec::new();
+    for room in std::fs::read_dir(full.join("rooms")).unwrap() {
+        let room = room.unwrap().path();
+        let name = room.file_name().unwrap().to_owned();
+        std::fs::create_dir_all(live.join("rooms").join(&name).join("scans")).unwrap();
+        if room.join("room.toml").is_file() {
+            std::fs::copy(room.join("room.toml"), live.join("rooms").join(&name).join("room.toml")).unwrap();
+        }
+        for s in std::fs::read_dir(room.join("scans")).unwrap() {
+            let s = s.unwrap().path();
+            scans.push((s.clone(), live.join("rooms").join(&name).join("scans").join(s.file_name().unwrap())));
+        }
+    }
+    scans.sort();
+    let out = t.path().join("watched");
+    let child = Command::new(env!("CARGO_BIN_EXE_thermoflow"))
+        .args(["run", live.to_str().unwrap(), "--out", out.to_str().unwrap(), "--watch", "--poll", "0.25", "--idle-exit", "2.5"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    for (k, (from, to)) in scans.iter().enumerate() {
+        if k == 2 {
+            capture_scan_pose_first(from, to);
+        } else {
+            capture_scan(from, to);
+        }
+    }
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    // Scans were processed while the capture went on, and none was read half-written.
+    let (first, end) = (err.find("room00/s000: 4000 points"), err.find("finishing"));
+    assert!(first.is_some() && end.is_some() && first < end, "{err}");
+    assert!(!err.contains("skipped"), "{err}");
+    let batch = t.path().join("batch");
+    assert!(run(&full, &batch, &[]).status.success());
+    assert_same_tables(&batch, &out);
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(report["counts"]["scans_processed"], 6);
+}
