@@ -281,7 +281,17 @@ pub fn run_scans(
                     .exchange(|_| 0)
                     .inspect(move |u| elements::accumulate(&label_sink, u));
             }
-            outcomes.exchange(|_| 0).inspect(move |o: &ScanOutcome| sink.borrow_mut().push(o.clone()));
+            // The run-level sinks keep the summaries only; a scan's thermal points are dropped
+            // here (the selection above holds them until its room is complete).
+            outcomes
+                .map(|mut o| {
+                    if let ScanOutcome::Done(s) = &mut o {
+                        s.thermal = None;
+                    }
+                    o
+                })
+                .exchange(|_| 0)
+                .inspect(move |o: &ScanOutcome| sink.borrow_mut().push(o.clone()));
         });
         // Admission: one scan (room-level: one room) in the dataflow at a time per worker.
         let mut admitted = 0usize;

@@ -364,25 +364,46 @@ pub(crate) fn finish(
     crate::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
     remove_stale_partitions(&opts.out, &done)?;
     let t_elements = Instant::now();
-    let mut elements_found = ElementCounts::default();
-    for (ri, room) in campaign.rooms.iter().enumerate().filter(|_| opts.params.elements) {
-        let selections: Vec<&ScanSelection> = selections.iter().filter(|s| s.room as usize == ri).map(|s| s.as_ref()).collect();
-        for sel in &selections {
-            for p in &sel.points {
-                match p.kind {
-                    Kind::Hot => elements_found.hot_points += 1,
-                    Kind::Cold => elements_found.cold_points += 1,
+    // Rooms are independent: their elements are built and written in parallel.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.layout.workers)
+        .build()
+        .map_err(|e| Error::Internal(format!("thread pool: {e}")))?;
+    let per_room: Vec<Result<ElementCounts>> = pool.install(|| {
+        use rayon::prelude::*;
+        campaign
+            .rooms
+            .par_iter()
+            .enumerate()
+            .filter(|_| opts.params.elements)
+            .map(|(ri, room)| {
+                let mut n = ElementCounts::default();
+                let selections: Vec<&ScanSelection> = selections.iter().filter(|s| s.room as usize == ri).map(|s| s.as_ref()).collect();
+                for p in selections.iter().flat_map(|s| &s.points) {
+                    match p.kind {
+                        Kind::Hot => n.hot_points += 1,
+                        Kind::Cold => n.cold_points += 1,
+                    }
                 }
-            }
-        }
-        let found = elements::room_elements(&selections, &labels, &opts.params.clustering, &opts.params.merge);
-        for e in &found {
-            match e.kind {
-                Kind::Hot => elements_found.hot += 1,
-                Kind::Cold => elements_found.cold += 1,
-            }
-        }
-        elements::write_room(&opts.out, &room.name, &found)?;
+                let found = elements::room_elements(&selections, &labels, &opts.params.clustering, &opts.params.merge);
+                for e in &found {
+                    match e.kind {
+                        Kind::Hot => n.hot += 1,
+                        Kind::Cold => n.cold += 1,
+                    }
+                }
+                elements::write_room(&opts.out, &room.name, &found)?;
+                Ok(n)
+            })
+            .collect()
+    });
+    let mut elements_found = ElementCounts::default();
+    for n in per_room {
+        let n = n?;
+        elements_found.hot += n.hot;
+        elements_found.cold += n.cold;
+        elements_found.hot_points += n.hot_points;
+        elements_found.cold_points += n.cold_points;
     }
     // Without an elements operator no elements tables are written (and none of an earlier run stay).
     let rooms: Vec<&str> = if opts.params.elements { campaign.rooms.iter().map(|r| r.name.as_str()).collect() } else { Vec::new() };

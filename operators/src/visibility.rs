@@ -302,6 +302,10 @@ pub fn scan_mesh(points_in_lidar: &[[f64; 3]], angular_spacing_rad: f64, max_edg
     ScanMesh { triangles, silhouette, skirts, normals }
 }
 
+/// Slack of a triangle's pixel bounds (buffer pixels) beyond its vertices, for the inside
+/// test's tolerance.
+const TRIANGLE_MARGIN: f64 = 1e-6;
+
 /// Nearest surface depth per depth-buffer pixel, with the depth change per pixel of the
 /// surface that wrote it.
 struct DepthBuffer {
@@ -374,17 +378,21 @@ impl DepthBuffer {
         if area.abs() < 1e-12 {
             return;
         }
-        let min_x = v.iter().map(|p| p.0).fold(f64::INFINITY, f64::min).floor().max(0.0) as i64;
-        let max_x = v.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max).ceil().min((self.width - 1) as f64) as i64;
-        let min_y = v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min).floor().max(0.0) as i64;
-        let max_y = v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max).ceil().min((self.height - 1) as f64) as i64;
+        // Pixels whose centre (x + 0.5) lies in the triangle's bounding box (with a margin for
+        // the inside test's tolerance).
+        const MARGIN: f64 = TRIANGLE_MARGIN;
+        let lo = |c: f64| (c - 0.5 - MARGIN).ceil().max(0.0) as i64;
+        let min_x = lo(v.iter().map(|p| p.0).fold(f64::INFINITY, f64::min));
+        let max_x = (v.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max) - 0.5 + MARGIN).floor().min((self.width - 1) as f64) as i64;
+        let min_y = lo(v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min));
+        let max_y = (v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max) - 0.5 + MARGIN).floor().min((self.height - 1) as f64) as i64;
         if min_x > max_x || min_y > max_y {
             return;
         }
         // Depth gradient of the plane through the three vertices, per buffer pixel.
         let gx = ((z[1] - z[0]) * (v[2].1 - y0) - (z[2] - z[0]) * (v[1].1 - y0)) / area;
         let gy = ((z[2] - z[0]) * (v[1].0 - x0) - (z[1] - z[0]) * (v[2].0 - x0)) / area;
-        let g = (gradient_tolerance * gx.hypot(gy)) as f32;
+        let g = (gradient_tolerance * (gx * gx + gy * gy).sqrt()) as f32;
         let grad = [gx as f32, gy as f32];
         let inv = [1.0 / z[0], 1.0 / z[1], 1.0 / z[2]];
         for y in min_y..=max_y {
@@ -456,19 +464,36 @@ fn rasterize(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&ScanMesh>,
     let scale = buffer.scale;
     match (params.occluders, mesh) {
         (Occluders::Mesh, Some(mesh)) => {
-            for t in mesh.triangles.iter().filter(|t| t.iter().all(|&i| (i as usize) < stage.len())) {
-                let v = t.map(|i| &stage[i as usize]);
-                let (Ok(a), Ok(b), Ok(c)) = (v[0].0, v[1].0, v[2].0) else { continue };
-                let corners = [buffer.to_buf(a), buffer.to_buf(b), buffer.to_buf(c)];
-                buffer.triangle(corners, [v[0].1[2], v[1].1[2], v[2].1[2]], params.gradient_tolerance);
-            }
-            if params.skirts && own {
-                for t in mesh.skirts.iter().filter(|t| t.iter().all(|&i| (i as usize) < stage.len())) {
-                    let v = t.map(|i| &stage[i as usize]);
-                    let (Ok(a), Ok(b), Ok(c)) = (v[0].0, v[1].0, v[2].0) else { continue };
-                    let corners = [buffer.to_buf(a), buffer.to_buf(b), buffer.to_buf(c)];
-                    buffer.triangle(corners, [v[0].1[2], v[1].1[2], v[2].1[2]], params.gradient_tolerance);
+            // Each vertex in buffer coordinates once, with the sides of the buffer it lies
+            // beyond: a triangle whose three vertices lie beyond one side covers no pixel.
+            let (w, h) = (buffer.width as f64, buffer.height as f64);
+            let corners: Vec<((f64, f64), u8)> = stage
+                .iter()
+                .map(|(px, _, _)| match px {
+                    Ok(p) => {
+                        let (x, y) = buffer.to_buf(*p);
+                        let code = u8::from(x < 0.5 - TRIANGLE_MARGIN)
+                            | u8::from(x > w - 0.5 + TRIANGLE_MARGIN) << 1
+                            | u8::from(y < 0.5 - TRIANGLE_MARGIN) << 2
+                            | u8::from(y > h - 0.5 + TRIANGLE_MARGIN) << 3;
+                        ((x, y), code)
+                    }
+                    Err(_) => ((f64::NAN, f64::NAN), 0x80),
+                })
+                .collect();
+            let mut draw = |triangles: &[[u32; 3]]| {
+                for t in triangles.iter().filter(|t| t.iter().all(|&i| (i as usize) < stage.len())) {
+                    let [a, b, c] = t.map(|i| corners[i as usize]);
+                    if (a.1 | b.1 | c.1) & 0x80 != 0 || a.1 & b.1 & c.1 != 0 {
+                        continue;
+                    }
+                    let z = t.map(|i| stage[i as usize].1[2]);
+                    buffer.triangle([a.0, b.0, c.0], z, params.gradient_tolerance);
                 }
+            };
+            draw(&mesh.triangles);
+            if params.skirts && own {
+                draw(&mesh.skirts);
             }
         }
         _ => {
