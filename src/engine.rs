@@ -23,13 +23,14 @@ use crate::error::{Error, Result};
 use crate::process::{self, RunContext, ScanOutcome, ScanSummary};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use differential_dataflow::AsCollection;
+use serde::{Deserialize, Serialize};
 use std::cell::{Cell, RefCell};
 use std::collections::BTreeMap;
 use std::collections::HashMap;
 use std::rc::Rc;
 use std::sync::Arc;
 use std::time::Duration;
-use thermoflow_operators::selection::SelectionParams;
+use thermoflow_operators::selection::{Kind, SelectionParams};
 use timely::dataflow::channels::pact::Exchange as ExchangePact;
 use timely::dataflow::channels::pact::Pipeline;
 use timely::dataflow::operators::generic::operator::Operator;
@@ -51,10 +52,104 @@ pub struct Progress {
 pub struct RunOutput {
     /// Every scan's outcome in (room, scan) order.
     pub outcomes: Vec<ScanOutcome>,
-    /// Every processed scan's hot/cold selection.
-    pub selections: Vec<Arc<ScanSelection>>,
-    /// Cube → cluster label of the element recognition.
-    pub labels: HashMap<GridKey, GridKey>,
+    /// Per room with selected points, what the element recognition found and wrote.
+    pub elements: Vec<RoomElements>,
+}
+
+/// A room's element recognition: counts, or the error writing its tables.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RoomElements {
+    /// Room index.
+    pub room: u32,
+    /// Hot elements.
+    pub hot: u64,
+    /// Cold elements.
+    pub cold: u64,
+    /// Points selected as hot.
+    pub hot_points: u64,
+    /// Points selected as cold.
+    pub cold_points: u64,
+    /// Seconds spent building and writing the tables.
+    pub seconds: f64,
+    /// The error writing the tables, if any.
+    pub error: Option<String>,
+}
+
+/// A room being recognised: the capability of its epoch, its selections, its labels.
+type ElementStash = (Option<Capability<u64>>, Vec<Arc<ScanSelection>>, HashMap<(GridKey, GridKey), isize>);
+
+/// Operator "Elements": per room (exchanged by room), once its epoch is complete on both
+/// inputs, the elements from its selections and cluster labels, written as the room's
+/// elements and element_points partitions; then the room's state is dropped.
+fn room_elements<'scope>(
+    selections: StreamVec<'scope, u64, Arc<ScanSelection>>,
+    labels: StreamVec<'scope, u64, ((GridKey, GridKey), u64, isize)>,
+    ctx: Arc<RunContext>,
+) -> StreamVec<'scope, u64, RoomElements> {
+    selections
+        .binary_frontier(
+            labels,
+            ExchangePact::new(|s: &Arc<ScanSelection>| u64::from(s.room)),
+            ExchangePact::new(|u: &((GridKey, GridKey), u64, isize)| u64::from((u.0).0 .0)),
+            "Elements",
+            move |_cap, _info| {
+                let mut stash: BTreeMap<u32, ElementStash> = BTreeMap::new();
+                move |(sels, f1), (labs, f2), output| {
+                    sels.for_each_stamp(|cap, data| {
+                        for s in data.flat_map(|d| d.drain(..)) {
+                            let e = stash.entry(s.room).or_default();
+                            if e.0.is_none() {
+                                e.0 = cap.retain_least(output.output_index());
+                            }
+                            e.1.push(s);
+                        }
+                    });
+                    labs.for_each_stamp(|_cap, data| {
+                        for (key, time, diff) in data.flat_map(|d| d.drain(..)) {
+                            // The room's own epoch holds its labels; the next retracts them.
+                            let room = (key.0).0;
+                            if time == u64::from(room) {
+                                let e = stash.entry(room).or_default();
+                                let n = e.2.entry(key).or_insert(0);
+                                *n += diff;
+                            }
+                        }
+                    });
+                    let done = |t: u64| !f1.frontier().less_equal(&t) && !f2.frontier().less_equal(&t);
+                    let ready: Vec<u32> = stash.iter().filter(|(r, e)| e.0.is_some() && done(u64::from(**r))).map(|(r, _)| *r).collect();
+                    for room in ready {
+                        let (cap, sels, labels) = stash.remove(&room).expect("listed above");
+                        let t = std::time::Instant::now();
+                        let mut r = RoomElements { room, ..Default::default() };
+                        let mut sels: Vec<&ScanSelection> = sels.iter().map(|s| s.as_ref()).collect();
+                        sels.sort_by_key(|s| s.scan);
+                        for p in sels.iter().flat_map(|s| &s.points) {
+                            match p.kind {
+                                Kind::Hot => r.hot_points += 1,
+                                Kind::Cold => r.cold_points += 1,
+                            }
+                        }
+                        let labels = elements::label_map(&labels);
+                        let found = elements::room_elements(&sels, &labels, &ctx.params.clustering, &ctx.params.merge);
+                        for e in &found {
+                            match e.kind {
+                                Kind::Hot => r.hot += 1,
+                                Kind::Cold => r.cold += 1,
+                            }
+                        }
+                        let name = &ctx.campaign.rooms[room as usize].name;
+                        r.error = elements::write_room(&ctx.out, name, &found).err().map(|e| e.to_string());
+                        r.seconds = t.elapsed().as_secs_f64();
+                        output.session(&cap.expect("listed with a capability")).give(r);
+                    }
+                    // Labels of rooms without selections (none arrive) are dropped at the end.
+                    if f1.frontier().is_empty() && f2.frontier().is_empty() {
+                        stash.clear();
+                    }
+                }
+            },
+        )
+        .container::<Vec<_>>()
 }
 
 /// How the dataflow is laid out over threads and processes.
@@ -98,7 +193,11 @@ impl Layout {
         } else {
             timely::CommunicationConfig::Thread
         };
-        timely::Config { communication, worker: timely::WorkerConfig::default() }
+        // Arrangements keep merging while idle, so the retracted records of finished rooms
+        // are compacted away instead of lingering in the clustering's traces.
+        let mut worker = timely::WorkerConfig::default();
+        differential_dataflow::configure(&mut worker, &differential_dataflow::Config::default().idle_merge_effort(Some(10_000)));
+        timely::Config { communication, worker }
     }
 }
 
@@ -141,6 +240,9 @@ type Handoff = (u64, Loaded);
 struct Loaded {
     slot: Slot,
     room: String,
+    /// The room's index: the timely time of its records (rooms are epochs, so a room's
+    /// element recognition completes, and its state is freed, while later rooms run).
+    epoch: u64,
 }
 
 /// Runs the per-scan dataflow on `layout`; with `elements` also the room-level element
@@ -187,11 +289,12 @@ pub fn run_scans(
         .spawn(move || {
             for ((seq, unit), route) in mine.into_iter().zip(routes) {
                 let room = unit.scan.room.clone();
+                let epoch = u64::from(loader_ctx.room_index(&room));
                 let slot = match unit.reuse {
                     Some(summary) => Slot::Reused(Box::new((unit.scan, summary))),
                     None => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan))),
                 };
-                if senders[route].send((seq as u64, Loaded { slot, room })).is_err() {
+                if senders[route].send((seq as u64, Loaded { slot, room, epoch })).is_err() {
                     return; // the workers stopped (a failure is reported by timely)
                 }
             }
@@ -212,13 +315,11 @@ pub fn run_scans(
         let index = worker.index();
         let rx = receivers[index % threads].clone();
         let collected: Rc<RefCell<Vec<ScanOutcome>>> = Rc::new(RefCell::new(Vec::new()));
-        let labels: elements::Labels = Rc::default();
-        let label_sink = labels.clone();
+        let found: Rc<RefCell<Vec<RoomElements>>> = Rc::default();
+        let found_sink = found.clone();
         let cluster_params = elements::component_params(&ctx.params.clustering, &ctx.params.merge);
         let selection_params = ctx.params.selection;
         let expected: Vec<usize> = ctx.campaign.rooms.iter().map(|r| room_units.get(&r.name).copied().unwrap_or(0)).collect();
-        let selected: Rc<RefCell<Vec<Arc<ScanSelection>>>> = Rc::default();
-        let selection_sink = selected.clone();
         let stash: Rc<RefCell<HashMap<u64, Slot>>> = Rc::default();
         let finished = Rc::new(Cell::new(0usize));
         let progress = progress.clone();
@@ -226,7 +327,7 @@ pub fn run_scans(
         let mut input: InputHandle<u64, timely::container::CapacityContainerBuilder<Vec<u64>>> = InputHandle::new();
         let (c2, c3, c4, c5, c6, c7, c8, c9) =
             (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
-        let (c5b, c10) = (ctx.clone(), ctx.clone());
+        let (c5b, c10, c11) = (ctx.clone(), ctx.clone(), ctx.clone());
         let (stash_fresh, stash_reused, stash_take) = (stash.clone(), stash.clone(), stash.clone());
         let done = finished.clone();
         let room_units = room_units.clone();
@@ -269,17 +370,21 @@ pub fn run_scans(
                     ScanOutcome::Skipped(s) => (c9.room_index(&s.room), None),
                 });
                 let selections = select_rooms(parts, expected, selection_params);
-                // The run is one epoch (time 0): every record is an insertion at 0.
+                // A room's records enter at its epoch and leave at the next: once its labels
+                // are final the clustering forgets the room, so its state does not pile up.
                 let records = selections
                     .clone()
-                    .flat_map(move |sel| elements::records(&sel, &cluster_params))
-                    .map(|r| (r, 0u64, 1isize))
+                    .flat_map(move |sel| {
+                        let epoch = u64::from(sel.room);
+                        elements::records(&sel, &cluster_params)
+                            .into_iter()
+                            .flat_map(move |r| [(r.clone(), epoch, 1isize), (r, epoch + 1, -1isize)])
+                    })
                     .as_collection();
-                selections.exchange(|_| 0).inspect(move |s| selection_sink.borrow_mut().push(s.clone()));
-                elements::cluster_dataflow(records, cluster_params)
-                    .inner
+                let labels = elements::cluster_dataflow(records, cluster_params).inner;
+                room_elements(selections, labels, c11.clone())
                     .exchange(|_| 0)
-                    .inspect(move |u| elements::accumulate(&label_sink, u));
+                    .inspect(move |r: &RoomElements| found_sink.borrow_mut().push(r.clone()));
             }
             // The run-level sinks keep the summaries only; a scan's thermal points are dropped
             // here (the selection above holds them until its room is complete).
@@ -311,6 +416,10 @@ pub fn run_scans(
                 let same_room = room_level && current_room.as_deref() == Some(loaded.room.as_str());
                 if idle || same_room {
                     current_room = Some(loaded.room.clone());
+                    // Units come in room order, so each worker's epochs only grow.
+                    if loaded.epoch > *input.time() {
+                        input.advance_to(loaded.epoch);
+                    }
                     stash.borrow_mut().insert(seq, loaded.slot);
                     input.send_batch(&mut vec![seq]);
                     admitted += 1;
@@ -323,20 +432,18 @@ pub fn run_scans(
         }
         drop(input);
         while worker.step_or_park(Some(Duration::from_millis(2))) {}
-        let labels = elements::label_map(&labels.borrow());
-        (collected.take(), selected.take(), labels)
+        (collected.take(), found.take())
     })
     .map_err(|e| Error::Internal(format!("timely: {e}")))?;
     let mut all = RunOutput::default();
     for r in guards.join() {
-        let (outcomes, selections, labels) = r.map_err(|e| Error::Internal(format!("worker failed: {e}")))?;
+        let (outcomes, found) = r.map_err(|e| Error::Internal(format!("worker failed: {e}")))?;
         all.outcomes.extend(outcomes);
-        all.selections.extend(selections);
-        all.labels.extend(labels);
+        all.elements.extend(found);
     }
     let _ = loader.join();
     all.outcomes.sort_by(|a, b| key(a).cmp(&key(b)));
-    all.selections.sort_by_key(|s| (s.room, s.scan));
+    all.elements.sort_by_key(|r| r.room);
     Ok(all)
 }
 

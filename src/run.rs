@@ -1,7 +1,7 @@
 //! `thermoflow run`: opens a campaign, runs the dataflow, writes the run-level tables
 //! (scans, run.json) and returns the closing summary.
 use crate::campaign::Campaign;
-use crate::elements::{self, ScanSelection};
+use crate::elements;
 use crate::engine::{self, Layout, Progress, Unit};
 use crate::error::{Error, Result};
 use crate::process::{RunContext, ScanOutcome, ScanSummary, Skipped, StageParams, StageTimes};
@@ -13,7 +13,6 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Instant, SystemTime};
-use thermoflow_operators::selection::Kind;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -337,7 +336,7 @@ pub(crate) fn finish(
     t0: Instant,
 ) -> Result<RunReport> {
     let n_scans = campaign.scans().count() as u64;
-    let engine::RunOutput { outcomes, selections, labels } = output;
+    let engine::RunOutput { outcomes, elements: found } = output;
     let mut report = RunReport {
         format_version: crate::campaign::FORMAT_VERSION,
         thermoflow_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -363,47 +362,27 @@ pub(crate) fn finish(
         outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
     crate::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
     remove_stale_partitions(&opts.out, &done)?;
+    // The dataflow wrote each room's elements as the room completed; a room without any
+    // selected point (or whose scans were all skipped) gets empty tables here.
     let t_elements = Instant::now();
-    // Rooms are independent: their elements are built and written in parallel.
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.layout.workers)
-        .build()
-        .map_err(|e| Error::Internal(format!("thread pool: {e}")))?;
-    let per_room: Vec<Result<ElementCounts>> = pool.install(|| {
-        use rayon::prelude::*;
-        campaign
-            .rooms
-            .par_iter()
-            .enumerate()
-            .filter(|_| opts.params.elements)
-            .map(|(ri, room)| {
-                let mut n = ElementCounts::default();
-                let selections: Vec<&ScanSelection> = selections.iter().filter(|s| s.room as usize == ri).map(|s| s.as_ref()).collect();
-                for p in selections.iter().flat_map(|s| &s.points) {
-                    match p.kind {
-                        Kind::Hot => n.hot_points += 1,
-                        Kind::Cold => n.cold_points += 1,
-                    }
-                }
-                let found = elements::room_elements(&selections, &labels, &opts.params.clustering, &opts.params.merge);
-                for e in &found {
-                    match e.kind {
-                        Kind::Hot => n.hot += 1,
-                        Kind::Cold => n.cold += 1,
-                    }
-                }
-                elements::write_room(&opts.out, &room.name, &found)?;
-                Ok(n)
-            })
-            .collect()
-    });
     let mut elements_found = ElementCounts::default();
-    for n in per_room {
-        let n = n?;
-        elements_found.hot += n.hot;
-        elements_found.cold += n.cold;
-        elements_found.hot_points += n.hot_points;
-        elements_found.cold_points += n.cold_points;
+    let mut element_seconds = 0.0;
+    for r in &found {
+        if let Some(e) = &r.error {
+            return Err(Error::Output { path: opts.out.join("elements"), cause: e.clone() });
+        }
+        elements_found.hot += r.hot;
+        elements_found.cold += r.cold;
+        elements_found.hot_points += r.hot_points;
+        elements_found.cold_points += r.cold_points;
+        element_seconds += r.seconds;
+    }
+    if opts.params.elements {
+        for (ri, room) in campaign.rooms.iter().enumerate() {
+            if !found.iter().any(|r| r.room as usize == ri) {
+                elements::write_room(&opts.out, &room.name, &[])?;
+            }
+        }
     }
     // Without an elements operator no elements tables are written (and none of an earlier run stay).
     let rooms: Vec<&str> = if opts.params.elements { campaign.rooms.iter().map(|r| r.name.as_str()).collect() } else { Vec::new() };
@@ -431,7 +410,7 @@ pub(crate) fn finish(
     }
     counts.scans_skipped = skipped.len() as u64;
     counts.elements = elements_found;
-    stage.elements = t_elements.elapsed().as_secs_f64();
+    stage.elements = element_seconds + t_elements.elapsed().as_secs_f64();
     report.stage_seconds = stage;
     report.skipped = skipped;
     report.end_time = rfc3339(SystemTime::now());
