@@ -1,8 +1,16 @@
 //! Whole-campaign bench: `thermoflow run` end to end (decode, register, project, Planck,
-//! Parquet) on a generated campaign, in points/s. Default: 1 room × 6 scans × 50 k points;
-//! scale with THERMOFLOW_BENCH_POINTS, THERMOFLOW_BENCH_POSES, THERMOFLOW_BENCH_ROOMS.
-//! Run: `cargo bench --bench campaign`.
+//! elements, zstd Parquet) on a generated campaign, in points/s, with 1 and 2 workers; the
+//! first run of each prints scans/s and the per-stage breakdown.
+//!
+//! Default: 1 room × 6 scans × 50 k points, 640×360 PNG RGB (quick). The realistic shape of
+//! the engine issue — 25 poses per room, 200 k points per scan, 3840×2160 JPEG RGB, 464×348
+//! 16-bit TIR, 4 rooms (20 M points) — with `THERMOFLOW_BENCH_SHAPE=realistic`. Override any
+//! of THERMOFLOW_BENCH_ROOMS, _POSES, _POINTS; THERMOFLOW_BENCH_CAMPAIGN=DIR runs an existing
+//! campaign instead of generating one (the realistic one takes ~80 s per room to generate).
+//! Run: `THERMOFLOW_BENCH_SHAPE=realistic cargo bench --bench campaign`.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use std::path::PathBuf;
+use thermoflow::engine::Layout;
 use thermoflow::run::{run, RunOptions};
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 
@@ -11,32 +19,63 @@ fn env(name: &str, default: usize) -> usize {
 }
 
 fn bench_campaign(c: &mut Criterion) {
+    let realistic = std::env::var("THERMOFLOW_BENCH_SHAPE").is_ok_and(|s| s == "realistic");
     let cfg = SynthConfig {
-        rooms: env("THERMOFLOW_BENCH_ROOMS", 1),
-        poses: env("THERMOFLOW_BENCH_POSES", 6),
-        points_per_scan: env("THERMOFLOW_BENCH_POINTS", 50_000),
+        rooms: env("THERMOFLOW_BENCH_ROOMS", if realistic { 4 } else { 1 }),
+        poses: env("THERMOFLOW_BENCH_POSES", if realistic { 25 } else { 6 }),
+        points_per_scan: env("THERMOFLOW_BENCH_POINTS", if realistic { 200_000 } else { 50_000 }),
+        rgb_size: if realistic { (3840, 2160) } else { (640, 360) },
+        rgb_jpeg: realistic,
         ..SynthConfig::default()
     };
     let dir = tempfile::tempdir().unwrap();
-    let campaign = dir.path().join("campaign");
-    write_campaign(&campaign, &cfg).unwrap();
-    let total = (cfg.rooms * cfg.poses * cfg.points_per_scan) as u64;
+    let campaign = match std::env::var("THERMOFLOW_BENCH_CAMPAIGN") {
+        Ok(p) => PathBuf::from(p),
+        Err(_) => {
+            let p = dir.path().join("campaign");
+            write_campaign(&p, &cfg).unwrap();
+            p
+        }
+    };
+    let probe = thermoflow::campaign::Campaign::open(&campaign).unwrap();
+    let n_scans = probe.scans().count();
     let mut g = c.benchmark_group("campaign");
     g.sample_size(10);
-    g.throughput(Throughput::Elements(total));
+    // Throughput in points; the first run's report gives the exact count.
+    let mut total = (cfg.rooms * cfg.poses * cfg.points_per_scan) as u64;
     for workers in [1, 2] {
         let opts = RunOptions {
             campaign: campaign.clone(),
             out: dir.path().join(format!("out{workers}")),
-            layout: thermoflow::engine::Layout::local(workers),
+            layout: Layout::local(workers),
             pipeline: "trimodal-360".into(),
             params: Default::default(),
             progress: false,
         };
-        let name = format!(
-            "run {} rooms × {} scans × {} points, 640x360 RGB, 464x348 TIR, {workers} workers",
-            cfg.rooms, cfg.poses, cfg.points_per_scan
+        let first = run(&opts).unwrap();
+        total = first.counts.points;
+        let s = &first.stage_seconds;
+        eprintln!(
+            "{workers} worker(s): {} scans, {} points in {:.2} s: {:.0} points/s, {:.2} scans/s; stage seconds summed over scans: \
+             load {:.2} (decode PLY/PNG/JPEG), register {:.2}, surface {:.2}, project rgb {:.2}, project tir {:.2}, planck {:.2}, \
+             select {:.2}, write {:.2} (zstd Parquet), elements {:.2}",
+            n_scans,
+            total,
+            first.wall_seconds,
+            total as f64 / first.wall_seconds,
+            n_scans as f64 / first.wall_seconds,
+            s.load,
+            s.register,
+            s.surface,
+            s.project_rgb,
+            s.project_tir,
+            s.planck,
+            s.select,
+            s.write,
+            s.elements
         );
+        g.throughput(Throughput::Elements(total));
+        let name = format!("run {n_scans} scans, {total} points, {workers} workers");
         g.bench_function(name, |b| b.iter(|| run(&opts).unwrap()));
     }
     g.finish();
