@@ -41,8 +41,6 @@ fn bench_campaign(c: &mut Criterion) {
     let n_scans = probe.scans().count();
     let mut g = c.benchmark_group("campaign");
     g.sample_size(10);
-    // Throughput in points; the first run's report gives the exact count.
-    let mut total = (cfg.rooms * cfg.poses * cfg.points_per_scan) as u64;
     for workers in [1, 2] {
         let opts = RunOptions {
             campaign: campaign.clone(),
@@ -52,8 +50,9 @@ fn bench_campaign(c: &mut Criterion) {
             params: Default::default(),
             progress: false,
         };
+        // Throughput in points: the first run's count.
         let first = run(&opts).unwrap();
-        total = first.counts.points;
+        let total = first.counts.points;
         let s = &first.stage_seconds;
         eprintln!(
             "{workers} worker(s): {} scans, {} points in {:.2} s: {:.0} points/s, {:.2} scans/s; stage seconds summed over scans: \
