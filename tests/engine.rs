@@ -22,18 +22,14 @@ fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
-#[test]
-fn two_processes_on_loopback_equal_one_process() {
-    let t = tempfile::tempdir().unwrap();
-    let (one, two_workers, cluster) = (t.path().join("one"), t.path().join("two-workers"), t.path().join("cluster"));
-    assert!(run(campaign(), &one, &["--workers", "1"]).status.success());
-    assert!(run(campaign(), &two_workers, &["--workers", "2"]).status.success());
-    let hostfile = t.path().join("hosts");
-    std::fs::write(&hostfile, format!("# two processes on loopback\n127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
+/// Runs `campaign` as a 2-process timely cluster on loopback into `out`.
+fn run_cluster(out: &Path, hostfile: &Path, extra: &[&str]) {
+    std::fs::write(hostfile, format!("# two processes on loopback\n127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
     let spawn = |i: usize| {
         Command::new(env!("CARGO_BIN_EXE_thermoflow"))
-            .args(["run", campaign().to_str().unwrap(), "--out", cluster.to_str().unwrap(), "--quiet"])
+            .args(["run", campaign().to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
             .args(["--processes", "2", "--process", &i.to_string(), "--hostfile", hostfile.to_str().unwrap()])
+            .args(extra)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -44,11 +40,33 @@ fn two_processes_on_loopback_equal_one_process() {
     assert!(o0.status.success(), "process 0: {}", String::from_utf8_lossy(&o0.stderr));
     assert!(o1.status.success(), "process 1: {}", String::from_utf8_lossy(&o1.stderr));
     assert!(String::from_utf8_lossy(&o1.stdout).contains("process 0 writes"));
+}
+
+#[test]
+fn two_processes_on_loopback_equal_one_process() {
+    let t = tempfile::tempdir().unwrap();
+    let (one, two_workers, cluster) = (t.path().join("one"), t.path().join("two-workers"), t.path().join("cluster"));
+    assert!(run(campaign(), &one, &["--workers", "1"]).status.success());
+    assert!(run(campaign(), &two_workers, &["--workers", "2"]).status.success());
+    run_cluster(&cluster, &t.path().join("hosts"), &[]);
     assert_same_tables(&one, &two_workers);
     assert_same_tables(&one, &cluster);
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(cluster.join("run.json")).unwrap()).unwrap();
     assert_eq!(report["processes"], 2);
     assert_eq!(report["counts"]["scans_processed"], 6);
+}
+
+/// Room-level pipelines pin each room to one worker; in a cluster the rooms of the two
+/// processes are processed apart and the tables are still those of one process.
+#[test]
+fn room_level_pipeline_on_two_processes_equals_one_process() {
+    let t = tempfile::tempdir().unwrap();
+    let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-room.toml");
+    let spec = spec.to_str().unwrap();
+    let (one, cluster) = (t.path().join("one"), t.path().join("cluster"));
+    assert!(run(campaign(), &one, &["--pipeline", spec]).status.success());
+    run_cluster(&cluster, &t.path().join("hosts"), &["--pipeline", spec, "--workers", "2"]);
+    assert_same_tables(&one, &cluster);
 }
 
 #[test]
@@ -103,6 +121,17 @@ fn capture_scan_pose_first(from: &Path, to: &Path) {
 
 #[test]
 fn watch_mode_equals_a_batch_run() {
+    watch_equals_batch(None);
+}
+
+/// A room-level pipeline under watch: nothing can run before the rooms are complete, and the
+/// end gives the batch tables.
+#[test]
+fn watch_mode_with_a_room_level_pipeline_equals_a_batch_run() {
+    watch_equals_batch(Some("trimodal-360-room.toml"));
+}
+
+fn watch_equals_batch(pipeline: Option<&str>) {
     let t = tempfile::tempdir().unwrap();
     let full = copy_campaign(t.path());
     let live = t.path().join("live");
@@ -126,8 +155,11 @@ fn watch_mode_equals_a_batch_run() {
     }
     scans.sort();
     let out = t.path().join("watched");
+    let spec = pipeline.map(|p| Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines").join(p).display().to_string());
+    let spec_args: Vec<&str> = spec.as_deref().map(|s| vec!["--pipeline", s]).unwrap_or_default();
     let child = Command::new(env!("CARGO_BIN_EXE_thermoflow"))
         .args(["run", live.to_str().unwrap(), "--out", out.to_str().unwrap(), "--watch", "--poll", "0.25", "--idle-exit", "2.5"])
+        .args(&spec_args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -144,10 +176,14 @@ fn watch_mode_equals_a_batch_run() {
     assert!(o.status.success(), "{err}");
     // Scans were processed while the capture went on, and none was read half-written.
     let (first, end) = (err.find("room00/s000: 4000 points"), err.find("finishing"));
-    assert!(first.is_some() && end.is_some() && first < end, "{err}");
+    if pipeline.is_none() {
+        assert!(first.is_some() && end.is_some() && first < end, "{err}");
+    } else {
+        assert!(err.contains("needs whole rooms") && err.contains("room00/s000: complete") && first > end, "{err}");
+    }
     assert!(!err.contains("skipped"), "{err}");
     let batch = t.path().join("batch");
-    assert!(run(&full, &batch, &[]).status.success());
+    assert!(run(&full, &batch, &spec_args).status.success());
     assert_same_tables(&batch, &out);
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(report["counts"]["scans_processed"], 6);
