@@ -12,7 +12,7 @@ fn assert_same_tables(a: &Path, b: &Path) {
     let tables = |d: &Path| -> Vec<PathBuf> { files(d).into_iter().filter(|f| f.extension().is_some_and(|e| e == "parquet")).collect() };
     let (ta, tb) = (tables(a), tables(b));
     assert_eq!(ta, tb, "different partitions");
-    assert!(ta.len() >= 11, "{} tables", ta.len());
+    assert!(ta.len() >= 10, "{} tables", ta.len());
     for f in ta {
         assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{} differs", f.display());
     }
@@ -121,19 +121,31 @@ fn capture_scan_pose_first(from: &Path, to: &Path) {
 
 #[test]
 fn watch_mode_equals_a_batch_run() {
-    watch_equals_batch(None);
+    watch_equals_batch(None, false);
+}
+
+/// A scan whose LiDAR file is truncated is skipped while watching, tried again at the end,
+/// and reported like a batch run reports it; the other scans go on.
+#[test]
+fn watch_mode_skips_a_bad_scan_like_a_batch_run() {
+    watch_equals_batch(None, true);
 }
 
 /// A room-level pipeline under watch: nothing can run before the rooms are complete, and the
 /// end gives the batch tables.
 #[test]
 fn watch_mode_with_a_room_level_pipeline_equals_a_batch_run() {
-    watch_equals_batch(Some("trimodal-360-room.toml"));
+    watch_equals_batch(Some("trimodal-360-room.toml"), false);
 }
 
-fn watch_equals_batch(pipeline: Option<&str>) {
+fn watch_equals_batch(pipeline: Option<&str>, broken: bool) {
     let t = tempfile::tempdir().unwrap();
     let full = copy_campaign(t.path());
+    let bad = full.join("rooms/room01/scans/s001/lidar.ply");
+    if broken {
+        let bytes = std::fs::read(&bad).unwrap();
+        std::fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
+    }
     let live = t.path().join("live");
     // The campaign without its scans: what exists before the rig starts.
     std::fs::create_dir_all(&live).unwrap();
@@ -176,15 +188,23 @@ fn watch_equals_batch(pipeline: Option<&str>) {
     assert!(o.status.success(), "{err}");
     // Scans were processed while the capture went on, and none was read half-written.
     let (first, end) = (err.find("room00/s000: 4000 points"), err.find("finishing"));
-    if pipeline.is_none() {
+    if broken {
+        let live_skip = err.find("room01/s001: skipped");
+        assert!(live_skip.is_some() && live_skip < end, "{err}");
+    } else if pipeline.is_none() {
         assert!(first.is_some() && end.is_some() && first < end, "{err}");
     } else {
         assert!(err.contains("needs whole rooms") && err.contains("room00/s000: complete") && first > end, "{err}");
     }
-    assert!(!err.contains("skipped"), "{err}");
+    assert_eq!(err.matches("skipped").count(), if broken { 2 } else { 0 }, "{err}");
     let batch = t.path().join("batch");
     assert!(run(&full, &batch, &spec_args).status.success());
     assert_same_tables(&batch, &out);
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
-    assert_eq!(report["counts"]["scans_processed"], 6);
+    assert_eq!(report["counts"]["scans_processed"], if broken { 5 } else { 6 });
+    let skipped = report["skipped"].as_array().unwrap();
+    assert_eq!(skipped.len(), usize::from(broken));
+    if broken {
+        assert!(skipped[0]["error"].as_str().unwrap().contains("lidar.ply"), "{skipped:?}");
+    }
 }
