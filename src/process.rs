@@ -724,35 +724,24 @@ pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> 
 
 /// The rows of a points partition that have a temperature.
 fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
+    use crate::eval::{column, read_batches};
     use arrow_array::cast::AsArray;
     use arrow_array::types::{Float32Type, Float64Type, UInt32Type};
     use arrow_array::Array;
-    let file = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
-    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-        .and_then(|b| b.build())
-        .map_err(|e| Error::input(path, e))?;
     let mut out = Vec::new();
-    for batch in reader {
-        let b = batch.map_err(|e| Error::input(path, e))?;
-        let col = |name: &str| b.column_by_name(name).ok_or_else(|| Error::input(path, format!("no column {name}")));
-        let point = col("point")?.as_primitive_opt::<UInt32Type>().ok_or_else(|| Error::input(path, "point is not uint32"))?.clone();
-        let xyz: Vec<_> = ["x", "y", "z"]
-            .iter()
-            .map(|c| col(c)?.as_primitive_opt::<Float64Type>().cloned().ok_or_else(|| Error::input(path, format!("{c} is not float64"))))
-            .collect::<Result<_>>()?;
-        let t = col("temperature_c")?
-            .as_primitive_opt::<Float32Type>()
-            .ok_or_else(|| Error::input(path, "temperature_c is not float32"))?
-            .clone();
-        for i in 0..b.num_rows() {
-            if t.is_valid(i) {
-                out.push(ThermalPoint {
-                    point: point.value(i),
-                    position: [xyz[0].value(i), xyz[1].value(i), xyz[2].value(i)],
-                    temperature_c: t.value(i),
-                });
-            }
-        }
+    for b in read_batches(path)? {
+        let typed = |name: &str| -> Result<&dyn Array> { column(path, &b, name) };
+        let bad = |name: &str| Error::input(path, format!("column {name} has the wrong type"));
+        let point = typed("point")?.as_primitive_opt::<UInt32Type>().ok_or_else(|| bad("point"))?;
+        let xyz = ["x", "y", "z"].map(|c| typed(c).and_then(|a| a.as_primitive_opt::<Float64Type>().ok_or_else(|| bad(c))));
+        let [x, y, z] = xyz;
+        let (x, y, z) = (x?, y?, z?);
+        let t = typed("temperature_c")?.as_primitive_opt::<Float32Type>().ok_or_else(|| bad("temperature_c"))?;
+        out.extend((0..b.num_rows()).filter(|i| t.is_valid(*i)).map(|i| ThermalPoint {
+            point: point.value(i),
+            position: [x.value(i), y.value(i), z.value(i)],
+            temperature_c: t.value(i),
+        }));
     }
     Ok(out)
 }

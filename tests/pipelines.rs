@@ -19,6 +19,15 @@ fn read(path: &Path) -> RecordBatch {
     batches.pop().unwrap()
 }
 
+/// A private copy of the shared campaign with every file named `image` removed.
+fn campaign_without(dir: &Path, image: &str) -> std::path::PathBuf {
+    let c = copy_campaign(dir);
+    for f in files(&c).into_iter().filter(|f| f.file_name().is_some_and(|n| n == image)) {
+        std::fs::remove_file(c.join(f)).unwrap();
+    }
+    c
+}
+
 fn points_files(out: &Path) -> Vec<std::path::PathBuf> {
     files(out).into_iter().filter(|f| f.starts_with("points")).collect()
 }
@@ -26,12 +35,7 @@ fn points_files(out: &Path) -> Vec<std::path::PathBuf> {
 #[test]
 fn lidar_thermal_reads_no_rgb_and_keeps_the_temperatures() {
     let t = tempfile::tempdir().unwrap();
-    let c = copy_campaign(t.path());
-    for f in common::files(&c) {
-        if f.file_name().is_some_and(|n| n == "rgb.png") {
-            std::fs::remove_file(c.join(f)).unwrap();
-        }
-    }
+    let c = campaign_without(t.path(), "rgb.png");
     let (full, lt) = (t.path().join("full"), t.path().join("lt"));
     assert!(run(campaign(), &full, &[]).status.success());
     let o = run(&c, &lt, &["--pipeline", &spec("lidar-thermal.toml")]);
@@ -59,12 +63,7 @@ fn lidar_thermal_reads_no_rgb_and_keeps_the_temperatures() {
 #[test]
 fn rgb_only_computes_no_temperatures_and_no_elements() {
     let t = tempfile::tempdir().unwrap();
-    let c = copy_campaign(t.path());
-    for f in common::files(&c) {
-        if f.file_name().is_some_and(|n| n == "tir.png") {
-            std::fs::remove_file(c.join(f)).unwrap();
-        }
-    }
+    let c = campaign_without(t.path(), "tir.png");
     let (full, rgb) = (t.path().join("full"), t.path().join("rgb"));
     assert!(run(campaign(), &full, &[]).status.success());
     // An earlier run's elements tables do not survive a pipeline without elements.
@@ -87,12 +86,7 @@ fn rgb_only_computes_no_temperatures_and_no_elements() {
 #[test]
 fn rgb_columns_without_rgb_images_are_refused_before_running() {
     let t = tempfile::tempdir().unwrap();
-    let c = copy_campaign(t.path());
-    for f in common::files(&c) {
-        if f.file_name().is_some_and(|n| n == "rgb.png") {
-            std::fs::remove_file(c.join(f)).unwrap();
-        }
-    }
+    let c = campaign_without(t.path(), "rgb.png");
     let out = t.path().join("out");
     let o = run(&c, &out, &[]);
     let err = String::from_utf8_lossy(&o.stderr);
