@@ -285,7 +285,6 @@ pub(crate) fn calibrate_heads(
 /// single scan without them is skipped with its error, as any bad scan).
 pub fn check_inputs(opts: &RunOptions, campaign: &Campaign) -> Result<()> {
     use crate::process::{RGB_EXTENSIONS, TIR_EXTENSIONS};
-    let has = |dir: &Path, stem: &str, exts: &[&str]| exts.iter().any(|e| dir.join(format!("{stem}.{e}")).is_file());
     let scans: Vec<_> = campaign.scans().collect();
     if scans.is_empty() {
         return Ok(());
@@ -294,7 +293,7 @@ pub fn check_inputs(opts: &RunOptions, campaign: &Campaign) -> Result<()> {
         (opts.params.rgb, "rgb", &RGB_EXTENSIONS[..], "RGB", "pipelines/lidar-thermal.toml computes no RGB columns"),
         (opts.params.tir, "tir", &TIR_EXTENSIONS[..], "TIR", "pipelines/rgb-only.toml computes no TIR columns"),
     ] {
-        if on && !scans.iter().any(|s| has(&s.dir, stem, exts)) {
+        if on && !scans.iter().any(|s| crate::campaign::find_file(&s.dir, stem, exts).is_ok()) {
             return Err(Error::input(
                 &scans[0].dir,
                 format!(
