@@ -397,10 +397,13 @@ pub fn element_points_batch(elements: &[Element]) -> Result<RecordBatch> {
 }
 
 /// Writes both partitions of a room.
-pub fn write_room(out: &Path, room: &str, elements: &[Element]) -> Result<()> {
-    let dir = |t: &str| out.join(t).join(format!("room={room}")).join("part-0.parquet");
-    crate::sink::write_parquet(&dir("elements"), &schema::elements(), &[elements_batch(elements)?])?;
-    crate::sink::write_parquet(&dir("element_points"), &schema::element_points(), &[element_points_batch(elements)?])
+pub fn write_room(out: &Path, room: &str, elements: &[Element], lineage: Option<&crate::lineage::RoomLineage>) -> Result<()> {
+    let dir = |t: &str| crate::lineage::elements_path(out, t, room);
+    let meta = || lineage.map(|l| (crate::lineage::METADATA_KEY, serde_json::to_string(l).expect("lineage serialises")));
+    // element_points first: a room's tables are current only when both hold the same lineage,
+    // so a crash between the two renames leaves them visibly out of date.
+    crate::sink::write_parquet_with(&dir("element_points"), &schema::element_points(), &[element_points_batch(elements)?], meta())?;
+    crate::sink::write_parquet_with(&dir("elements"), &schema::elements(), &[elements_batch(elements)?], meta())
 }
 
 /// Reads x, y, z columns of a CSV file with a header (other columns ignored).

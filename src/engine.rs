@@ -20,6 +20,7 @@
 use crate::campaign::ScanRef;
 use crate::elements::{self, GridKey, ScanSelection, ScanThermal};
 use crate::error::{Error, Result};
+use crate::lineage::Recompute;
 use crate::process::{self, RunContext, ScanOutcome, ScanSummary};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use differential_dataflow::AsCollection;
@@ -73,6 +74,20 @@ pub struct RoomElements {
     pub seconds: f64,
     /// The error writing the tables, if any.
     pub error: Option<String>,
+}
+
+impl RoomElements {
+    /// The lineage its tables are written with (None without a key).
+    pub fn lineage(&self, key: Option<&crate::lineage::Group>) -> Option<crate::lineage::RoomLineage> {
+        key.map(|k| crate::lineage::RoomLineage {
+            version: crate::lineage::LINEAGE_VERSION,
+            key: k.clone(),
+            hot: self.hot,
+            cold: self.cold,
+            hot_points: self.hot_points,
+            cold_points: self.cold_points,
+        })
+    }
 }
 
 /// A room being recognised: the capability of its epoch, its selections, its labels.
@@ -138,7 +153,8 @@ fn room_elements<'scope>(
                             }
                         }
                         let name = &ctx.campaign.rooms[room as usize].name;
-                        r.error = elements::write_room(&ctx.out, name, &found).err().map(|e| e.to_string());
+                        let lineage = r.lineage(ctx.keys.rooms.get(name));
+                        r.error = elements::write_room(&ctx.out, name, &found, lineage.as_ref()).err().map(|e| e.to_string());
                         r.seconds = t.elapsed().as_secs_f64();
                         output.session(&cap.expect("listed with a capability")).give(r);
                     }
@@ -217,14 +233,34 @@ pub fn read_hostfile(path: &std::path::Path, processes: usize) -> Result<Vec<Str
     Ok(hosts.into_iter().take(processes).collect())
 }
 
-/// A scan the run covers: processed from its files, or (`reuse`) already written by this
-/// output's earlier work and only read back for the room-level stages.
+/// A scan the run covers and what to do with it.
 #[derive(Debug, Clone)]
 pub struct Unit {
     /// Which scan.
     pub scan: ScanRef,
-    /// Its summary when its points partition is already written and current.
-    pub reuse: Option<ScanSummary>,
+    /// Compute it, or read it back.
+    pub task: Task,
+    /// Its room's elements are recomputed in this run (false: they are current and the
+    /// scan's points do not enter the clustering).
+    pub elements: bool,
+}
+
+/// What the dataflow does with a scan.
+#[derive(Debug, Clone)]
+pub enum Task {
+    /// Process it from its files: all column groups, or (a rerun) those listed, the others
+    /// read from its partition (with its stored summary).
+    Compute(Option<(Recompute, Box<ScanSummary>)>),
+    /// Its partition is current (stored summary): only read back its points with a
+    /// temperature for the room-level stages.
+    ReadBack(Box<ScanSummary>),
+}
+
+impl Unit {
+    /// A scan processed from its files, clustered with its room.
+    pub fn fresh(scan: ScanRef) -> Self {
+        Self { scan, task: Task::Compute(None), elements: true }
+    }
 }
 
 /// What a worker finds in its local stash under a token.
@@ -261,9 +297,14 @@ pub fn run_scans(
     // Units of each room (Gather room releases a room when all of them arrived) and the
     // number of scans each room expects in Select room.
     let mut room_units: HashMap<String, usize> = HashMap::new();
+    let mut clustered: HashMap<String, usize> = HashMap::new();
     for u in &units {
         *room_units.entry(u.scan.room.clone()).or_default() += 1;
+        if u.elements {
+            *clustered.entry(u.scan.room.clone()).or_default() += 1;
+        }
     }
+    let clustered = Arc::new(clustered);
     let room_index = |room: &str| ctx.room_index(room) as usize;
     let target = |i: usize, u: &Unit| -> usize {
         if room_level {
@@ -290,9 +331,9 @@ pub fn run_scans(
             for ((seq, unit), route) in mine.into_iter().zip(routes) {
                 let room = unit.scan.room.clone();
                 let epoch = u64::from(loader_ctx.room_index(&room));
-                let slot = match unit.reuse {
-                    Some(summary) => Slot::Reused(Box::new((unit.scan, summary))),
-                    None => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan))),
+                let slot = match unit.task {
+                    Task::ReadBack(summary) => Slot::Reused(Box::new((unit.scan, *summary))),
+                    Task::Compute(redo) => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan, redo))),
                 };
                 if senders[route].send((seq as u64, Loaded { slot, room, epoch })).is_err() {
                     return; // the workers stopped (a failure is reported by timely)
@@ -319,7 +360,8 @@ pub fn run_scans(
         let found_sink = found.clone();
         let cluster_params = elements::component_params(&ctx.params.clustering, &ctx.params.merge);
         let selection_params = ctx.params.selection;
-        let expected: Vec<usize> = ctx.campaign.rooms.iter().map(|r| room_units.get(&r.name).copied().unwrap_or(0)).collect();
+        let expected: Vec<usize> = ctx.campaign.rooms.iter().map(|r| clustered.get(&r.name).copied().unwrap_or(0)).collect();
+        let clustered = clustered.clone();
         let stash: Rc<RefCell<HashMap<u64, Slot>>> = Rc::default();
         let finished = Rc::new(Cell::new(0usize));
         let progress = progress.clone();
@@ -365,9 +407,12 @@ pub fn run_scans(
                 let _ = progress.send(progress_of(o));
             });
             if elements_on {
-                let parts = outcomes.clone().map(move |o| match o {
-                    ScanOutcome::Done(s) => (c9.room_index(&s.room), s.thermal),
-                    ScanOutcome::Skipped(s) => (c9.room_index(&s.room), None),
+                // Rooms whose elements are current take no part.
+                let parts = outcomes.clone().flat_map(move |o| {
+                    clustered.contains_key(outcome_key(&o).0).then(|| match o {
+                        ScanOutcome::Done(s) => (c9.room_index(&s.room), s.thermal),
+                        ScanOutcome::Skipped(s) => (c9.room_index(&s.room), None),
+                    })
                 });
                 let selections = select_rooms(parts, expected, selection_params);
                 // A room's records enter at its epoch and leave at the next: once its labels
@@ -442,7 +487,7 @@ pub fn run_scans(
         all.elements.extend(found);
     }
     let _ = loader.join();
-    all.outcomes.sort_by(|a, b| key(a).cmp(&key(b)));
+    all.outcomes.sort_by(|a, b| outcome_key(a).cmp(&outcome_key(b)));
     all.elements.sort_by_key(|r| r.room);
     Ok(all)
 }
@@ -529,7 +574,8 @@ fn select_rooms<'scope>(
         .container::<Vec<_>>()
 }
 
-fn key(o: &ScanOutcome) -> (&str, &str) {
+/// (room, scan) of an outcome.
+pub fn outcome_key(o: &ScanOutcome) -> (&str, &str) {
     match o {
         ScanOutcome::Done(s) => (&s.room, &s.scan),
         ScanOutcome::Skipped(s) => (&s.room, &s.scan),

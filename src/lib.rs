@@ -16,6 +16,7 @@ pub mod eval;
 pub mod flir;
 pub mod images;
 pub mod lidar;
+pub mod lineage;
 pub mod pipeline;
 pub mod plan;
 pub mod ply;

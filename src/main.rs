@@ -65,6 +65,10 @@ enum Command {
         /// Print run.json to stdout instead of the summary.
         #[arg(long)]
         json: bool,
+        /// List what a run on OUT would recompute and why (from the lineage stored with
+        /// every partition), without running; with --json as JSON.
+        #[arg(long)]
+        explain: bool,
     },
     /// Pipeline specs: show the graph and every parameter.
     #[command(subcommand)]
@@ -429,7 +433,7 @@ fn main() -> ExitCode {
 
 fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Run { campaign, out, pipeline, workers, processes, process, hostfile, watch, poll, idle_exit, quiet, json } => {
+        Command::Run { campaign, out, pipeline, workers, processes, process, hostfile, watch, poll, idle_exit, quiet, json, explain } => {
             let pipeline = match pipeline {
                 Some(p) => thermoflow::pipeline::read_pipeline(&p)?,
                 None => thermoflow::pipeline::Pipeline::default(),
@@ -458,6 +462,16 @@ fn real_main() -> anyhow::Result<()> {
             let layout = thermoflow::engine::Layout { workers, process, addresses };
             let opts =
                 RunOptions { campaign, out: out.clone(), layout, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
+            if explain {
+                let c = thermoflow::campaign::Campaign::open(&opts.campaign)?;
+                let plan = thermoflow::run::plan(&opts, &c);
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&plan.to_json())?);
+                } else {
+                    println!("{}", plan.explain());
+                }
+                return Ok(());
+            }
             let report = if watch {
                 let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
                 let flag = stop.clone();

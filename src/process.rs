@@ -5,6 +5,7 @@ use crate::elements::{ScanThermal, ThermalPoint};
 use crate::error::{Error, Result};
 use crate::images::{read_raw16, read_rgb};
 use crate::lidar::{read_lidar, LidarPoints};
+use crate::lineage::Recompute;
 use crate::schema;
 use arrow_array::builder::{Float32Builder, UInt16Builder, UInt8Builder};
 use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int32Array, RecordBatch, UInt32Array};
@@ -20,7 +21,7 @@ use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Sce
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::{
-    angular_spacing, project_queries, project_visible, scan_mesh, Occluders, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
+    angular_spacing, project_queries, project_visible, scan_mesh, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
 };
 
 /// Which surfaces occlude in a camera's visibility test.
@@ -171,6 +172,8 @@ pub struct RunContext {
     /// Per room, the head's axes estimated from its scans (stage "Head"); others use the
     /// calibration's.
     pub heads: std::collections::HashMap<String, thermoflow_operators::rig::RigAxes>,
+    /// The lineage keys written with every partition.
+    pub keys: Arc<crate::lineage::CampaignKeys>,
 }
 
 impl RunContext {
@@ -237,6 +240,17 @@ pub struct ScanWork {
     n_undefined: u64,
     thermal: Option<Arc<ScanThermal>>,
     times: StageTimes,
+    /// A rerun that recomputes only some column groups: which, the scan's stored summary,
+    /// and the stored columns of the groups it keeps.
+    redo: Option<Redo>,
+}
+
+/// What a partial recomputation keeps from a scan's partition.
+#[derive(Debug)]
+struct Redo {
+    what: Recompute,
+    old: Box<ScanSummary>,
+    columns: RecordBatch,
 }
 
 #[derive(Debug)]
@@ -325,22 +339,31 @@ pub const TIR_EXTENSIONS: [&str; 4] = ["png", "tiff", "tif", "jpg"];
 
 /// Stage "Load scan": pose, LiDAR and the images the pipeline uses, validated against the
 /// calibration.
-pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
+/// With `redo` (a rerun recomputing some column groups) only the images those groups need are
+/// read, and the kept groups' columns come from the scan's partition.
+pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSummary>)>) -> Result<ScanWork, Skipped> {
     let t0 = Instant::now();
     let skip = |e: Error| Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() };
     let cal = &ctx.campaign.calibration;
     let size = |c: &CameraSetup| (c.camera.intrinsics.width, c.camera.intrinsics.height);
+    let what = redo.as_ref().map(|r| r.0);
+    let rgb_on = ctx.params.rgb && what.is_none_or(|r| r.rgb);
+    let tir_on = ctx.params.tir && what.is_none_or(|r| r.tir || r.thermal);
     type Tir = (Arc<RawImage>, Option<crate::flir::FlirConstants>);
     let read = || -> Result<(Pose, LidarPoints, Arc<RgbImage>, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
         let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
-        let rgb = if ctx.params.rgb {
+        let rgb = if rgb_on {
             Arc::new(read_rgb(&find_file(&scan.dir, "rgb", &RGB_EXTENSIONS)?, size(&cal.rgb))?)
         } else {
             Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() })
         };
         let tir_path = find_file(&scan.dir, "tir", &TIR_EXTENSIONS);
-        let tir = if !ctx.params.tir {
+        // Temperatures alone from stored raw counts: only a radiometric JPEG is read again,
+        // for its embedded constants.
+        let is_jpg = |p: &PathBuf| p.extension().is_some_and(|e| e == "jpg");
+        let tir_on = tir_on && (what.is_none_or(|r| r.tir) || tir_path.as_ref().is_ok_and(is_jpg));
+        let tir = if !tir_on {
             (Arc::new(RawImage { width: 0, height: 0, data: Vec::new() }), None)
         } else if let Some(tir_path) = tir_path.as_ref().ok().filter(|p| p.extension().is_some_and(|e| e == "jpg")) {
             // A FLIR radiometric JPEG: raw counts plus the camera's embedded constants.
@@ -360,6 +383,14 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
     };
     let (pose, lidar, rgb, (tir, embedded)) = read().map_err(skip)?;
     let n = lidar.len();
+    let redo = match redo {
+        None => None,
+        Some((what, old)) => {
+            let path = points_path(&ctx.out, &scan.room, &scan.scan);
+            let columns = read_kept(&path, what, n).map_err(skip)?;
+            Some(Redo { what, old, columns })
+        }
+    };
     Ok(ScanWork {
         scan,
         pose,
@@ -381,7 +412,54 @@ pub fn load(ctx: &RunContext, scan: ScanRef) -> Result<ScanWork, Skipped> {
         n_undefined: 0,
         thermal: None,
         times: StageTimes { load: t0.elapsed().as_secs_f64(), ..Default::default() },
+        redo,
     })
+}
+
+/// The points columns of the RGB group (lineage).
+pub const RGB_COLUMNS: [&str; 6] = ["rgb_u", "rgb_v", "rgb_visible", "r", "g", "b"];
+/// The points columns of the TIR group.
+pub const TIR_COLUMNS: [&str; 4] = ["tir_u", "tir_v", "tir_visible", "tir_raw"];
+/// The points columns of the thermal group.
+pub const THERMAL_COLUMNS: [&str; 2] = ["emissivity", "temperature_c"];
+
+/// What the stages of a partial recomputation read from the scan's partition, in one batch
+/// of `n` rows.
+fn read_kept(path: &Path, what: Recompute, n: usize) -> Result<RecordBatch> {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use parquet::arrow::ProjectionMask;
+    // Kept columns are copied into the new partition undecoded; the stages need only the raw
+    // counts (for new temperatures) and the temperatures (for the element recognition).
+    let mut names: Vec<&str> = Vec::new();
+    if !what.tir {
+        names.push("tir_raw");
+    }
+    if !what.thermal {
+        names.push("temperature_c");
+    }
+    let schema = schema::points();
+    if names.is_empty() {
+        return Ok(RecordBatch::new_empty(Arc::new(arrow_schema::Schema::empty())));
+    }
+    let indices: Vec<usize> = names.iter().filter_map(|c| schema.index_of(c).ok()).collect();
+    let f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| Error::input(path, e))?;
+    if builder.schema().fields() != schema.fields() {
+        return Err(Error::input(path, "not a points partition of this format"));
+    }
+    let mask = ProjectionMask::roots(builder.parquet_schema(), indices);
+    let reader = builder.with_projection(mask).with_batch_size(n.max(1)).build().map_err(|e| Error::input(path, e))?;
+    let batches = reader.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::input(path, e))?;
+    let projected = Arc::new(
+        schema
+            .project(&names.iter().filter_map(|c| schema.index_of(c).ok()).collect::<Vec<_>>())
+            .map_err(|e| Error::Internal(e.to_string()))?,
+    );
+    let batch = arrow_select::concat::concat_batches(&projected, &batches).map_err(|e| Error::input(path, e))?;
+    if batch.num_rows() != n {
+        return Err(Error::input(path, format!("holds {} rows but the scan has {n} points: recompute it from scratch", batch.num_rows())));
+    }
+    Ok(batch)
 }
 
 /// Stage "Register": rig kinematics (DESIGN §3) and the room's station transform.
@@ -403,16 +481,14 @@ pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 /// uses it, the scan's surface mesh.
 pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    w.spacing_rad = angular_spacing(&w.lidar.xyz);
-    let uses_mesh = |v: &VisibilityParams| v.occlusion && v.occluders == Occluders::Mesh;
-    let p = &ctx.params;
-    let (rgb, tir) = (p.rgb && uses_mesh(&p.rgb_visibility), p.tir && uses_mesh(&p.tir_visibility));
-    if rgb || tir {
-        let edge = match (rgb, tir) {
-            (true, true) => p.tir_visibility.max_edge_spacings.max(p.rgb_visibility.max_edge_spacings),
-            (true, false) => p.rgb_visibility.max_edge_spacings,
-            _ => p.tir_visibility.max_edge_spacings,
-        };
+    // A partial recomputation that projects into neither camera needs no mesh, and its
+    // geometry (so its spacing) is the stored one.
+    let projects = w.redo.as_ref().is_none_or(|r| r.what.rgb || r.what.tir);
+    w.spacing_rad = match &w.redo {
+        Some(r) if !projects => r.old.spacing_rad,
+        _ => angular_spacing(&w.lidar.xyz),
+    };
+    if let Some(edge) = crate::lineage::mesh_edge(&ctx.params).filter(|_| projects) {
         w.mesh = Some(scan_mesh(&w.lidar.xyz, w.spacing_rad, edge));
     }
     w.times.surface = t0.elapsed().as_secs_f64();
@@ -453,6 +529,11 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         w.rgb_cols = Some(CameraColumns::absent(w.lidar.len()));
         return w;
     }
+    if let Some(r) = w.redo.as_ref().filter(|r| !r.what.rgb) {
+        // Kept: the stored columns are copied as they are.
+        w.rgb_cols = Some(CameraColumns { pixel: Vec::new(), visible: Vec::new(), sample: Vec::new(), n_occluded: r.old.n_rgb_occluded });
+        return w;
+    }
     let (cols, _) =
         project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, ctx.params.rgb_scope, &w, |p| match ctx.params.rgb_sampling {
             Sampling::Nearest => w.rgb.nearest(p.pixel?),
@@ -470,6 +551,26 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     if !ctx.params.tir {
         w.tir_cols = Some(CameraColumns::absent(w.lidar.len()));
+        return w;
+    }
+    if let Some(r) = w.redo.as_ref().filter(|r| !r.what.tir) {
+        use arrow_array::{cast::AsArray, types::UInt16Type};
+        // Kept: the stored columns are copied; the raw counts feed new temperatures.
+        let raw = r.columns.column_by_name("tir_raw").expect("read_kept reads tir_raw").as_primitive::<UInt16Type>();
+        let sample = raw.iter().map(|v| v.map(f64::from)).collect();
+        w.tir_cols = Some(CameraColumns { pixel: Vec::new(), visible: Vec::new(), sample, n_occluded: r.old.n_tir_occluded });
+        // The radiometric distance exactly as the projection computes it.
+        let (rot, trans) = ctx.campaign.calibration.tir.camera_from_lidar.matrix_parts();
+        w.tir_distance = w
+            .lidar
+            .xyz
+            .par_iter()
+            .map(|p| {
+                let c = thermoflow_operators::frames::apply_parts(&rot, &trans, *p);
+                (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
+            })
+            .collect();
+        w.times.project_tir = t0.elapsed().as_secs_f64();
         return w;
     }
     let (cols, proj) =
@@ -630,6 +731,14 @@ pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 /// single-path, DESIGN §5). Undefined results are null and counted.
 pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
+    if let Some(r) = w.redo.as_ref().filter(|r| !r.what.thermal) {
+        use arrow_array::{cast::AsArray, types::Float32Type};
+        let t = r.columns.column_by_name("temperature_c").expect("read_kept reads temperature_c").as_primitive::<Float32Type>();
+        w.temperature_c = t.iter().collect();
+        w.n_undefined = r.old.n_temperature_undefined;
+        w.times.planck = t0.elapsed().as_secs_f64();
+        return w;
+    }
     let room = ctx.room(&w.scan.room);
     let th = &room.thermal;
     let rad = &ctx.campaign.calibration.radiometry;
@@ -653,9 +762,10 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     };
     // Seen through an IR window (two-path only): Thermimage's full form.
     let window = th.ir_window.filter(|_| th.model == AtmosphereModel::TwoPath);
+    let terms = model.scene_terms(&scene_for(th.emissivity));
     let convert = |raw: f64, d: f64, scene: &Scene| match window {
         Some(win) => model.raw_to_temperature_windowed(raw, d, &scene.with_window(win)),
-        None => model.raw_to_temperature(raw, d, scene),
+        None => model.raw_to_temperature_with(raw, &model.transmission_with(d, &terms, scene.emissivity)),
     };
     let temps: Vec<(Option<f32>, bool)> = match (th.distance, uniform_e, integral, window) {
         // Constant distance and emissivity: one 65,536-entry table for the scan.
@@ -746,80 +856,95 @@ fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
     Ok(out)
 }
 
-/// Builds the points table of a scan (DESIGN §4).
-fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
+/// Builds the columns of a scan's points table (DESIGN §4) of the groups in `build`, in
+/// schema order.
+fn points_columns(w: &ScanWork, build: Recompute, geometry: bool) -> Vec<ArrayRef> {
     let n = w.lidar.len();
-    let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
-    let tir = w.tir_cols.as_ref().expect("project_tir ran");
-    let coord = |k: usize| Arc::new(Float64Array::from_iter_values(w.xyz_room.iter().map(|p| p[k]))) as ArrayRef;
+    let mut columns: Vec<ArrayRef> = Vec::new();
     let uv = |cols: &[Option<(f32, f32)>], k: usize| {
         Arc::new(cols.iter().map(|p| p.map(|p| if k == 0 { p.0 } else { p.1 })).collect::<Float32Array>()) as ArrayRef
     };
-    let mut chans = [UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n)];
-    for s in &rgb.sample {
-        for (k, b) in chans.iter_mut().enumerate() {
-            b.append_option(s.map(|c| c[k]));
-        }
+    if geometry {
+        let coord = |k: usize| Arc::new(Float64Array::from_iter_values(w.xyz_room.iter().map(|p| p[k]))) as ArrayRef;
+        let intensity: ArrayRef = match &w.lidar.intensity {
+            Some(v) => Arc::new(Float32Array::from(v.clone())),
+            None => Arc::new(Float32Array::new_null(n)),
+        };
+        let label: ArrayRef = match &w.lidar.label {
+            Some(v) => Arc::new(Int32Array::from(v.clone())),
+            None => Arc::new(Int32Array::new_null(n)),
+        };
+        columns.extend([
+            Arc::new(UInt32Array::from_iter_values(0..n as u32)) as ArrayRef,
+            coord(0),
+            coord(1),
+            coord(2),
+            Arc::new(Float32Array::from(w.range_m.clone())),
+            intensity,
+            label,
+        ]);
     }
-    let [mut rb, mut gb, mut bb] = chans;
-    let mut raw = UInt16Builder::with_capacity(n);
-    raw.extend(tir.sample.iter().map(|r| r.map(|r| r.round().clamp(0.0, 65535.0) as u16)));
-    let mut temp = Float32Builder::with_capacity(n);
-    temp.extend(w.temperature_c.iter().copied());
-    let intensity: ArrayRef = match &w.lidar.intensity {
-        Some(v) => Arc::new(Float32Array::from(v.clone())),
-        None => Arc::new(Float32Array::new_null(n)),
-    };
-    let label: ArrayRef = match &w.lidar.label {
-        Some(v) => Arc::new(Int32Array::from(v.clone())),
-        None => Arc::new(Int32Array::new_null(n)),
-    };
-    let columns: Vec<ArrayRef> = vec![
-        Arc::new(UInt32Array::from_iter_values(0..n as u32)),
-        coord(0),
-        coord(1),
-        coord(2),
-        Arc::new(Float32Array::from(w.range_m.clone())),
-        intensity,
-        label,
-        uv(&rgb.pixel, 0),
-        uv(&rgb.pixel, 1),
-        Arc::new(BooleanArray::from(rgb.visible.clone())),
-        Arc::new(rb.finish()),
-        Arc::new(gb.finish()),
-        Arc::new(bb.finish()),
-        uv(&tir.pixel, 0),
-        uv(&tir.pixel, 1),
-        Arc::new(BooleanArray::from(tir.visible.clone())),
-        Arc::new(raw.finish()),
-        Arc::new(Float32Array::from(w.emissivity.clone())),
-        Arc::new(temp.finish()),
-    ];
+    if build.rgb {
+        let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
+        let mut chans = [UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n)];
+        for s in &rgb.sample {
+            for (k, b) in chans.iter_mut().enumerate() {
+                b.append_option(s.map(|c| c[k]));
+            }
+        }
+        let [mut rb, mut gb, mut bb] = chans;
+        columns.extend([
+            uv(&rgb.pixel, 0),
+            uv(&rgb.pixel, 1),
+            Arc::new(BooleanArray::from(rgb.visible.clone())),
+            Arc::new(rb.finish()),
+            Arc::new(gb.finish()),
+            Arc::new(bb.finish()),
+        ]);
+    }
+    if build.tir {
+        let tir = w.tir_cols.as_ref().expect("project_tir ran");
+        let mut raw = UInt16Builder::with_capacity(n);
+        raw.extend(tir.sample.iter().map(|r| r.map(|r| r.round().clamp(0.0, 65535.0) as u16)));
+        columns.extend([uv(&tir.pixel, 0), uv(&tir.pixel, 1), Arc::new(BooleanArray::from(tir.visible.clone())), Arc::new(raw.finish())]);
+    }
+    if build.thermal {
+        let mut temp = Float32Builder::with_capacity(n);
+        temp.extend(w.temperature_c.iter().copied());
+        columns.extend([Arc::new(Float32Array::from(w.emissivity.clone())) as ArrayRef, Arc::new(temp.finish())]);
+    }
+    columns
+}
+
+/// Builds the points table of a scan (DESIGN §4).
+fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
+    let columns = points_columns(w, Recompute { rgb: true, tir: true, thermal: true }, true);
     RecordBatch::try_new(schema::points(), columns).map_err(|e| Error::Internal(format!("points batch: {e}")))
 }
 
-/// Stage "Write points": the scan's partition, atomically; returns the scan's summary.
+/// Stage "Write points": the scan's partition with its lineage, atomically; returns the
+/// scan's summary.
 pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
     let t0 = Instant::now();
-    let path = points_path(&ctx.out, &w.scan.room, &w.scan.scan);
-    let result = points_batch(&w).and_then(|b| crate::sink::write_parquet(&path, &schema::points(), &[b]));
-    if let Err(e) = result {
-        return ScanOutcome::Skipped(Skipped { room: w.scan.room.clone(), scan: w.scan.scan.clone(), error: e.to_string() });
-    }
-    w.times.write = t0.elapsed().as_secs_f64();
     let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
     let tir = w.tir_cols.as_ref().expect("project_tir ran");
     let temps = w.temperature_c.iter().flatten();
     let t_min = temps.clone().copied().reduce(f32::min);
     let t_max = temps.copied().reduce(f32::max);
-    ScanOutcome::Done(ScanSummary {
+    let mut summary = ScanSummary {
         room: w.scan.room.clone(),
         scan: w.scan.scan.clone(),
         yaw_deg: w.pose.yaw_deg,
         pitch_deg: w.pose.pitch_deg,
         n_points: w.lidar.len() as u64,
-        n_rgb_visible: rgb.visible.iter().filter(|v| **v).count() as u64,
-        n_tir_visible: tir.visible.iter().filter(|v| **v).count() as u64,
+        n_rgb_visible: match &w.redo {
+            Some(r) if !r.what.rgb => r.old.n_rgb_visible,
+            _ => rgb.visible.iter().filter(|v| **v).count() as u64,
+        },
+        n_tir_visible: match &w.redo {
+            Some(r) if !r.what.tir => r.old.n_tir_visible,
+            _ => tir.visible.iter().filter(|v| **v).count() as u64,
+        },
         n_rgb_occluded: rgb.n_occluded,
         n_tir_occluded: tir.n_occluded,
         n_temperature_undefined: w.n_undefined,
@@ -827,7 +952,35 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
         t_max_c: t_max,
         lidar_to_world: w.room_from_lidar.expect("register ran").to_row_major().to_vec(),
         spacing_rad: w.spacing_rad,
-        times: w.times,
-        thermal: w.thermal.take(),
-    })
+        times: StageTimes::default(),
+        thermal: None,
+    };
+    let path = points_path(&ctx.out, &w.scan.room, &w.scan.scan);
+    let lineage = ctx.keys.scan(&w.scan.room, &w.scan.scan).map(|keys| {
+        let l = crate::lineage::ScanLineage { version: crate::lineage::LINEAGE_VERSION, keys: keys.clone(), summary: summary.clone() };
+        (crate::lineage::METADATA_KEY, serde_json::to_string(&l).expect("lineage serialises"))
+    });
+    let result = match &w.redo {
+        None => points_batch(&w).and_then(|b| crate::sink::write_parquet_with(&path, &schema::points(), &[b], lineage)),
+        // A partial recomputation encodes the recomputed groups' columns and copies the others.
+        Some(r) => {
+            let mut names: Vec<&str> = Vec::new();
+            for (on, group) in [(r.what.rgb, &RGB_COLUMNS[..]), (r.what.tir, &TIR_COLUMNS[..]), (r.what.thermal, &THERMAL_COLUMNS[..])] {
+                if on {
+                    names.extend(group);
+                }
+            }
+            let schema = schema::points();
+            let indices = names.iter().map(|c| schema.index_of(c).expect("group columns are points columns"));
+            let replace = indices.zip(points_columns(&w, r.what, false)).collect();
+            crate::sink::rewrite_parquet(&path, &path, &schema, &replace, lineage)
+        }
+    };
+    if let Err(e) = result {
+        return ScanOutcome::Skipped(Skipped { room: w.scan.room.clone(), scan: w.scan.scan.clone(), error: e.to_string() });
+    }
+    w.times.write = t0.elapsed().as_secs_f64();
+    summary.times = w.times;
+    summary.thermal = w.thermal.take();
+    ScanOutcome::Done(summary)
 }

@@ -250,12 +250,15 @@ pub(crate) fn progress_printer(
 pub(crate) fn calibrate_heads(
     opts: &RunOptions,
     campaign: &Campaign,
+    units: &[Unit],
 ) -> std::collections::HashMap<String, thermoflow_operators::rig::RigAxes> {
     let mut heads = std::collections::HashMap::new();
     if !opts.params.register_head {
         return heads;
     }
-    for room in &campaign.rooms {
+    // Only rooms with scans to compute (a room whose scans are all current keeps its head).
+    let computes = |room: &str| units.iter().any(|u| u.scan.room == room && matches!(u.task, engine::Task::Compute(_)));
+    for room in campaign.rooms.iter().filter(|r| computes(&r.name)) {
         let t = std::time::Instant::now();
         // A room with too few scans to calibrate from keeps the calibration's head.
         let Ok(h) = crate::calibrate::calibrate_head_of(campaign, std::slice::from_ref(&room.name)) else { continue };
@@ -308,34 +311,124 @@ pub fn check_inputs(opts: &RunOptions, campaign: &Campaign) -> Result<()> {
     Ok(())
 }
 
-/// Runs a campaign end to end.
+/// What a run on an existing output keeps: the outcomes of its current scans and the
+/// lineage of its rooms' current elements tables.
+#[derive(Debug, Default)]
+pub struct Kept {
+    /// Scans whose partitions are current (their stored summaries).
+    pub outcomes: Vec<ScanOutcome>,
+    /// Rooms whose elements tables are current.
+    pub rooms: std::collections::HashMap<String, crate::lineage::RoomLineage>,
+}
+
+/// The plan of a run on `opts.out`: what is current, what is recomputed and why.
+pub fn plan(opts: &RunOptions, campaign: &Campaign) -> crate::lineage::Plan {
+    crate::lineage::plan(campaign, &opts.params, &opts.out, None)
+}
+
+/// Splits a plan into the dataflow's units and what is kept as it is.
+pub fn units_of(plan: crate::lineage::Plan) -> (Vec<Unit>, Kept, crate::lineage::CampaignKeys) {
+    use crate::lineage::ScanAction;
+    let mut kept = Kept::default();
+    for r in &plan.rooms {
+        if let Some(l) = &r.current {
+            kept.rooms.insert(r.room.clone(), l.clone());
+        }
+    }
+    let mut units = Vec::new();
+    for p in plan.scans {
+        let elements = !kept.rooms.contains_key(&p.scan.room);
+        match p.action {
+            ScanAction::Fresh => units.push(Unit { scan: p.scan, task: engine::Task::Compute(None), elements }),
+            ScanAction::Partial(what, old) => units.push(Unit { scan: p.scan, task: engine::Task::Compute(Some((what, old))), elements }),
+            // A current scan of a room whose elements are recomputed is read back for them.
+            ScanAction::Keep(old) if elements => units.push(Unit { scan: p.scan, task: engine::Task::ReadBack(old), elements }),
+            ScanAction::Keep(old) => kept.outcomes.push(ScanOutcome::Done(*old)),
+        }
+    }
+    (units, kept, plan.keys)
+}
+
+/// Removes temporary files that a killed run left (`.NAME.PID.tmp` of processes that no
+/// longer run); readers never see them, as they do not end in `.parquet`.
+pub fn remove_stale_temps(out: &Path) {
+    let alive = |pid: &str| pid.parse::<u32>().is_ok_and(|p| p == std::process::id() || Path::new(&format!("/proc/{p}")).exists());
+    let mut dirs = vec![out.to_path_buf()];
+    while let Some(d) = dirs.pop() {
+        let Ok(rd) = std::fs::read_dir(&d) else { continue };
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let path = e.path();
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                dirs.push(path);
+            } else if let Some(stem) = name.strip_prefix('.').and_then(|n| n.strip_suffix(".tmp")) {
+                if stem.rsplit_once('.').is_some_and(|(_, pid)| !alive(pid)) {
+                    let _ = std::fs::remove_file(&path);
+                }
+            }
+        }
+    }
+}
+
+/// Runs a campaign end to end. On an output that already holds a run, only what the lineage
+/// shows out of date is recomputed.
 pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let start = SystemTime::now();
     let t0 = Instant::now();
     let campaign = Campaign::open(&opts.campaign)?;
     check_inputs(opts, &campaign)?;
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::output(&opts.out, e))?;
-    let units: Vec<Unit> = campaign.scans().map(|s| Unit { scan: s.clone(), reuse: None }).collect();
+    if opts.layout.is_leader() {
+        remove_stale_temps(&opts.out);
+    }
+    let plan = plan(opts, &campaign);
+    let (units, kept, keys) = units_of(plan);
+    if opts.progress && opts.layout.is_leader() && !kept.outcomes.is_empty() {
+        eprintln!(
+            "{} of {} scans are current in {} (run with --explain to see why the others are not)",
+            kept.outcomes.len(),
+            campaign.scans().count(),
+            opts.out.display()
+        );
+    }
     let (tx, rx) = crossbeam::channel::bounded(1024);
     let printer = progress_printer(rx, Some(&campaign), opts.progress);
-    let heads = calibrate_heads(opts, &campaign);
-    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads });
-    let output = engine::run_scans(ctx, units, &opts.layout, true, tx);
+    let heads = calibrate_heads(opts, &campaign, &units);
+    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, keys: Arc::new(keys) });
+    let output = engine::run_scans(ctx.clone(), units, &opts.layout, true, tx);
     let _ = printer.join();
-    finish(opts, &campaign, output?, start, t0)
+    finish(opts, &ctx, output?, kept, start, t0)
 }
 
 /// The run-level stages after the dataflow (on process 0; the others only report): the
 /// scans table, the elements tables, stale partitions removed, run.json.
 pub(crate) fn finish(
     opts: &RunOptions,
-    campaign: &Campaign,
+    ctx: &RunContext,
     output: engine::RunOutput,
+    kept: Kept,
     start: SystemTime,
     t0: Instant,
 ) -> Result<RunReport> {
+    let campaign = &ctx.campaign;
     let n_scans = campaign.scans().count() as u64;
-    let engine::RunOutput { outcomes, elements: found } = output;
+    let engine::RunOutput { mut outcomes, elements: mut found } = output;
+    outcomes.extend(kept.outcomes);
+    outcomes.sort_by(|a, b| engine::outcome_key(a).cmp(&engine::outcome_key(b)));
+    // Rooms whose elements are current: what their tables hold, from their lineage.
+    for (ri, room) in campaign.rooms.iter().enumerate() {
+        if let Some(l) = kept.rooms.get(&room.name) {
+            found.push(engine::RoomElements {
+                room: ri as u32,
+                hot: l.hot,
+                cold: l.cold,
+                hot_points: l.hot_points,
+                cold_points: l.cold_points,
+                seconds: 0.0,
+                error: None,
+            });
+        }
+    }
     let mut report = RunReport {
         format_version: crate::campaign::FORMAT_VERSION,
         thermoflow_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -379,7 +472,8 @@ pub(crate) fn finish(
     if opts.params.elements {
         for (ri, room) in campaign.rooms.iter().enumerate() {
             if !found.iter().any(|r| r.room as usize == ri) {
-                elements::write_room(&opts.out, &room.name, &[])?;
+                let none = engine::RoomElements { room: ri as u32, ..Default::default() };
+                elements::write_room(&opts.out, &room.name, &[], none.lineage(ctx.keys.rooms.get(&room.name)).as_ref())?;
             }
         }
     }

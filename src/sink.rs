@@ -62,12 +62,153 @@ pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Writes one Parquet file (all batches must have `schema`) atomically.
 pub fn write_parquet(path: &Path, schema: &SchemaRef, batches: &[RecordBatch]) -> Result<()> {
+    write_parquet_with(path, schema, batches, None)
+}
+
+/// Writes one Parquet file atomically with a key-value metadata entry (the file's lineage):
+/// file and metadata appear together.
+pub fn write_parquet_with(path: &Path, schema: &SchemaRef, batches: &[RecordBatch], metadata: Option<(&str, String)>) -> Result<()> {
     write_atomic(path, |file| {
         let mut w = ArrowWriter::try_new(file, schema.clone(), Some(properties(schema))).map_err(|e| Error::output(path, e))?;
+        if let Some((k, v)) = metadata.clone() {
+            w.append_key_value_metadata(parquet::file::metadata::KeyValue::new(k.to_string(), v));
+        }
         for b in batches {
             w.write(b).map_err(|e| Error::output(path, e))?;
         }
         w.close().map_err(|e| Error::output(path, e))?;
         Ok(())
     })
+}
+
+/// Writes `path` atomically as a copy of the Parquet file `old` (written by
+/// [`write_parquet_with`] with the same schema) whose columns listed in `replace` (column
+/// index → the new values, all rows) are encoded anew. The other column chunks are copied as
+/// they are stored, without decoding: the result is the file a full write of the same values
+/// would give, for a fraction of the encoding.
+pub fn rewrite_parquet(
+    path: &Path,
+    old: &Path,
+    schema: &SchemaRef,
+    replace: &std::collections::BTreeMap<usize, arrow_array::ArrayRef>,
+    metadata: Option<(&str, String)>,
+) -> Result<()> {
+    use parquet::arrow::arrow_writer::compute_leaves;
+    use parquet::column::writer::ColumnCloseResult;
+    use parquet::file::metadata::{PageIndexPolicy, ParquetMetaDataOptions, ParquetMetaDataReader};
+    let source = std::fs::File::open(old).map_err(|e| Error::input(old, e))?;
+    // Page encoding statistics in full (not as a mask), as a fresh write stores them.
+    let options = ParquetMetaDataOptions::new().with_encoding_stats_as_mask(false);
+    let meta = ParquetMetaDataReader::new()
+        .with_metadata_options(Some(options))
+        .with_page_index_policy(PageIndexPolicy::Optional)
+        .parse_and_finish(&source)
+        .map_err(|e| Error::input(old, e))?;
+    let columns = schema.fields().len();
+    if meta.row_groups().iter().any(|rg| rg.num_columns() != columns) {
+        return Err(Error::input(old, "its columns do not match the table's schema"));
+    }
+    let rows: usize = meta.row_groups().iter().map(|rg| rg.num_rows() as usize).sum();
+    if let Some((c, a)) = replace.iter().find(|(_, a)| a.len() != rows) {
+        return Err(Error::Internal(format!("column {c} has {} rows for a file of {rows}", a.len())));
+    }
+    write_atomic(path, |file| {
+        let err = |e: parquet::errors::ParquetError| Error::output(path, e);
+        let mut w = ArrowWriter::try_new(file, schema.clone(), Some(properties(schema))).map_err(err)?;
+        if let Some((k, v)) = metadata {
+            w.append_key_value_metadata(parquet::file::metadata::KeyValue::new(k.to_string(), v));
+        }
+        let (mut fw, factory) = w.into_serialized_writer().map_err(err)?;
+        let mut start = 0;
+        for (g, rg) in meta.row_groups().iter().enumerate() {
+            let n = rg.num_rows() as usize;
+            let writers = factory.create_column_writers(g).map_err(err)?;
+            let mut out = fw.next_row_group().map_err(err)?;
+            for (c, mut writer) in writers.into_iter().enumerate() {
+                match replace.get(&c) {
+                    Some(values) => {
+                        for leaf in compute_leaves(schema.field(c), &values.slice(start, n)).map_err(err)? {
+                            writer.write(&leaf).map_err(err)?;
+                        }
+                        writer.close().map_err(err)?.append_to_row_group(&mut out).map_err(err)?;
+                    }
+                    None => {
+                        let chunk = rg.column(c);
+                        let index = meta.page_index();
+                        let close = ColumnCloseResult {
+                            bytes_written: chunk.compressed_size() as u64,
+                            rows_written: n as u64,
+                            metadata: as_written(chunk).map_err(err)?,
+                            bloom_filter: None,
+                            column_index: index.and_then(|i| i.column_index(g, c)).cloned(),
+                            offset_index: index.and_then(|i| i.offset_index(g, c)).cloned(),
+                        };
+                        out.append_column(&source, close).map_err(err)?;
+                    }
+                }
+            }
+            out.close().map_err(err)?;
+            start += n;
+        }
+        fw.close().map_err(err)?;
+        Ok(())
+    })
+}
+
+/// A column chunk's metadata as read, made what the writer stored: reading drops the flag
+/// that makes a writer repeat min/max in the deprecated statistics fields (done for columns
+/// with a signed sort order).
+fn as_written(
+    chunk: &parquet::file::metadata::ColumnChunkMetaData,
+) -> parquet::errors::Result<parquet::file::metadata::ColumnChunkMetaData> {
+    use parquet::file::statistics::Statistics as S;
+    let Some(stats) = chunk.statistics().cloned() else { return Ok(chunk.clone()) };
+    let signed = chunk.column_descr().sort_order().is_signed();
+    let stats = match stats {
+        S::Boolean(v) => S::Boolean(v.with_backwards_compatible_min_max(signed)),
+        S::Int32(v) => S::Int32(v.with_backwards_compatible_min_max(signed)),
+        S::Int64(v) => S::Int64(v.with_backwards_compatible_min_max(signed)),
+        S::Int96(v) => S::Int96(v.with_backwards_compatible_min_max(signed)),
+        S::Float(v) => S::Float(v.with_backwards_compatible_min_max(signed)),
+        S::Double(v) => S::Double(v.with_backwards_compatible_min_max(signed)),
+        S::ByteArray(v) => S::ByteArray(v.with_backwards_compatible_min_max(signed)),
+        S::FixedLenByteArray(v) => S::FixedLenByteArray(v.with_backwards_compatible_min_max(signed)),
+    };
+    chunk.clone().into_builder().set_statistics(stats).build()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use arrow_array::{ArrayRef, Float32Array, UInt32Array};
+    use arrow_schema::{Field, Schema};
+    use std::sync::Arc;
+
+    #[test]
+    fn rewrite_gives_the_bytes_of_a_fresh_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let schema: SchemaRef = Arc::new(Schema::new(vec![
+            Field::new("point", DataType::UInt32, false),
+            Field::new("x", DataType::Float32, false),
+            Field::new("t", DataType::Float32, true),
+            Field::new("label", DataType::Int32, true),
+        ]));
+        let n = 50_000u32;
+        let point: ArrayRef = Arc::new(UInt32Array::from_iter_values(0..n));
+        let x: ArrayRef = Arc::new(Float32Array::from_iter_values((0..n).map(|i| (i as f32).sin())));
+        let t = |k: f32| -> ArrayRef { Arc::new((0..n).map(|i| (i % 7 != 0).then_some(i as f32 * k)).collect::<Float32Array>()) };
+        let label: ArrayRef = Arc::new((0..n).map(|i| (i % 3 != 0).then_some(i as i32 - 7)).collect::<arrow_array::Int32Array>());
+        let batch = |t: ArrayRef| RecordBatch::try_new(schema.clone(), vec![point.clone(), x.clone(), t, label.clone()]).unwrap();
+        let (old, fresh, rewritten) = (dir.path().join("old.parquet"), dir.path().join("fresh.parquet"), dir.path().join("re.parquet"));
+        write_parquet_with(&old, &schema, &[batch(t(1.0))], Some(("k", "old".into()))).unwrap();
+        write_parquet_with(&fresh, &schema, &[batch(t(2.0))], Some(("k", "new".into()))).unwrap();
+        let replace = std::collections::BTreeMap::from([(2usize, t(2.0))]);
+        rewrite_parquet(&rewritten, &old, &schema, &replace, Some(("k", "new".into()))).unwrap();
+        assert_eq!(std::fs::read(&fresh).unwrap(), std::fs::read(&rewritten).unwrap());
+        // In place, as a rerun does it, and again from a rewritten file.
+        rewrite_parquet(&old, &old, &schema, &replace, Some(("k", "new".into()))).unwrap();
+        assert_eq!(std::fs::read(&fresh).unwrap(), std::fs::read(&old).unwrap());
+        rewrite_parquet(&old, &old, &schema, &replace, Some(("k", "new".into()))).unwrap();
+        assert_eq!(std::fs::read(&fresh).unwrap(), std::fs::read(&old).unwrap());
+    }
 }

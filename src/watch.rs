@@ -11,9 +11,10 @@
 use crate::campaign::{Campaign, ScanRef};
 use crate::engine::{self, Unit};
 use crate::error::Result;
-use crate::process::{RunContext, ScanOutcome, ScanSummary};
+use crate::lineage::ScanSet;
+use crate::process::RunContext;
 use crate::run::{RunOptions, RunReport};
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -72,11 +73,30 @@ fn stable_scans(campaign: &Campaign, seen: &mut HashMap<PathBuf, Fingerprint>) -
     out
 }
 
+/// Size and modification time of the campaign's settings: campaign.toml, calibration.toml
+/// and every room.toml.
+fn settings_fingerprint(campaign: &Campaign) -> Fingerprint {
+    let mut files = vec![campaign.root.join("campaign.toml"), campaign.root.join("calibration.toml")];
+    files.extend(campaign.rooms.iter().map(|r| campaign.root.join("rooms").join(&r.name).join("room.toml")));
+    files
+        .into_iter()
+        .map(|p| {
+            let m = std::fs::metadata(&p).ok();
+            (p.display().to_string(), m.as_ref().map_or(0, |m| m.len()), m.and_then(|m| m.modified().ok()))
+        })
+        .collect()
+}
+
 /// Watches `opts.campaign` and processes it as it is captured; returns the final report.
+///
+/// An edit of calibration.toml, campaign.toml or a room.toml while watching re-plans the
+/// scans already taken against their partitions' lineage: only the column groups that depend
+/// on what changed are recomputed, live; the rest stays.
 pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
     let start = SystemTime::now();
     let t0 = Instant::now();
     std::fs::create_dir_all(&opts.out).map_err(|e| crate::error::Error::output(&opts.out, e))?;
+    crate::run::remove_stale_temps(&opts.out);
     let live = !opts.params.needs_room() && !opts.params.register_head;
     let say = |line: String| {
         if opts.progress {
@@ -92,9 +112,8 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
     let (tx, rx) = crossbeam::channel::bounded(1024);
     let printer = crate::run::progress_printer(rx, None, opts.progress);
     let mut seen: HashMap<PathBuf, Fingerprint> = HashMap::new();
-    // Scans written live, with the fingerprint they had then.
-    let mut written: BTreeMap<Key, (ScanSummary, Fingerprint)> = BTreeMap::new();
     let mut taken: HashSet<Key> = HashSet::new();
+    let mut settings: Option<Fingerprint> = None;
     let mut last_error: Option<String> = None;
     let mut last_new: Option<Instant> = None;
     loop {
@@ -110,7 +129,8 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
         }
         match Campaign::open(&opts.campaign) {
             Err(e) => {
-                // A campaign being set up (campaign.toml not yet written): look again.
+                // A campaign being set up (campaign.toml not yet written) or a settings file
+                // being edited: look again.
                 let e = e.to_string();
                 if last_error.as_ref() != Some(&e) {
                     say(format!("waiting: {e}"));
@@ -119,64 +139,72 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
             }
             Ok(campaign) => {
                 last_error = None;
-                let fresh: Vec<(ScanRef, Fingerprint)> =
-                    stable_scans(&campaign, &mut seen).into_iter().filter(|(s, _)| !taken.contains(&key(s))).collect();
+                let now = settings_fingerprint(&campaign);
+                let edited = settings.as_ref().is_some_and(|s| *s != now);
+                settings = Some(now);
+                let fresh: Vec<Key> =
+                    stable_scans(&campaign, &mut seen).into_iter().map(|(s, _)| key(&s)).filter(|k| !taken.contains(k)).collect();
+                let mut batch: ScanSet = fresh.iter().cloned().collect();
+                if edited && live {
+                    say(format!("campaign settings changed: checking the {} scans taken so far", taken.len()));
+                    batch.extend(taken.iter().cloned());
+                }
                 if !fresh.is_empty() {
                     last_new = Some(Instant::now());
-                    for (s, _) in &fresh {
-                        taken.insert(key(s));
+                    taken.extend(fresh.iter().cloned());
+                }
+                if batch.is_empty() {
+                } else if live {
+                    let plan = crate::lineage::plan(&campaign, &opts.params, &opts.out, Some(&batch));
+                    if edited {
+                        for line in plan.explain().lines() {
+                            say(format!("  {line}"));
+                        }
                     }
-                    if live {
-                        let fps: HashMap<Key, Fingerprint> = fresh.iter().map(|(s, f)| (key(s), f.clone())).collect();
+                    let (units, _, keys) = crate::run::units_of(plan);
+                    // Scans already current need nothing live (the end reads them back).
+                    let units: Vec<Unit> = units.into_iter().filter(|u| matches!(u.task, engine::Task::Compute(_))).collect();
+                    if !units.is_empty() {
                         let ctx = Arc::new(RunContext {
                             campaign: campaign.clone(),
                             params: opts.params,
                             out: opts.out.clone(),
                             heads: HashMap::new(),
+                            keys: Arc::new(keys),
                         });
-                        let units = fresh.into_iter().map(|(scan, _)| Unit { scan, reuse: None }).collect();
-                        let output = engine::run_scans(ctx, units, &opts.layout, false, tx.clone())?;
-                        for o in output.outcomes {
-                            // A skipped scan is tried again (and reported) at the end.
-                            if let ScanOutcome::Done(s) = o {
-                                let k = (s.room.clone(), s.scan.clone());
-                                let fp = fps.get(&k).cloned().unwrap_or_default();
-                                written.insert(k, (s, fp));
-                            }
-                        }
-                    } else {
-                        for (s, _) in &fresh {
-                            say(format!("{}/{}: complete", s.room, s.scan));
-                        }
+                        // A skipped scan is tried again (and reported) at the end.
+                        engine::run_scans(ctx, units, &opts.layout, false, tx.clone())?;
+                    }
+                } else {
+                    for (room, scan) in &fresh {
+                        say(format!("{room}/{scan}: complete"));
                     }
                 }
             }
         }
         std::thread::sleep(w.poll);
     }
-    // The end: every complete scan (a scan still being written is left out and named).
+    // The end: every complete scan (a scan still being written is left out and named); scans
+    // whose partitions are current (written live) are read back for the room-level stages.
     let mut campaign = Campaign::open(&opts.campaign)?;
     let before: HashMap<PathBuf, Option<Fingerprint>> = campaign.scans().map(|s| (s.dir.clone(), fingerprint(&s.dir))).collect();
     std::thread::sleep(w.poll);
-    let mut units = Vec::new();
     for room in &mut campaign.rooms {
         let mut kept = Vec::new();
         for s in std::mem::take(&mut room.scans) {
             match (before.get(&s.dir).cloned().flatten(), fingerprint(&s.dir)) {
-                (Some(a), Some(b)) if a == b => {
-                    let reuse = written.get(&key(&s)).filter(|(_, fp)| *fp == a).map(|(summary, _)| summary.clone());
-                    units.push(Unit { scan: s.clone(), reuse });
-                    kept.push(s);
-                }
+                (Some(a), Some(b)) if a == b => kept.push(s),
                 _ => say(format!("{}/{}: still being written, left out", s.room, s.scan)),
             }
         }
         room.scans = kept;
     }
     crate::run::check_inputs(opts, &campaign)?;
-    let heads = crate::run::calibrate_heads(opts, &campaign);
-    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads });
-    let output = engine::run_scans(ctx, units, &opts.layout, true, tx);
+    let plan = crate::lineage::plan(&campaign, &opts.params, &opts.out, None);
+    let (units, kept, keys) = crate::run::units_of(plan);
+    let heads = crate::run::calibrate_heads(opts, &campaign, &units);
+    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, keys: Arc::new(keys) });
+    let output = engine::run_scans(ctx.clone(), units, &opts.layout, true, tx);
     let _ = printer.join();
-    crate::run::finish(opts, &campaign, output?, start, t0)
+    crate::run::finish(opts, &ctx, output?, kept, start, t0)
 }

@@ -155,6 +155,14 @@ pub fn water_vapour(relative_humidity: f64, atmosphere: Kelvin) -> f64 {
     relative_humidity * (1.5587 + 0.06939 * ta - 0.00027816 * ta * ta + 0.00000068455 * ta * ta * ta).exp()
 }
 
+/// The terms of a scene shared by all its points (see [`Radiometry::scene_terms`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SceneTerms {
+    sqrt_h: f64,
+    s_atm: f64,
+    s_refl: f64,
+}
+
 /// The per-(distance, scene) terms of the inversion, computed once and reused.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Transmission {
@@ -210,8 +218,23 @@ impl Radiometry {
 impl Radiometry {
     /// Transmission and background signals for a point at `distance_m`.
     pub fn transmission(&self, distance_m: f64, scene: &Scene) -> Transmission {
+        self.transmission_with(distance_m, &self.scene_terms(scene), scene.emissivity)
+    }
+
+    /// The terms of a scene that do not depend on distance or emissivity (water vapour, the
+    /// atmosphere's and the reflected radiance): computed once for many points.
+    pub fn scene_terms(&self, scene: &Scene) -> SceneTerms {
+        SceneTerms {
+            sqrt_h: water_vapour(scene.relative_humidity, scene.atmosphere).sqrt(),
+            s_atm: self.planck.radiance(scene.atmosphere),
+            s_refl: self.planck.radiance(scene.reflected),
+        }
+    }
+
+    /// [`Self::transmission`] with the scene's terms precomputed (the same values).
+    pub fn transmission_with(&self, distance_m: f64, terms: &SceneTerms, emissivity: f64) -> Transmission {
         let a = &self.atmosphere;
-        let h = water_vapour(scene.relative_humidity, scene.atmosphere).sqrt();
+        let h = terms.sqrt_h;
         let path = |len: f64| {
             let sq = len.max(0.0).sqrt();
             a.x * (-sq * (a.alpha1 + a.beta1 * h)).exp() + (1.0 - a.x) * (-sq * (a.alpha2 + a.beta2 * h)).exp()
@@ -223,12 +246,7 @@ impl Radiometry {
             }
             AtmosphereModel::SinglePath => path(distance_m),
         };
-        Transmission {
-            tau,
-            s_atm: self.planck.radiance(scene.atmosphere),
-            s_refl: self.planck.radiance(scene.reflected),
-            emissivity: scene.emissivity,
-        }
+        Transmission { tau, s_atm: terms.s_atm, s_refl: terms.s_refl, emissivity }
     }
 
     /// Object temperature from a raw count with precomputed terms; `None` where undefined.

@@ -1,0 +1,509 @@
+//! Lineage: what every output partition was computed from, and what a rerun must recompute.
+//!
+//! A points partition depends on four groups of columns, each with a key that hashes exactly
+//! the inputs, calibration sections and pipeline parameters it depends on:
+//!
+//! | group | columns | parts |
+//! |---|---|---|
+//! | geometry | point, x, y, z, range_m, intensity, label | LiDAR file, pose.toml, calibration.toml [rig], room.toml [station] |
+//! | rgb | rgb_u, rgb_v, rgb_visible, r, g, b | geometry, the RGB image, [cameras.rgb], the RGB operators |
+//! | tir | tir_u, tir_v, tir_visible, tir_raw | geometry, the TIR image, [cameras.tir], the TIR operators |
+//! | thermal | emissivity, temperature_c | tir, [cameras.tir.radiometric], [thermal] (campaign.toml and room.toml) |
+//!
+//! A room's elements tables depend on the geometry and thermal keys of its scans and on the
+//! element operators' parameters. Keys are stored with the output they describe, in the
+//! Parquet file's key-value metadata (`thermoflow.lineage`, JSON), so a partition and its
+//! lineage are renamed into place together: after a crash every partition is either the old
+//! one with the old lineage or the new one with the new lineage. Values are hashed as parsed
+//! (xxh3-128), so reformatting a TOML file or editing a comment recomputes nothing; every key
+//! also holds thermoflow's version.
+use crate::campaign::{find_file, read_pose, Campaign, ScanRef};
+use crate::error::{Error, Result};
+use crate::process::{ScanSummary, StageParams, RGB_EXTENSIONS, TIR_EXTENSIONS};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
+use std::path::Path;
+use thermoflow_operators::fusion::Fusion;
+use thermoflow_operators::visibility::{Occluders, VisibilityParams};
+
+/// The key-value metadata key of a partition's lineage.
+pub const METADATA_KEY: &str = "thermoflow.lineage";
+
+/// Version of the lineage record (a different one recomputes everything).
+pub const LINEAGE_VERSION: u32 = 1;
+
+fn hex(h: u128) -> String {
+    format!("{h:032x}")
+}
+
+/// xxh3-128 of a string, hex.
+pub fn hash_str(s: &str) -> String {
+    hex(twox_hash::XxHash3_128::oneshot(s.as_bytes()))
+}
+
+/// xxh3-128 of a file's name extension and contents, hex.
+pub fn hash_file(path: &Path) -> Result<String> {
+    let mut f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
+    let mut h = twox_hash::XxHash3_128::new();
+    h.write(path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default().as_bytes());
+    h.write(b"\0");
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = f.read(&mut buf).map_err(|e| Error::input(path, e))?;
+        if n == 0 {
+            break;
+        }
+        h.write(&buf[..n]);
+    }
+    Ok(hex(h.finish_128()))
+}
+
+/// A key and the named parts it hashes (part name → hash).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Group {
+    /// Hash of the parts.
+    pub key: String,
+    /// Part name → hash.
+    pub parts: BTreeMap<String, String>,
+}
+
+impl Group {
+    fn new(parts: BTreeMap<String, String>) -> Self {
+        let text: String = parts.iter().map(|(k, v)| format!("{k}={v}\n")).collect();
+        Self { key: hash_str(&text), parts }
+    }
+
+    /// Names of the parts that differ from `old`'s (added or removed parts included).
+    pub fn changed(&self, old: &Group) -> Vec<String> {
+        let mut names: Vec<String> = self.parts.iter().filter(|(k, v)| old.parts.get(*k) != Some(v)).map(|(k, _)| k.clone()).collect();
+        names.extend(old.parts.keys().filter(|k| !self.parts.contains_key(*k)).cloned());
+        names
+    }
+}
+
+/// The keys of a scan's four column groups.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ScanKeys {
+    /// Positions, range, intensity, label.
+    pub geometry: Group,
+    /// RGB columns.
+    pub rgb: Group,
+    /// TIR columns.
+    pub tir: Group,
+    /// Emissivity and temperature.
+    pub thermal: Group,
+}
+
+/// A points partition's lineage: its keys and its scan's summary (timings zeroed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScanLineage {
+    /// [`LINEAGE_VERSION`].
+    pub version: u32,
+    /// Keys of the column groups.
+    pub keys: ScanKeys,
+    /// The scan's summary as the run reports it.
+    pub summary: ScanSummary,
+}
+
+/// A room's elements lineage: its key and what the element recognition counted.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RoomLineage {
+    /// [`LINEAGE_VERSION`].
+    pub version: u32,
+    /// The key.
+    pub key: Group,
+    /// Hot elements.
+    pub hot: u64,
+    /// Cold elements.
+    pub cold: u64,
+    /// Points selected as hot.
+    pub hot_points: u64,
+    /// Points selected as cold.
+    pub cold_points: u64,
+}
+
+/// Reads the lineage stored in a Parquet file's metadata (None: no file, not Parquet, or no
+/// lineage of this version).
+pub fn read_stored<T: for<'de> Deserialize<'de>>(path: &Path) -> Option<T> {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    let file = std::fs::File::open(path).ok()?;
+    let reader = SerializedFileReader::new(file).ok()?;
+    let kv = reader.metadata().file_metadata().key_value_metadata()?;
+    let text = kv.iter().find(|kv| kv.key == METADATA_KEY)?.value.as_deref()?;
+    let v: serde_json::Value = serde_json::from_str(text).ok()?;
+    if v.get("version")?.as_u64()? != u64::from(LINEAGE_VERSION) {
+        return None;
+    }
+    serde_json::from_value(v).ok()
+}
+
+/// The inputs of one scan, hashed (an input that cannot be read hashes as its error: the
+/// scan is then recomputed, and skipped with that error as any bad scan).
+#[derive(Debug, Clone)]
+struct ScanInputs {
+    lidar: String,
+    pose: String,
+    rgb: String,
+    tir: String,
+}
+
+fn hash_or_error(r: Result<String>) -> String {
+    r.unwrap_or_else(|e| format!("unreadable: {e}"))
+}
+
+fn scan_inputs(scan: &ScanRef, params: &StageParams) -> ScanInputs {
+    let file = |stem: &str, exts: &[&str]| hash_or_error(find_file(&scan.dir, stem, exts).and_then(|p| hash_file(&p)));
+    ScanInputs {
+        lidar: file("lidar", &["ply", "parquet", "las"]),
+        pose: hash_or_error(read_pose(&scan.dir.join("pose.toml")).map(|p| hash_str(&format!("{:?}", (p.yaw_deg, p.pitch_deg))))),
+        rgb: if params.rgb { file("rgb", &RGB_EXTENSIONS) } else { "not read".into() },
+        tir: if params.tir { file("tir", &TIR_EXTENSIONS) } else { "not read".into() },
+    }
+}
+
+fn debug_hash(v: &impl std::fmt::Debug) -> String {
+    hash_str(&format!("{v:?}"))
+}
+
+/// The mesh the Surface stage builds and the edge length it uses (one mesh serves both
+/// cameras, so each camera's columns depend on the other's mesh parameter).
+pub fn mesh_edge(p: &StageParams) -> Option<f64> {
+    let uses_mesh = |v: &VisibilityParams| v.occlusion && v.occluders == Occluders::Mesh;
+    match (p.rgb && uses_mesh(&p.rgb_visibility), p.tir && uses_mesh(&p.tir_visibility)) {
+        (true, true) => Some(p.tir_visibility.max_edge_spacings.max(p.rgb_visibility.max_edge_spacings)),
+        (true, false) => Some(p.rgb_visibility.max_edge_spacings),
+        (false, true) => Some(p.tir_visibility.max_edge_spacings),
+        (false, false) => None,
+    }
+}
+
+/// Keys of every scan and room of a campaign under a pipeline.
+#[derive(Debug, Clone, Default)]
+pub struct CampaignKeys {
+    /// Per (room, scan).
+    pub scans: HashMap<(String, String), ScanKeys>,
+    /// Per room: the key of its elements tables.
+    pub rooms: HashMap<String, Group>,
+}
+
+impl CampaignKeys {
+    /// The keys of a scan.
+    pub fn scan(&self, room: &str, scan: &str) -> Option<&ScanKeys> {
+        self.scans.get(&(room.to_string(), scan.to_string()))
+    }
+}
+
+/// A set of scans by (room, scan).
+pub type ScanSet = std::collections::HashSet<(String, String)>;
+
+/// Hashes the campaign's inputs (in parallel) and derives every key; with `only`, the inputs
+/// of the other scans are not read (the keys of those scans and of the rooms are then not
+/// meaningful).
+pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&ScanSet>) -> CampaignKeys {
+    let scans: Vec<&ScanRef> = campaign.scans().collect();
+    let wanted = |s: &ScanRef| only.is_none_or(|o| o.contains(&(s.room.clone(), s.scan.clone())));
+    let not_read = || ScanInputs { lidar: "not read".into(), pose: "not read".into(), rgb: "not read".into(), tir: "not read".into() };
+    let inputs: Vec<ScanInputs> = scans.par_iter().map(|s| if wanted(s) { scan_inputs(s, params) } else { not_read() }).collect();
+    let inputs: HashMap<(&str, &str), &ScanInputs> = scans.iter().map(|s| (s.room.as_str(), s.scan.as_str())).zip(&inputs).collect();
+    let cal = &campaign.calibration;
+    let version = format!("{} lineage {LINEAGE_VERSION}", env!("CARGO_PKG_VERSION"));
+    let room_level = params.needs_room();
+    let mut out = CampaignKeys::default();
+    for room in &campaign.rooms {
+        let of = |s: &ScanRef| inputs[&(s.room.as_str(), s.scan.as_str())];
+        // Inputs shared by a room's scans: a head self-calibrated from the room's scans
+        // depends on all of them; room-level visibility and fusion on all of their images.
+        let all = |f: &dyn Fn(&ScanInputs) -> String| {
+            hash_str(&room.scans.iter().map(|s| format!("{}:{}\n", s.scan, f(of(s)))).collect::<String>())
+        };
+        let rig = if params.register_head {
+            hash_str(&format!("{:?} head from {}", cal.rig, all(&|i| format!("{} {}", i.lidar, i.pose))))
+        } else {
+            debug_hash(&cal.rig)
+        };
+        let mesh = format!("{:?}", mesh_edge(params));
+        for s in &room.scans {
+            let i = of(s);
+            let mut geometry = BTreeMap::new();
+            geometry.insert("thermoflow version".to_string(), hash_str(&version));
+            geometry.insert(format!("{}/lidar", s.scan), i.lidar.clone());
+            geometry.insert(format!("{}/pose.toml", s.scan), i.pose.clone());
+            geometry.insert(
+                if params.register_head { "[rig] and the room's scans (head self-calibration)" } else { "calibration.toml [rig]" }.into(),
+                rig.clone(),
+            );
+            geometry.insert("room.toml [station]".into(), debug_hash(&room.room_from_world));
+            let geometry = Group::new(geometry);
+            let camera = |on: bool, name: &str, image: &str, setup: String, ops: String, room_images: &dyn Fn(&ScanInputs) -> String| {
+                let mut parts = BTreeMap::new();
+                parts.insert("geometry".to_string(), geometry.key.clone());
+                if on {
+                    parts.insert(format!("{}/{name} image", s.scan), image.to_string());
+                    parts.insert(format!("calibration.toml [cameras.{name}]"), hash_str(&setup));
+                    parts.insert(format!("pipeline ({name} operators)"), hash_str(&ops));
+                    if room_level {
+                        parts.insert("the room's scans (room-level visibility or fusion)".into(), all(room_images));
+                    }
+                } else {
+                    parts.insert(format!("pipeline ({name} operators)"), hash_str("off"));
+                }
+                Group::new(parts)
+            };
+            let p = params;
+            let rgb = camera(
+                p.rgb,
+                "rgb",
+                &i.rgb,
+                format!("{:?}", cal.rgb),
+                format!("{:?} {:?} {:?} {:?} {mesh}", p.rgb_visibility, p.rgb_scope, p.rgb_sampling, p.rgb_fusion),
+                &|i| format!("{} {} {}", i.lidar, i.pose, i.rgb),
+            );
+            let tir = camera(
+                p.tir,
+                "tir",
+                &i.tir,
+                format!("{:?}", cal.tir),
+                format!("{:?} {:?} {:?} {:?} {mesh}", p.tir_visibility, p.tir_scope, p.tir_sampling, p.tir_fusion),
+                &|i| format!("{} {} {}", i.lidar, i.pose, i.tir),
+            );
+            let mut thermal = BTreeMap::new();
+            thermal.insert("tir".to_string(), tir.key.clone());
+            if p.tir {
+                thermal.insert("calibration.toml [cameras.tir.radiometric]".into(), debug_hash(&cal.radiometry));
+                thermal.insert("[thermal] (campaign.toml, room.toml)".into(), debug_hash(&room.thermal));
+            }
+            let keys = ScanKeys { geometry, rgb, tir, thermal: Group::new(thermal) };
+            out.scans.insert((s.room.clone(), s.scan.clone()), keys);
+        }
+        let mut parts = BTreeMap::new();
+        let ops = format!("{:?} {:?} {:?}", params.selection, params.clustering, params.merge);
+        parts.insert("pipeline (element operators)".to_string(), hash_str(&ops));
+        let scans_text: String = room
+            .scans
+            .iter()
+            .map(|s| {
+                let k = &out.scans[&(s.room.clone(), s.scan.clone())];
+                format!("{} {} {}\n", s.scan, k.geometry.key, k.thermal.key)
+            })
+            .collect();
+        parts.insert("the room's scans (positions and temperatures)".into(), hash_str(&scans_text));
+        out.rooms.insert(room.name.clone(), Group::new(parts));
+    }
+    out
+}
+
+/// Which column groups of a scan a rerun recomputes (the others are read from its partition).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Recompute {
+    /// The RGB columns.
+    pub rgb: bool,
+    /// The TIR columns (and with them the thermal ones).
+    pub tir: bool,
+    /// Emissivity and temperature.
+    pub thermal: bool,
+}
+
+impl Recompute {
+    /// The group names, for `--explain`.
+    pub fn names(&self) -> Vec<&'static str> {
+        [(self.rgb, "rgb"), (self.tir, "tir"), (self.thermal, "thermal")].into_iter().filter(|x| x.0).map(|x| x.1).collect()
+    }
+}
+
+/// What a run does with one scan.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ScanAction {
+    /// Its partition is current: nothing to compute.
+    Keep(Box<ScanSummary>),
+    /// Some column groups change: recompute those, read the others from its partition.
+    Partial(Recompute, Box<ScanSummary>),
+    /// Everything from its files.
+    Fresh,
+}
+
+/// A scan's action and why.
+#[derive(Debug, Clone)]
+pub struct ScanPlan {
+    /// Which scan.
+    pub scan: ScanRef,
+    /// What to do.
+    pub action: ScanAction,
+    /// What changed (empty when kept).
+    pub reasons: Vec<String>,
+}
+
+/// A room's elements tables: current (with what they counted) or to be recomputed, and why.
+#[derive(Debug, Clone)]
+pub struct RoomPlan {
+    /// Room name.
+    pub room: String,
+    /// The stored lineage when the tables are current.
+    pub current: Option<RoomLineage>,
+    /// What changed.
+    pub reasons: Vec<String>,
+}
+
+/// What a run on an existing output recomputes.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Per scan, in campaign order.
+    pub scans: Vec<ScanPlan>,
+    /// Per room (element recognition on), in campaign order.
+    pub rooms: Vec<RoomPlan>,
+    /// The keys everything is written with.
+    pub keys: CampaignKeys,
+}
+
+/// The elements partition of a room.
+pub fn elements_path(out: &Path, table: &str, room: &str) -> std::path::PathBuf {
+    out.join(table).join(format!("room={room}")).join("part-0.parquet")
+}
+
+/// Compares the campaign's keys with the lineage stored in `out`; with `only`, for those
+/// scans alone (and no rooms).
+pub fn plan(campaign: &Campaign, params: &StageParams, out: &Path, only: Option<&ScanSet>) -> Plan {
+    let keys = campaign_keys(campaign, params, only);
+    let scans: Vec<&ScanRef> = campaign.scans().filter(|s| only.is_none_or(|o| o.contains(&(s.room.clone(), s.scan.clone())))).collect();
+    let stored: Vec<Option<ScanLineage>> =
+        scans.par_iter().map(|s| read_stored::<ScanLineage>(&crate::process::points_path(out, &s.room, &s.scan))).collect();
+    // Recomputing the thermal columns alone takes the raw counts from the stored tir_raw:
+    // exact only for nearest-pixel sampling without fusion (else the TIR columns are redone).
+    let raw_exact = params.tir_sampling == crate::process::Sampling::Nearest && params.tir_fusion == Fusion::Off;
+    let mut plans: Vec<ScanPlan> = scans
+        .iter()
+        .zip(stored)
+        .map(|(s, old)| {
+            let new = keys.scan(&s.room, &s.scan).expect("keys of every scan");
+            let Some(old) = old else {
+                let path = crate::process::points_path(out, &s.room, &s.scan);
+                let why = if path.exists() { "its partition has no lineage of this version" } else { "not in the output yet" };
+                return ScanPlan { scan: (*s).clone(), action: ScanAction::Fresh, reasons: vec![why.into()] };
+            };
+            let mut reasons = Vec::new();
+            let mut note = |group: &str, n: &Group, o: &Group| {
+                let changed = n.changed(o);
+                if !changed.is_empty() {
+                    reasons.push(format!("{group}: {}", changed.join(", ")));
+                }
+                !changed.is_empty()
+            };
+            let geometry = note("geometry", &new.geometry, &old.keys.geometry);
+            let rgb = note("rgb", &new.rgb, &old.keys.rgb);
+            let tir = note("tir", &new.tir, &old.keys.tir);
+            let thermal = note("thermal", &new.thermal, &old.keys.thermal);
+            let action = if geometry {
+                ScanAction::Fresh
+            } else if !(rgb || tir || thermal) {
+                ScanAction::Keep(Box::new(old.summary))
+            } else {
+                let tir = tir || (thermal && !raw_exact);
+                ScanAction::Partial(Recompute { rgb, tir, thermal: thermal || tir }, Box::new(old.summary))
+            };
+            ScanPlan { scan: (*s).clone(), action, reasons }
+        })
+        .collect();
+    // Room-level visibility or fusion, and a self-calibrated head, tie a room's scans
+    // together: a room with any change is recomputed whole.
+    if params.needs_room() || params.register_head {
+        for room in &campaign.rooms {
+            let members = |p: &ScanPlan| p.scan.room == room.name;
+            if plans.iter().filter(|p| members(p)).any(|p| !matches!(p.action, ScanAction::Keep(_))) {
+                for p in plans.iter_mut().filter(|p| members(p)) {
+                    if !matches!(p.action, ScanAction::Fresh) {
+                        p.action = ScanAction::Fresh;
+                        if p.reasons.is_empty() {
+                            p.reasons.push("another scan of its room changed (room-level stages)".into());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let rooms = if params.elements && only.is_none() {
+        campaign
+            .rooms
+            .iter()
+            .map(|room| {
+                let new = &keys.rooms[&room.name];
+                let stored = read_stored::<RoomLineage>(&elements_path(out, "elements", &room.name));
+                let points = read_stored::<RoomLineage>(&elements_path(out, "element_points", &room.name));
+                match (stored, points) {
+                    (Some(s), Some(p)) if s == p && s.key == *new => {
+                        RoomPlan { room: room.name.clone(), current: Some(s), reasons: vec![] }
+                    }
+                    (Some(s), Some(p)) if s == p => RoomPlan {
+                        room: room.name.clone(),
+                        current: None,
+                        reasons: vec![format!("elements: {}", new.changed(&s.key).join(", "))],
+                    },
+                    _ => RoomPlan { room: room.name.clone(), current: None, reasons: vec!["elements: not in the output yet".into()] },
+                }
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    Plan { scans: plans, rooms, keys }
+}
+
+impl Plan {
+    /// What `--explain` prints: one line per scan or room that a run recomputes, then a count
+    /// of what stays.
+    pub fn explain(&self) -> String {
+        let mut s = String::new();
+        let mut kept = 0;
+        for p in &self.scans {
+            match &p.action {
+                ScanAction::Keep(_) => kept += 1,
+                ScanAction::Fresh => s += &format!("{}/{}: recompute all columns — {}\n", p.scan.room, p.scan.scan, p.reasons.join("; ")),
+                ScanAction::Partial(r, _) => {
+                    s +=
+                        &format!("{}/{}: recompute {} columns — {}\n", p.scan.room, p.scan.scan, r.names().join(", "), p.reasons.join("; "))
+                }
+            }
+        }
+        let mut rooms_kept = 0;
+        for r in &self.rooms {
+            if r.current.is_some() {
+                rooms_kept += 1;
+            } else {
+                s += &format!("{}: recompute elements — {}\n", r.room, r.reasons.join("; ").trim_start_matches("elements: "));
+            }
+        }
+        s += &format!(
+            "current: {kept} of {} scans{}",
+            self.scans.len(),
+            if self.rooms.is_empty() { String::new() } else { format!(", elements of {rooms_kept} of {} rooms", self.rooms.len()) }
+        );
+        s
+    }
+
+    /// The plan as JSON: per scan and room what is recomputed and why.
+    pub fn to_json(&self) -> serde_json::Value {
+        let scans: Vec<serde_json::Value> = self
+            .scans
+            .iter()
+            .map(|p| {
+                let recompute: Vec<&str> = match &p.action {
+                    ScanAction::Keep(_) => vec![],
+                    ScanAction::Partial(r, _) => r.names(),
+                    ScanAction::Fresh => vec!["geometry", "rgb", "tir", "thermal"],
+                };
+                serde_json::json!({"room": p.scan.room, "scan": p.scan.scan, "recompute": recompute, "reasons": p.reasons})
+            })
+            .collect();
+        let rooms: Vec<serde_json::Value> = self
+            .rooms
+            .iter()
+            .map(|r| serde_json::json!({"room": r.room, "recompute_elements": r.current.is_none(), "reasons": r.reasons}))
+            .collect();
+        serde_json::json!({"scans": scans, "rooms": rooms, "current": self.is_current()})
+    }
+
+    /// True when nothing is recomputed.
+    pub fn is_current(&self) -> bool {
+        self.scans.iter().all(|p| matches!(p.action, ScanAction::Keep(_))) && self.rooms.iter().all(|r| r.current.is_some())
+    }
+}
