@@ -1,22 +1,11 @@
 //! The engine's execution modes give the tables of a plain run: a timely cluster of two
 //! processes on loopback, several workers, and a watch over a campaign captured scan by scan.
 mod common;
-use common::{campaign, copy_campaign, files, run};
+use common::{assert_same_tables, campaign, copy_campaign, run};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
-
-/// Asserts that `a` and `b` hold the same Parquet files with the same bytes.
-fn assert_same_tables(a: &Path, b: &Path) {
-    let tables = |d: &Path| -> Vec<PathBuf> { files(d).into_iter().filter(|f| f.extension().is_some_and(|e| e == "parquet")).collect() };
-    let (ta, tb) = (tables(a), tables(b));
-    assert_eq!(ta, tb, "different partitions");
-    assert!(ta.len() >= 10, "{} tables", ta.len());
-    for f in ta {
-        assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{} differs", f.display());
-    }
-}
 
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()

@@ -102,3 +102,14 @@ pub fn spec_with(dir: &Path, name: &str, set: &[(&str, &str)]) -> PathBuf {
     std::fs::write(&p, toml::to_string(&doc).unwrap()).unwrap();
     p
 }
+
+/// Asserts that `a` and `b` hold the same Parquet files with the same bytes.
+pub fn assert_same_tables(a: &Path, b: &Path) {
+    let tables = |d: &Path| -> Vec<PathBuf> { files(d).into_iter().filter(|f| f.extension().is_some_and(|e| e == "parquet")).collect() };
+    let (ta, tb) = (tables(a), tables(b));
+    assert_eq!(ta, tb, "different partitions");
+    assert!(ta.len() >= 10, "{} tables", ta.len());
+    for f in ta {
+        assert!(std::fs::read(a.join(&f)).unwrap() == std::fs::read(b.join(&f)).unwrap(), "{} differs", f.display());
+    }
+}
