@@ -222,7 +222,7 @@ fn seeded_random_edits_reprocess_to_the_from_scratch_tables() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
     runs(&out, &spec);
-    let mut rng = Rng(0x7e57_1ea9_e5eed);
+    let mut rng = Rng(0x0007_e571_ea9e_5eed);
     let mut settings = Settings::new();
     // Every kind of edit once in a seeded random order, then seeded random repeats.
     let mut kinds: Vec<usize> = (0..12).collect();
