@@ -17,6 +17,7 @@ pub mod flir;
 pub mod images;
 pub mod lidar;
 pub mod lineage;
+pub mod meshcache;
 pub mod pipeline;
 pub mod plan;
 pub mod ply;

@@ -188,6 +188,13 @@ pub struct CampaignKeys {
     pub rooms: HashMap<String, Group>,
 }
 
+impl ScanKeys {
+    /// The content hash of the scan's LiDAR file (a part of its geometry key).
+    pub fn lidar_hash(&self, scan: &str) -> Option<&str> {
+        self.geometry.parts.get(&format!("{scan}/lidar")).map(String::as_str).filter(|h| !h.starts_with("unreadable") && *h != "not read")
+    }
+}
+
 impl CampaignKeys {
     /// The keys of a scan.
     pub fn scan(&self, room: &str, scan: &str) -> Option<&ScanKeys> {

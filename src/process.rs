@@ -21,7 +21,8 @@ use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Sce
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::{
-    angular_spacing, project_queries, project_visible, scan_mesh, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
+    angular_spacing, mesh_from_triangulation, project_queries, project_visible, triangulate, Projected, ScanMesh, Surface, Visibility,
+    VisibilityParams,
 };
 
 /// Which surfaces occlude in a camera's visibility test.
@@ -481,15 +482,26 @@ pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 /// uses it, the scan's surface mesh.
 pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    // A partial recomputation that projects into neither camera needs no mesh, and its
-    // geometry (so its spacing) is the stored one.
+    // A partial recomputation keeps the geometry, so the spacing is the stored one; one that
+    // projects into neither camera needs no mesh.
     let projects = w.redo.as_ref().is_none_or(|r| r.what.rgb || r.what.tir);
     w.spacing_rad = match &w.redo {
-        Some(r) if !projects => r.old.spacing_rad,
-        _ => angular_spacing(&w.lidar.xyz),
+        Some(r) => r.old.spacing_rad,
+        None => angular_spacing(&w.lidar.xyz),
     };
     if let Some(edge) = crate::lineage::mesh_edge(&ctx.params).filter(|_| projects) {
-        w.mesh = Some(scan_mesh(&w.lidar.xyz, w.spacing_rad, edge));
+        // The triangulation from the cache when this LiDAR file was triangulated before.
+        let (room, scan) = (&w.scan.room, &w.scan.scan);
+        let hash = ctx.keys.scan(room, scan).and_then(|k| k.lidar_hash(scan));
+        let cached = hash.and_then(|h| crate::meshcache::load(&ctx.out, room, scan, h));
+        let tri = cached.unwrap_or_else(|| {
+            let tri = triangulate(&w.lidar.xyz);
+            if let Some(h) = hash {
+                let _ = crate::meshcache::store(&ctx.out, room, scan, h, &tri);
+            }
+            tri
+        });
+        w.mesh = Some(mesh_from_triangulation(&w.lidar.xyz, w.spacing_rad, edge, &tri));
     }
     w.times.surface = t0.elapsed().as_secs_f64();
     w

@@ -96,7 +96,8 @@ pub fn rewrite_parquet(
     use parquet::arrow::arrow_writer::compute_leaves;
     use parquet::column::writer::ColumnCloseResult;
     use parquet::file::metadata::{PageIndexPolicy, ParquetMetaDataOptions, ParquetMetaDataReader};
-    let source = std::fs::File::open(old).map_err(|e| Error::input(old, e))?;
+    // The old file in memory: its kept chunks are copied in one piece each.
+    let source = bytes::Bytes::from(std::fs::read(old).map_err(|e| Error::input(old, e))?);
     // Page encoding statistics in full (not as a mask), as a fresh write stores them.
     let options = ParquetMetaDataOptions::new().with_encoding_stats_as_mask(false);
     let meta = ParquetMetaDataReader::new()

@@ -145,9 +145,13 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
                 let fresh: Vec<Key> =
                     stable_scans(&campaign, &mut seen).into_iter().map(|(s, _)| key(&s)).filter(|k| !taken.contains(k)).collect();
                 let mut batch: ScanSet = fresh.iter().cloned().collect();
-                if edited && live {
-                    say(format!("campaign settings changed: checking the {} scans taken so far", taken.len()));
-                    batch.extend(taken.iter().cloned());
+                if edited {
+                    // An edit counts as activity for --idle-exit.
+                    last_new = Some(Instant::now());
+                    if live {
+                        say(format!("campaign settings changed: checking the {} scans taken so far", taken.len()));
+                        batch.extend(taken.iter().cloned());
+                    }
                 }
                 if !fresh.is_empty() {
                     last_new = Some(Instant::now());

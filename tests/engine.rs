@@ -197,3 +197,47 @@ fn watch_equals_batch(pipeline: Option<&str>, broken: bool) {
         assert!(skipped[0]["error"].as_str().unwrap().contains("lidar.ply"), "{skipped:?}");
     }
 }
+
+#[test]
+fn watch_mode_replaces_only_what_a_settings_edit_affects() {
+    let t = tempfile::tempdir().unwrap();
+    let live = copy_campaign(t.path());
+    let out = t.path().join("watched");
+    let child = Command::new(env!("CARGO_BIN_EXE_thermoflow"))
+        .args(["run", live.to_str().unwrap(), "--out", out.to_str().unwrap(), "--watch", "--poll", "0.25", "--idle-exit", "3"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Every scan written live…
+    let partitions = || common::files(&out.join("points")).len();
+    let t0 = std::time::Instant::now();
+    while partitions() < 6 {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the watch wrote {} partitions", partitions());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // …then room00's reflected temperature is corrected while the watch goes on.
+    let room = live.join("rooms/room00/room.toml");
+    let text = std::fs::read_to_string(&room).unwrap();
+    let edited: String = text
+        .lines()
+        .map(|l| if l.starts_with("reflected_temp_c") { "reflected_temp_c = 24.5".to_string() } else { l.to_string() } + "\n")
+        .collect();
+    assert_ne!(text, edited);
+    std::fs::write(&room, edited).unwrap();
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let (changed, end) = (err.find("campaign settings changed").expect(&err), err.find("finishing").expect(&err));
+    assert!(changed < end, "{err}");
+    // Only room00's temperatures were recomputed, live.
+    for s in ["s000", "s001", "s002"] {
+        let line = format!("room00/{s}: recompute thermal columns");
+        assert!(err.find(&line).is_some_and(|i| i > changed && i < end), "{line}: {err}");
+    }
+    assert!(!err.contains("room01/s000: recompute"), "{err}");
+    // The final tables are those of a batch run over the edited campaign.
+    let batch = t.path().join("batch");
+    assert!(run(&live, &batch, &[]).status.success());
+    assert_same_tables(&batch, &out);
+}

@@ -220,6 +220,12 @@ pub const SKIRT_MAX_SPACINGS: f64 = 3.0;
 /// triangles with an edge longer than `max_edge_spacings` local point spacings: those span a
 /// depth discontinuity.
 pub fn scan_mesh(points_in_lidar: &[[f64; 3]], angular_spacing_rad: f64, max_edge_spacings: f64) -> ScanMesh {
+    mesh_from_triangulation(points_in_lidar, angular_spacing_rad, max_edge_spacings, &triangulate(points_in_lidar))
+}
+
+/// The Delaunay triangulation of a single-viewpoint scan in its angular domain (the costly
+/// half of [`scan_mesh`]; a function of the points alone): point indices, three per triangle.
+pub fn triangulate(points_in_lidar: &[[f64; 3]]) -> Vec<usize> {
     let unit = |p: &[f64; 3]| {
         let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt().max(1e-12);
         [p[0] / r, p[1] / r, p[2] / r]
@@ -248,26 +254,39 @@ pub fn scan_mesh(points_in_lidar: &[[f64; 3]], angular_spacing_rad: f64, max_edg
             }
         })
         .collect();
-    let tri = delaunator::triangulate(&plane);
-    let range = |i: usize| {
-        let p = &points_in_lidar[i];
-        (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
+    delaunator::triangulate(&plane).triangles
+}
+
+/// [`scan_mesh`] from a triangulation ([`triangulate`] of the same points): drops the
+/// triangles over depth discontinuities and derives silhouettes, skirts and normals.
+pub fn mesh_from_triangulation(
+    points_in_lidar: &[[f64; 3]],
+    angular_spacing_rad: f64,
+    max_edge_spacings: f64,
+    triangulation: &[usize],
+) -> ScanMesh {
+    let unit = |p: &[f64; 3]| {
+        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt().max(1e-12);
+        [p[0] / r, p[1] / r, p[2] / r]
     };
+    let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let ranges: Vec<f64> = points_in_lidar.par_iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()).collect();
     let edge_ok = |a: usize, b: usize| {
         let (p, q) = (&points_in_lidar[a], &points_in_lidar[b]);
         let len = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
-        len <= max_edge_spacings * angular_spacing_rad * range(a).min(range(b))
+        len <= max_edge_spacings * angular_spacing_rad * ranges[a].min(ranges[b])
     };
     let angular_ok = |a: usize, b: usize| {
         let (p, q) = (unit(&points_in_lidar[a]), unit(&points_in_lidar[b]));
         let chord = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
         chord <= SKIRT_MAX_SPACINGS * angular_spacing_rad
     };
-    let keep: Vec<bool> = tri.triangles.par_chunks(3).map(|t| edge_ok(t[0], t[1]) && edge_ok(t[1], t[2]) && edge_ok(t[2], t[0])).collect();
+    let keep: Vec<bool> = triangulation.par_chunks(3).map(|t| edge_ok(t[0], t[1]) && edge_ok(t[1], t[2]) && edge_ok(t[2], t[0])).collect();
     let mut silhouette = vec![false; points_in_lidar.len()];
-    let mut triangles = Vec::with_capacity(tri.triangles.len() / 3);
+    let mut triangles = Vec::with_capacity(triangulation.len() / 3);
     let mut skirts = Vec::new();
-    for (t, k) in tri.triangles.chunks(3).zip(&keep) {
+    for (t, k) in triangulation.chunks(3).zip(&keep) {
         let t3 = [t[0] as u32, t[1] as u32, t[2] as u32];
         if *k {
             triangles.push(t3);
