@@ -8,7 +8,7 @@
 //! of THERMOFLOW_BENCH_ROOMS, _POSES, _POINTS; THERMOFLOW_BENCH_CAMPAIGN=DIR runs an existing
 //! campaign instead of generating one (the realistic one takes ~80 s per room to generate).
 //! Run: `THERMOFLOW_BENCH_SHAPE=realistic cargo bench --bench campaign`.
-use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use std::path::PathBuf;
 use thermoflow::engine::Layout;
 use thermoflow::run::{run, RunOptions};
@@ -75,7 +75,11 @@ fn bench_campaign(c: &mut Criterion) {
         );
         g.throughput(Throughput::Elements(total));
         let name = format!("run {n_scans} scans, {total} points, {workers} workers");
-        g.bench_function(name, |b| b.iter(|| run(&opts).unwrap()));
+        // Every iteration from scratch: on an existing output a run recomputes only what
+        // its lineage shows out of date (benches/reprocess.rs measures that).
+        g.bench_function(name, |b| {
+            b.iter_batched(|| std::fs::remove_dir_all(&opts.out).unwrap(), |_| run(&opts).unwrap(), BatchSize::PerIteration)
+        });
     }
     g.finish();
 }

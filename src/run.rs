@@ -196,6 +196,23 @@ fn remove_stale_partitions(out: &Path, done: &[&ScanSummary]) -> Result<()> {
     Ok(())
 }
 
+/// Removes triangulation cache entries of scans no longer in the campaign.
+fn remove_stale_meshes(out: &Path, campaign: &Campaign) {
+    let Ok(rooms) = std::fs::read_dir(out.join(".thermoflow").join("mesh")) else { return };
+    for room in rooms.flatten() {
+        let rname = room.file_name().to_string_lossy().into_owned();
+        let Ok(entries) = std::fs::read_dir(room.path()) else { continue };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let known = name.strip_suffix(".tri").is_some_and(|s| campaign.scans().any(|x| x.room == rname && x.scan == s));
+            if !known && !name.starts_with('.') {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+        let _ = std::fs::remove_dir(room.path()); // only when empty
+    }
+}
+
 /// Prints progress events: a bar per room on a terminal when the campaign's scans are
 /// known (`campaign`), numbered lines otherwise.
 pub(crate) fn progress_printer(
@@ -454,6 +471,7 @@ pub(crate) fn finish(
         outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
     crate::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
     remove_stale_partitions(&opts.out, &done)?;
+    remove_stale_meshes(&opts.out, campaign);
     // The dataflow wrote each room's elements as the room completed; a room without any
     // selected point (or whose scans were all skipped) gets empty tables here.
     let t_elements = Instant::now();
