@@ -158,7 +158,7 @@ pub fn cluster_dataflow<'s>(
 ) -> VecCollection<'s, u64, (GridKey, GridKey)> {
     let grid = Grid::new(params.radius_m);
     let per_block = input.reduce_named("Cluster: block links", move |key: &GridKey, recs: &[(&CubeRecord, isize)], out| {
-        let mut cubes: HashMap<Cell, Vec<[f64; 3]>> = HashMap::new();
+        let mut cubes: foldhash::HashMap<Cell, Vec<[f64; 3]>> = Default::default();
         for (rec, diff) in recs {
             // A record present more than once (an input inserted twice) counts once.
             if *diff > 0 {

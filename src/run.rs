@@ -73,6 +73,8 @@ pub struct Counts {
     pub scans_processed: u64,
     /// Scans skipped.
     pub scans_skipped: u64,
+    /// Of the scans processed, those whose partitions were current (not recomputed).
+    pub scans_current: u64,
     /// Points written.
     pub points: u64,
     /// RGB-visible points.
@@ -336,6 +338,8 @@ pub struct Kept {
     pub outcomes: Vec<ScanOutcome>,
     /// Rooms whose elements tables are current.
     pub rooms: std::collections::HashMap<String, crate::lineage::RoomLineage>,
+    /// Scans whose partitions are current (kept, or only read back for their room).
+    pub current: u64,
 }
 
 /// The plan of a run on `opts.out`: what is current, what is recomputed and why.
@@ -355,6 +359,7 @@ pub fn units_of(plan: crate::lineage::Plan) -> (Vec<Unit>, Kept, crate::lineage:
     let mut units = Vec::new();
     for p in plan.scans {
         let elements = !kept.rooms.contains_key(&p.scan.room);
+        kept.current += u64::from(matches!(p.action, ScanAction::Keep(_)));
         match p.action {
             ScanAction::Fresh => units.push(Unit { scan: p.scan, task: engine::Task::Compute(None), elements }),
             ScanAction::Partial(what, old) => units.push(Unit { scan: p.scan, task: engine::Task::Compute(Some((what, old))), elements }),
@@ -400,10 +405,10 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     }
     let plan = plan(opts, &campaign);
     let (units, kept, keys) = units_of(plan);
-    if opts.progress && opts.layout.is_leader() && !kept.outcomes.is_empty() {
+    if opts.progress && opts.layout.is_leader() && kept.current > 0 {
         eprintln!(
             "{} of {} scans are current in {} (run with --explain to see why the others are not)",
-            kept.outcomes.len(),
+            kept.current,
             campaign.scans().count(),
             opts.out.display()
         );
@@ -430,6 +435,7 @@ pub(crate) fn finish(
     let campaign = &ctx.campaign;
     let n_scans = campaign.scans().count() as u64;
     let engine::RunOutput { mut outcomes, elements: mut found } = output;
+    let current = kept.current;
     outcomes.extend(kept.outcomes);
     outcomes.sort_by(|a, b| engine::outcome_key(a).cmp(&engine::outcome_key(b)));
     // Rooms whose elements are current: what their tables hold, from their lineage.
@@ -520,6 +526,7 @@ pub(crate) fn finish(
         add_times(&mut stage, &s.times);
     }
     counts.scans_skipped = skipped.len() as u64;
+    counts.scans_current = current;
     counts.elements = elements_found;
     stage.elements = element_seconds + t_elements.elapsed().as_secs_f64();
     report.stage_seconds = stage;
@@ -558,7 +565,12 @@ impl RunReport {
             "  elements     {} hot, {} cold (selected points: {} hot, {} cold)\n",
             c.elements.hot, c.elements.cold, c.elements.hot_points, c.elements.cold_points
         );
-        s += &format!("  scans        {} processed, {} skipped\n", c.scans_processed, c.scans_skipped);
+        let current = if c.scans_current > 0 {
+            format!(" ({} current, {} recomputed)", c.scans_current, c.scans_processed.saturating_sub(c.scans_current))
+        } else {
+            String::new()
+        };
+        s += &format!("  scans        {} processed{current}, {} skipped\n", c.scans_processed, c.scans_skipped);
         for k in &self.skipped {
             s += &format!("    skipped {}/{}: {}\n", k.room, k.scan, k.error);
         }

@@ -21,7 +21,9 @@
 //! ```
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
+// foldhash: these maps are keyed by grid cells and point indices, hashed millions of times
+// per room; SipHash showed in the profiles. No output depends on their order.
+use foldhash::HashMap;
 
 /// Default link radius, metres. Below the 5 cm gap between a supply and a return pipe, above
 /// the 1–2 cm point spacing of a 40 k-point scan at 3–5 m.
@@ -204,7 +206,7 @@ fn find(parent: &mut [usize], mut i: usize) -> usize {
 /// Clusters are numbered from 0 in the order of their first point.
 pub fn components(points: &[[f64; 3]], params: &ClusterParams) -> Vec<Option<u32>> {
     let grid = Grid::new(params.radius_m);
-    let mut cubes: HashMap<Cell, Vec<usize>> = HashMap::new();
+    let mut cubes: HashMap<Cell, Vec<usize>> = HashMap::default();
     for (i, p) in points.iter().enumerate() {
         cubes.entry(grid.cell(p)).or_default().push(i);
     }
@@ -231,7 +233,7 @@ pub fn components(points: &[[f64; 3]], params: &ClusterParams) -> Vec<Option<u32
             parent[ra.max(rb)] = ra.min(rb);
         }
     }
-    let mut size: HashMap<usize, usize> = HashMap::new();
+    let mut size: HashMap<usize, usize> = HashMap::default();
     let root_of: Vec<usize> = (0..keys.len()).map(|i| find(&mut parent, i)).collect();
     let mut point_root = vec![0usize; points.len()];
     for (ci, c) in keys.iter().enumerate() {
@@ -240,7 +242,7 @@ pub fn components(points: &[[f64; 3]], params: &ClusterParams) -> Vec<Option<u32
         }
         *size.entry(root_of[ci]).or_default() += cubes[c].len();
     }
-    let mut number: HashMap<usize, u32> = HashMap::new();
+    let mut number: HashMap<usize, u32> = HashMap::default();
     point_root
         .iter()
         .map(|r| {
@@ -309,7 +311,7 @@ pub fn merge_fragments<K: PartialEq>(fragments: &[Fragment<'_, K>], params: &Mer
     let Some(gap) = params.gap_m else { return parent };
     // Candidate pairs: fragments sharing a cube of side `gap` or touching neighbouring cubes.
     let cube = |p: &[f64; 3]| [(p[0] / gap).floor() as i64, (p[1] / gap).floor() as i64, (p[2] / gap).floor() as i64];
-    let mut cubes: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+    let mut cubes: HashMap<[i64; 3], Vec<usize>> = HashMap::default();
     for (i, f) in fragments.iter().enumerate() {
         let mut mine: Vec<[i64; 3]> = f.points.iter().map(cube).collect();
         mine.sort_unstable();
@@ -363,7 +365,7 @@ pub fn merge_fragments<K: PartialEq>(fragments: &[Fragment<'_, K>], params: &Mer
 /// The absorption pass of [`merge_fragments`]: every small group joins the nearest large group
 /// (of its kind, temperature within `max_dt_k`, closest points within `reach`).
 fn absorb_small<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], reach: f64, params: &MergeParams) {
-    let mut members: HashMap<usize, Vec<usize>> = HashMap::new();
+    let mut members: HashMap<usize, Vec<usize>> = HashMap::default();
     for (i, g) in group.iter().enumerate() {
         members.entry(*g).or_default().push(i);
     }
@@ -409,8 +411,8 @@ pub fn same_partition(a: &[Option<u32>], b: &[Option<u32>]) -> bool {
     if a.len() != b.len() {
         return false;
     }
-    let mut ab: HashMap<u32, u32> = HashMap::new();
-    let mut ba: HashMap<u32, u32> = HashMap::new();
+    let mut ab: HashMap<u32, u32> = HashMap::default();
+    let mut ba: HashMap<u32, u32> = HashMap::default();
     a.iter().zip(b).all(|(x, y)| match (x, y) {
         (None, None) => true,
         (Some(x), Some(y)) => *ab.entry(*x).or_insert(*y) == *y && *ba.entry(*y).or_insert(*x) == *x,
@@ -437,7 +439,7 @@ mod tests {
             }
         }
         let roots: Vec<usize> = (0..n).map(|i| find(&mut parent, i)).collect();
-        let mut size: HashMap<usize, usize> = HashMap::new();
+        let mut size: HashMap<usize, usize> = HashMap::default();
         for r in &roots {
             *size.entry(*r).or_default() += 1;
         }

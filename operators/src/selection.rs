@@ -26,7 +26,9 @@
 //! assert_eq!(hot, 20 * 20);
 //! ```
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
+// foldhash: these maps are keyed by grid cells and point indices, hashed millions of times
+// per room; SipHash showed in the profiles. No output depends on their order.
+use foldhash::HashMap;
 
 /// Default hot threshold relative to the neighbourhood median, kelvin. Lights, radiators
 /// and supply pipes stand 5–30 K above their surroundings; walls vary by < 1.5 K over a metre.
@@ -139,7 +141,7 @@ pub fn median(v: &mut [f32]) -> Option<f64> {
 pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
     let side = radius_m / CELLS_PER_RADIUS;
     let cell_of = |p: &[f64; 3]| [(p[0] / side).floor() as i64, (p[1] / side).floor() as i64, (p[2] / side).floor() as i64];
-    let mut cells: HashMap<[i64; 3], Vec<f32>> = HashMap::new();
+    let mut cells: HashMap<[i64; 3], Vec<f32>> = HashMap::default();
     for (p, t) in points.iter().zip(temps) {
         if let Some(t) = t {
             cells.entry(cell_of(p)).or_default().push(*t);
@@ -151,7 +153,7 @@ pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m
         .flat_map(|i| (-reach..=reach).flat_map(move |j| (-reach..=reach).map(move |k| [i, j, k])))
         .filter(|o| ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) as f64) <= CELLS_PER_RADIUS * CELLS_PER_RADIUS)
         .collect();
-    let mut reference: HashMap<[i64; 3], f64> = HashMap::with_capacity(cell_median.len());
+    let mut reference: HashMap<[i64; 3], f64> = HashMap::with_capacity_and_hasher(cell_median.len(), Default::default());
     let mut around = Vec::with_capacity(offsets.len());
     for c in cell_median.keys() {
         around.clear();
