@@ -333,7 +333,12 @@ pub fn run_scans(
                 let epoch = u64::from(loader_ctx.room_index(&room));
                 let slot = match unit.task {
                     Task::ReadBack(summary) => Slot::Reused(Box::new((unit.scan, *summary))),
-                    Task::Compute(redo) => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan, redo))),
+                    Task::Compute(None) => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan, None))),
+                    // A partition that cannot be read back is recomputed from the scan's files.
+                    Task::Compute(redo) => match process::load(&loader_ctx, unit.scan.clone(), redo) {
+                        Err(_) => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan, None))),
+                        partial => Slot::Fresh(Box::new(partial)),
+                    },
                 };
                 if senders[route].send((seq as u64, Loaded { slot, room, epoch })).is_err() {
                     return; // the workers stopped (a failure is reported by timely)

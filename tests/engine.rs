@@ -12,11 +12,11 @@ fn free_port() -> u16 {
 }
 
 /// Runs `campaign` as a 2-process timely cluster on loopback into `out`.
-fn run_cluster(out: &Path, hostfile: &Path, extra: &[&str]) {
+fn run_cluster(campaign: &Path, out: &Path, hostfile: &Path, extra: &[&str]) {
     std::fs::write(hostfile, format!("# two processes on loopback\n127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
     let spawn = |i: usize| {
         Command::new(env!("CARGO_BIN_EXE_thermoflow"))
-            .args(["run", campaign().to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+            .args(["run", campaign.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
             .args(["--processes", "2", "--process", &i.to_string(), "--hostfile", hostfile.to_str().unwrap()])
             .args(extra)
             .stdout(Stdio::piped())
@@ -37,7 +37,7 @@ fn two_processes_on_loopback_equal_one_process() {
     let (one, two_workers, cluster) = (t.path().join("one"), t.path().join("two-workers"), t.path().join("cluster"));
     assert!(run(campaign(), &one, &["--workers", "1"]).status.success());
     assert!(run(campaign(), &two_workers, &["--workers", "2"]).status.success());
-    run_cluster(&cluster, &t.path().join("hosts"), &[]);
+    run_cluster(campaign(), &cluster, &t.path().join("hosts"), &[]);
     assert_same_tables(&one, &two_workers);
     assert_same_tables(&one, &cluster);
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(cluster.join("run.json")).unwrap()).unwrap();
@@ -54,8 +54,31 @@ fn room_level_pipeline_on_two_processes_equals_one_process() {
     let spec = spec.to_str().unwrap();
     let (one, cluster) = (t.path().join("one"), t.path().join("cluster"));
     assert!(run(campaign(), &one, &["--pipeline", spec]).status.success());
-    run_cluster(&cluster, &t.path().join("hosts"), &["--pipeline", spec, "--workers", "2"]);
+    run_cluster(campaign(), &cluster, &t.path().join("hosts"), &["--pipeline", spec, "--workers", "2"]);
     assert_same_tables(&one, &cluster);
+}
+
+/// Every process of a cluster plans a rerun from the lineage on its own (before the cluster
+/// connects, so before anything is written): after an edit the rerun recomputes the affected
+/// columns of every process's scans and equals a from-scratch run.
+#[test]
+fn a_cluster_rerun_after_an_edit_equals_a_from_scratch_run() {
+    let t = tempfile::tempdir().unwrap();
+    let camp = copy_campaign(t.path());
+    let (cluster, scratch, hosts) = (t.path().join("cluster"), t.path().join("scratch"), t.path().join("hosts"));
+    run_cluster(&camp, &cluster, &hosts, &[]);
+    let toml = camp.join("campaign.toml");
+    let text = std::fs::read_to_string(&toml).unwrap();
+    let edited: String =
+        text.lines().map(|l| if l.starts_with("emissivity") { "emissivity = 0.86".to_string() } else { l.to_string() } + "\n").collect();
+    assert_ne!(text, edited);
+    std::fs::write(&toml, edited).unwrap();
+    std::fs::remove_dir_all(camp.join("rooms/room01/scans/s002")).unwrap();
+    run_cluster(&camp, &cluster, &hosts, &[]);
+    assert!(run(&camp, &scratch, &[]).status.success());
+    assert_same_tables(&scratch, &cluster);
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(cluster.join("run.json")).unwrap()).unwrap();
+    assert_eq!(report["counts"]["scans_processed"], 5);
 }
 
 #[test]
