@@ -405,13 +405,13 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     }
     let plan = plan(opts, &campaign);
     let (units, kept, keys) = units_of(plan);
+    let n_scans = campaign.scans().count() as u64;
     if opts.progress && opts.layout.is_leader() && kept.current > 0 {
-        eprintln!(
-            "{} of {} scans are current in {} (run with --explain to see why the others are not)",
-            kept.current,
-            campaign.scans().count(),
-            opts.out.display()
-        );
+        if kept.current == n_scans {
+            eprintln!("all {n_scans} scans are current in {}", opts.out.display());
+        } else {
+            eprintln!("{} of {n_scans} scans are current in {} (--explain says why the others are not)", kept.current, opts.out.display());
+        }
     }
     let (tx, rx) = crossbeam::channel::bounded(1024);
     let printer = progress_printer(rx, Some(&campaign), opts.progress);
