@@ -8,35 +8,14 @@
 //! of THERMOFLOW_BENCH_ROOMS, _POSES, _POINTS; THERMOFLOW_BENCH_CAMPAIGN=DIR runs an existing
 //! campaign instead of generating one (the realistic one takes ~80 s per room to generate).
 //! Run: `THERMOFLOW_BENCH_SHAPE=realistic cargo bench --bench campaign`.
+mod common;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use std::path::PathBuf;
 use thermoflow::engine::Layout;
 use thermoflow::run::{run, RunOptions};
-use thermoflow_datasets::synth::{write_campaign, SynthConfig};
-
-fn env(name: &str, default: usize) -> usize {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
 
 fn bench_campaign(c: &mut Criterion) {
-    let realistic = std::env::var("THERMOFLOW_BENCH_SHAPE").is_ok_and(|s| s == "realistic");
-    let cfg = SynthConfig {
-        rooms: env("THERMOFLOW_BENCH_ROOMS", if realistic { 4 } else { 1 }),
-        poses: env("THERMOFLOW_BENCH_POSES", if realistic { 25 } else { 6 }),
-        points_per_scan: env("THERMOFLOW_BENCH_POINTS", if realistic { 200_000 } else { 50_000 }),
-        rgb_size: if realistic { (3840, 2160) } else { (640, 360) },
-        rgb_jpeg: realistic,
-        ..SynthConfig::default()
-    };
     let dir = tempfile::tempdir().unwrap();
-    let campaign = match std::env::var("THERMOFLOW_BENCH_CAMPAIGN") {
-        Ok(p) => PathBuf::from(p),
-        Err(_) => {
-            let p = dir.path().join("campaign");
-            write_campaign(&p, &cfg).unwrap();
-            p
-        }
-    };
+    let campaign = common::bench_campaign_dir(dir.path(), 1);
     let probe = thermoflow::campaign::Campaign::open(&campaign).unwrap();
     let n_scans = probe.scans().count();
     let mut g = c.benchmark_group("campaign");

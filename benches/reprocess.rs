@@ -16,16 +16,12 @@
 //! realistic: 4 rooms × 25 poses × 200 k points, 3840×2160 JPEG RGB; default: 2 rooms × 6 ×
 //! 50 k, quick). THERMOFLOW_BENCH_WORKERS=1,2 picks the worker counts.
 //! Run: `THERMOFLOW_BENCH_CAMPAIGN=/tmp/big4 cargo bench --bench reprocess`.
+mod common;
 use criterion::{criterion_group, criterion_main, Criterion};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 use thermoflow::engine::Layout;
 use thermoflow::run::{run, RunOptions};
-use thermoflow_datasets::synth::{write_campaign, SynthConfig};
-
-fn env(name: &str, default: usize) -> usize {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
 
 /// A copy of `from`'s settings files whose scan directories are symlinks to `from`'s.
 fn shadow(from: &Path, to: &Path) {
@@ -90,24 +86,8 @@ fn median(v: &mut [Duration]) -> f64 {
 }
 
 fn bench_reprocess(c: &mut Criterion) {
-    let realistic = std::env::var("THERMOFLOW_BENCH_SHAPE").is_ok_and(|s| s == "realistic");
     let dir = tempfile::tempdir().unwrap();
-    let source = match std::env::var("THERMOFLOW_BENCH_CAMPAIGN") {
-        Ok(p) => PathBuf::from(p),
-        Err(_) => {
-            let p = dir.path().join("generated");
-            let cfg = SynthConfig {
-                rooms: env("THERMOFLOW_BENCH_ROOMS", if realistic { 4 } else { 2 }),
-                poses: env("THERMOFLOW_BENCH_POSES", if realistic { 25 } else { 6 }),
-                points_per_scan: env("THERMOFLOW_BENCH_POINTS", if realistic { 200_000 } else { 50_000 }),
-                rgb_size: if realistic { (3840, 2160) } else { (640, 360) },
-                rgb_jpeg: realistic,
-                ..SynthConfig::default()
-            };
-            write_campaign(&p, &cfg).unwrap();
-            p
-        }
-    };
+    let source = common::bench_campaign_dir(dir.path(), 2);
     let campaign = dir.path().join("campaign");
     shadow(&source, &campaign);
     let workers: Vec<usize> = std::env::var("THERMOFLOW_BENCH_WORKERS")

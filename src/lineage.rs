@@ -149,8 +149,13 @@ struct ScanInputs {
     tir: String,
 }
 
+/// What stands for an input the pipeline does not read (or, with `only`, was not asked for).
+const NOT_READ: &str = "not read";
+/// The prefix of an input that could not be read, before its error.
+const UNREADABLE: &str = "unreadable: ";
+
 fn hash_or_error(r: Result<String>) -> String {
-    r.unwrap_or_else(|e| format!("unreadable: {e}"))
+    r.unwrap_or_else(|e| format!("{UNREADABLE}{e}"))
 }
 
 fn scan_inputs(scan: &ScanRef, params: &StageParams) -> ScanInputs {
@@ -158,8 +163,8 @@ fn scan_inputs(scan: &ScanRef, params: &StageParams) -> ScanInputs {
     ScanInputs {
         lidar: file("lidar", &["ply", "parquet", "las"]),
         pose: hash_or_error(read_pose(&scan.dir.join("pose.toml")).map(|p| hash_str(&format!("{:?}", (p.yaw_deg, p.pitch_deg))))),
-        rgb: if params.rgb { file("rgb", &RGB_EXTENSIONS) } else { "not read".into() },
-        tir: if params.tir { file("tir", &TIR_EXTENSIONS) } else { "not read".into() },
+        rgb: if params.rgb { file("rgb", &RGB_EXTENSIONS) } else { NOT_READ.into() },
+        tir: if params.tir { file("tir", &TIR_EXTENSIONS) } else { NOT_READ.into() },
     }
 }
 
@@ -188,10 +193,15 @@ pub struct CampaignKeys {
     pub rooms: HashMap<String, Group>,
 }
 
+/// The name of the geometry part that holds a scan's LiDAR file hash.
+fn lidar_part(scan: &str) -> String {
+    format!("{scan}/lidar")
+}
+
 impl ScanKeys {
     /// The content hash of the scan's LiDAR file (a part of its geometry key).
     pub fn lidar_hash(&self, scan: &str) -> Option<&str> {
-        self.geometry.parts.get(&format!("{scan}/lidar")).map(String::as_str).filter(|h| !h.starts_with("unreadable") && *h != "not read")
+        self.geometry.parts.get(&lidar_part(scan)).map(String::as_str).filter(|h| !h.starts_with(UNREADABLE) && *h != NOT_READ)
     }
 }
 
@@ -211,7 +221,7 @@ pub type ScanSet = std::collections::HashSet<(String, String)>;
 pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&ScanSet>) -> CampaignKeys {
     let scans: Vec<&ScanRef> = campaign.scans().collect();
     let wanted = |s: &ScanRef| only.is_none_or(|o| o.contains(&(s.room.clone(), s.scan.clone())));
-    let not_read = || ScanInputs { lidar: "not read".into(), pose: "not read".into(), rgb: "not read".into(), tir: "not read".into() };
+    let not_read = || ScanInputs { lidar: NOT_READ.into(), pose: NOT_READ.into(), rgb: NOT_READ.into(), tir: NOT_READ.into() };
     let inputs: Vec<ScanInputs> = scans.par_iter().map(|s| if wanted(s) { scan_inputs(s, params) } else { not_read() }).collect();
     let inputs: HashMap<(&str, &str), &ScanInputs> = scans.iter().map(|s| (s.room.as_str(), s.scan.as_str())).zip(&inputs).collect();
     let cal = &campaign.calibration;
@@ -235,7 +245,7 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
             let i = of(s);
             let mut geometry = BTreeMap::new();
             geometry.insert("thermoflow version".to_string(), hash_str(&version));
-            geometry.insert(format!("{}/lidar", s.scan), i.lidar.clone());
+            geometry.insert(lidar_part(&s.scan), i.lidar.clone());
             geometry.insert(format!("{}/pose.toml", s.scan), i.pose.clone());
             geometry.insert(
                 if params.register_head { "[rig] and the room's scans (head self-calibration)" } else { "calibration.toml [rig]" }.into(),

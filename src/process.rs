@@ -366,7 +366,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         let tir_on = tir_on && (what.is_none_or(|r| r.tir) || tir_path.as_ref().is_ok_and(is_jpg));
         let tir = if !tir_on {
             (Arc::new(RawImage { width: 0, height: 0, data: Vec::new() }), None)
-        } else if let Some(tir_path) = tir_path.as_ref().ok().filter(|p| p.extension().is_some_and(|e| e == "jpg")) {
+        } else if let Some(tir_path) = tir_path.as_ref().ok().filter(|p| is_jpg(p)) {
             // A FLIR radiometric JPEG: raw counts plus the camera's embedded constants.
             let f = crate::flir::read_flir_jpeg(tir_path)?;
             let expect = size(&cal.tir);
@@ -442,20 +442,16 @@ fn read_kept(path: &Path, what: Recompute, n: usize) -> Result<RecordBatch> {
     if names.is_empty() {
         return Ok(RecordBatch::new_empty(Arc::new(arrow_schema::Schema::empty())));
     }
-    let indices: Vec<usize> = names.iter().filter_map(|c| schema.index_of(c).ok()).collect();
+    let indices: Vec<usize> = names.iter().map(|c| schema.index_of(c).expect("points columns")).collect();
     let f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
     let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| Error::input(path, e))?;
     if builder.schema().fields() != schema.fields() {
         return Err(Error::input(path, "not a points partition of this format"));
     }
-    let mask = ProjectionMask::roots(builder.parquet_schema(), indices);
+    let mask = ProjectionMask::roots(builder.parquet_schema(), indices.iter().copied());
     let reader = builder.with_projection(mask).with_batch_size(n.max(1)).build().map_err(|e| Error::input(path, e))?;
     let batches = reader.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::input(path, e))?;
-    let projected = Arc::new(
-        schema
-            .project(&names.iter().filter_map(|c| schema.index_of(c).ok()).collect::<Vec<_>>())
-            .map_err(|e| Error::Internal(e.to_string()))?,
-    );
+    let projected = Arc::new(schema.project(&indices).map_err(|e| Error::Internal(e.to_string()))?);
     let batch = arrow_select::concat::concat_batches(&projected, &batches).map_err(|e| Error::input(path, e))?;
     if batch.num_rows() != n {
         return Err(Error::input(path, format!("holds {} rows but the scan has {n} points: recompute it from scratch", batch.num_rows())));

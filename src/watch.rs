@@ -60,12 +60,12 @@ fn key(s: &ScanRef) -> Key {
 
 /// Scans of `campaign` whose fingerprint did not change since the previous look (`seen` is
 /// updated with the current ones).
-fn stable_scans(campaign: &Campaign, seen: &mut HashMap<PathBuf, Fingerprint>) -> Vec<(ScanRef, Fingerprint)> {
+fn stable_scans(campaign: &Campaign, seen: &mut HashMap<PathBuf, Fingerprint>) -> Vec<Key> {
     let mut out = Vec::new();
     for s in campaign.scans() {
         let Some(fp) = fingerprint(&s.dir) else { continue };
         if seen.get(&s.dir) == Some(&fp) {
-            out.push((s.clone(), fp));
+            out.push(key(s));
         } else {
             seen.insert(s.dir.clone(), fp);
         }
@@ -142,8 +142,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
                 let now = settings_fingerprint(&campaign);
                 let edited = settings.as_ref().is_some_and(|s| *s != now);
                 settings = Some(now);
-                let fresh: Vec<Key> =
-                    stable_scans(&campaign, &mut seen).into_iter().map(|(s, _)| key(&s)).filter(|k| !taken.contains(k)).collect();
+                let fresh: Vec<Key> = stable_scans(&campaign, &mut seen).into_iter().filter(|k| !taken.contains(k)).collect();
                 let mut batch: ScanSet = fresh.iter().cloned().collect();
                 if edited {
                     // An edit counts as activity for --idle-exit.
@@ -157,8 +156,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
                     last_new = Some(Instant::now());
                     taken.extend(fresh.iter().cloned());
                 }
-                if batch.is_empty() {
-                } else if live {
+                if !batch.is_empty() && live {
                     let plan = crate::lineage::plan(&campaign, &opts.params, &opts.out, Some(&batch));
                     if edited {
                         for line in plan.explain().lines() {
@@ -179,7 +177,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
                         // A skipped scan is tried again (and reported) at the end.
                         engine::run_scans(ctx, units, &opts.layout, false, tx.clone())?;
                     }
-                } else {
+                } else if !live {
                     for (room, scan) in &fresh {
                         say(format!("{room}/{scan}: complete"));
                     }

@@ -1,0 +1,29 @@
+//! The benches' campaign: THERMOFLOW_BENCH_CAMPAIGN=DIR, or one generated into `dir`
+//! (THERMOFLOW_BENCH_SHAPE=realistic: 4 rooms × 25 poses × 200 k points, 3840×2160 JPEG RGB;
+//! otherwise `default_rooms` rooms × 6 poses × 50 k points, 640×360 PNG). THERMOFLOW_BENCH_ROOMS,
+//! _POSES, _POINTS override the generated shape.
+use std::path::{Path, PathBuf};
+use thermoflow_datasets::synth::{write_campaign, SynthConfig};
+
+fn env(name: &str, default: usize) -> usize {
+    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+/// The campaign to bench (generated under `dir` unless THERMOFLOW_BENCH_CAMPAIGN names one).
+pub fn bench_campaign_dir(dir: &Path, default_rooms: usize) -> PathBuf {
+    if let Ok(p) = std::env::var("THERMOFLOW_BENCH_CAMPAIGN") {
+        return PathBuf::from(p);
+    }
+    let realistic = std::env::var("THERMOFLOW_BENCH_SHAPE").is_ok_and(|s| s == "realistic");
+    let cfg = SynthConfig {
+        rooms: env("THERMOFLOW_BENCH_ROOMS", if realistic { 4 } else { default_rooms }),
+        poses: env("THERMOFLOW_BENCH_POSES", if realistic { 25 } else { 6 }),
+        points_per_scan: env("THERMOFLOW_BENCH_POINTS", if realistic { 200_000 } else { 50_000 }),
+        rgb_size: if realistic { (3840, 2160) } else { (640, 360) },
+        rgb_jpeg: realistic,
+        ..SynthConfig::default()
+    };
+    let p = dir.join("generated");
+    write_campaign(&p, &cfg).unwrap();
+    p
+}
