@@ -1,17 +1,25 @@
-//! The triangulation cache: a scan's Delaunay triangulation (the costly half of its surface
-//! mesh, a function of its LiDAR points alone) kept beside the output in
+//! The mesh cache: a scan's Delaunay triangulation (the costly half of its surface mesh, a
+//! function of its LiDAR points alone) and the mesh derived from it, kept beside the output in
 //! `DIR/.thermoflow/mesh/<room>/<scan>.tri`, so a rerun that projects again (a camera's
-//! calibration or visibility parameters changed) does not triangulate again. An entry names
-//! the content hash of the LiDAR file it was made from and thermoflow's version; any other
-//! entry is ignored and rewritten. Entries are written aside and renamed, as every output.
+//! calibration or visibility parameters changed) neither triangulates nor derives the mesh
+//! again. The loader reads an entry with the scan's files; a rerun's workers then start at
+//! the projection. An entry names the content hash of the LiDAR file it was made from and
+//! thermoflow's version; any other entry is ignored and rewritten. The derived mesh also
+//! depends on the longest edge and the point spacing: with other values only the
+//! triangulation is used. Entries are written aside and renamed, as every output.
 //!
-//! Format: `TFTRI1\n`, the key's length (u32 LE) and bytes, the triangulation's length (u64
-//! LE), then zstd of the index deltas (zigzag, u32 LE): neighbouring triangles share vertices,
-//! so the deltas are small.
+//! Format: `TFMESH1\n`, the key's length (u32 LE) and bytes, the triangulation's length
+//! (u64 LE), the length of its packed bytes (u64 LE) and zstd of the index deltas (zigzag,
+//! u32 LE: neighbouring triangles share vertices, so the deltas are small). Then the mesh:
+//! the longest edge and the spacing (f64 bits, u64 LE), the point count (u64 LE), and zstd of
+//! one bit per triangle (kept), one bit per triangle (skirt), and the normals (f32 LE, the 12
+//! bytes of a point's normal split into 12 streams, so the slowly varying exponents pack).
+//! About 3 MB per 200 k-point scan.
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
+use thermoflow_operators::visibility::ScanMesh;
 
-const MAGIC: &[u8] = b"TFTRI1\n";
+const MAGIC: &[u8] = b"TFMESH1\n";
 
 /// The cache entry of a scan.
 pub fn path(out: &Path, room: &str, scan: &str) -> PathBuf {
@@ -22,24 +30,62 @@ fn key_of(lidar_hash: &str) -> String {
     format!("{} {lidar_hash}", env!("CARGO_PKG_VERSION"))
 }
 
-/// The cached triangulation of a scan whose LiDAR file hashes to `lidar_hash`, if any.
-pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str) -> Option<Vec<usize>> {
+/// A scan's cached surface.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Entry {
+    /// The triangulation (three point indices per triangle).
+    pub triangulation: Vec<usize>,
+    /// The mesh derived from it, with the longest edge (spacings) and point spacing (radians)
+    /// it was derived with.
+    pub mesh: Option<(f64, f64, ScanMesh)>,
+}
+
+impl Entry {
+    /// The mesh for this longest edge and spacing, or the triangulation to derive it from.
+    pub fn mesh_for(self, max_edge_spacings: f64, spacing_rad: f64) -> std::result::Result<ScanMesh, Vec<usize>> {
+        match self.mesh {
+            Some((e, s, m)) if e.to_bits() == max_edge_spacings.to_bits() && s.to_bits() == spacing_rad.to_bits() => Ok(m),
+            _ => Err(self.triangulation),
+        }
+    }
+}
+
+/// Splits the first `n` bytes of `rest`.
+fn take(rest: &mut &[u8], n: usize) -> Option<Vec<u8>> {
+    let (head, tail) = (rest.get(..n)?, rest.get(n..)?);
+    *rest = tail;
+    Some(head.to_vec())
+}
+
+fn take_u64(rest: &mut &[u8]) -> Option<u64> {
+    take(rest, 8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+}
+
+fn unpack(rest: &mut &[u8], raw_len: usize) -> Option<Vec<u8>> {
+    let packed = take_u64(rest)? as usize;
+    let raw = zstd::bulk::decompress(&take(rest, packed)?, raw_len).ok()?;
+    (raw.len() == raw_len).then_some(raw)
+}
+
+fn pack(out: &mut Vec<u8>, raw: &[u8]) -> Result<()> {
+    let packed = zstd::bulk::compress(raw, 1).map_err(|e| Error::Internal(format!("zstd: {e}")))?;
+    out.extend_from_slice(&(packed.len() as u64).to_le_bytes());
+    out.extend_from_slice(&packed);
+    Ok(())
+}
+
+/// The cached surface of a scan whose LiDAR file hashes to `lidar_hash`, if any.
+pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str) -> Option<Entry> {
     let bytes = std::fs::read(path(out, room, scan)).ok()?;
-    let rest = bytes.strip_prefix(MAGIC)?;
-    let (len, rest) = rest.split_first_chunk::<4>()?;
-    let len = u32::from_le_bytes(*len) as usize;
-    let (key, rest) = (rest.get(..len)?, rest.get(len..)?);
-    if key != key_of(lidar_hash).as_bytes() {
+    let mut rest = bytes.strip_prefix(MAGIC)?;
+    let len = u32::from_le_bytes(take(&mut rest, 4)?.try_into().ok()?) as usize;
+    if take(&mut rest, len)? != key_of(lidar_hash).as_bytes() {
         return None;
     }
-    let (n, rest) = rest.split_first_chunk::<8>()?;
-    let n = u64::from_le_bytes(*n) as usize;
-    let raw = zstd::bulk::decompress(rest, n.checked_mul(4)?).ok()?;
-    if raw.len() != n * 4 {
-        return None;
-    }
+    let n = take_u64(&mut rest)? as usize;
+    let raw = unpack(&mut rest, n.checked_mul(4)?)?;
     let mut prev = 0i64;
-    let tri: Vec<usize> = raw
+    let triangulation: Vec<usize> = raw
         .chunks_exact(4)
         .map(|c| {
             let z = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
@@ -47,11 +93,43 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str) -> Option<Vec<
             prev as usize
         })
         .collect();
-    Some(tri)
+    let edge = f64::from_bits(take_u64(&mut rest)?);
+    let spacing = f64::from_bits(take_u64(&mut rest)?);
+    let points = take_u64(&mut rest)? as usize;
+    let tris = n / 3;
+    let bits = tris.div_ceil(8);
+    let raw = unpack(&mut rest, (2 * bits).checked_add(points.checked_mul(12)?)?)?;
+    if triangulation.iter().any(|&i| i >= points) {
+        return None;
+    }
+    let bit = |b: &[u8], i: usize| b[i / 8] >> (i % 8) & 1 == 1;
+    let (keep, skirt, normals) = (&raw[..bits], &raw[bits..2 * bits], &raw[2 * bits..]);
+    let mut mesh = ScanMesh { silhouette: vec![false; points], ..Default::default() };
+    for (i, t) in triangulation.chunks_exact(3).enumerate() {
+        let t3 = [t[0] as u32, t[1] as u32, t[2] as u32];
+        if bit(keep, i) {
+            mesh.triangles.push(t3);
+        } else {
+            t.iter().for_each(|&v| mesh.silhouette[v] = true);
+            if bit(skirt, i) {
+                mesh.skirts.push(t3);
+            }
+        }
+    }
+    mesh.normals = (0..points)
+        .map(|p| {
+            let byte = |k: usize| normals[k * points + p];
+            let f = |c: usize| f32::from_le_bytes([byte(4 * c), byte(4 * c + 1), byte(4 * c + 2), byte(4 * c + 3)]);
+            [f(0), f(1), f(2)]
+        })
+        .collect();
+    Some(Entry { triangulation, mesh: Some((edge, spacing, mesh)) })
 }
 
-/// Stores a scan's triangulation (a failure to write only costs a later rerun the time).
-pub fn store(out: &Path, room: &str, scan: &str, lidar_hash: &str, tri: &[usize]) -> Result<()> {
+/// Stores a scan's triangulation and the mesh derived from it (`mesh_from_triangulation` of
+/// it with this longest edge and spacing). A failure to write only costs a later rerun the
+/// time.
+pub fn store(out: &Path, room: &str, scan: &str, lidar_hash: &str, tri: &[usize], mesh: (f64, f64, &ScanMesh)) -> Result<()> {
     let mut raw = Vec::with_capacity(tri.len() * 4);
     let mut prev = 0i64;
     for &i in tri {
@@ -60,30 +138,78 @@ pub fn store(out: &Path, room: &str, scan: &str, lidar_hash: &str, tri: &[usize]
         let d = i32::try_from(d).map_err(|_| Error::Internal("triangulation index out of range".into()))?;
         raw.extend_from_slice(&(((d << 1) ^ (d >> 31)) as u32).to_le_bytes());
     }
-    let packed = zstd::bulk::compress(&raw, 1).map_err(|e| Error::Internal(format!("zstd: {e}")))?;
     let key = key_of(lidar_hash);
-    let mut bytes = Vec::with_capacity(packed.len() + 64);
+    let mut bytes = Vec::with_capacity(tri.len() * 2 + 64);
     bytes.extend_from_slice(MAGIC);
     bytes.extend_from_slice(&(key.len() as u32).to_le_bytes());
     bytes.extend_from_slice(key.as_bytes());
     bytes.extend_from_slice(&(tri.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(&packed);
+    pack(&mut bytes, &raw)?;
+    // The kept triangles and the skirts appear in the triangulation's order.
+    let (edge, spacing, mesh) = mesh;
+    let tris = tri.len() / 3;
+    let bits = tris.div_ceil(8);
+    let points = mesh.normals.len();
+    let mut raw = vec![0u8; 2 * bits + 12 * points];
+    let (mut kept, mut skirts) = (mesh.triangles.iter().peekable(), mesh.skirts.iter().peekable());
+    for (i, t) in tri.chunks_exact(3).enumerate() {
+        let t3 = [t[0] as u32, t[1] as u32, t[2] as u32];
+        if kept.next_if(|k| **k == t3).is_some() {
+            raw[i / 8] |= 1 << (i % 8);
+        } else if skirts.next_if(|s| **s == t3).is_some() {
+            raw[bits + i / 8] |= 1 << (i % 8);
+        }
+    }
+    if kept.next().is_some() || skirts.next().is_some() || mesh.silhouette.len() != points {
+        return Err(Error::Internal("the mesh is not derived from this triangulation".into()));
+    }
+    for (p, n) in mesh.normals.iter().enumerate() {
+        for (c, v) in n.iter().enumerate() {
+            for (b, byte) in v.to_le_bytes().into_iter().enumerate() {
+                raw[2 * bits + (4 * c + b) * points + p] = byte;
+            }
+        }
+    }
+    bytes.extend_from_slice(&edge.to_bits().to_le_bytes());
+    bytes.extend_from_slice(&spacing.to_bits().to_le_bytes());
+    bytes.extend_from_slice(&(points as u64).to_le_bytes());
+    pack(&mut bytes, &raw)?;
     crate::sink::write_bytes(&path(out, room, scan), &bytes)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use thermoflow_operators::visibility::{angular_spacing, mesh_from_triangulation, triangulate};
 
     #[test]
     fn round_trip_and_key_check() {
         let dir = tempfile::tempdir().unwrap();
-        let tri: Vec<usize> = vec![0, 1, 2, 2, 1, 3, 100_000, 5, 99_999, 7, 7, 0];
-        store(dir.path(), "room00", "s000", "abc", &tri).unwrap();
-        assert_eq!(load(dir.path(), "room00", "s000", "abc"), Some(tri));
+        // A wall at 2 m with a box 1 m in front of part of it: kept triangles, skirts and
+        // silhouettes.
+        let mut pts = Vec::new();
+        for i in -30..30 {
+            for j in -20..20 {
+                let (a, b) = (i as f64 * 0.01, j as f64 * 0.01);
+                let d = if (0..10).contains(&i) && (0..10).contains(&j) { 1.0 } else { 2.0 };
+                pts.push([a * d, b * d, d]);
+            }
+        }
+        let tri = triangulate(&pts);
+        let spacing = angular_spacing(&pts);
+        let mesh = mesh_from_triangulation(&pts, spacing, 8.0, &tri);
+        assert!(!mesh.skirts.is_empty() && mesh.silhouette.iter().any(|s| *s) && mesh.triangles.len() < tri.len() / 3);
+        store(dir.path(), "room00", "s000", "abc", &tri, (8.0, spacing, &mesh)).unwrap();
+        let entry = load(dir.path(), "room00", "s000", "abc").unwrap();
+        assert_eq!(entry.triangulation, tri);
+        assert_eq!(entry.clone().mesh_for(8.0, spacing), Ok(mesh));
+        assert_eq!(entry.mesh_for(6.0, spacing), Err(tri), "another longest edge: the triangulation only");
         assert_eq!(load(dir.path(), "room00", "s000", "abd"), None, "another LiDAR file");
         assert_eq!(load(dir.path(), "room00", "s001", "abc"), None, "no entry");
-        std::fs::write(path(dir.path(), "room00", "s000"), b"TFTRI1\ngarbage").unwrap();
-        assert_eq!(load(dir.path(), "room00", "s000", "abc"), None, "a damaged entry");
+        let bytes = std::fs::read(path(dir.path(), "room00", "s000")).unwrap();
+        std::fs::write(path(dir.path(), "room00", "s000"), &bytes[..bytes.len() - 9]).unwrap();
+        assert_eq!(load(dir.path(), "room00", "s000", "abc"), None, "a truncated entry");
+        std::fs::write(path(dir.path(), "room00", "s000"), b"TFTRI2\ngarbage").unwrap();
+        assert_eq!(load(dir.path(), "room00", "s000", "abc"), None, "an entry of an older format");
     }
 }

@@ -515,6 +515,7 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                     skirts: flag(n, "skirts"),
                     backface_sin: opt(n, "backface_sin"),
                     normal_tolerance: num(n, "normal_tolerance"),
+                    surface_taps: true,
                 };
                 let scope = if word(n, "scope") == "room" { OccluderScope::Room } else { OccluderScope::Scan };
                 let sampling = if word(n, "sampling") == "bilinear" { Sampling::Bilinear } else { Sampling::Nearest };

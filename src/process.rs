@@ -230,6 +230,8 @@ pub struct ScanWork {
     xyz_room: Vec<[f64; 3]>,
     range_m: Vec<f32>,
     spacing_rad: f64,
+    /// The scan's cached surface, read by the loader when a projection will need it.
+    cached: Option<crate::meshcache::Entry>,
     mesh: Option<ScanMesh>,
     room: Option<Arc<RoomSurface>>,
     rgb_cols: Option<CameraColumns<[u8; 3]>>,
@@ -252,6 +254,9 @@ struct Redo {
     what: Recompute,
     old: Box<ScanSummary>,
     columns: RecordBatch,
+    /// The partition's bytes, read once: the decoded columns above come from them and the
+    /// rewrite copies the kept chunks out of them.
+    file: bytes::Bytes,
 }
 
 #[derive(Debug)]
@@ -388,10 +393,18 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         None => None,
         Some((what, old)) => {
             let path = points_path(&ctx.out, &scan.room, &scan.scan);
-            let columns = read_kept(&path, what, n).map_err(skip)?;
-            Some(Redo { what, old, columns })
+            let file = std::fs::read(&path).map(bytes::Bytes::from).map_err(|e| skip(Error::input(&path, e)))?;
+            let columns = read_kept(&path, file.clone(), what, n).map_err(skip)?;
+            Some(Redo { what, old, columns, file })
         }
     };
+    // The cached surface when a projection will need it: read here, with the scan's files.
+    let projects = redo.as_ref().is_none_or(|r| r.what.rgb || r.what.tir);
+    let cached =
+        match (crate::lineage::mesh_edge(&ctx.params), ctx.keys.scan(&scan.room, &scan.scan).and_then(|k| k.lidar_hash(&scan.scan))) {
+            (Some(_), Some(hash)) if projects => crate::meshcache::load(&ctx.out, &scan.room, &scan.scan, hash),
+            _ => None,
+        };
     Ok(ScanWork {
         scan,
         pose,
@@ -403,6 +416,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         xyz_room: Vec::new(),
         range_m: Vec::new(),
         spacing_rad: 0.0,
+        cached,
         mesh: None,
         room: None,
         rgb_cols: None,
@@ -424,9 +438,9 @@ pub const TIR_COLUMNS: [&str; 4] = ["tir_u", "tir_v", "tir_visible", "tir_raw"];
 /// The points columns of the thermal group.
 pub const THERMAL_COLUMNS: [&str; 2] = ["emissivity", "temperature_c"];
 
-/// What the stages of a partial recomputation read from the scan's partition, in one batch
-/// of `n` rows.
-fn read_kept(path: &Path, what: Recompute, n: usize) -> Result<RecordBatch> {
+/// What the stages of a partial recomputation read from the scan's partition (`file`, the
+/// bytes of `path`), in one batch of `n` rows.
+fn read_kept(path: &Path, file: bytes::Bytes, what: Recompute, n: usize) -> Result<RecordBatch> {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     use parquet::arrow::ProjectionMask;
     // Kept columns are copied into the new partition undecoded; the stages need only the raw
@@ -443,8 +457,7 @@ fn read_kept(path: &Path, what: Recompute, n: usize) -> Result<RecordBatch> {
         return Ok(RecordBatch::new_empty(Arc::new(arrow_schema::Schema::empty())));
     }
     let indices: Vec<usize> = names.iter().map(|c| schema.index_of(c).expect("points columns")).collect();
-    let f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| Error::input(path, e))?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| Error::input(path, e))?;
     if builder.schema().fields() != schema.fields() {
         return Err(Error::input(path, "not a points partition of this format"));
     }
@@ -486,18 +499,24 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         None => angular_spacing(&w.lidar.xyz),
     };
     if let Some(edge) = crate::lineage::mesh_edge(&ctx.params).filter(|_| projects) {
-        // The triangulation from the cache when this LiDAR file was triangulated before.
-        let (room, scan) = (&w.scan.room, &w.scan.scan);
-        let hash = ctx.keys.scan(room, scan).and_then(|k| k.lidar_hash(scan));
-        let cached = hash.and_then(|h| crate::meshcache::load(&ctx.out, room, scan, h));
-        let tri = cached.unwrap_or_else(|| {
-            let tri = triangulate(&w.lidar.xyz);
-            if let Some(h) = hash {
-                let _ = crate::meshcache::store(&ctx.out, room, scan, h, &tri);
+        // The mesh from the cache when this LiDAR file was meshed before with this edge and
+        // spacing; else from its cached triangulation; else from scratch (and cached).
+        let derived = match w.cached.take().map(|e| e.mesh_for(edge, w.spacing_rad)) {
+            Some(Ok(mesh)) => Ok(mesh),
+            Some(Err(tri)) => Err(tri),
+            None => Err(triangulate(&w.lidar.xyz)),
+        };
+        w.mesh = Some(match derived {
+            Ok(mesh) => mesh,
+            Err(tri) => {
+                let mesh = mesh_from_triangulation(&w.lidar.xyz, w.spacing_rad, edge, &tri);
+                let (room, scan) = (&w.scan.room, &w.scan.scan);
+                if let Some(h) = ctx.keys.scan(room, scan).and_then(|k| k.lidar_hash(scan)) {
+                    let _ = crate::meshcache::store(&ctx.out, room, scan, h, &tri, (edge, w.spacing_rad, &mesh));
+                }
+                mesh
             }
-            tri
         });
-        w.mesh = Some(mesh_from_triangulation(&w.lidar.xyz, w.spacing_rad, edge, &tri));
     }
     w.times.surface = t0.elapsed().as_secs_f64();
     w
@@ -508,8 +527,11 @@ fn project<S: Copy + Send + Sync>(
     params: &VisibilityParams,
     scope: OccluderScope,
     w: &ScanWork,
+    sampling: Sampling,
     sample: impl Fn(&Projected) -> Option<S> + Sync,
 ) -> (CameraColumns<S>, Vec<Projected>) {
+    // Nearest-pixel sampling needs no neighbouring-pixel mask.
+    let params = &VisibilityParams { surface_taps: sampling == Sampling::Bilinear, ..*params };
     // The room's other scans, mapped into this scan's LiDAR frame.
     let mut others: Vec<(Vec<[f64; 3]>, &RoomMember)> = Vec::new();
     if let (OccluderScope::Room, Some(room), Some(here)) = (scope, &w.room, w.room_from_lidar) {
@@ -542,11 +564,17 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         w.rgb_cols = Some(CameraColumns { pixel: Vec::new(), visible: Vec::new(), sample: Vec::new(), n_occluded: r.old.n_rgb_occluded });
         return w;
     }
-    let (cols, _) =
-        project(&ctx.campaign.calibration.rgb, &ctx.params.rgb_visibility, ctx.params.rgb_scope, &w, |p| match ctx.params.rgb_sampling {
+    let (cols, _) = project(
+        &ctx.campaign.calibration.rgb,
+        &ctx.params.rgb_visibility,
+        ctx.params.rgb_scope,
+        &w,
+        ctx.params.rgb_sampling,
+        |p| match ctx.params.rgb_sampling {
             Sampling::Nearest => w.rgb.nearest(p.pixel?),
             Sampling::Bilinear => w.rgb.bilinear(p.pixel?, p.same_surface),
-        });
+        },
+    );
     w.rgb_cols = Some(cols);
     w.rgb = Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() });
     w.times.project_rgb = t0.elapsed().as_secs_f64();
@@ -581,11 +609,17 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         w.times.project_tir = t0.elapsed().as_secs_f64();
         return w;
     }
-    let (cols, proj) =
-        project(&ctx.campaign.calibration.tir, &ctx.params.tir_visibility, ctx.params.tir_scope, &w, |p| match ctx.params.tir_sampling {
+    let (cols, proj) = project(
+        &ctx.campaign.calibration.tir,
+        &ctx.params.tir_visibility,
+        ctx.params.tir_scope,
+        &w,
+        ctx.params.tir_sampling,
+        |p| match ctx.params.tir_sampling {
             Sampling::Nearest => w.tir.nearest(p.pixel?).map(f64::from),
             Sampling::Bilinear => w.tir.bilinear(p.pixel?, p.same_surface),
-        });
+        },
+    );
     w.tir_distance = proj
         .iter()
         .map(|p| {
@@ -981,7 +1015,7 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
             let schema = schema::points();
             let indices = names.iter().map(|c| schema.index_of(c).expect("group columns are points columns"));
             let replace = indices.zip(points_columns(&w, r.what, false)).collect();
-            crate::sink::rewrite_parquet(&path, &path, &schema, &replace, lineage)
+            crate::sink::rewrite_parquet(&path, (&path, r.file.clone()), &schema, &replace, lineage)
         }
     };
     if let Err(e) = result {

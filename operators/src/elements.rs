@@ -88,14 +88,21 @@ pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
             let v = [p[0] - s.origin[0], p[1] - s.origin[1], p[2] - s.origin[2]];
             let range = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-6);
             let side = range * s.spacing_rad;
-            let near = tree.query(&p).nearest_n::<SquaredEuclidean<f64>>(k).execute();
-            let nb: Vec<[f64; 3]> = near.iter().map(|n| points[n.item as usize]).collect();
-            let cos = normal(&nb).map_or(1.0, |n| ((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / range).abs()).max(MIN_COS_INCIDENCE);
             let reach = (1.5 * side).powi(2);
-            let mut scans: Vec<u32> =
-                tree.query(&p).within::<SquaredEuclidean<f64>>(reach).execute().iter().map(|n| samples[n.item as usize].scan).collect();
+            let mut around: Vec<(f64, u32)> =
+                tree.query(&p).within::<SquaredEuclidean<f64>>(reach).execute().iter().map(|n| (n.distance, n.item)).collect();
+            let mut scans: Vec<u32> = around.iter().map(|(_, i)| samples[*i as usize].scan).collect();
             scans.sort_unstable();
             scans.dedup();
+            // The normal's neighbours: the nearest of those within reach when there are
+            // enough (they are then the nearest of all), else a query of their own.
+            let nb: Vec<[f64; 3]> = if around.len() >= k.get() {
+                around.select_nth_unstable_by(k.get() - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                around[..k.get()].iter().map(|(_, i)| points[*i as usize]).collect()
+            } else {
+                tree.query(&p).nearest_n::<SquaredEuclidean<f64>>(k).execute().iter().map(|n| points[n.item as usize]).collect()
+            };
+            let cos = normal(&nb).map_or(1.0, |n| ((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / range).abs()).max(MIN_COS_INCIDENCE);
             side * side / cos / scans.len().max(1) as f64
         })
         .collect()

@@ -141,28 +141,53 @@ pub fn median(v: &mut [f32]) -> Option<f64> {
 pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
     let side = radius_m / CELLS_PER_RADIUS;
     let cell_of = |p: &[f64; 3]| [(p[0] / side).floor() as i64, (p[1] / side).floor() as i64, (p[2] / side).floor() as i64];
-    let mut cells: HashMap<[i64; 3], Vec<f32>> = HashMap::default();
-    for (p, t) in points.iter().zip(temps) {
+    // Each point's cell looked up once; the temperatures grouped by cell in one array (a
+    // counting sort), not one growing vector per cell.
+    let mut index: HashMap<[i64; 3], u32> = HashMap::default();
+    let mut keys: Vec<[i64; 3]> = Vec::new();
+    let cell_ids: Vec<u32> = points
+        .iter()
+        .zip(temps)
+        .map(|(p, t)| match t {
+            Some(_) => *index.entry(cell_of(p)).or_insert_with_key(|k| {
+                keys.push(*k);
+                (keys.len() - 1) as u32
+            }),
+            None => u32::MAX,
+        })
+        .collect();
+    let mut start = vec![0usize; keys.len() + 1];
+    for &c in cell_ids.iter().filter(|c| **c != u32::MAX) {
+        start[c as usize + 1] += 1;
+    }
+    for c in 0..keys.len() {
+        start[c + 1] += start[c];
+    }
+    let mut grouped = vec![0f32; start[keys.len()]];
+    let mut next = start.clone();
+    for (&c, t) in cell_ids.iter().zip(temps) {
         if let Some(t) = t {
-            cells.entry(cell_of(p)).or_default().push(*t);
+            grouped[next[c as usize]] = *t;
+            next[c as usize] += 1;
         }
     }
-    let cell_median: HashMap<[i64; 3], f32> = cells.into_iter().filter_map(|(k, mut v)| median(&mut v).map(|m| (k, m as f32))).collect();
+    let cell_median: HashMap<[i64; 3], f32> =
+        keys.iter().enumerate().filter_map(|(c, k)| median(&mut grouped[start[c]..start[c + 1]]).map(|m| (*k, m as f32))).collect();
     let reach = CELLS_PER_RADIUS as i64;
     let offsets: Vec<[i64; 3]> = (-reach..=reach)
         .flat_map(|i| (-reach..=reach).flat_map(move |j| (-reach..=reach).map(move |k| [i, j, k])))
         .filter(|o| ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) as f64) <= CELLS_PER_RADIUS * CELLS_PER_RADIUS)
         .collect();
-    let mut reference: HashMap<[i64; 3], f64> = HashMap::with_capacity_and_hasher(cell_median.len(), Default::default());
     let mut around = Vec::with_capacity(offsets.len());
-    for c in cell_median.keys() {
-        around.clear();
-        around.extend(offsets.iter().filter_map(|o| cell_median.get(&[c[0] + o[0], c[1] + o[1], c[2] + o[2]])));
-        if let Some(m) = median(&mut around) {
-            reference.insert(*c, m);
-        }
-    }
-    points.iter().zip(temps).map(|(p, t)| t.and_then(|_| reference.get(&cell_of(p)).copied())).collect()
+    let reference: Vec<Option<f64>> = keys
+        .iter()
+        .map(|c| {
+            around.clear();
+            around.extend(offsets.iter().filter_map(|o| cell_median.get(&[c[0] + o[0], c[1] + o[1], c[2] + o[2]])));
+            median(&mut around)
+        })
+        .collect();
+    cell_ids.iter().map(|&c| if c == u32::MAX { None } else { reference[c as usize] }).collect()
 }
 
 /// Selects the hot and cold points of a scan or room: `points` in the room frame, `temps`
