@@ -31,8 +31,11 @@ use thermoflow_operators::visibility::{Occluders, VisibilityParams};
 /// The key-value metadata key of a partition's lineage.
 pub const METADATA_KEY: &str = "thermoflow.lineage";
 
-/// Version of the lineage record (a different one recomputes everything).
-pub const LINEAGE_VERSION: u32 = 1;
+/// Version of the lineage record (a different one recomputes everything). Raised whenever a
+/// build writes other bytes for the same inputs, so that no partition of an earlier build
+/// counts as current: 2 — ids delta-encoded, mesh triangles in first-vertex order, surface
+/// weights from one neighbour query.
+pub const LINEAGE_VERSION: u32 = 2;
 
 fn hex(h: u128) -> String {
     format!("{h:032x}")

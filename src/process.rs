@@ -792,7 +792,22 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     };
     let labels = w.lidar.label.as_deref();
     let n = w.lidar.len();
-    w.emissivity = (0..n).map(|i| th.emissivity_for(labels.map(|l| l[i])) as f32).collect();
+    // Neighbouring points mostly share a label: one map lookup per run of equal labels, not
+    // one per point.
+    let mut last: Option<(Option<i32>, f32)> = None;
+    w.emissivity = (0..n)
+        .map(|i| {
+            let label = labels.map(|l| l[i]);
+            match last {
+                Some((l, e)) if l == label => e,
+                _ => {
+                    let e = th.emissivity_for(label) as f32;
+                    last = Some((label, e));
+                    e
+                }
+            }
+        })
+        .collect();
     let tir = w.tir_cols.as_ref().expect("project_tir runs before planck");
     let scene_for =
         |e: f64| Scene { emissivity: e, reflected: th.reflected, atmosphere: th.atmosphere, relative_humidity: th.relative_humidity };

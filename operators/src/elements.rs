@@ -162,6 +162,61 @@ pub fn summarise(samples: &[Sample]) -> ElementStats {
 mod tests {
     use super::*;
 
+    /// Surface weights by brute force: the normal from the NORMAL_NEIGHBOURS nearest (ties by
+    /// index), the scans within 1.5 footprints.
+    fn reference_weights(samples: &[Sample]) -> Vec<f64> {
+        let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
+        samples
+            .iter()
+            .map(|s| {
+                let p = s.position;
+                let v = [p[0] - s.origin[0], p[1] - s.origin[1], p[2] - s.origin[2]];
+                let range = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-6);
+                let side = range * s.spacing_rad;
+                let mut order: Vec<(f64, usize)> = samples.iter().enumerate().map(|(i, q)| (d2(&p, &q.position), i)).collect();
+                order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let nb: Vec<[f64; 3]> = order[..NORMAL_NEIGHBOURS].iter().map(|(_, i)| samples[*i].position).collect();
+                let cos = normal(&nb).map_or(1.0, |n| ((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / range).abs()).max(MIN_COS_INCIDENCE);
+                let mut scans: Vec<u32> = order.iter().filter(|(d, _)| *d <= (1.5 * side).powi(2)).map(|(_, i)| samples[*i].scan).collect();
+                scans.sort_unstable();
+                scans.dedup();
+                side * side / cos / scans.len().max(1) as f64
+            })
+            .collect()
+    }
+
+    /// Two scans over a jittered, gently curved patch: spots with more than NORMAL_NEIGHBOURS
+    /// samples within reach (the normal from those) and spots with fewer (a query of its own).
+    #[test]
+    fn surface_weights_match_brute_force() {
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut samples = Vec::new();
+        for scan in 0..2u32 {
+            for _ in 0..600 {
+                let (x, y) = (next() * 0.1, next() * 0.1);
+                let spacing = if scan == 0 { 0.004 } else { 0.0015 };
+                samples.push(Sample {
+                    position: [x, y, 2.0 + 0.1 * x * x],
+                    temperature_c: 30.0,
+                    scan,
+                    origin: [0.1, 0.1, 0.0],
+                    spacing_rad: spacing,
+                });
+            }
+        }
+        let fast = surface_weights(&samples);
+        let slow = reference_weights(&samples);
+        for (a, b) in fast.iter().zip(&slow) {
+            assert!((a - b).abs() <= 1e-12 * b.abs(), "{a} vs {b}");
+        }
+    }
+
     #[test]
     fn uniform_patch_centroid_and_box() {
         let samples: Vec<Sample> = (0..400)

@@ -255,6 +255,52 @@ mod tests {
         assert_eq!(select(&p, &t, &SelectionParams::default()), vec![None, None]);
     }
 
+    /// The neighbourhood median as the module doc defines it, written plainly.
+    fn reference_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
+        let side = radius_m / CELLS_PER_RADIUS;
+        let cell = |p: &[f64; 3]| p.map(|c| (c / side).floor() as i64);
+        let mut cells: std::collections::BTreeMap<[i64; 3], Vec<f32>> = Default::default();
+        for (p, t) in points.iter().zip(temps) {
+            if let Some(t) = t {
+                cells.entry(cell(p)).or_default().push(*t);
+            }
+        }
+        let medians: std::collections::BTreeMap<[i64; 3], f32> =
+            cells.iter().map(|(k, v)| (*k, median(&mut v.clone()).unwrap() as f32)).collect();
+        let r = CELLS_PER_RADIUS as i64;
+        points
+            .iter()
+            .zip(temps)
+            .map(|(p, t)| {
+                t.as_ref()?;
+                let c = cell(p);
+                let mut around: Vec<f32> = medians
+                    .iter()
+                    .filter(|(k, _)| {
+                        let d = [k[0] - c[0], k[1] - c[1], k[2] - c[2]];
+                        d.iter().all(|x| x.abs() <= r) && ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64) <= CELLS_PER_RADIUS.powi(2)
+                    })
+                    .map(|(_, m)| *m)
+                    .collect();
+                median(&mut around)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn neighbourhood_median_matches_its_definition() {
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let points: Vec<[f64; 3]> = (0..3000).map(|_| [next() * 3.0 - 1.0, next() * 2.0, next() * 0.6]).collect();
+        let temps: Vec<Option<f32>> = (0..3000).map(|i| (i % 11 != 0).then(|| 15.0 + 10.0 * next() as f32)).collect();
+        assert_eq!(neighbourhood_median(&points, &temps, 0.8), reference_median(&points, &temps, 0.8));
+    }
+
     #[test]
     fn median_of_even_and_odd() {
         assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));

@@ -800,6 +800,14 @@ mod edge_tests {
         assert!(checked > 10, "{checked}");
         // The board hides the wall behind it.
         assert_eq!(out.last().unwrap().visibility, Visibility::Occluded);
+        // Without the taps: the same pixels, depths and visibility, and no mask.
+        let params = VisibilityParams { surface_taps: false, ..Default::default() };
+        let bare = project_visible(&cam, ident, &pts, spacing, Some(&mesh), &[], &params);
+        assert!(out.iter().any(|o| o.same_surface != 0));
+        for (a, b) in out.iter().zip(&bare) {
+            assert_eq!((a.pixel, a.visibility, a.point_in_camera), (b.pixel, b.visibility, b.point_in_camera));
+            assert_eq!(b.same_surface, 0);
+        }
     }
 }
 
