@@ -501,11 +501,7 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     if let Some(edge) = crate::lineage::mesh_edge(&ctx.params).filter(|_| projects) {
         // The mesh from the cache when this LiDAR file was meshed before with this edge and
         // spacing; else from its cached triangulation; else from scratch (and cached).
-        let derived = match w.cached.take().map(|e| e.mesh_for(edge, w.spacing_rad)) {
-            Some(Ok(mesh)) => Ok(mesh),
-            Some(Err(tri)) => Err(tri),
-            None => Err(triangulate(&w.lidar.xyz)),
-        };
+        let derived = w.cached.take().map_or_else(|| Err(triangulate(&w.lidar.xyz)), |e| e.mesh_for(edge, w.spacing_rad));
         w.mesh = Some(match derived {
             Ok(mesh) => mesh,
             Err(tri) => {

@@ -441,8 +441,8 @@ impl DepthBuffer {
             return;
         }
         // Depth gradient of the plane through the three vertices, per buffer pixel, and the
-        // inverse depths: set up at the first pixel inside (most triangles of a dense scan in
-        // a small image cover no pixel centre).
+        // inverse depths: set up at the first pixel inside (a triangle of a dense scan in a
+        // small image often covers no pixel centre).
         let setup = || {
             let gx = ((z[1] - z[0]) * (v[2].1 - y0) - (z[2] - z[0]) * (v[1].1 - y0)) / area;
             let gy = ((z[2] - z[0]) * (v[1].0 - x0) - (z[1] - z[0]) * (v[2].0 - x0)) / area;
