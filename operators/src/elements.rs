@@ -85,9 +85,7 @@ pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
         .iter()
         .map(|s| {
             let p = s.position;
-            let v = [p[0] - s.origin[0], p[1] - s.origin[1], p[2] - s.origin[2]];
-            let range = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-6);
-            let side = range * s.spacing_rad;
+            let (v, range, side) = footprint(s);
             let reach = (1.5 * side).powi(2);
             let mut around: Vec<(f64, u32)> =
                 tree.query(&p).within::<SquaredEuclidean<f64>>(reach).execute().iter().map(|n| (n.distance, n.item)).collect();
@@ -102,10 +100,23 @@ pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
             } else {
                 tree.query(&p).nearest_n::<SquaredEuclidean<f64>>(k).execute().iter().map(|n| points[n.item as usize]).collect()
             };
-            let cos = normal(&nb).map_or(1.0, |n| ((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / range).abs()).max(MIN_COS_INCIDENCE);
-            side * side / cos / scans.len().max(1) as f64
+            side * side / incidence_cos(&nb, v, range) / scans.len().max(1) as f64
         })
         .collect()
+}
+
+/// A sample's ray from its scan's origin, its range and its footprint side (range × spacing).
+fn footprint(s: &Sample) -> ([f64; 3], f64, f64) {
+    let p = s.position;
+    let v = [p[0] - s.origin[0], p[1] - s.origin[1], p[2] - s.origin[2]];
+    let range = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-6);
+    (v, range, range * s.spacing_rad)
+}
+
+/// |cos| of the incidence of ray `v` (length `range`) on the surface of `neighbours`
+/// (1 without a normal), at least [`MIN_COS_INCIDENCE`].
+fn incidence_cos(neighbours: &[[f64; 3]], v: [f64; 3], range: f64) -> f64 {
+    normal(neighbours).map_or(1.0, |n| ((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / range).abs()).max(MIN_COS_INCIDENCE)
 }
 
 /// Unit normal of a neighbourhood (smallest principal axis); None when degenerate.
@@ -170,17 +181,14 @@ mod tests {
             .iter()
             .map(|s| {
                 let p = s.position;
-                let v = [p[0] - s.origin[0], p[1] - s.origin[1], p[2] - s.origin[2]];
-                let range = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-6);
-                let side = range * s.spacing_rad;
+                let (v, range, side) = footprint(s);
                 let mut order: Vec<(f64, usize)> = samples.iter().enumerate().map(|(i, q)| (d2(&p, &q.position), i)).collect();
                 order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                 let nb: Vec<[f64; 3]> = order[..NORMAL_NEIGHBOURS].iter().map(|(_, i)| samples[*i].position).collect();
-                let cos = normal(&nb).map_or(1.0, |n| ((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]) / range).abs()).max(MIN_COS_INCIDENCE);
                 let mut scans: Vec<u32> = order.iter().filter(|(d, _)| *d <= (1.5 * side).powi(2)).map(|(_, i)| samples[*i].scan).collect();
                 scans.sort_unstable();
                 scans.dedup();
-                side * side / cos / scans.len().max(1) as f64
+                side * side / incidence_cos(&nb, v, range) / scans.len().max(1) as f64
             })
             .collect()
     }
