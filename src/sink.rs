@@ -24,7 +24,7 @@ fn properties(schema: &SchemaRef) -> WriterProperties {
             b = b.set_column_encoding(ColumnPath::from(field.name().as_str()), Encoding::BYTE_STREAM_SPLIT);
         }
         // Row numbers and element ids run in order: deltas store them in a few bits each
-        // (the points table's `point` column: 520 KB → 0.1 KB per 200 k-point scan).
+        // (the points table's `point` column: 520 KB → 0.5 KB per 200 k-point scan).
         if matches!(field.data_type(), DataType::UInt32) {
             b = b.set_column_encoding(ColumnPath::from(field.name().as_str()), Encoding::DELTA_BINARY_PACKED);
         }
