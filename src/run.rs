@@ -198,7 +198,7 @@ fn remove_stale_partitions(out: &Path, done: &[&ScanSummary]) -> Result<()> {
     Ok(())
 }
 
-/// Removes triangulation cache entries of scans no longer in the campaign.
+/// Removes mesh cache entries of scans no longer in the campaign.
 fn remove_stale_meshes(out: &Path, campaign: &Campaign) {
     let Ok(rooms) = std::fs::read_dir(out.join(".thermoflow").join("mesh")) else { return };
     for room in rooms.flatten() {
