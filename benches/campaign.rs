@@ -10,8 +10,7 @@
 //! Run: `THERMOFLOW_BENCH_SHAPE=realistic cargo bench --bench campaign`.
 mod common;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use thermoflow::engine::Layout;
-use thermoflow::run::{run, RunOptions};
+use thermoflow::run::run;
 
 fn bench_campaign(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
@@ -21,14 +20,7 @@ fn bench_campaign(c: &mut Criterion) {
     let mut g = c.benchmark_group("campaign");
     g.sample_size(10);
     for workers in [1, 2] {
-        let opts = RunOptions {
-            campaign: campaign.clone(),
-            out: dir.path().join(format!("out{workers}")),
-            layout: Layout::local(workers),
-            pipeline: "trimodal-360".into(),
-            params: Default::default(),
-            progress: false,
-        };
+        let opts = common::run_options(&campaign, dir.path().join(format!("out{workers}")), workers);
         // Throughput in points: the first run's count.
         let first = run(&opts).unwrap();
         let total = first.counts.points;

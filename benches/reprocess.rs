@@ -20,8 +20,7 @@ mod common;
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::path::Path;
 use std::time::{Duration, Instant};
-use thermoflow::engine::Layout;
-use thermoflow::run::{run, RunOptions};
+use thermoflow::run::run;
 
 /// A copy of `from`'s settings files whose scan directories are symlinks to `from`'s.
 fn shadow(from: &Path, to: &Path) {
@@ -99,14 +98,7 @@ fn bench_reprocess(c: &mut Criterion) {
     let mut g = c.benchmark_group("reprocess");
     g.sample_size(10);
     for w in workers {
-        let opts = RunOptions {
-            campaign: campaign.clone(),
-            out: dir.path().join(format!("out{w}")),
-            layout: Layout::local(w),
-            pipeline: "trimodal-360".into(),
-            params: Default::default(),
-            progress: false,
-        };
+        let opts = common::run_options(&campaign, dir.path().join(format!("out{w}")), w);
         let points = run(&opts).unwrap().counts.points;
         let mut times: Vec<(String, Vec<Duration>)> = Vec::new();
         let mut full = Vec::new();

@@ -399,12 +399,10 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         }
     };
     // The cached surface when a projection will need it: read here, with the scan's files.
-    let projects = redo.as_ref().is_none_or(|r| r.what.rgb || r.what.tir);
-    let cached =
-        match (crate::lineage::mesh_edge(&ctx.params), ctx.keys.scan(&scan.room, &scan.scan).and_then(|k| k.lidar_hash(&scan.scan))) {
-            (Some(_), Some(hash)) if projects => crate::meshcache::load(&ctx.out, &scan.room, &scan.scan, hash),
-            _ => None,
-        };
+    let cached = match (crate::lineage::mesh_edge(&ctx.params), lidar_hash(ctx, &scan)) {
+        (Some(_), Some(hash)) if projects(&redo) => crate::meshcache::load(&ctx.out, &scan.room, &scan.scan, hash),
+        _ => None,
+    };
     Ok(ScanWork {
         scan,
         pose,
@@ -429,6 +427,16 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         times: StageTimes { load: t0.elapsed().as_secs_f64(), ..Default::default() },
         redo,
     })
+}
+
+/// Whether a scan (recomputed as `redo` says) projects into a camera, so needs its mesh.
+fn projects(redo: &Option<Redo>) -> bool {
+    redo.as_ref().is_none_or(|r| r.what.rgb || r.what.tir)
+}
+
+/// The content hash of the scan's LiDAR file (the mesh cache's key).
+fn lidar_hash<'a>(ctx: &'a RunContext, scan: &ScanRef) -> Option<&'a str> {
+    ctx.keys.scan(&scan.room, &scan.scan).and_then(|k| k.lidar_hash(&scan.scan))
 }
 
 /// The points columns of the RGB group (lineage).
@@ -493,7 +501,7 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     // A partial recomputation keeps the geometry, so the spacing is the stored one; one that
     // projects into neither camera needs no mesh.
-    let projects = w.redo.as_ref().is_none_or(|r| r.what.rgb || r.what.tir);
+    let projects = projects(&w.redo);
     w.spacing_rad = match &w.redo {
         Some(r) => r.old.spacing_rad,
         None => angular_spacing(&w.lidar.xyz),
@@ -506,9 +514,8 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
             Ok(mesh) => mesh,
             Err(tri) => {
                 let mesh = mesh_from_triangulation(&w.lidar.xyz, w.spacing_rad, edge, &tri);
-                let (room, scan) = (&w.scan.room, &w.scan.scan);
-                if let Some(h) = ctx.keys.scan(room, scan).and_then(|k| k.lidar_hash(scan)) {
-                    let _ = crate::meshcache::store(&ctx.out, room, scan, h, &tri, (edge, w.spacing_rad, &mesh));
+                if let Some(h) = lidar_hash(ctx, &w.scan) {
+                    let _ = crate::meshcache::store(&ctx.out, &w.scan.room, &w.scan.scan, h, &tri, (edge, w.spacing_rad, &mesh));
                 }
                 mesh
             }

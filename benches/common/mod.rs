@@ -3,7 +3,21 @@
 //! otherwise `default_rooms` rooms × 6 poses × 50 k points, 640×360 PNG). THERMOFLOW_BENCH_ROOMS,
 //! _POSES, _POINTS override the generated shape.
 use std::path::{Path, PathBuf};
+use thermoflow::engine::Layout;
+use thermoflow::run::RunOptions;
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
+
+/// A quiet trimodal-360 run of `campaign` into `out` on `workers` local workers.
+pub fn run_options(campaign: &Path, out: PathBuf, workers: usize) -> RunOptions {
+    RunOptions {
+        campaign: campaign.to_path_buf(),
+        out,
+        layout: Layout::local(workers),
+        pipeline: "trimodal-360".into(),
+        params: Default::default(),
+        progress: false,
+    }
+}
 
 fn env(name: &str, default: usize) -> usize {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
