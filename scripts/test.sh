@@ -18,5 +18,5 @@ PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
-.venv/bin/python -m pip install -q --disable-pip-version-check -r tests/python/requirements.txt
+.venv/bin/python -m pip install -q --no-cache-dir --disable-pip-version-check -r tests/python/requirements.txt
 THERMOFLOW_BIN="$PWD/target/debug/thermoflow" .venv/bin/python -m pytest -q tests/python
