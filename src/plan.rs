@@ -202,8 +202,6 @@ impl Plan {
             2,
             [0, 0, 0],
         );
-        crate::sink::write_atomic(path, |f| {
-            img.write_to(&mut std::io::BufWriter::new(f), image::ImageFormat::Png).map_err(|e| Error::output(path, e))
-        })
+        crate::sink::write_atomic(path, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(path, e)))
     }
 }

@@ -45,7 +45,7 @@ impl Scalar {
             Scalar::F64 => 8,
         }
     }
-    #[inline]
+    #[inline(always)]
     fn read(self, b: &[u8], be: bool) -> f64 {
         macro_rules! num {
             ($t:ty, $n:expr) => {{
@@ -168,28 +168,89 @@ pub fn read_ply(path: &Path) -> Result<LidarPoints> {
         }
     }
     let mut out = LidarPoints::with_capacity(n, iint.is_some(), ilab.is_some());
-    let mut row = vec![0.0f64; vertex.properties.len()];
-    for k in 0..n {
-        for (j, p) in vertex.properties.iter().enumerate() {
-            let v = match p {
-                Property::Scalar { ty, .. } => reader.scalar(*ty),
-                Property::List { count, item } => reader.list(*count, *item).map(|_| 0.0),
-            };
-            row[j] = v.ok_or_else(|| truncated(&format!("the header declares {n} vertices, the data ends in vertex {k}")))?;
+    let ends_in = |k: usize| truncated(&format!("the header declares {n} vertices, the data ends in vertex {k}"));
+    // Binary vertices of scalars only (what scanners write) have a fixed stride: decoded row by
+    // row from the bytes, not value by value through the reader (a third of the load stage).
+    let layout: Option<Vec<(usize, Scalar)>> = vertex
+        .properties
+        .iter()
+        .scan(0usize, |offset, p| match p {
+            Property::Scalar { ty, .. } => {
+                let at = *offset;
+                *offset += ty.size();
+                Some(Some((at, *ty)))
+            }
+            Property::List { .. } => Some(None),
+        })
+        .collect();
+    let be = header.format == Format::BinaryBe;
+    let fixed = match (&layout, header.format) {
+        (_, Format::Ascii) | (None, _) => None,
+        (Some(l), _) => {
+            let stride = l.last().map_or(0, |(at, ty)| at + ty.size());
+            match reader.fixed_rows(n, stride) {
+                Ok(start) => Some((&body[start..start + n * stride], stride)),
+                Err(complete) => return Err(ends_in(complete)),
+            }
         }
-        let p = [row[ix], row[iy], row[iz]];
-        if !p.iter().all(|c| c.is_finite()) {
-            return Err(Error::input(path, format!("vertex {k} has a non-finite coordinate ({}, {}, {})", p[0], p[1], p[2])));
+    };
+    // Checks that do not build a Result per value: the errors are made only when one fails.
+    let finite = |p: &[f64; 3]| p[0].is_finite() && p[1].is_finite() && p[2].is_finite();
+    let non_finite =
+        |k: usize, p: [f64; 3]| Error::input(path, format!("vertex {k} has a non-finite coordinate ({}, {}, {})", p[0], p[1], p[2]));
+    // The cast saturates (NaN → 0), so a value that survives the round trip is an i32.
+    let integral = |v: f64| f64::from(v as i32) == v;
+    let non_integer = |k: usize, v: f64| Error::input(path, format!("vertex {k} has a non-integer label {v}"));
+    if let (Some((rows, stride)), Some(layout)) = (fixed, &layout) {
+        // The k-th value of property i.
+        #[inline(always)]
+        fn value(rows: &[u8], stride: usize, (at, ty): (usize, Scalar), be: bool, k: usize) -> f64 {
+            ty.read(&rows[k * stride + at..], be)
         }
-        out.xyz.push(p);
+        let (px, py, pz) = (layout[ix], layout[iy], layout[iz]);
+        for k in 0..n {
+            let p = [value(rows, stride, px, be, k), value(rows, stride, py, be, k), value(rows, stride, pz, be, k)];
+            if !finite(&p) {
+                return Err(non_finite(k, p));
+            }
+            out.xyz.push(p);
+        }
         if let (Some(i), Some(v)) = (iint, out.intensity.as_mut()) {
-            v.push(row[i] as f32);
+            v.extend((0..n).map(|k| value(rows, stride, layout[i], be, k) as f32));
         }
         if let (Some(i), Some(v)) = (ilab, out.label.as_mut()) {
-            if row[i].fract() != 0.0 || !row[i].is_finite() || row[i].abs() > i32::MAX as f64 {
-                return Err(Error::input(path, format!("vertex {k} has a non-integer label {}", row[i])));
+            for k in 0..n {
+                let l = value(rows, stride, layout[i], be, k);
+                if !integral(l) {
+                    return Err(non_integer(k, l));
+                }
+                v.push(l as i32);
             }
-            v.push(row[i] as i32);
+        }
+    } else {
+        let mut row = vec![0.0f64; vertex.properties.len()];
+        for k in 0..n {
+            for (j, p) in vertex.properties.iter().enumerate() {
+                let v = match p {
+                    Property::Scalar { ty, .. } => reader.scalar(*ty),
+                    Property::List { count, item } => reader.list(*count, *item).map(|_| 0.0),
+                };
+                row[j] = v.ok_or_else(|| ends_in(k))?;
+            }
+            let p = [row[ix], row[iy], row[iz]];
+            if !finite(&p) {
+                return Err(non_finite(k, p));
+            }
+            out.xyz.push(p);
+            if let (Some(i), Some(v)) = (iint, out.intensity.as_mut()) {
+                v.push(row[i] as f32);
+            }
+            if let (Some(i), Some(v)) = (ilab, out.label.as_mut()) {
+                if !integral(row[i]) {
+                    return Err(non_integer(k, row[i]));
+                }
+                v.push(row[i] as i32);
+            }
         }
     }
     // Elements after the vertices are skipped; leftover data means the header lied.
@@ -207,6 +268,12 @@ pub fn read_ply(path: &Path) -> Result<LidarPoints> {
 trait ValueReader {
     fn scalar(&mut self, ty: Scalar) -> Option<f64>;
     fn has_more(&mut self) -> bool;
+    /// Consumes `n` rows of `stride` bytes each: where in the body they start, or Err(rows
+    /// there are) when the data ends before. Only binary readers have rows of bytes.
+    fn fixed_rows(&mut self, n: usize, stride: usize) -> std::result::Result<usize, usize> {
+        let _ = (n, stride);
+        Err(0)
+    }
     fn list(&mut self, count: Scalar, item: Scalar) -> Option<()> {
         let c = self.scalar(count)?;
         if !(c >= 0.0 && c.fract() == 0.0) {
@@ -246,6 +313,16 @@ impl ValueReader for BinaryReader<'_> {
     }
     fn has_more(&mut self) -> bool {
         self.pos < self.data.len()
+    }
+    fn fixed_rows(&mut self, n: usize, stride: usize) -> std::result::Result<usize, usize> {
+        let left = self.data.len() - self.pos;
+        match n.checked_mul(stride) {
+            Some(len) if len <= left => {
+                self.pos += len;
+                Ok(self.pos - len)
+            }
+            _ => Err(left / stride.max(1)),
+        }
     }
 }
 
@@ -330,6 +407,44 @@ mod tests {
         let f = write(&binary(false, 2, 3));
         let e = read_ply(f.path()).unwrap_err().to_string();
         assert!(e.contains("more data"), "{e}");
+    }
+
+    /// The fixed-stride decoding (binary, scalars only) and the value-by-value one (a list
+    /// property in the vertex) read the same values and refuse the same bad ones.
+    #[test]
+    fn binary_rows_with_and_without_a_list_property() {
+        let file = |list: bool, label: f64, z: f32| {
+            let list_line = if list { "property list uchar int idx\n" } else { "" };
+            let mut b = format!("ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty double x\nproperty float y\n{list_line}property float z\nproperty ushort intensity\nproperty double label\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n").into_bytes();
+            for (i, l) in [(0u16, 3.0), (1, label)] {
+                b.extend(f64::from(i).to_le_bytes());
+                b.extend(2.5f32.to_le_bytes());
+                if list {
+                    b.push(2);
+                    b.extend(7i32.to_le_bytes());
+                    b.extend(8i32.to_le_bytes());
+                }
+                b.extend(if i == 1 { z } else { -1.0f32 }.to_le_bytes());
+                b.extend((100 + i).to_le_bytes());
+                b.extend(l.to_le_bytes());
+            }
+            b.push(1);
+            b.extend(0i32.to_le_bytes());
+            write(&b)
+        };
+        for list in [false, true] {
+            let f = file(list, -4.0, 6.0);
+            let p = read_ply(f.path()).unwrap();
+            assert_eq!(p.xyz, vec![[0.0, 2.5, -1.0], [1.0, 2.5, 6.0]], "list {list}");
+            assert_eq!(p.intensity, Some(vec![100.0, 101.0]));
+            assert_eq!(p.label, Some(vec![3, -4]));
+            let e = read_ply(file(list, 1.5, 6.0).path()).unwrap_err().to_string();
+            assert!(e.contains("vertex 1 has a non-integer label 1.5"), "{e}");
+            let e = read_ply(file(list, 3e10, 6.0).path()).unwrap_err().to_string();
+            assert!(e.contains("non-integer label"), "{e}");
+            let e = read_ply(file(list, 1.0, f32::INFINITY).path()).unwrap_err().to_string();
+            assert!(e.contains("vertex 1 has a non-finite coordinate"), "{e}");
+        }
     }
 
     #[test]

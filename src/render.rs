@@ -299,9 +299,7 @@ pub fn render(out: &Path, dir: &Path, truth: Option<&Path>, only_room: Option<&s
         let origin = o.iter().fold([0.0; 3], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]);
         let save = |img: &image::RgbImage, name: String| -> Result<PathBuf> {
             let path = dir.join(name);
-            crate::sink::write_atomic(&path, |f| {
-                img.write_to(&mut std::io::BufWriter::new(f), image::ImageFormat::Png).map_err(|e| Error::output(&path, e))
-            })?;
+            crate::sink::write_atomic(&path, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(&path, e)))?;
             Ok(path)
         };
         written.push(save(&panorama(&pts.xyz, &pts.temp, origin, step_deg), format!("panorama_{room}.png"))?);

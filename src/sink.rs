@@ -41,16 +41,24 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
+/// Buffer of [`write_atomic`]'s writer. The Parquet writer copies kept column chunks in
+/// 8 KiB pieces, which went to the file as one write call each (700 per partition rewrite).
+const WRITE_BUFFER: usize = 1 << 20;
+
+/// The writer [`write_atomic`] hands out: buffered, so callers need no buffer of their own.
+pub type AtomicFile = std::io::BufWriter<std::fs::File>;
+
 /// Writes `bytes` to `path` atomically (write aside, fsync, rename).
-pub fn write_atomic(path: &Path, write: impl FnOnce(&mut std::fs::File) -> Result<()>) -> Result<()> {
+pub fn write_atomic(path: &Path, write: impl FnOnce(&mut AtomicFile) -> Result<()>) -> Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| Error::output(dir, e))?;
     }
     let tmp = temp_path(path);
     let result = (|| {
-        let mut file = std::fs::File::create(&tmp).map_err(|e| Error::output(&tmp, e))?;
-        write(&mut file)?;
-        file.flush().map_err(|e| Error::output(&tmp, e))?;
+        let file = std::fs::File::create(&tmp).map_err(|e| Error::output(&tmp, e))?;
+        let mut buffered = std::io::BufWriter::with_capacity(WRITE_BUFFER, file);
+        write(&mut buffered)?;
+        let file = buffered.into_inner().map_err(|e| Error::output(&tmp, e.into_error()))?;
         file.sync_all().map_err(|e| Error::output(&tmp, e))?;
         std::fs::rename(&tmp, path).map_err(|e| Error::output(path, e))
     })();
