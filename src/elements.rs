@@ -13,6 +13,7 @@
 //! equals [`thermoflow_operators::clustering::components`] on the same points.
 use crate::error::{Error, Result};
 use crate::schema;
+use crate::weightcache::Weights;
 use arrow_array::{ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, UInt32Array};
 use differential_dataflow::algorithms::graphs::propagate::propagate;
 use differential_dataflow::input::{Input, InputSession};
@@ -24,7 +25,7 @@ use std::path::Path;
 use std::rc::Rc;
 use std::sync::Arc;
 use thermoflow_operators::clustering::{merge_fragments, Cell, ClusterParams, Fragment, Grid, MergeParams};
-use thermoflow_operators::elements::{summarise, ElementStats, Sample};
+use thermoflow_operators::elements::{summarise_weighted, ElementStats, Sample};
 use thermoflow_operators::selection::{median, Kind, SelectionParams};
 use timely::dataflow::operators::probe::Handle as ProbeHandle;
 
@@ -301,11 +302,13 @@ type Members = (Vec<Sample>, Vec<(String, u32)>);
 /// The elements of one room from its scans' selections and the cube → component labels:
 /// components merged by [`merge_fragments`], elements below `min_points` dropped, numbered by
 /// (kind, smallest cube): hot first.
+/// The surface weights come from `weights` (a room's cache, or [`Weights::none`]).
 pub fn room_elements(
     selections: &[&ScanSelection],
     labels: &HashMap<GridKey, GridKey>,
     params: &ClusterParams,
     merge: &MergeParams,
+    weights: &mut Weights,
 ) -> Vec<Element> {
     let grid = Grid::new(params.radius_m);
     let mut groups: BTreeMap<GridKey, Members> = BTreeMap::new();
@@ -351,7 +354,7 @@ pub fn room_elements(
         .enumerate()
         .map(|(i, ((_, kind, _), (samples, mut members)))| {
             members.sort_unstable();
-            Element { element: i as u32, kind, stats: summarise(&samples), members }
+            Element { element: i as u32, kind, stats: summarise_weighted(&samples, &weights.of(&samples)), members }
         })
         .collect()
 }

@@ -22,6 +22,7 @@ use crate::elements::{self, GridKey, ScanSelection, ScanThermal};
 use crate::error::{Error, Result};
 use crate::lineage::Recompute;
 use crate::process::{self, RunContext, ScanOutcome, ScanSummary};
+use crate::weightcache::Weights;
 use crossbeam::channel::{bounded, Receiver, Sender};
 use differential_dataflow::AsCollection;
 use serde::{Deserialize, Serialize};
@@ -145,16 +146,21 @@ fn room_elements<'scope>(
                             }
                         }
                         let labels = elements::label_map(&labels);
-                        let found = elements::room_elements(&sels, &labels, &ctx.params.clustering, &ctx.params.merge);
+                        let name = &ctx.campaign.rooms[room as usize].name;
+                        let mut weights = Weights::load(&ctx.out, name);
+                        let found = elements::room_elements(&sels, &labels, &ctx.params.clustering, &ctx.params.merge, &mut weights);
                         for e in &found {
                             match e.kind {
                                 Kind::Hot => r.hot += 1,
                                 Kind::Cold => r.cold += 1,
                             }
                         }
-                        let name = &ctx.campaign.rooms[room as usize].name;
                         let lineage = r.lineage(ctx.keys.rooms.get(name));
                         r.error = elements::write_room(&ctx.out, name, &found, lineage.as_ref()).err().map(|e| e.to_string());
+                        // The cache only saves time: a rerun without it computes the weights.
+                        if r.error.is_none() {
+                            let _ = weights.store(&ctx.out, name);
+                        }
                         r.seconds = t.elapsed().as_secs_f64();
                         output.session(&cap.expect("listed with a capability")).give(r);
                     }

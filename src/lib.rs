@@ -30,5 +30,6 @@ pub mod sensitivity;
 pub mod sink;
 pub mod thermal_tool;
 pub mod watch;
+pub mod weightcache;
 
 pub use error::{Error, Result};

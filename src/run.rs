@@ -198,6 +198,18 @@ fn remove_stale_partitions(out: &Path, done: &[&ScanSummary]) -> Result<()> {
     Ok(())
 }
 
+/// Removes the surface-weight caches of rooms no longer in the campaign.
+fn remove_stale_weights(out: &Path, campaign: &Campaign) {
+    let Ok(entries) = std::fs::read_dir(out.join(".thermoflow").join("weights")) else { return };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let known = name.strip_suffix(".bin").is_some_and(|r| campaign.rooms.iter().any(|x| x.name == r));
+        if !known && !name.starts_with('.') {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 /// Removes mesh cache entries of scans no longer in the campaign.
 fn remove_stale_meshes(out: &Path, campaign: &Campaign) {
     let Ok(rooms) = std::fs::read_dir(out.join(".thermoflow").join("mesh")) else { return };
@@ -478,6 +490,7 @@ pub(crate) fn finish(
     crate::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
     remove_stale_partitions(&opts.out, &done)?;
     remove_stale_meshes(&opts.out, campaign);
+    remove_stale_weights(&opts.out, campaign);
     // The dataflow wrote each room's elements as the room completed; a room without any
     // selected point (or whose scans were all skipped) gets empty tables here.
     let t_elements = Instant::now();

@@ -82,7 +82,7 @@ impl Grid {
     /// The cube of a point.
     #[inline]
     pub fn cell(&self, p: &[f64; 3]) -> Cell {
-        [(p[0] / self.side).floor() as i32, (p[1] / self.side).floor() as i32, (p[2] / self.side).floor() as i32]
+        p.map(|c| crate::floor_i64(c / self.side).clamp(i32::MIN.into(), i32::MAX.into()) as i32)
     }
 
     /// Offsets of the cubes that can hold a point within the radius of a point of the cube.
@@ -310,7 +310,7 @@ pub fn merge_fragments<K: PartialEq>(fragments: &[Fragment<'_, K>], params: &Mer
     let mut parent: Vec<usize> = (0..fragments.len()).collect();
     let Some(gap) = params.gap_m else { return parent };
     // Candidate pairs: fragments sharing a cube of side `gap` or touching neighbouring cubes.
-    let cube = |p: &[f64; 3]| [(p[0] / gap).floor() as i64, (p[1] / gap).floor() as i64, (p[2] / gap).floor() as i64];
+    let cube = |p: &[f64; 3]| p.map(|c| crate::floor_i64(c / gap));
     let mut cubes: HashMap<[i64; 3], Vec<usize>> = HashMap::default();
     for (i, f) in fragments.iter().enumerate() {
         let mut mine: Vec<[i64; 3]> = f.points.iter().map(cube).collect();
@@ -340,17 +340,21 @@ pub fn merge_fragments<K: PartialEq>(fragments: &[Fragment<'_, K>], params: &Mer
     candidates.sort_unstable();
     candidates.dedup();
     let g2 = gap * gap;
+    // A fragment's tree is built once, however many candidates it has.
+    let mut trees: HashMap<usize, kiddo::ImmutableKdTree<f64, 3>> = HashMap::default();
     for (a, b) in candidates {
         let (fa, fb) = (&fragments[a], &fragments[b]);
-        if (fa.median_c - fb.median_c).abs() > params.max_dt_k {
+        // Pairs already in one group change nothing.
+        if (fa.median_c - fb.median_c).abs() > params.max_dt_k || find(&mut parent, a) == find(&mut parent, b) {
             continue;
         }
-        let (small, large) = if fa.points.len() <= fb.points.len() { (fa, fb) } else { (fb, fa) };
-        let near = || {
-            let tree: kiddo::ImmutableKdTree<f64, 3> = kiddo::ImmutableKdTree::new_from_slice(large.points).expect("non-empty");
-            small.points.iter().any(|p| tree.query(p).nearest_one::<kiddo::SquaredEuclidean<f64>>().execute().distance <= g2)
-        };
-        if near() {
+        let (small, large) = if fa.points.len() <= fb.points.len() { (a, b) } else { (b, a) };
+        let tree = trees
+            .entry(large)
+            .or_insert_with(|| kiddo::ImmutableKdTree::new_from_slice(fragments[large].points).expect("fragments have points"));
+        let near =
+            fragments[small].points.iter().any(|p| tree.query(p).nearest_one::<kiddo::SquaredEuclidean<f64>>().execute().distance <= g2);
+        if near {
             let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
             parent[ra.max(rb)] = ra.min(rb);
         }

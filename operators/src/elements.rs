@@ -141,12 +141,18 @@ fn normal(points: &[[f64; 3]]) -> Option<[f64; 3]> {
 
 /// Summarises an element from its samples, area-weighted by [`surface_weights`].
 pub fn summarise(samples: &[Sample]) -> ElementStats {
-    let w = surface_weights(samples);
+    summarise_weighted(samples, &surface_weights(samples))
+}
+
+/// Summarises an element from its samples and their [`surface_weights`] `w` (computed
+/// earlier: they depend on the samples' geometry, not on their temperatures).
+pub fn summarise_weighted(samples: &[Sample], w: &[f64]) -> ElementStats {
+    assert_eq!(w.len(), samples.len(), "one weight per sample");
     let total: f64 = w.iter().sum();
     let mut centroid = [0.0; 3];
     let mut min = [f64::INFINITY; 3];
     let mut max = [f64::NEG_INFINITY; 3];
-    for (s, wi) in samples.iter().zip(&w) {
+    for (s, wi) in samples.iter().zip(w) {
         for k in 0..3 {
             centroid[k] += wi * s.position[k] / total;
             min[k] = min[k].min(s.position[k]);

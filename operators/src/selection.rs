@@ -140,7 +140,7 @@ pub fn median(v: &mut [f32]) -> Option<f64> {
 /// The neighbourhood median (module doc) of every point with a temperature, °C.
 pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
     let side = radius_m / CELLS_PER_RADIUS;
-    let cell_of = |p: &[f64; 3]| [(p[0] / side).floor() as i64, (p[1] / side).floor() as i64, (p[2] / side).floor() as i64];
+    let cell_of = |p: &[f64; 3]| p.map(|c| crate::floor_i64(c / side));
     // Each point's cell looked up once; the temperatures grouped by cell in one array (a
     // counting sort), not one growing vector per cell.
     let mut index: HashMap<[i64; 3], u32> = HashMap::default();
@@ -258,7 +258,7 @@ mod tests {
     /// The neighbourhood median as the module doc defines it, written plainly.
     fn reference_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
         let side = radius_m / CELLS_PER_RADIUS;
-        let cell = |p: &[f64; 3]| p.map(|c| (c / side).floor() as i64);
+        let cell = |p: &[f64; 3]| p.map(|c| crate::floor_i64(c / side));
         let mut cells: std::collections::BTreeMap<[i64; 3], Vec<f32>> = Default::default();
         for (p, t) in points.iter().zip(temps) {
             if let Some(t) = t {
