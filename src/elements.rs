@@ -405,8 +405,8 @@ pub fn write_room(out: &Path, room: &str, elements: &[Element], lineage: Option<
     let meta = || lineage.map(|l| (crate::lineage::METADATA_KEY, serde_json::to_string(l).expect("lineage serialises")));
     // element_points first: a room's tables are current only when both hold the same lineage,
     // so a crash between the two renames leaves them visibly out of date.
-    crate::sink::write_parquet_with(&dir("element_points"), &schema::element_points(), &[element_points_batch(elements)?], meta())?;
-    crate::sink::write_parquet_with(&dir("elements"), &schema::elements(), &[elements_batch(elements)?], meta())
+    crate::sink::write_parquet_with(&dir("element_points"), &schema::element_points(), &[element_points_batch(elements)?], meta(), None)?;
+    crate::sink::write_parquet_with(&dir("elements"), &schema::elements(), &[elements_batch(elements)?], meta(), None)
 }
 
 /// Reads x, y, z columns of a CSV file with a header (other columns ignored).

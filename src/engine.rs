@@ -363,6 +363,12 @@ pub fn run_scans(
             .map_err(|e| Error::Internal(format!("thread pool: {e}")))?,
     );
     let room_units = Arc::new(room_units);
+    // Partitions reach the disk on a thread of their own. Only in one process: in a cluster a
+    // scan's outcome travels to process 0 (which writes run.json) only once its partition is
+    // in place.
+    let committer = if layout.processes() == 1 { Some(Arc::new(crate::sink::Committer::new()?)) } else { None };
+    let commits = committer.clone();
+    let out = ctx.out.clone();
     let guards = timely::execute(layout.config(), move |worker| {
         let index = worker.index();
         let rx = receivers[index % threads].clone();
@@ -385,6 +391,7 @@ pub fn run_scans(
         let done = finished.clone();
         let room_units = room_units.clone();
         let (p1, p2, p3) = (pool.clone(), pool.clone(), pool.clone());
+        let commits = commits.clone();
         let input_ref = &mut input;
         worker.dataflow::<u64, _, _>(move |scope| {
             let tokens = scope.input_from(input_ref).container::<Vec<u64>>();
@@ -405,7 +412,7 @@ pub fn run_scans(
                 .map(move |r| p2.install(|| r.map(|w| process::fuse(&c5b, process::project_tir(&c5, process::project_rgb(&c4, w))))))
                 .map(move |r| {
                     p3.install(|| match r.map(|w| process::thermal_points(&c7, process::planck(&c6, w))) {
-                        Ok(w) => process::write_points(&c8, w),
+                        Ok(w) => process::write_points(&c8, w, commits.as_deref()),
                         Err(s) => ScanOutcome::Skipped(s),
                     })
                 });
@@ -498,6 +505,16 @@ pub fn run_scans(
         all.elements.extend(found);
     }
     let _ = loader.join();
+    // A partition that could not be put in place is a skipped scan, as a failed write is.
+    for (path, error) in committer.map(|c| c.finish()).unwrap_or_default() {
+        for o in all.outcomes.iter_mut() {
+            if let ScanOutcome::Done(s) = o {
+                if process::points_path(&out, &s.room, &s.scan) == path {
+                    *o = ScanOutcome::Skipped(process::Skipped { room: s.room.clone(), scan: s.scan.clone(), error: error.to_string() });
+                }
+            }
+        }
+    }
     all.outcomes.sort_by(|a, b| outcome_key(a).cmp(&outcome_key(b)));
     all.elements.sort_by_key(|r| r.room);
     Ok(all)

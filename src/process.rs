@@ -489,7 +489,10 @@ pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let room_from_lidar = room.room_from_world * world_from_lidar;
     let (r, t) = room_from_lidar.matrix_parts();
     w.xyz_room = w.lidar.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect();
-    w.range_m = w.lidar.xyz.par_iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() as f32).collect();
+    // The range is a geometry column: a partial recomputation keeps the stored one.
+    if w.redo.is_none() {
+        w.range_m = w.lidar.xyz.par_iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() as f32).collect();
+    }
     w.room_from_lidar = Some(room_from_lidar);
     w.times.register = t0.elapsed().as_secs_f64();
     w
@@ -984,7 +987,9 @@ fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
 
 /// Stage "Write points": the scan's partition with its lineage, atomically; returns the
 /// scan's summary.
-pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
+/// With `committer`, the partition's fsync and rename are left to it (its failures are the
+/// caller's to report).
+pub fn write_points(ctx: &RunContext, mut w: ScanWork, committer: Option<&crate::sink::Committer>) -> ScanOutcome {
     let t0 = Instant::now();
     let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
     let tir = w.tir_cols.as_ref().expect("project_tir ran");
@@ -1021,7 +1026,7 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
         (crate::lineage::METADATA_KEY, serde_json::to_string(&l).expect("lineage serialises"))
     });
     let result = match &w.redo {
-        None => points_batch(&w).and_then(|b| crate::sink::write_parquet_with(&path, &schema::points(), &[b], lineage)),
+        None => points_batch(&w).and_then(|b| crate::sink::write_parquet_with(&path, &schema::points(), &[b], lineage, committer)),
         // A partial recomputation encodes the recomputed groups' columns and copies the others.
         Some(r) => {
             let mut names: Vec<&str> = Vec::new();
@@ -1033,7 +1038,7 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork) -> ScanOutcome {
             let schema = schema::points();
             let indices = names.iter().map(|c| schema.index_of(c).expect("group columns are points columns"));
             let replace = indices.zip(points_columns(&w, r.what, false)).collect();
-            crate::sink::rewrite_parquet(&path, (&path, r.file.clone()), &schema, &replace, lineage)
+            crate::sink::rewrite_parquet(&path, (&path, r.file.clone()), &schema, &replace, lineage, committer)
         }
     };
     if let Err(e) = result {
