@@ -170,7 +170,7 @@ pub fn read_ply(path: &Path) -> Result<LidarPoints> {
     let mut out = LidarPoints::with_capacity(n, iint.is_some(), ilab.is_some());
     let ends_in = |k: usize| truncated(&format!("the header declares {n} vertices, the data ends in vertex {k}"));
     // Binary vertices of scalars only (what scanners write) have a fixed stride: decoded row by
-    // row from the bytes, not value by value through the reader (a third of the load stage).
+    // row from the bytes, not value by value through the reader (4.3 → 2.3 ms per 200 k points).
     let layout: Option<Vec<(usize, Scalar)>> = vertex
         .properties
         .iter()

@@ -112,7 +112,7 @@ pub struct Committer {
 pub type Failures = Vec<(PathBuf, Error)>;
 
 impl Committer {
-    /// Files written but not yet committed, at most.
+    /// Files waiting for the commit thread, at most (one more may be in its hands).
     const QUEUE: usize = 4;
 
     /// A committer and its thread.

@@ -48,19 +48,26 @@ def set_emissivity(campaign: Path, e: float):
     p.write_text(text)
 
 
-def kill_at_random(campaign, out, rng, seconds, times):
+def kill_at_random(campaign, out, rng, seconds, times, reset=None):
     """Starts runs on `out` and SIGKILLs each at a random moment; checks the output after each.
-    Returns how many kills left work undone."""
+    Returns how many kills left work undone. With `reset` (a copy of `out` before the run),
+    each attempt starts from it, so every kill interrupts a whole run, however short; then
+    attempts go on (up to 3 × `times`) until one left work undone."""
     interrupted = 0
-    for _ in range(times):
+    attempts = 0
+    while attempts < times or (reset is not None and interrupted == 0 and attempts < 3 * times):
+        if reset is not None:
+            shutil.rmtree(out, ignore_errors=True)
+            shutil.copytree(reset, out)
         p = subprocess.Popen([exe(), "run", str(campaign), "--out", str(out), "--quiet"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(0.05, 0.9 * seconds))
+        time.sleep(rng.uniform(min(0.05, 0.2 * seconds), 0.9 * seconds))
         p.send_signal(signal.SIGKILL)
         p.wait()
         assert_readable(out)
         plan = explain(campaign, out)  # the lineage says what is left
         interrupted += not plan["current"]
+        attempts += 1
     return interrupted
 
 
@@ -92,9 +99,11 @@ def test_sigkill_during_run_and_reprocess(tmp_path):
     thermoflow("run", camp, "--out", clean_b, "--quiet")
     plan = explain(camp, out)
     assert not plan["current"] and all(s["recompute"] == ["thermal"] for s in plan["scans"]), plan
-    probe = tmp_path / "probe"  # how long the reprocess takes
+    before = tmp_path / "before"  # the output before the reprocess; each kill starts from it
+    probe = tmp_path / "probe"  # how long the reprocess takes (well under a second)
+    shutil.copytree(out, before)
     shutil.copytree(out, probe)
     t0 = time.monotonic()
     thermoflow("run", camp, "--out", probe, "--quiet")
-    assert kill_at_random(camp, out, rng, time.monotonic() - t0, 4) >= 1
+    assert kill_at_random(camp, out, rng, time.monotonic() - t0, 4, reset=before) >= 1
     finish_and_compare(camp, out, clean_b)
