@@ -258,7 +258,7 @@ mod tests {
     /// The neighbourhood median as the module doc defines it, written plainly.
     fn reference_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
         let side = radius_m / CELLS_PER_RADIUS;
-        let cell = |p: &[f64; 3]| p.map(|c| crate::floor_i64(c / side));
+        let cell = |p: &[f64; 3]| p.map(|c| (c / side).floor() as i64);
         let mut cells: std::collections::BTreeMap<[i64; 3], Vec<f32>> = Default::default();
         for (p, t) in points.iter().zip(temps) {
             if let Some(t) = t {
