@@ -528,14 +528,41 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     w
 }
 
-fn project<S: Copy + Send + Sync>(
+/// A camera image read at a projected point: the nearest pixel, or bilinear over the taps on
+/// the point's own surface.
+trait SampleAt {
+    type Value: Copy + Send + Sync;
+    fn at(&self, sampling: Sampling, p: &Projected) -> Option<Self::Value>;
+}
+
+impl SampleAt for RgbImage {
+    type Value = [u8; 3];
+    fn at(&self, sampling: Sampling, p: &Projected) -> Option<[u8; 3]> {
+        match sampling {
+            Sampling::Nearest => self.nearest(p.pixel?),
+            Sampling::Bilinear => self.bilinear(p.pixel?, p.same_surface),
+        }
+    }
+}
+
+impl SampleAt for RawImage {
+    type Value = f64;
+    fn at(&self, sampling: Sampling, p: &Projected) -> Option<f64> {
+        match sampling {
+            Sampling::Nearest => self.nearest(p.pixel?).map(f64::from),
+            Sampling::Bilinear => self.bilinear(p.pixel?, p.same_surface),
+        }
+    }
+}
+
+fn project<I: SampleAt + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     scope: OccluderScope,
     w: &ScanWork,
     sampling: Sampling,
-    sample: impl Fn(&Projected) -> Option<S> + Sync,
-) -> (CameraColumns<S>, Vec<Projected>) {
+    image: &I,
+) -> (CameraColumns<I::Value>, Vec<Projected>) {
     // Nearest-pixel sampling needs no neighbouring-pixel mask.
     let params = &VisibilityParams { surface_taps: sampling == Sampling::Bilinear, ..*params };
     // The room's other scans, mapped into this scan's LiDAR frame.
@@ -553,7 +580,7 @@ fn project<S: Copy + Send + Sync>(
     let proj = project_visible(&setup.camera, pose, &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), &surfaces, params);
     let pixel = proj.iter().map(|p| p.pixel.map(|px| (px.u as f32, px.v as f32))).collect();
     let visible: Vec<bool> = proj.iter().map(|p| p.visibility == Visibility::Visible).collect();
-    let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { sample(p) } else { None }).collect();
+    let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { image.at(sampling, p) } else { None }).collect();
     let n_occluded = proj.iter().filter(|p| p.visibility == Visibility::Occluded).count() as u64;
     (CameraColumns { pixel, visible, sample, n_occluded }, proj)
 }
@@ -576,10 +603,7 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         ctx.params.rgb_scope,
         &w,
         ctx.params.rgb_sampling,
-        |p| match ctx.params.rgb_sampling {
-            Sampling::Nearest => w.rgb.nearest(p.pixel?),
-            Sampling::Bilinear => w.rgb.bilinear(p.pixel?, p.same_surface),
-        },
+        w.rgb.as_ref(),
     );
     w.rgb_cols = Some(cols);
     w.rgb = Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() });
@@ -621,10 +645,7 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         ctx.params.tir_scope,
         &w,
         ctx.params.tir_sampling,
-        |p| match ctx.params.tir_sampling {
-            Sampling::Nearest => w.tir.nearest(p.pixel?).map(f64::from),
-            Sampling::Bilinear => w.tir.bilinear(p.pixel?, p.same_surface),
-        },
+        w.tir.as_ref(),
     );
     w.tir_distance = proj
         .iter()
@@ -733,38 +754,14 @@ pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let p = &ctx.params;
     let cal = &ctx.campaign.calibration;
     if p.rgb && p.rgb_fusion != Fusion::Off && w.room.is_some() {
-        let bilinear = p.rgb_sampling == Sampling::Bilinear;
         let mut cols = w.rgb_cols.take().expect("project_rgb runs before fuse");
         let luminance = |c: &[u8; 3]| 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
-        fuse_camera(&cal.rgb, &p.rgb_visibility, p.rgb_fusion, &w, &mut cols, luminance, |m, pr| {
-            let px = pr.pixel?;
-            if bilinear {
-                m.rgb.bilinear(px, pr.same_surface)
-            } else {
-                m.rgb.nearest(px)
-            }
-        });
+        fuse_camera(&cal.rgb, &p.rgb_visibility, p.rgb_fusion, &w, &mut cols, luminance, |m, pr| m.rgb.at(p.rgb_sampling, pr));
         w.rgb_cols = Some(cols);
     }
     if p.tir && p.tir_fusion != Fusion::Off && w.room.is_some() {
-        let bilinear = p.tir_sampling == Sampling::Bilinear;
         let mut cols = w.tir_cols.take().expect("project_tir runs before fuse");
-        let replaced = fuse_camera(
-            &cal.tir,
-            &p.tir_visibility,
-            p.tir_fusion,
-            &w,
-            &mut cols,
-            |r| *r,
-            |m, pr| {
-                let px = pr.pixel?;
-                if bilinear {
-                    m.tir.bilinear(px, pr.same_surface)
-                } else {
-                    m.tir.nearest(px).map(f64::from)
-                }
-            },
-        );
+        let replaced = fuse_camera(&cal.tir, &p.tir_visibility, p.tir_fusion, &w, &mut cols, |r| *r, |m, pr| m.tir.at(p.tir_sampling, pr));
         for (i, d) in replaced {
             w.tir_distance[i] = d;
         }

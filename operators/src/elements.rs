@@ -203,13 +203,8 @@ mod tests {
     /// samples within reach (the normal from those) and spots with fewer (a query of its own).
     #[test]
     fn surface_weights_match_brute_force() {
-        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::rng::XorShift::new(0x9e37_79b9_7f4a_7c15);
+        let mut next = || rng.unit();
         let mut samples = Vec::new();
         for scan in 0..2u32 {
             for _ in 0..600 {

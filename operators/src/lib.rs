@@ -23,6 +23,7 @@ pub mod pnp;
 pub mod radiometry;
 pub mod registration;
 pub mod rig;
+pub mod rng;
 pub mod sampling;
 pub mod selection;
 pub mod targets;
@@ -47,13 +48,8 @@ mod tests {
     fn floor_i64_is_floor() {
         let mut v = vec![0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.9999999999999996, -2.0000000000000004, 1e18, -1e18, 9.3e18, -9.3e18];
         v.extend([1e300, -1e300, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, 4503599627370497.0]);
-        let mut x = 0x2545_f491_4f6c_dd1du64;
-        for _ in 0..100_000 {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            v.push(((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1e3);
-        }
+        let mut rng = crate::rng::XorShift::new(0x2545_f491_4f6c_dd1d);
+        v.extend((0..100_000).map(|_| (rng.unit() - 0.5) * 1e3));
         for x in v {
             assert_eq!(super::floor_i64(x), x.floor() as i64, "{x}");
         }

@@ -160,13 +160,8 @@ pub struct Coverage {
 /// counts those no pose sees; and the smallest image overlap of a pose with its best
 /// neighbour.
 pub fn coverage(poses: &[Pose], fov: Fov, rom_pitch_deg: f64, n: usize, seed: u64) -> Coverage {
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut unit = || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = crate::rng::XorShift::new(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+    let mut unit = || rng.unit();
     let zmin = rom_pitch_deg.to_radians().cos();
     let mut uncovered = 0;
     for _ in 0..n {
@@ -221,13 +216,8 @@ pub fn tour(poses: &[Pose], w_yaw: f64, w_pitch: f64) -> Vec<usize> {
     if n < 8 {
         return best;
     }
-    let mut s = 0x2545_F491_4F6C_DD1Du64;
-    let mut pick = |lo: usize, hi: usize| {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        lo + (s % (hi - lo) as u64) as usize
-    };
+    let mut rng = crate::rng::XorShift::new(0x2545_F491_4F6C_DD1D);
+    let mut pick = |lo: usize, hi: usize| lo + rng.below(hi - lo);
     for _ in 0..TOUR_KICKS {
         // Double bridge on the open path (the start stays): A B C D → A C B D.
         let mut cuts = [pick(1, n), pick(1, n), pick(1, n)];

@@ -284,13 +284,8 @@ pub fn ransac(
     let inliers_of = |pose: &PnpSolution| -> Vec<bool> {
         reprojection_errors(camera, pose, points, pixels).iter().map(|e| e.is_some_and(|e| e <= threshold_px)).collect()
     };
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut next = |m: usize| {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s % m as u64) as usize
-    };
+    let mut rng = crate::rng::XorShift::new(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+    let mut next = |m: usize| rng.below(m);
     let mut best: Option<(usize, Vec<bool>)> = None;
     let mut needed = max_iterations;
     let mut iterations = 0;

@@ -289,13 +289,8 @@ mod tests {
 
     #[test]
     fn neighbourhood_median_matches_its_definition() {
-        let mut rng = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::rng::XorShift::new(0x2545_f491_4f6c_dd1d);
+        let mut next = || rng.unit();
         let points: Vec<[f64; 3]> = (0..3000).map(|_| [next() * 3.0 - 1.0, next() * 2.0, next() * 0.6]).collect();
         let temps: Vec<Option<f32>> = (0..3000).map(|i| (i % 11 != 0).then(|| 15.0 + 10.0 * next() as f32)).collect();
         assert_eq!(neighbourhood_median(&points, &temps, 0.8), reference_median(&points, &temps, 0.8));
