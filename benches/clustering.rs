@@ -104,6 +104,30 @@ fn bench_clustering(c: &mut Criterion) {
             })
         })
     });
+    let scans_r = scans_for.clone();
+    g.bench_function("differential update: the 25th scan is retracted", |b| {
+        b.iter_custom(|iters| {
+            let scans = scans_r.clone();
+            timely::execute_directly(move |worker| {
+                let mut inc = IncrementalClusters::new(worker, params);
+                for s in &scans {
+                    inc.upsert(s);
+                }
+                inc.settle(worker);
+                let last = scans.last().expect("25 scans");
+                let mut total = Duration::ZERO;
+                for _ in 0..iters {
+                    let t = Instant::now();
+                    inc.retract(last.room, last.scan);
+                    inc.settle(worker);
+                    total += t.elapsed();
+                    inc.upsert(last);
+                    inc.settle(worker);
+                }
+                total
+            })
+        })
+    });
     g.finish();
 }
 

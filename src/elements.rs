@@ -1,23 +1,23 @@
 //! Element recognition in the engine: the incremental clustering of a room's selected points
-//! as a differential dataflow, and the `elements` / `element_points` tables (DESIGN §4).
+//! in the dataflow, and the `elements` / `element_points` tables (DESIGN §4).
 //!
 //! ```text
-//! selected points of a scan ─► cube records, sent to their block and to the blocks whose halo
-//!   they are in ─► Reduce "Cluster: block links" (per block: cube sizes + linked cube pairs)
-//!   ─► propagate (min cube label over links) ─► Reduce "Cluster: sizes" ─► ≥ min_points
-//!   ─► (cube, cluster label)
+//! selected points of a scan ─► cube records (one per scan and cube), a differential
+//!   collection ─► exchanged by (room, kind) ─► "Cluster: incremental components"
+//!   ─► (cube, cluster label) changes, a differential collection
 //! ```
-//! Adding, replacing or retracting a scan changes only the records of its cubes; differential
-//! dataflow recomputes the blocks they touch and the labels of the components they join or
-//! split. The cube predicate is [`Grid::linked`], the one the batch kernel uses, so the result
-//! equals [`thermoflow_operators::clustering::components`] on the same points.
+//! Adding, replacing or retracting a scan changes only the records of its cubes. The operator
+//! ([`thermoflow_operators::incremental`]) tests only the new points against their neighbours,
+//! re-tests only the links of cubes that lost points, splits only components that lost a
+//! link, and relabels only the components it touched. The predicate is the batch kernel's
+//! ([`Grid::within`]), so the result equals [`thermoflow_operators::clustering::components`]
+//! on the same points after every change.
 use crate::error::{Error, Result};
 use crate::schema;
 use crate::weightcache::Weights;
 use arrow_array::{ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, UInt32Array};
-use differential_dataflow::algorithms::graphs::propagate::propagate;
 use differential_dataflow::input::{Input, InputSession};
-use differential_dataflow::VecCollection;
+use differential_dataflow::{AsCollection, VecCollection};
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 use std::collections::{BTreeMap, HashMap};
@@ -26,8 +26,12 @@ use std::rc::Rc;
 use std::sync::Arc;
 use thermoflow_operators::clustering::{merge_fragments, Cell, ClusterParams, Fragment, Grid, MergeParams};
 use thermoflow_operators::elements::{summarise_weighted, ElementStats, Sample};
+use thermoflow_operators::incremental::{CubeUpdate, IncrementalComponents};
 use thermoflow_operators::selection::{median, Kind, SelectionParams};
+use timely::dataflow::channels::pact::Exchange as ExchangePact;
+use timely::dataflow::operators::generic::operator::Operator;
 use timely::dataflow::operators::probe::Handle as ProbeHandle;
+use timely::dataflow::operators::Capability;
 
 /// A point with a temperature.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -110,7 +114,7 @@ pub fn select_room(scans: &[&ScanThermal], params: &SelectionParams) -> Vec<Scan
         .collect()
 }
 
-/// (room, kind, block or cube): the keys of the clustering dataflow.
+/// (room, kind, cube): the keys of the clustering dataflow.
 pub type GridKey = (u32, Kind, Cell);
 
 /// The points of one scan in one cube. Positions are f64 bit patterns (records must be Ord).
@@ -124,78 +128,76 @@ pub struct CubeRecord {
     pub points: Vec<[u64; 3]>,
 }
 
-#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-enum BlockOut {
-    /// A cube of the block and its number of points.
-    Cube(Cell, u64),
-    /// A linked pair (cube of the block, neighbour).
-    Link(Cell, Cell),
-}
-
-/// The input records of a scan's selection: each cube's points to its block and to the
-/// blocks whose halo holds it.
+/// The input records of a scan's selection: its points grouped by cube.
 pub fn records(sel: &ScanSelection, params: &ClusterParams) -> Vec<(GridKey, CubeRecord)> {
     let grid = Grid::new(params.radius_m);
     let mut cubes: BTreeMap<(Kind, Cell), Vec<[u64; 3]>> = BTreeMap::new();
     for p in &sel.points {
         cubes.entry((p.kind, grid.cell(&p.position))).or_default().push(p.position.map(f64::to_bits));
     }
-    let mut out = Vec::with_capacity(cubes.len() * 2);
-    for ((kind, cube), points) in cubes {
-        let rec = CubeRecord { cube, scan: sel.scan, points };
-        for b in Grid::halo_blocks(&cube) {
-            out.push(((sel.room, kind, b), rec.clone()));
-        }
-        out.push(((sel.room, kind, Grid::block_of(&cube)), rec));
-    }
-    out
+    cubes.into_iter().map(|((kind, cube), points)| ((sel.room, kind, cube), CubeRecord { cube, scan: sel.scan, points })).collect()
 }
+
+/// A cube record's update in the dataflow's input stream.
+type RecordUpdate = ((GridKey, CubeRecord), u64, isize);
+/// The record changes of one time, held until the input frontier passes it.
+type Pending = BTreeMap<u64, (Capability<u64>, Vec<((GridKey, CubeRecord), isize)>)>;
+/// A record decoded for [`IncrementalComponents::update`]: cube, scan, points, diff.
+type Decoded = (Cell, u32, Vec<[f64; 3]>, isize);
 
 /// The clustering dataflow: from cube records to (cube, cluster label) of every cube in a
 /// cluster of ≥ min_points points. The label is the cluster cube of least rank ([`Grid::rank`]).
+///
+/// The records of a room and kind meet on one worker, where an [`IncrementalComponents`]
+/// applies each time's consolidated changes once the input frontier has passed it and emits
+/// the label changes at that time.
 pub fn cluster_dataflow<'s>(
     input: VecCollection<'s, u64, (GridKey, CubeRecord)>,
     params: ClusterParams,
 ) -> VecCollection<'s, u64, (GridKey, GridKey)> {
-    let grid = Grid::new(params.radius_m);
-    let per_block = input.reduce_named("Cluster: block links", move |key: &GridKey, recs: &[(&CubeRecord, isize)], out| {
-        let mut cubes: foldhash::HashMap<Cell, Vec<[f64; 3]>> = Default::default();
-        for (rec, diff) in recs {
-            // A record present more than once (an input inserted twice) counts once.
-            if *diff > 0 {
-                cubes.entry(rec.cube).or_default().extend(rec.points.iter().map(|p| p.map(f64::from_bits)));
+    let route = |u: &RecordUpdate| {
+        let (room, kind, _) = (u.0).0;
+        u64::from(room) * 2 + u64::from(kind == Kind::Cold)
+    };
+    input
+        .inner
+        .unary_frontier(ExchangePact::new(route), "Cluster: incremental components", move |_cap, _info| {
+            let mut pending: Pending = BTreeMap::new();
+            let mut state: HashMap<(u32, Kind), IncrementalComponents> = HashMap::new();
+            move |(input, frontier), output| {
+                input.for_each_stamp(|cap, data| {
+                    for (rec, t, d) in data.flat_map(|d| d.drain(..)) {
+                        pending.entry(t).or_insert_with(|| (cap.delayed(&t, output.output_index()), Vec::new())).1.push((rec, d));
+                    }
+                });
+                while let Some((&t, _)) = pending.first_key_value() {
+                    if frontier.frontier().less_equal(&t) {
+                        break;
+                    }
+                    let (cap, mut ups) = pending.remove(&t).expect("first key");
+                    differential_dataflow::consolidation::consolidate(&mut ups);
+                    let mut groups: BTreeMap<(u32, Kind), Vec<Decoded>> = BTreeMap::new();
+                    for (((room, kind, _), rec), d) in ups {
+                        let points = rec.points.iter().map(|p| p.map(f64::from_bits)).collect();
+                        groups.entry((room, kind)).or_default().push((rec.cube, rec.scan, points, d));
+                    }
+                    let mut session = output.session(&cap);
+                    for ((room, kind), recs) in groups {
+                        let inc = state.entry((room, kind)).or_insert_with(|| IncrementalComponents::new(&params));
+                        let updates: Vec<CubeUpdate> = recs
+                            .iter()
+                            .map(|(cube, scan, points, diff)| CubeUpdate { cube: *cube, scan: *scan, points, diff: *diff })
+                            .collect();
+                        let changes = inc.update(&updates);
+                        if inc.is_empty() {
+                            state.remove(&(room, kind));
+                        }
+                        session.give_iterator(changes.into_iter().map(|(c, l, d)| (((room, kind, c), (room, kind, l)), t, d)));
+                    }
+                }
             }
-        }
-        let mut items: Vec<BlockOut> = cubes
-            .iter()
-            .filter(|(c, _)| Grid::block_of(c) == key.2)
-            .map(|(c, pts)| BlockOut::Cube(*c, pts.len() as u64))
-            .chain(grid.block_links(&key.2, &cubes).into_iter().map(|(a, b)| BlockOut::Link(a, b)))
-            .collect();
-        items.sort_unstable();
-        out.extend(items.into_iter().map(|i| (i, 1isize)));
-    });
-    let cubes = per_block.clone().flat_map(|((room, kind, _), o)| match o {
-        BlockOut::Cube(c, n) => Some(((room, kind, c), n)),
-        BlockOut::Link(..) => None,
-    });
-    let links = per_block.flat_map(|((room, kind, _), o)| match o {
-        BlockOut::Link(a, b) => Some(((room, kind, a), (room, kind, b))),
-        BlockOut::Cube(..) => None,
-    });
-    // Labels ordered by the cube's rank (a hash), so an added scan rarely relabels a component.
-    let labels = propagate(links, cubes.clone().map(|(c, _)| (c, (Grid::rank(&c.2), c)))).map(|(c, (_, label))| (c, label));
-    let min_points = params.min_points as u64;
-    let big = labels
-        .clone()
-        .join_map(cubes, |_cube, label, n| (*label, *n))
-        .reduce_named("Cluster: sizes", |_label, sizes: &[(&u64, isize)], out| {
-            let total: u64 = sizes.iter().map(|(n, d)| **n * (*d).max(0) as u64).sum();
-            out.push((total, 1isize));
         })
-        .filter(move |(_, total)| *total >= min_points)
-        .map(|(label, _)| label);
-    labels.map(|(cube, label)| (label, cube)).semijoin(big).map(|(label, cube)| (cube, label))
+        .as_collection()
 }
 
 /// The accumulated output of the clustering: (cube, label) → multiplicity.

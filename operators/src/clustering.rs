@@ -4,9 +4,9 @@
 //! Exact, on a grid instead of a k-d tree: the cube side is `radius / √3`, so any two points
 //! of one cube are linked and the graph reduces to cubes. Two cubes are linked when some pair
 //! of their points is within `radius`; only cubes up to two apart on each axis can be
-//! ([`Grid::neighbour_offsets`]). The same cube graph is what the incremental (differential)
-//! clustering of the engine maintains, block by block ([`Grid::block_of`]), so batch and
-//! incremental results are the same partition by construction of the same predicate.
+//! ([`Grid::neighbour_offsets`]). The same cube graph, with the same predicate
+//! ([`Grid::within`]), is what [`crate::incremental`] maintains for the engine as scans come
+//! and go, so batch and incremental results are the same partition.
 //!
 //! ```
 //! use thermoflow_operators::clustering::{components, ClusterParams};
@@ -30,9 +30,6 @@ use foldhash::HashMap;
 pub const DEFAULT_RADIUS_M: f64 = 0.04;
 /// Default smallest cluster (seed 002: 50 points).
 pub const DEFAULT_MIN_POINTS: usize = 50;
-/// Cubes per block edge of the incremental clustering (measured: 8 → 129 ms, 16 → 98 ms,
-/// 32 → 54 ms, 64 → 51 ms per scan update in `cargo bench --bench clustering`).
-pub const BLOCK_CELLS: i32 = 32;
 
 /// Parameters of the clustering.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -102,95 +99,15 @@ impl Grid {
         x ^ (x >> 31)
     }
 
-    /// The block of a cube.
+    /// Whether two points are within the radius (the one link predicate of every kernel).
     #[inline]
-    pub fn block_of(c: &Cell) -> Cell {
-        [c[0].div_euclid(BLOCK_CELLS), c[1].div_euclid(BLOCK_CELLS), c[2].div_euclid(BLOCK_CELLS)]
-    }
-
-    /// Blocks other than its own that need cube `c` to find their links (c is within two
-    /// cubes of their boundary).
-    pub fn halo_blocks(c: &Cell) -> Vec<Cell> {
-        let own = Self::block_of(c);
-        let axis = |k: usize| {
-            let r = c[k].rem_euclid(BLOCK_CELLS);
-            let mut v = vec![own[k]];
-            if r < 2 {
-                v.push(own[k] - 1);
-            }
-            if r >= BLOCK_CELLS - 2 {
-                v.push(own[k] + 1);
-            }
-            v
-        };
-        let (a, b, d) = (axis(0), axis(1), axis(2));
-        let mut out = Vec::new();
-        for &x in &a {
-            for &y in &b {
-                for &z in &d {
-                    if [x, y, z] != own {
-                        out.push([x, y, z]);
-                    }
-                }
-            }
-        }
-        out
+    pub fn within(&self, p: &[f64; 3], q: &[f64; 3]) -> bool {
+        (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= self.radius2
     }
 
     /// Whether some point of `a` is within the radius of some point of `b`.
     pub fn linked(&self, a: &[[f64; 3]], b: &[[f64; 3]]) -> bool {
-        a.iter().any(|p| b.iter().any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= self.radius2))
-    }
-
-    /// A sparse link set of the cubes of `block` with the same connected components as all
-    /// their linked pairs: each local component (within the block) as a star on its smallest
-    /// cube, both directions; and for links leaving the block, (star centre, outside cube)
-    /// once per pair. The outside cube's own block reports the reverse, so the union over
-    /// all blocks connects exactly what the cube graph connects, with far fewer edges and a
-    /// small diameter (label propagation converges in a few rounds). `cubes` holds the
-    /// block's cubes and its halo.
-    pub fn block_links(&self, block: &Cell, cubes: &HashMap<Cell, Vec<[f64; 3]>>) -> Vec<(Cell, Cell)> {
-        let mut own: Vec<Cell> = cubes.keys().filter(|c| Self::block_of(c) == *block).copied().collect();
-        // Roots are the first in this order (see `rank`).
-        own.sort_unstable_by_key(|c| (Self::rank(c), *c));
-        let index: HashMap<Cell, usize> = own.iter().enumerate().map(|(i, c)| (*c, i)).collect();
-        let mut parent: Vec<usize> = (0..own.len()).collect();
-        let mut outside: Vec<(usize, Cell)> = Vec::new();
-        for (a, c) in own.iter().enumerate() {
-            let pts = &cubes[c];
-            for o in &self.offsets {
-                let n = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
-                let Some(q) = cubes.get(&n) else { continue };
-                match index.get(&n) {
-                    Some(&b) if b > a => {
-                        if find(&mut parent, a) != find(&mut parent, b) && self.linked(pts, q) {
-                            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-                            parent[ra.max(rb)] = ra.min(rb);
-                        }
-                    }
-                    Some(_) => {}
-                    None => outside.push((a, n)),
-                }
-            }
-        }
-        let mut out = Vec::new();
-        for a in 0..own.len() {
-            let r = find(&mut parent, a);
-            if r != a {
-                out.push((own[a], own[r]));
-                out.push((own[r], own[a]));
-            }
-        }
-        let mut seen: std::collections::HashSet<(usize, Cell)> = std::collections::HashSet::new();
-        for (a, n) in outside {
-            let r = find(&mut parent, a);
-            if !seen.contains(&(r, n)) && self.linked(&cubes[&own[a]], &cubes[&n]) {
-                seen.insert((r, n));
-                out.push((own[r], n));
-            }
-        }
-        out.sort_unstable();
-        out
+        a.iter().any(|p| b.iter().any(|q| self.within(p, q)))
     }
 }
 
@@ -512,19 +429,6 @@ mod tests {
             let (a, b) = (g.cell(&p), g.cell(&q));
             let o = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
             assert!(o == [0, 0, 0] || g.neighbour_offsets().contains(&o), "{o:?}");
-        }
-    }
-
-    #[test]
-    fn halo_blocks_hold_every_neighbour_of_a_block() {
-        let g = Grid::new(0.1);
-        for c in [[0, 0, 0], [15, 1, -1], [-17, 14, 30], [7, 7, 7]] {
-            let halo = Grid::halo_blocks(&c);
-            for o in g.neighbour_offsets() {
-                let n = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
-                let b = Grid::block_of(&n);
-                assert!(b == Grid::block_of(&c) || halo.contains(&b), "{c:?} → {n:?}");
-            }
         }
     }
 }

@@ -16,6 +16,7 @@ pub mod clustering;
 pub mod elements;
 pub mod frames;
 pub mod fusion;
+pub mod incremental;
 pub mod intrinsics;
 pub mod metrics;
 pub mod planning;
