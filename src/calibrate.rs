@@ -871,46 +871,74 @@ pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
     calibrate_head_of(&crate::campaign::Campaign::open(campaign)?, rooms)
 }
 
+/// A station's scans prepared for registration: up to 30 k points of each (every k-th), their
+/// normals (12 neighbours), and the recorded yaw and pitch, radians.
+pub struct Station {
+    /// Scan names, in the room's order.
+    pub scans: Vec<String>,
+    /// Points and normals per scan, LiDAR frame.
+    pub surfaces: Vec<thermoflow_operators::registration::ScanSurface>,
+    /// (yaw, pitch) per scan.
+    pub angles: Vec<(f64, f64)>,
+}
+
+/// Reads a room's scans for registration.
+pub fn load_station(room: &crate::campaign::RoomInfo) -> Result<Station> {
+    use thermoflow_operators::registration::estimate_normals;
+    let mut st = Station { scans: Vec::new(), surfaces: Vec::new(), angles: Vec::new() };
+    for scan in &room.scans {
+        let pose = crate::campaign::read_pose(&scan.dir.join("pose.toml"))?;
+        let lidar = crate::lidar::read_lidar(&crate::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
+        let step = lidar.xyz.len().div_ceil(30_000).max(1);
+        let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
+        let normals = estimate_normals(&pts, 12, [0.0; 3]);
+        st.scans.push(scan.scan.clone());
+        st.surfaces.push((pts, normals));
+        st.angles.push((pose.yaw_rad, pose.pitch_rad));
+    }
+    Ok(st)
+}
+
+/// The head estimated from a station (None: too few overlaps).
+pub fn head_of(st: &Station, design: &[[f64; 3]; 4]) -> Option<thermoflow_operators::registration::HeadCalibration> {
+    use thermoflow_operators::registration::{calibrate_head as solve, HeadCalibrationParams};
+    solve(&st.surfaces, &st.angles, design, &HeadCalibrationParams::default())
+}
+
 /// [`calibrate_head`] on an opened campaign.
 pub fn calibrate_head_of(c: &crate::campaign::Campaign, rooms: &[String]) -> Result<HeadReport> {
-    use thermoflow_operators::registration::{calibrate_head as solve, estimate_normals, HeadCalibrationParams};
     let campaign = c.root.as_path();
-    let cal_path = campaign.join("calibration.toml");
-    let design = read_head(&cal_path)?;
+    let design = read_head(&campaign.join("calibration.toml"))?;
     let mut used = Vec::new();
     let mut estimate: Option<thermoflow_operators::registration::HeadCalibration> = None;
     // One station: the first of `rooms` (all rooms when empty) with at least 3 scans.
     for room in c.rooms.iter().filter(|r| (rooms.is_empty() || rooms.contains(&r.name)) && r.scans.len() >= 3) {
-        let mut scans = Vec::new();
-        let mut angles = Vec::new();
-        for scan in &room.scans {
-            let pose = crate::campaign::read_pose(&scan.dir.join("pose.toml"))?;
-            let lidar = crate::lidar::read_lidar(&crate::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
-            let step = lidar.xyz.len().div_ceil(30_000).max(1);
-            let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
-            let normals = estimate_normals(&pts, 12, [0.0; 3]);
-            scans.push((pts, normals));
-            angles.push((pose.yaw_rad, pose.pitch_rad));
-        }
-        estimate = solve(&scans, &angles, &design, &HeadCalibrationParams::default());
+        estimate = head_of(&load_station(room)?, &design);
         if estimate.is_some() {
             used.push(room.name.clone());
             break;
         }
     }
     let e = estimate.ok_or_else(|| Error::input(campaign, "no room with ≥ 3 overlapping scans to calibrate the head from"))?;
-    use thermoflow_operators::registration::{axis_angle_deg as ang, distance_to_axis_m};
-    let shift = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| distance_to_axis_m(axis, q, p);
-    Ok(HeadReport {
-        rooms: used,
-        design,
-        estimated: e.axes,
-        tilt_deg: [ang(design[0], e.axes[0]), ang(design[2], e.axes[2])],
-        shift_m: [shift(e.axes[0], e.axes[1], design[1]), shift(e.axes[2], e.axes[3], design[3])],
-        rms_before_m: e.rms_before_m,
-        rms_after_m: e.rms_after_m,
-        pairs: e.pairs,
-    })
+    Ok(HeadReport::new(used, design, &e))
+}
+
+impl HeadReport {
+    /// The report of an estimate against the design values.
+    pub fn new(rooms: Vec<String>, design: [[f64; 3]; 4], e: &thermoflow_operators::registration::HeadCalibration) -> HeadReport {
+        use thermoflow_operators::registration::{axis_angle_deg as ang, distance_to_axis_m};
+        let shift = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| distance_to_axis_m(axis, q, p);
+        HeadReport {
+            rooms,
+            design,
+            estimated: e.axes,
+            tilt_deg: [ang(design[0], e.axes[0]), ang(design[2], e.axes[2])],
+            shift_m: [shift(e.axes[0], e.axes[1], design[1]), shift(e.axes[2], e.axes[3], design[3])],
+            rms_before_m: e.rms_before_m,
+            rms_after_m: e.rms_after_m,
+            pairs: e.pairs,
+        }
+    }
 }
 
 impl HeadReport {

@@ -238,8 +238,15 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
         let all = |f: &dyn Fn(&ScanInputs) -> String| {
             hash_str(&room.scans.iter().map(|s| format!("{}:{}\n", s.scan, f(of(s)))).collect::<String>())
         };
-        let rig = if params.register_head {
-            hash_str(&format!("{:?} head from {}", cal.rig, all(&|i| format!("{} {}", i.lidar, i.pose))))
+        let rig = if params.register_head || params.register_icp {
+            // The ICP part of the key only when on, so keys of the other pipelines stay as they were.
+            let icp = if params.register_icp { " refined by ICP" } else { "" };
+            hash_str(&format!(
+                "{:?} head{} from {}{icp}",
+                cal.rig,
+                if params.register_head { "" } else { " (design)" },
+                all(&|i| format!("{} {}", i.lidar, i.pose))
+            ))
         } else {
             debug_hash(&cal.rig)
         };
@@ -251,7 +258,12 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
             geometry.insert(lidar_part(&s.scan), i.lidar.clone());
             geometry.insert(format!("{}/pose.toml", s.scan), i.pose.clone());
             geometry.insert(
-                if params.register_head { "[rig] and the room's scans (head self-calibration)" } else { "calibration.toml [rig]" }.into(),
+                match (params.register_head, params.register_icp) {
+                    (true, false) => "[rig] and the room's scans (head self-calibration)",
+                    (_, true) => "[rig] and the room's scans (head and ICP)",
+                    (false, false) => "calibration.toml [rig]",
+                }
+                .into(),
                 rig.clone(),
             );
             geometry.insert("room.toml [station]".into(), debug_hash(&room.room_from_world));
@@ -426,7 +438,7 @@ pub fn plan(campaign: &Campaign, params: &StageParams, out: &Path, only: Option<
         .collect();
     // Room-level visibility or fusion, and a self-calibrated head, tie a room's scans
     // together: a room with any change is recomputed whole.
-    if params.needs_room() || params.register_head {
+    if params.needs_room() || params.register_head || params.register_icp {
         for room in &campaign.rooms {
             let members = |p: &ScanPlan| p.scan.room == room.name;
             if plans.iter().filter(|p| members(p)).any(|p| !matches!(p.action, ScanAction::Keep(_))) {

@@ -230,6 +230,10 @@ enum Command {
         /// …and each axis tilted by this much, degrees.
         #[arg(long, default_value_t = 0.0)]
         head_tilt: f64,
+        /// Angle encoder error, degrees (standard deviation): the head turns to angles that
+        /// differ from the recorded pose.toml by Gaussian noise of this size.
+        #[arg(long, default_value_t = 0.0)]
+        angle_noise: f64,
         /// Write RGB images as rgb.jpg (quality 90) instead of rgb.png.
         #[arg(long)]
         rgb_jpeg: bool,
@@ -778,10 +782,14 @@ fn real_main() -> anyhow::Result<()> {
             targets,
             head_offset,
             head_tilt,
+            angle_noise,
             rgb_jpeg,
         } => {
             if !(head_offset.is_finite() && head_tilt.is_finite() && head_offset.abs() <= 0.5 && head_tilt.abs() <= 20.0) {
                 anyhow::bail!("--head-offset must be within ±0.5 m and --head-tilt within ±20°");
+            }
+            if !(angle_noise.is_finite() && (0.0..=5.0).contains(&angle_noise)) {
+                anyhow::bail!("--angle-noise must be within 0…5°");
             }
             let cfg = SynthConfig {
                 rooms,
@@ -795,6 +803,7 @@ fn real_main() -> anyhow::Result<()> {
                 targets,
                 head_offset_m: head_offset,
                 head_tilt_deg: head_tilt,
+                angle_noise_deg: angle_noise,
                 rgb_jpeg,
             };
             synth::write_campaign(&out, &cfg).with_context(|| format!("writing {}", out.display()))?;

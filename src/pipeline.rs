@@ -114,12 +114,20 @@ pub fn params_of(kind: &str) -> Vec<Param> {
     use Domain::*;
     use Value::*;
     match kind {
-        "register" => vec![p(
-            "head",
-            Words(&["design", "self-calibrate"]),
-            Word("design".into()),
-            "the head's axes: calibration.toml's, or self-calibrated per room from its scans' overlaps (calibration.toml untouched)",
-        )],
+        "register" => vec![
+            p(
+                "head",
+                Words(&["design", "self-calibrate"]),
+                Word("design".into()),
+                "the head's axes: calibration.toml's, or self-calibrated per room from its scans' overlaps (calibration.toml untouched)",
+            ),
+            p(
+                "refine",
+                Words(&["none", "icp"]),
+                Word("none".into()),
+                "per-scan poses: the head's, or refined per room by multi-view point-to-plane ICP from them (for angle encoder errors)",
+            ),
+        ],
         "project" => {
             let d = VisibilityParams::default();
             vec![
@@ -499,7 +507,10 @@ fn stage_params(nodes: &[Node]) -> StageParams {
     let mut sp = StageParams { rgb: false, tir: false, elements: false, ..StageParams::default() };
     for n in nodes {
         match n.kind.as_str() {
-            "register" => sp.register_head = word(n, "head") == "self-calibrate",
+            "register" => {
+                sp.register_head = word(n, "head") == "self-calibrate";
+                sp.register_icp = word(n, "refine") == "icp";
+            }
             "project" => {
                 let vis = VisibilityParams {
                     occlusion: flag(n, "occlusion"),

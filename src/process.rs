@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use thermoflow_operators::clustering::{ClusterParams, MergeParams};
-use thermoflow_operators::frames::{Lidar, Room, Transform};
+use thermoflow_operators::frames::{Lidar, Room, Transform, World};
 use thermoflow_operators::fusion::{choose, Fusion, View};
 use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
@@ -82,6 +82,9 @@ pub struct StageParams {
     /// Stage "Head": register each room's scans with the head's axes self-calibrated from
     /// that room's scans (calibration.toml untouched) instead of its design values.
     pub register_head: bool,
+    /// Stage "ICP": each room's scan poses refined from the head's by multi-view
+    /// point-to-plane ICP over the room's scans.
+    pub register_icp: bool,
 }
 
 impl Default for StageParams {
@@ -103,6 +106,7 @@ impl Default for StageParams {
             clustering: ClusterParams::default(),
             merge: MergeParams::default(),
             register_head: false,
+            register_icp: false,
         }
     }
 }
@@ -173,6 +177,8 @@ pub struct RunContext {
     /// Per room, the head's axes estimated from its scans (stage "Head"); others use the
     /// calibration's.
     pub heads: std::collections::HashMap<String, thermoflow_operators::rig::RigAxes>,
+    /// Per (room, scan), the pose refined by ICP (stage "ICP"); others follow the head.
+    pub poses: std::collections::HashMap<(String, String), Transform<World, Lidar>>,
     /// The lineage keys written with every partition.
     pub keys: Arc<crate::lineage::CampaignKeys>,
 }
@@ -485,7 +491,10 @@ pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     let room = ctx.room(&w.scan.room);
     let rig = ctx.heads.get(&w.scan.room).unwrap_or(&ctx.campaign.calibration.rig);
-    let world_from_lidar = rig.world_from_lidar(w.pose.yaw_rad, w.pose.pitch_rad);
+    let world_from_lidar = match ctx.poses.get(&(w.scan.room.clone(), w.scan.scan.clone())) {
+        Some(refined) => *refined,
+        None => rig.world_from_lidar(w.pose.yaw_rad, w.pose.pitch_rad),
+    };
     let room_from_lidar = room.room_from_world * world_from_lidar;
     let (r, t) = room_from_lidar.matrix_parts();
     w.xyz_room = w.lidar.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect();

@@ -13,6 +13,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Instant, SystemTime};
+use thermoflow_operators::frames::{Lidar, Transform, World};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -276,42 +277,75 @@ pub(crate) fn progress_printer(
     })
 }
 
-/// Per room, the head's axes self-calibrated from its scans (stage "Head"), when the
-/// pipeline asks for them.
-pub(crate) fn calibrate_heads(
-    opts: &RunOptions,
-    campaign: &Campaign,
-    units: &[Unit],
-) -> std::collections::HashMap<String, thermoflow_operators::rig::RigAxes> {
-    let mut heads = std::collections::HashMap::new();
-    if !opts.params.register_head {
-        return heads;
+/// Per room, the head's axes and the refined scan poses.
+pub(crate) type Registered = (
+    std::collections::HashMap<String, thermoflow_operators::rig::RigAxes>,
+    std::collections::HashMap<(String, String), Transform<World, Lidar>>,
+);
+
+/// Per room, when the pipeline asks for them: the head's axes self-calibrated from its scans
+/// (stage "Head"), and each scan's pose refined from the head's by multi-view ICP (stage
+/// "ICP"). A room where either finds too few overlaps keeps what it had (the calibration's
+/// head, the head's poses).
+pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Unit]) -> Registered {
+    use thermoflow_operators::registration::{refine_poses, PoseRefinementParams};
+    let (mut heads, mut poses) = (std::collections::HashMap::new(), std::collections::HashMap::new());
+    if !opts.params.register_head && !opts.params.register_icp {
+        return (heads, poses);
     }
-    // Only rooms with scans to compute (a room whose scans are all current keeps its head).
+    let say = |line: String| {
+        if opts.progress && opts.layout.is_leader() {
+            eprintln!("{line}");
+        }
+    };
+    // Only rooms with scans to compute (a room whose scans are all current keeps its own).
     let computes = |room: &str| units.iter().any(|u| u.scan.room == room && matches!(u.task, engine::Task::Compute(_)));
-    for room in campaign.rooms.iter().filter(|r| computes(&r.name)) {
+    let design = &campaign.calibration.rig;
+    let design_axes = crate::calibrate::read_head(&campaign.root.join("calibration.toml")).ok();
+    for room in campaign.rooms.iter().filter(|r| computes(&r.name) && r.scans.len() >= 2) {
         let t = std::time::Instant::now();
-        // A room with too few scans to calibrate from keeps the calibration's head.
-        let Ok(h) = crate::calibrate::calibrate_head_of(campaign, std::slice::from_ref(&room.name)) else { continue };
-        let e = h.estimated;
-        if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e[0], e[1], e[2], e[3]) {
-            if opts.progress && opts.layout.is_leader() {
-                eprintln!(
-                    "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
-                    room.name,
-                    h.tilt_deg[0],
-                    h.shift_m[0],
-                    h.tilt_deg[1],
-                    h.shift_m[1],
-                    h.rms_before_m,
-                    h.rms_after_m,
-                    t.elapsed().as_secs_f64()
-                );
+        let Ok(st) = crate::calibrate::load_station(room) else { continue };
+        let mut rig = *design;
+        if let (true, Some(d), true) = (opts.params.register_head, design_axes, st.scans.len() >= 3) {
+            if let Some(e) = crate::calibrate::head_of(&st, &d) {
+                if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e.axes[0], e.axes[1], e.axes[2], e.axes[3]) {
+                    let h = crate::calibrate::HeadReport::new(vec![room.name.clone()], d, &e);
+                    say(format!(
+                        "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
+                        room.name,
+                        h.tilt_deg[0],
+                        h.shift_m[0],
+                        h.tilt_deg[1],
+                        h.shift_m[1],
+                        h.rms_before_m,
+                        h.rms_after_m,
+                        t.elapsed().as_secs_f64()
+                    ));
+                    heads.insert(room.name.clone(), axes);
+                    rig = axes;
+                }
             }
-            heads.insert(room.name.clone(), axes);
+        }
+        if opts.params.register_icp {
+            let t = std::time::Instant::now();
+            let init: Vec<_> = st.angles.iter().map(|(y, p)| rig.world_from_lidar(*y, *p).matrix_parts()).collect();
+            let Some(r) = refine_poses(&st.surfaces, &init, &PoseRefinementParams::default()) else { continue };
+            for (scan, (rot, tr)) in st.scans.iter().zip(&r.poses) {
+                if let Some(pose) = Transform::<World, Lidar>::from_rotation_translation(*rot, *tr) {
+                    poses.insert((room.name.clone(), scan.clone()), pose);
+                }
+            }
+            say(format!(
+                "poses of {} refined by ICP: scan-to-scan RMS {:.4} → {:.4} m over {} pairs ({:.1} s)",
+                room.name,
+                r.rms_before_m,
+                r.rms_after_m,
+                r.pairs,
+                t.elapsed().as_secs_f64()
+            ));
         }
     }
-    heads
+    (heads, poses)
 }
 
 /// Before anything runs: a pipeline that computes a camera's columns needs that camera's
@@ -427,8 +461,9 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     }
     let (tx, rx) = crossbeam::channel::bounded(1024);
     let printer = progress_printer(rx, Some(&campaign), opts.progress);
-    let heads = calibrate_heads(opts, &campaign, &units);
-    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, keys: Arc::new(keys) });
+    let (heads, poses) = register_rooms(opts, &campaign, &units);
+    let ctx =
+        Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, poses, keys: Arc::new(keys) });
     let output = engine::run_scans(ctx.clone(), units, &opts.layout, true, tx);
     let _ = printer.join();
     finish(opts, &ctx, output?, kept, start, t0)

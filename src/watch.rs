@@ -97,7 +97,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
     let t0 = Instant::now();
     std::fs::create_dir_all(&opts.out).map_err(|e| crate::error::Error::output(&opts.out, e))?;
     crate::run::remove_stale_temps(&opts.out);
-    let live = !opts.params.needs_room() && !opts.params.register_head;
+    let live = !opts.params.needs_room() && !opts.params.register_head && !opts.params.register_icp;
     let say = |line: String| {
         if opts.progress {
             eprintln!("{line}");
@@ -172,6 +172,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
                             params: opts.params,
                             out: opts.out.clone(),
                             heads: HashMap::new(),
+                            poses: HashMap::new(),
                             keys: Arc::new(keys),
                         });
                         // A skipped scan is tried again (and reported) at the end.
@@ -204,8 +205,9 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
     crate::run::check_inputs(opts, &campaign)?;
     let plan = crate::lineage::plan(&campaign, &opts.params, &opts.out, None);
     let (units, kept, keys) = crate::run::units_of(plan);
-    let heads = crate::run::calibrate_heads(opts, &campaign, &units);
-    let ctx = Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, keys: Arc::new(keys) });
+    let (heads, poses) = crate::run::register_rooms(opts, &campaign, &units);
+    let ctx =
+        Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, poses, keys: Arc::new(keys) });
     let output = engine::run_scans(ctx.clone(), units, &opts.layout, true, tx);
     let _ = printer.join();
     crate::run::finish(opts, &ctx, output?, kept, start, t0)

@@ -89,3 +89,71 @@ fn head_self_calibration_recovers_the_head_as_built() {
     assert!(dirs.iter().all(|d| *d < 0.1) && lines.iter().all(|l| *l < 0.005), "{dirs:?} {lines:?}");
     assert!(ev.mrre_deg <= 0.2 && ev.mrte_m <= 0.01, "{} {}", ev.mrre_deg, ev.mrte_m);
 }
+
+/// Angle encoder errors (`synth --angle-noise`): each scan's true yaw and pitch differ from the
+/// recorded ones by 0.2° (σ), which no head model reproduces. The ICP stage (pipeline
+/// trimodal-360-icp: the self-calibrated head, then multi-view point-to-plane ICP of the
+/// room's scans) brings the poses within mRRE 0.2° and mRTE 1 cm and below the head alone.
+#[test]
+fn icp_refinement_absorbs_angle_encoder_errors() {
+    use thermoflow_operators::frames::{Lidar, Room, Transform};
+    use thermoflow_operators::registration::RigidPose;
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("campaign");
+    let cfg = SynthConfig {
+        rooms: 1,
+        seed: 51,
+        poses: 12,
+        points_per_scan: 40_000,
+        head_offset_m: 0.03,
+        head_tilt_deg: 1.5,
+        angle_noise_deg: 0.2,
+        ..SynthConfig::default()
+    };
+    write_campaign(&c, &cfg).unwrap();
+    // The self-calibrated head alone (the stage's first step), measured against the truth.
+    let campaign = thermoflow::campaign::Campaign::open(&c).unwrap();
+    let room = &campaign.rooms[0];
+    let world_from_room = room.room_from_world.inverse();
+    let truth: Vec<RigidPose> = std::fs::read_to_string(c.join("ground_truth/poses.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let m: Vec<f64> = l.split(',').skip(2).map(|v| v.parse().unwrap()).collect();
+            let rl = Transform::<Room, Lidar>::from_rotation_translation(
+                [[m[0], m[1], m[2]], [m[4], m[5], m[6]], [m[8], m[9], m[10]]],
+                [m[3], m[7], m[11]],
+            )
+            .unwrap();
+            (world_from_room * rl).matrix_parts()
+        })
+        .collect();
+    let m16 = |p: &RigidPose| {
+        let (r, t) = p;
+        [r[0][0], r[0][1], r[0][2], t[0], r[1][0], r[1][1], r[1][2], t[1], r[2][0], r[2][1], r[2][2], t[2], 0.0, 0.0, 0.0, 1.0]
+    };
+    let mean_error = |poses: &[RigidPose]| {
+        let e: Vec<(f64, f64)> =
+            poses.iter().zip(&truth).map(|(a, b)| thermoflow_operators::metrics::pose_error(&m16(a), &m16(b))).collect();
+        (e.iter().map(|x| x.0).sum::<f64>() / e.len() as f64, e.iter().map(|x| x.1).sum::<f64>() / e.len() as f64)
+    };
+    let st = thermoflow::calibrate::load_station(room).unwrap();
+    let design = thermoflow::calibrate::read_head(&c.join("calibration.toml")).unwrap();
+    let h = thermoflow::calibrate::head_of(&st, &design).unwrap();
+    let rig = thermoflow_operators::rig::RigAxes::new(h.axes[0], h.axes[1], h.axes[2], h.axes[3]).unwrap();
+    let head: Vec<RigidPose> = st.angles.iter().map(|(y, p)| rig.world_from_lidar(*y, *p).matrix_parts()).collect();
+    let e_head = mean_error(&head);
+    // The pipeline stage end to end.
+    let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-icp.toml");
+    let out = t.path().join("out");
+    let o = common::run(&c, &out, &["--pipeline", spec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ev = thermoflow::eval::evaluate(&out, &c).unwrap();
+    eprintln!(
+        "encoder errors 0.2°: self-calibrated head mRRE {:.4}°, mRTE {:.4} m; trimodal-360-icp (head + ICP) {:.4}°, {:.4} m, OR(0.05) {:.3}",
+        e_head.0, e_head.1, ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]
+    );
+    assert!(ev.mrre_deg <= 0.2 && ev.mrte_m <= 0.01, "{} {}", ev.mrre_deg, ev.mrte_m);
+    assert!(ev.mrre_deg < 0.7 * e_head.0, "ICP does not improve on the head: {e_head:?} → {}", ev.mrre_deg);
+}

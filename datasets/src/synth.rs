@@ -84,6 +84,10 @@ pub struct SynthConfig {
     pub head_offset_m: f64,
     /// …and each axis tilted by this much, degrees. The true axes are in ground_truth/rig.toml.
     pub head_tilt_deg: f64,
+    /// Angle encoder error, degrees (standard deviation): each scan's true yaw and pitch
+    /// differ from the ones pose.toml records by Gaussian noise of this size, so no head model
+    /// reproduces the poses exactly (the truth is in ground_truth/poses.csv).
+    pub angle_noise_deg: f64,
     /// Write the RGB images as `rgb.jpg` (quality 90, as a camera writes them) instead of
     /// lossless `rgb.png`; the truth is the same (colours are not part of it).
     pub rgb_jpeg: bool,
@@ -103,6 +107,7 @@ impl Default for SynthConfig {
             targets: 0,
             head_offset_m: 0.0,
             head_tilt_deg: 0.0,
+            angle_noise_deg: 0.0,
             rgb_jpeg: false,
         }
     }
@@ -130,6 +135,7 @@ impl SynthConfig {
         } else {
             h
         };
+        let h = if self.angle_noise_deg != 0.0 { mix(h ^ mix(self.angle_noise_deg.to_bits() ^ 0x0065_6e63)) } else { h };
         if self.rgb_jpeg {
             mix(h ^ 0x6a70_6567)
         } else {
@@ -600,9 +606,18 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
         )?;
         let mut geos = Vec::new();
         let mut element_points = vec![0usize; scene.elements.len()];
+        let mut encoder = Rng::new(mix(cfg.seed ^ mix(r as u64 + 1) ^ 0x656e_636f));
         for (k, (yaw, pitch)) in poses(cfg.poses).into_iter().enumerate() {
             let scan = format!("s{k:03}");
-            let geo = ScanGeometry { room_from_lidar: room_from_world * true_axes.world_from_lidar(yaw.to_radians(), pitch.to_radians()) };
+            // The head turns to the true angles; pose.toml records them with the encoder's error.
+            let (true_yaw, true_pitch) = if cfg.angle_noise_deg != 0.0 {
+                (yaw + cfg.angle_noise_deg * encoder.normal(), pitch + cfg.angle_noise_deg * encoder.normal())
+            } else {
+                (yaw, pitch)
+            };
+            let geo = ScanGeometry {
+                room_from_lidar: room_from_world * true_axes.world_from_lidar(true_yaw.to_radians(), true_pitch.to_radians()),
+            };
             let seed = mix(cfg.seed ^ mix((r as u64) << 32 | k as u64));
             let rs = render_scan(&scene, &rig, &geo, cfg.points_per_scan, seed, cfg.netd_mk);
             let sdir = room_dir.join("scans").join(&scan);

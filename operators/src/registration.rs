@@ -225,6 +225,53 @@ fn rotate(pose: &RigidPose, n: [f64; 3]) -> Vector3<f64> {
     Vector3::from([0, 1, 2].map(|i| r[i][0] * n[0] + r[i][1] * n[1] + r[i][2] * n[2]))
 }
 
+/// A point of scan i paired with a point of scan j and j's normal there: (i, point, j, point,
+/// normal), each in its own scan's LiDAR frame.
+type Pair = (usize, [f64; 3], usize, [f64; 3], [f64; 3]);
+
+fn scan_trees(scans: &[ScanSurface]) -> Vec<kiddo::ImmutableKdTree<f64, 3>> {
+    scans.iter().map(|s| kiddo::ImmutableKdTree::new_from_slice(&s.0).expect("scans have points")).collect()
+}
+
+/// Pairs about `samples` points of every scan (those with a normal) with the nearest point of
+/// any other scan at the current poses, within `dmax`, where the two normals agree within 30°
+/// (a wall point never pairs with the ceiling).
+fn pair_scans(
+    scans: &[ScanSurface],
+    trees: &[kiddo::ImmutableKdTree<f64, 3>],
+    poses: &[RigidPose],
+    samples: usize,
+    dmax: f64,
+) -> Vec<Pair> {
+    use kiddo::SquaredEuclidean;
+    use rayon::prelude::*;
+    (0..scans.len())
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            let step = scans[i].0.len().div_ceil(samples.max(1)).max(1);
+            scans[i].0.iter().zip(&scans[i].1).step_by(step).filter_map(move |(m, mn)| {
+                let mn = (*mn)?;
+                let w = apply_pose(&poses[i], *m);
+                let wn = rotate(&poses[i], mn);
+                let mut best: Option<(f64, usize, u32)> = None;
+                for j in (0..scans.len()).filter(|&j| j != i) {
+                    // The world point in scan j's frame.
+                    let (r, t) = &poses[j];
+                    let d = w - Vector3::from(*t);
+                    let local = [0, 1, 2].map(|c| r[0][c] * d[0] + r[1][c] * d[1] + r[2][c] * d[2]);
+                    let nn = trees[j].query(&local).nearest_one::<SquaredEuclidean<f64>>().execute();
+                    if nn.distance <= dmax * dmax && best.is_none_or(|b| nn.distance < b.0) {
+                        best = Some((nn.distance, j, nn.item));
+                    }
+                }
+                let (_, j, item) = best?;
+                let n = scans[j].1[item as usize]?;
+                (rotate(&poses[j], n).dot(&wn) > 0.866).then_some((i, *m, j, scans[j].0[item as usize], n))
+            })
+        })
+        .collect()
+}
+
 /// Self-calibration of the head from one station's scans (each: LiDAR-frame points and their
 /// normals, and its yaw and pitch in radians): the axes minimising the point-to-plane distances
 /// between overlapping scans, the poses following from the axes (seed 000's rig model, so
@@ -238,16 +285,12 @@ pub fn calibrate_head(
     design: &HeadAxes,
     p: &HeadCalibrationParams,
 ) -> Option<HeadCalibration> {
-    use kiddo::SquaredEuclidean;
     use nalgebra::{SMatrix, SVector};
     use rayon::prelude::*;
     if scans.len() < 2 || scans.len() != angles.len() {
         return None;
     }
-    let trees: Vec<kiddo::ImmutableKdTree<f64, 3>> =
-        scans.iter().map(|s| kiddo::ImmutableKdTree::new_from_slice(&s.0).expect("scans have points")).collect();
-    // (scan i, point, scan j, point, normal) — both in their own LiDAR frames.
-    type Pair = (usize, [f64; 3], usize, [f64; 3], [f64; 3]);
+    let trees = scan_trees(scans);
     let residuals = |x: &[f64; 8], pairs: &[Pair]| -> Vec<f64> {
         let poses = poses_of(&head_from(design, x), angles);
         pairs
@@ -264,32 +307,7 @@ pub fn calibrate_head(
         let f = if rounds > 1 { round as f64 / (rounds - 1) as f64 } else { 1.0 };
         let dmax = p.max_distance_m * (p.min_distance_m / p.max_distance_m).powf(f);
         let poses = poses_of(&head_from(design, &x), angles);
-        let pairs: Vec<Pair> = (0..scans.len())
-            .into_par_iter()
-            .flat_map_iter(|i| {
-                let step = scans[i].0.len().div_ceil(p.samples.max(1)).max(1);
-                let (trees, poses) = (&trees, &poses);
-                scans[i].0.iter().zip(&scans[i].1).step_by(step).filter_map(move |(m, mn)| {
-                    let mn = (*mn)?;
-                    let w = apply_pose(&poses[i], *m);
-                    let wn = rotate(&poses[i], mn);
-                    let mut best: Option<(f64, usize, u32)> = None;
-                    for j in (0..scans.len()).filter(|&j| j != i) {
-                        // The world point in scan j's frame.
-                        let (r, t) = &poses[j];
-                        let d = w - Vector3::from(*t);
-                        let local = [0, 1, 2].map(|c| r[0][c] * d[0] + r[1][c] * d[1] + r[2][c] * d[2]);
-                        let nn = trees[j].query(&local).nearest_one::<SquaredEuclidean<f64>>().execute();
-                        if nn.distance <= dmax * dmax && best.is_none_or(|b| nn.distance < b.0) {
-                            best = Some((nn.distance, j, nn.item));
-                        }
-                    }
-                    let (_, j, item) = best?;
-                    let n = scans[j].1[item as usize]?;
-                    (rotate(&poses[j], n).dot(&wn) > 0.866).then_some((i, *m, j, scans[j].0[item as usize], n))
-                })
-            })
-            .collect();
+        let pairs = pair_scans(scans, &trees, &poses, p.samples, dmax);
         if pairs.len() < 50 {
             return None;
         }
@@ -347,6 +365,233 @@ pub fn calibrate_head(
     Some(HeadCalibration { axes, rms_before_m: rms_before.unwrap_or(0.0), rms_after_m: last.0, pairs: last.1 })
 }
 
+/// Settings of [`refine_poses`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseRefinementParams {
+    /// Pairs farther apart are ignored: from this distance…
+    pub max_distance_m: f64,
+    /// …shrinking to this over the rounds.
+    pub min_distance_m: f64,
+    /// Huber threshold of the point-to-plane residual, metres.
+    pub huber_m: f64,
+    /// Rounds of (pairing, Gauss-Newton).
+    pub rounds: usize,
+    /// Points per scan paired each round.
+    pub samples: usize,
+    /// How far a scan may move from its initial pose where the surfaces do not hold it
+    /// (a prior on each pose's deviation), radians…
+    pub prior_rad: f64,
+    /// …and metres. Tight by default: on a head the LiDAR's position follows from the axes
+    /// (an angle error of 0.2° moves it by a third of a millimetre), while the scans of one
+    /// station, all taken from about one point, constrain each other's positions weakly —
+    /// with a 3 cm prior the scans of a synthetic station slid 4–5 cm from the truth (mRTE
+    /// 0.048 m started at the true poses, residual RMS 4.9 → 4.3 mm), with 5 mm 2.5 mm.
+    pub prior_m: f64,
+}
+
+impl Default for PoseRefinementParams {
+    fn default() -> Self {
+        PoseRefinementParams {
+            max_distance_m: 0.1,
+            min_distance_m: 0.03,
+            huber_m: 0.01,
+            rounds: 8,
+            samples: 3000,
+            prior_rad: 1f64.to_radians(),
+            prior_m: 0.005,
+        }
+    }
+}
+
+/// The outcome of [`refine_poses`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseRefinement {
+    /// The refined poses (LiDAR → world), in the order given.
+    pub poses: Vec<RigidPose>,
+    /// RMS point-to-plane residual between overlapping scans at the initial poses, metres.
+    pub rms_before_m: f64,
+    /// The same at the refined poses.
+    pub rms_after_m: f64,
+    /// Pairs in the last round.
+    pub pairs: usize,
+}
+
+/// How far a pose moved from its initial value: the rotation vector of R·R₀ᵀ (world frame)
+/// and the LiDAR origin's displacement.
+fn deviation(pose: &RigidPose, init: &RigidPose) -> (Vector3<f64>, Vector3<f64>) {
+    let r = Matrix3::from_fn(|i, j| pose.0[i][j]);
+    let r0 = Matrix3::from_fn(|i, j| init.0[i][j]);
+    let w = nalgebra::Rotation3::from_matrix_unchecked(r * r0.transpose()).scaled_axis();
+    (w, Vector3::from(pose.1) - Vector3::from(init.1))
+}
+
+/// Multi-view point-to-plane ICP of one station's scans (each: LiDAR-frame points and their
+/// normals) from initial poses (LiDAR → world, e.g. the rig kinematics): all poses at once,
+/// as a pose graph whose edges are the point pairs between overlapping scans. Each round pairs
+/// sampled points of every scan with the nearest point of any other scan (within the round's
+/// distance, normals within 30°), then takes Gauss-Newton steps on the 6 parameters of every
+/// scan for the Huber-weighted distances nᵀ(Tᵢ·m − Tⱼ·q). A weak prior on each pose's
+/// deviation from its initial value (σ `prior_rad`, `prior_m` against the Huber scale) holds
+/// what the surfaces do not: the station's overall position and orientation, and a scan that
+/// overlaps the others on one or two planes only (which would slide along them). None with
+/// fewer than 2 scans or too few pairs.
+pub fn refine_poses(scans: &[ScanSurface], init: &[RigidPose], p: &PoseRefinementParams) -> Option<PoseRefinement> {
+    use nalgebra::{DMatrix, DVector, Rotation3, Vector6};
+    let n = scans.len();
+    if n < 2 || init.len() != n {
+        return None;
+    }
+    let trees = scan_trees(scans);
+    let mut poses = init.to_vec();
+    let residual = |poses: &[RigidPose], (i, m, j, q, nr): &Pair| -> (f64, Vector3<f64>, Vector3<f64>) {
+        let x = apply_pose(&poses[*i], *m);
+        let nv = rotate(&poses[*j], *nr);
+        (nv.dot(&(x - apply_pose(&poses[*j], *q))), x, nv)
+    };
+    let rms_of = |poses: &[RigidPose], pairs: &[Pair]| {
+        (pairs.iter().map(|pr| residual(poses, pr).0.powi(2)).sum::<f64>() / pairs.len().max(1) as f64).sqrt()
+    };
+    let (lr, lt) = ((p.huber_m / p.prior_rad).powi(2), (p.huber_m / p.prior_m).powi(2));
+    let rounds = p.rounds.max(1);
+    let (mut rms_before, mut last) = (None, (0.0, 0usize));
+    for round in 0..rounds {
+        let f = if rounds > 1 { round as f64 / (rounds - 1) as f64 } else { 1.0 };
+        let dmax = p.max_distance_m * (p.min_distance_m / p.max_distance_m).powf(f);
+        let pairs = pair_scans(scans, &trees, &poses, p.samples, dmax);
+        if pairs.len() < 50 {
+            return None;
+        }
+        rms_before.get_or_insert_with(|| rms_of(&poses, &pairs));
+        for _ in 0..3 {
+            let mut h = DMatrix::<f64>::zeros(6 * n, 6 * n);
+            let mut g = DVector::<f64>::zeros(6 * n);
+            for pr in &pairs {
+                let (r, x, nv) = residual(&poses, pr);
+                let w = if r.abs() <= p.huber_m { 1.0 } else { p.huber_m / r.abs() };
+                // Each scan turns about its own LiDAR origin (ω) and moves (τ): ∂r/∂(ω, τ) is
+                // ((x − tᵢ) × n, n) for scan i and −((x − tⱼ) × n, n) for scan j, whose
+                // normal turns with it.
+                let jac = |k: usize, sign: f64| {
+                    let c = (x - Vector3::from(poses[k].1)).cross(&nv);
+                    Vector6::new(c[0], c[1], c[2], nv[0], nv[1], nv[2]) * sign
+                };
+                let blocks = [(6 * pr.0, jac(pr.0, 1.0)), (6 * pr.2, jac(pr.2, -1.0))];
+                for (u, ju) in &blocks {
+                    for (v, jv) in &blocks {
+                        let mut blk = h.view_mut((*u, *v), (6, 6));
+                        blk += ju * jv.transpose() * w;
+                    }
+                    let mut gu = g.rows_mut(*u, 6);
+                    gu += ju * (w * r);
+                }
+            }
+            for k in 0..n {
+                let (dw, dt) = deviation(&poses[k], &init[k]);
+                for c in 0..3 {
+                    h[(6 * k + c, 6 * k + c)] += lr;
+                    g[6 * k + c] += lr * dw[c];
+                    h[(6 * k + 3 + c, 6 * k + 3 + c)] += lt;
+                    g[6 * k + 3 + c] += lt * dt[c];
+                }
+            }
+            let Some(step) = h.cholesky().map(|c| c.solve(&(-g))) else { break };
+            for (k, pose) in poses.iter_mut().enumerate() {
+                let dr = Rotation3::from_scaled_axis(Vector3::new(step[6 * k], step[6 * k + 1], step[6 * k + 2]));
+                let dt = Vector3::new(step[6 * k + 3], step[6 * k + 4], step[6 * k + 5]);
+                let r = dr.matrix() * Matrix3::from_fn(|i, j| pose.0[i][j]);
+                let t = Vector3::from(pose.1) + dt;
+                *pose = ([0, 1, 2].map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]), [t[0], t[1], t[2]]);
+            }
+            if step.norm() < 1e-9 {
+                break;
+            }
+        }
+        last = (rms_of(&poses, &pairs), pairs.len());
+    }
+    Some(PoseRefinement { poses, rms_before_m: rms_before.unwrap_or(0.0), rms_after_m: last.0, pairs: last.1 })
+}
+
+/// Settings of [`icp_point_to_point`]. The defaults are slam6D's (3DTK): pairs within 25 cm,
+/// at most 50 iterations, stop when the RMS pair distance changed by less than 1e-7 m
+/// (slam6D's 1e-5 in its centimetres) over two iterations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointIcpParams {
+    /// Largest distance of a pair, metres.
+    pub max_pair_m: f64,
+    /// Most iterations.
+    pub iterations: usize,
+    /// Convergence threshold on the RMS pair distance, metres.
+    pub epsilon_m: f64,
+}
+
+impl Default for PointIcpParams {
+    fn default() -> Self {
+        PointIcpParams { max_pair_m: 0.25, iterations: 50, epsilon_m: 1e-7 }
+    }
+}
+
+/// The outcome of [`icp_point_to_point`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointIcpResult {
+    /// The pose of the source in the target's frame.
+    pub pose: RigidPose,
+    /// Iterations run.
+    pub iterations: usize,
+    /// Pairs of the last iteration.
+    pub pairs: usize,
+    /// Their RMS distance before the last step, metres.
+    pub rms_m: f64,
+}
+
+/// A target point set, searchable.
+pub struct PointMap {
+    points: Vec<[f64; 3]>,
+    tree: kiddo::ImmutableKdTree<f64, 3>,
+}
+
+impl PointMap {
+    /// None for an empty set.
+    pub fn new(points: Vec<[f64; 3]>) -> Option<PointMap> {
+        let tree = kiddo::ImmutableKdTree::new_from_slice(&points).ok()?;
+        Some(PointMap { points, tree })
+    }
+}
+
+/// Point-to-point ICP (Besl–McKay with the closed-form rigid step of [`absolute_orientation`],
+/// as slam6D's default): each iteration pairs every source point, moved by the current pose,
+/// with its nearest target point within `max_pair_m`, and composes the rigid motion that best
+/// aligns the pairs. None when an iteration finds fewer than 3 pairs or they are degenerate.
+pub fn icp_point_to_point(target: &PointMap, source: &[[f64; 3]], init: RigidPose, p: &PointIcpParams) -> Option<PointIcpResult> {
+    use kiddo::SquaredEuclidean;
+    use rayon::prelude::*;
+    let mut pose = init;
+    let (mut prev, mut prev2) = (f64::NAN, f64::NAN);
+    let d2 = p.max_pair_m * p.max_pair_m;
+    for it in 0..p.iterations.max(1) {
+        let pairs: Vec<([f64; 3], [f64; 3])> = source
+            .par_iter()
+            .filter_map(|s| {
+                let x: [f64; 3] = apply_pose(&pose, *s).into();
+                let nn = target.tree.query(&x).nearest_one::<SquaredEuclidean<f64>>().execute();
+                (nn.distance <= d2).then(|| (x, target.points[nn.item as usize]))
+            })
+            .collect();
+        let (src, dst): (Vec<[f64; 3]>, Vec<[f64; 3]>) = pairs.iter().copied().unzip();
+        let step = absolute_orientation(&src, &dst, false).ok()?;
+        let rms = (pairs.iter().map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>()).sum::<f64>() / pairs.len() as f64).sqrt();
+        let r = Matrix3::from_fn(|i, j| step.rotation[i][j]);
+        let r0 = Matrix3::from_fn(|i, j| pose.0[i][j]);
+        let (rn, tn) = (r * r0, r * Vector3::from(pose.1) + Vector3::from(step.translation));
+        pose = ([0, 1, 2].map(|i| [rn[(i, 0)], rn[(i, 1)], rn[(i, 2)]]), tn.into());
+        let done = (rms - prev).abs() < p.epsilon_m && (rms - prev2).abs() < p.epsilon_m;
+        if done || it + 1 == p.iterations.max(1) {
+            return Some(PointIcpResult { pose, iterations: it + 1, pairs: pairs.len(), rms_m: rms });
+        }
+        (prev2, prev) = (prev, rms);
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -376,5 +621,148 @@ mod tests {
         let line: Vec<[f64; 3]> = (0..5).map(|i| [i as f64, 2.0 * i as f64, 0.5]).collect();
         assert_eq!(absolute_orientation(&line, &line, false), Err(OrientationError::Degenerate));
         assert!(matches!(absolute_orientation(&line[..2], &line[..2], false), Err(OrientationError::TooFew(2, 2))));
+    }
+
+    /// A corner of a room (floor, two walls, a box on the floor) sampled twice: the second
+    /// sample moved by a known pose and started 2° / 5 cm off it; point-to-point ICP finds the
+    /// pose again to about the sampling's resolution (1.4 cm spacing: 0.06° / 2 mm measured).
+    #[test]
+    fn point_to_point_icp_recovers_a_known_pose() {
+        let mut rng = crate::rng::XorShift::new(3);
+        let mut sample = |n: usize| -> Vec<[f64; 3]> {
+            (0..n)
+                .map(|i| {
+                    let (u, v) = (rng.unit() * 3.0, rng.unit() * 2.5);
+                    match i % 4 {
+                        0 => [u, v, 0.0],
+                        1 => [0.0, v, u * 0.8],
+                        2 => [u, 0.0, v],
+                        _ => [1.0 + u * 0.2, 1.0 + v * 0.2, u * 0.1],
+                    }
+                })
+                .collect()
+        };
+        let target = PointMap::new(sample(40_000)).unwrap();
+        let truth = Rotation3::from_euler_angles(0.01, -0.02, 0.015);
+        let t = [0.03, -0.02, 0.01];
+        let local: Vec<[f64; 3]> = sample(8_000)
+            .iter()
+            .map(|p| {
+                // Points of the source in its own frame: truth⁻¹ · (p − t).
+                let q = truth.inverse() * (Vector3::from(*p) - Vector3::from(t));
+                [q[0], q[1], q[2]]
+            })
+            .collect();
+        let start_r = Rotation3::from_euler_angles(0.02, 0.0, -0.01) * truth;
+        let m = start_r.matrix();
+        let init: RigidPose = ([0, 1, 2].map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]]), [t[0] + 0.05, t[1], t[2] - 0.03]);
+        let r = icp_point_to_point(&target, &local, init, &PointIcpParams::default()).unwrap();
+        let got = Matrix3::from_fn(|i, j| r.pose.0[i][j]);
+        let angle = (((got * truth.matrix().transpose()).trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+        let dt = (Vector3::from(r.pose.1) - Vector3::from(t)).norm();
+        assert!(angle < 0.1 && dt < 0.005, "{angle}° {dt} m after {} iterations", r.iterations);
+        assert!(r.pairs > 7_000);
+        // No target point within reach: no pairs, no pose.
+        let far: Vec<[f64; 3]> = local.iter().map(|p| [p[0] + 100.0, p[1], p[2]]).collect();
+        assert!(icp_point_to_point(&target, &far, init, &PointIcpParams::default()).is_none());
+    }
+
+    /// A box room (5 × 4 × 3 m, a cabinet in a corner) seen by 8 scans from one station, each a
+    /// 100° sector of the walls with the floor and ceiling; their orientations are perturbed by
+    /// up to 0.7° and their positions by up to 2 mm (what angle encoder errors do on a head),
+    /// and the multi-view ICP brings them back.
+    #[test]
+    fn multi_view_icp_recovers_perturbed_poses() {
+        let mut rng = crate::rng::XorShift::new(11);
+        // A point on the room's surfaces along direction d from o, with the surface normal.
+        let hit = |o: Vector3<f64>, d: Vector3<f64>| -> Option<(Vector3<f64>, Vector3<f64>)> {
+            let mut best: Option<(f64, Vector3<f64>)> = None;
+            let (lo, hi) = (Vector3::new(0.0, 0.0, 0.0), Vector3::new(5.0, 4.0, 3.0));
+            for k in 0..3 {
+                for (plane, n) in [(lo[k], 1.0), (hi[k], -1.0)] {
+                    if d[k].abs() > 1e-9 {
+                        let t = (plane - o[k]) / d[k];
+                        if t > 0.0 && best.is_none_or(|b| t < b.0) {
+                            let mut nv = Vector3::zeros();
+                            nv[k] = n;
+                            best = Some((t, nv));
+                        }
+                    }
+                }
+            }
+            // The cabinet: the box x ≥ 4.2, y ≥ 3.2, z ≤ 1.8 (its front faces).
+            for (k, plane, n) in [(0usize, 4.2, -1.0), (1, 3.2, -1.0), (2, 1.8, 1.0)] {
+                if d[k].abs() > 1e-9 {
+                    let t = (plane - o[k]) / d[k];
+                    let p = o + d * t;
+                    let inside = (k == 0 || p.x >= 4.2) && (k == 1 || p.y >= 3.2) && (k == 2 || p.z <= 1.8);
+                    if t > 0.0 && inside && best.is_none_or(|b| t < b.0) {
+                        let mut nv = Vector3::zeros();
+                        nv[k] = n;
+                        best = Some((t, nv));
+                    }
+                }
+            }
+            best.map(|(t, n)| (o + d * t, n))
+        };
+        let station = Vector3::new(2.2, 1.8, 1.4);
+        let n_scans = 8;
+        let mut truth = Vec::new();
+        let mut scans = Vec::new();
+        for k in 0..n_scans {
+            let yaw = k as f64 * std::f64::consts::TAU / n_scans as f64;
+            let r = Rotation3::from_euler_angles(0.0, 0.0, yaw);
+            let o = station + r * Vector3::new(0.1, 0.0, 0.0);
+            let mut pts = Vec::new();
+            let mut nrm = Vec::new();
+            while pts.len() < 6000 {
+                // Directions within ±50° of the scan's heading, −60…+80° elevation.
+                let az = (rng.unit() - 0.5) * 100f64.to_radians();
+                let el = (rng.unit() * 140.0 - 60.0).to_radians();
+                let d = r * Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+                if let Some((p, n)) = hit(o, d) {
+                    let local = r.inverse() * (p - o);
+                    let ln = r.inverse() * n;
+                    pts.push([local[0], local[1], local[2]]);
+                    nrm.push(Some([ln[0], ln[1], ln[2]]));
+                }
+            }
+            let m = r.matrix();
+            truth.push(([0, 1, 2].map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]]), [o[0], o[1], o[2]]));
+            scans.push((pts, nrm));
+        }
+        let init: Vec<RigidPose> = truth
+            .iter()
+            .map(|(r, t)| {
+                let d = Rotation3::from_euler_angles(rng.unit() * 0.014 - 0.007, rng.unit() * 0.014 - 0.007, rng.unit() * 0.014 - 0.007);
+                let m = d.matrix() * Matrix3::from_fn(|i, j| r[i][j]);
+                (
+                    [0, 1, 2].map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]]),
+                    [t[0] + rng.unit() * 0.004 - 0.002, t[1] + rng.unit() * 0.004 - 0.002, t[2]],
+                )
+            })
+            .collect();
+        // The gauge: the refinement leaves the station's overall pose where the initial poses
+        // put it, so the errors are compared after removing the mean motion (relative poses).
+        let err = |poses: &[RigidPose]| -> (f64, f64) {
+            let mut worst: (f64, f64) = (0.0, 0.0);
+            for a in 0..n_scans {
+                for b in 0..n_scans {
+                    let rel = |p: &[RigidPose]| {
+                        let (ra, rb) = (Matrix3::from_fn(|i, j| p[a].0[i][j]), Matrix3::from_fn(|i, j| p[b].0[i][j]));
+                        (ra.transpose() * rb, ra.transpose() * (Vector3::from(p[b].1) - Vector3::from(p[a].1)))
+                    };
+                    let ((r1, t1), (r2, t2)) = (rel(poses), rel(&truth));
+                    let ang = (((r1 * r2.transpose()).trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+                    worst = (worst.0.max(ang), worst.1.max((t1 - t2).norm()));
+                }
+            }
+            worst
+        };
+        let before = err(&init);
+        let r = refine_poses(&scans, &init, &PoseRefinementParams::default()).unwrap();
+        let after = err(&r.poses);
+        eprintln!("relative pose errors {before:?} → {after:?}, RMS {:.4} → {:.4} m", r.rms_before_m, r.rms_after_m);
+        assert!(before.0 > 0.3 && after.0 < 0.02 && after.1 < 0.003, "{before:?} → {after:?}");
     }
 }
