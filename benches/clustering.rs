@@ -52,6 +52,16 @@ fn room(points_per_scan: usize) -> Vec<ScanSelection> {
         .collect()
 }
 
+/// An incremental clustering holding `scans`, settled.
+fn settled(worker: &mut timely::worker::Worker, params: ClusterParams, scans: &[ScanSelection]) -> IncrementalClusters {
+    let mut inc = IncrementalClusters::new(worker, params);
+    for s in scans {
+        inc.upsert(s);
+    }
+    inc.settle(worker);
+    inc
+}
+
 fn bench_clustering(c: &mut Criterion) {
     if std::env::var("THERMOFLOW_BENCH_SELECTED").is_ok() {
         return large();
@@ -85,11 +95,7 @@ fn bench_clustering(c: &mut Criterion) {
         b.iter_custom(|iters| {
             let scans = scans.clone();
             timely::execute_directly(move |worker| {
-                let mut inc = IncrementalClusters::new(worker, params);
-                for s in &scans[..scans.len() - 1] {
-                    inc.upsert(s);
-                }
-                inc.settle(worker);
+                let mut inc = settled(worker, params, &scans[..scans.len() - 1]);
                 let last = scans.last().expect("25 scans");
                 let mut total = Duration::ZERO;
                 for _ in 0..iters {
@@ -109,11 +115,7 @@ fn bench_clustering(c: &mut Criterion) {
         b.iter_custom(|iters| {
             let scans = scans_r.clone();
             timely::execute_directly(move |worker| {
-                let mut inc = IncrementalClusters::new(worker, params);
-                for s in &scans {
-                    inc.upsert(s);
-                }
-                inc.settle(worker);
+                let mut inc = settled(worker, params, &scans);
                 let last = scans.last().expect("25 scans");
                 let mut total = Duration::ZERO;
                 for _ in 0..iters {
@@ -143,15 +145,8 @@ fn large() {
     println!("batch kernel: {} points, {clusters} clusters, {:.2} s", all.len(), t.elapsed().as_secs_f64());
     drop(all);
     let t = Instant::now();
-    let cubes = timely::execute_directly(move |worker| {
-        let mut inc = IncrementalClusters::new(worker, params);
-        for s in &scans {
-            inc.upsert(s);
-        }
-        inc.settle(worker);
-        inc.labels().len()
-    });
-    println!("differential from scratch: {cubes} labelled cubes, {:.2} s", t.elapsed().as_secs_f64());
+    let cubes = timely::execute_directly(move |worker| settled(worker, params, &scans).labels().len());
+    println!("incremental from scratch: {cubes} labelled cubes, {:.2} s", t.elapsed().as_secs_f64());
 }
 
 criterion_group!(benches, bench_clustering);

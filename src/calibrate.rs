@@ -939,9 +939,7 @@ impl HeadReport {
             pairs: e.pairs,
         }
     }
-}
 
-impl HeadReport {
     /// Writes the estimated axes into `[rig]` of calibration.toml, other lines kept.
     pub fn write(&self, calibration: &Path) -> Result<()> {
         let e = &self.estimated;

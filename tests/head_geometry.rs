@@ -19,6 +19,24 @@ fn pose_errors(head_offset_m: f64, head_tilt_deg: f64) -> thermoflow::eval::Eval
     thermoflow::eval::evaluate(&out, &c).unwrap()
 }
 
+/// Seed 51, 12 scans of 40 k points, the head built 3 cm / 1.5° off, with the given angle
+/// encoder error (degrees).
+fn head_off_campaign(dir: &std::path::Path, angle_noise_deg: f64) -> std::path::PathBuf {
+    let c = dir.join("campaign");
+    let cfg = SynthConfig {
+        rooms: 1,
+        seed: 51,
+        poses: 12,
+        points_per_scan: 40_000,
+        head_offset_m: 0.03,
+        head_tilt_deg: 1.5,
+        angle_noise_deg,
+        ..SynthConfig::default()
+    };
+    write_campaign(&c, &cfg).unwrap();
+    c
+}
+
 #[test]
 fn design_values_of_a_head_built_off_show_the_seeds_errors() {
     let exact = pose_errors(0.0, 0.0);
@@ -37,17 +55,7 @@ fn design_values_of_a_head_built_off_show_the_seeds_errors() {
 #[test]
 fn head_self_calibration_recovers_the_head_as_built() {
     let t = tempfile::tempdir().unwrap();
-    let c = t.path().join("campaign");
-    let cfg = SynthConfig {
-        rooms: 1,
-        seed: 51,
-        poses: 12,
-        points_per_scan: 40_000,
-        head_offset_m: 0.03,
-        head_tilt_deg: 1.5,
-        ..SynthConfig::default()
-    };
-    write_campaign(&c, &cfg).unwrap();
+    let c = head_off_campaign(t.path(), 0.0);
     let report = thermoflow::calibrate::calibrate_head(&c, &[]).unwrap();
     let truth = {
         let text = std::fs::read_to_string(c.join("ground_truth/rig.toml")).unwrap();
@@ -99,18 +107,7 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
     use thermoflow_operators::frames::{Lidar, Room, Transform};
     use thermoflow_operators::registration::RigidPose;
     let t = tempfile::tempdir().unwrap();
-    let c = t.path().join("campaign");
-    let cfg = SynthConfig {
-        rooms: 1,
-        seed: 51,
-        poses: 12,
-        points_per_scan: 40_000,
-        head_offset_m: 0.03,
-        head_tilt_deg: 1.5,
-        angle_noise_deg: 0.2,
-        ..SynthConfig::default()
-    };
-    write_campaign(&c, &cfg).unwrap();
+    let c = head_off_campaign(t.path(), 0.2);
     // The self-calibrated head alone (the stage's first step), measured against the truth.
     let campaign = thermoflow::campaign::Campaign::open(&c).unwrap();
     let room = &campaign.rooms[0];
