@@ -882,21 +882,32 @@ pub struct Station {
     pub angles: Vec<(f64, f64)>,
 }
 
-/// Reads a room's scans for registration.
-pub fn load_station(room: &crate::campaign::RoomInfo) -> Result<Station> {
+/// Reads a room's scans for registration: the station of the scans that could be read, and
+/// the errors of those that could not.
+pub fn load_station(room: &crate::campaign::RoomInfo) -> (Station, Vec<Error>) {
     use thermoflow_operators::registration::estimate_normals;
     let mut st = Station { scans: Vec::new(), surfaces: Vec::new(), angles: Vec::new() };
+    let mut errors = Vec::new();
     for scan in &room.scans {
-        let pose = crate::campaign::read_pose(&scan.dir.join("pose.toml"))?;
-        let lidar = crate::lidar::read_lidar(&crate::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
-        let step = lidar.xyz.len().div_ceil(30_000).max(1);
-        let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
-        let normals = estimate_normals(&pts, 12, [0.0; 3]);
-        st.scans.push(scan.scan.clone());
-        st.surfaces.push((pts, normals));
-        st.angles.push((pose.yaw_rad, pose.pitch_rad));
+        let read = || -> Result<_> {
+            let pose = crate::campaign::read_pose(&scan.dir.join("pose.toml"))?;
+            let lidar = crate::lidar::read_lidar(&crate::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
+            Ok((pose, lidar))
+        };
+        match read() {
+            Ok((pose, lidar)) if !lidar.xyz.is_empty() => {
+                let step = lidar.xyz.len().div_ceil(30_000).max(1);
+                let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
+                let normals = estimate_normals(&pts, 12, [0.0; 3]);
+                st.scans.push(scan.scan.clone());
+                st.surfaces.push((pts, normals));
+                st.angles.push((pose.yaw_rad, pose.pitch_rad));
+            }
+            Ok(_) => {}
+            Err(e) => errors.push(e),
+        }
     }
-    Ok(st)
+    (st, errors)
 }
 
 /// The head estimated from a station (None: too few overlaps).
@@ -913,7 +924,11 @@ pub fn calibrate_head_of(c: &crate::campaign::Campaign, rooms: &[String]) -> Res
     let mut estimate: Option<thermoflow_operators::registration::HeadCalibration> = None;
     // One station: the first of `rooms` (all rooms when empty) with at least 3 scans.
     for room in c.rooms.iter().filter(|r| (rooms.is_empty() || rooms.contains(&r.name)) && r.scans.len() >= 3) {
-        estimate = head_of(&load_station(room)?, &design);
+        let (st, mut errors) = load_station(room);
+        if !errors.is_empty() {
+            return Err(errors.remove(0));
+        }
+        estimate = head_of(&st, &design);
         if estimate.is_some() {
             used.push(room.name.clone());
             break;

@@ -304,7 +304,15 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
     let design_axes = crate::calibrate::read_head(&campaign.root.join("calibration.toml")).ok();
     for room in campaign.rooms.iter().filter(|r| computes(&r.name) && r.scans.len() >= 2) {
         let t = std::time::Instant::now();
-        let Ok(st) = crate::calibrate::load_station(room) else { continue };
+        // Scans that cannot be read are left out here (and skipped with their error later).
+        let (st, errors) = crate::calibrate::load_station(room);
+        // A warning, so printed with --quiet too.
+        for e in errors.iter().filter(|_| opts.layout.is_leader()) {
+            eprintln!("{}: left out of the head and ICP estimates: {e}", room.name);
+        }
+        if st.scans.len() < 2 {
+            continue;
+        }
         let mut rig = *design;
         if let (true, Some(d), true) = (opts.params.register_head, design_axes, st.scans.len() >= 3) {
             if let Some(e) = crate::calibrate::head_of(&st, &d) {
@@ -329,7 +337,10 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
         if opts.params.register_icp {
             let t = std::time::Instant::now();
             let init: Vec<_> = st.angles.iter().map(|(y, p)| rig.world_from_lidar(*y, *p).matrix_parts()).collect();
-            let Some(r) = refine_poses(&st.surfaces, &init, &PoseRefinementParams::default()) else { continue };
+            let Some(r) = refine_poses(&st.surfaces, &init, &PoseRefinementParams::default()) else {
+                say(format!("{}: too few overlaps between its scans for ICP; the head's poses are used", room.name));
+                continue;
+            };
             for (scan, (rot, tr)) in st.scans.iter().zip(&r.poses) {
                 if let Some(pose) = Transform::<World, Lidar>::from_rotation_translation(*rot, *tr) {
                     poses.insert((room.name.clone(), scan.clone()), pose);

@@ -54,6 +54,22 @@ fn truncated_ply_is_skipped() {
     assert_skipped(&run(&c, &out, &[]), &out, "room00", "s001", &f, "truncated");
 }
 
+/// With the head self-calibrated and the poses refined by ICP, a scan that cannot be read is
+/// left out of the room's estimates (said on the terminal) and skipped like any bad scan.
+#[test]
+fn a_bad_scan_is_left_out_of_the_head_and_icp_estimates() {
+    let t = tempfile::tempdir().unwrap();
+    let c = copy_campaign(t.path());
+    let f = scan_dir(&c, "room00", "s001").join("lidar.ply");
+    std::fs::write(&f, b"garbage").unwrap();
+    let out = t.path().join("out");
+    let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-icp.toml");
+    let o = run(&c, &out, &["--pipeline", spec.to_str().unwrap()]);
+    assert_skipped(&o, &out, "room00", "s001", &f, "not a PLY file");
+    let err = stderr(&o);
+    assert!(err.contains("room00: left out of the head and ICP estimates") && err.contains(&f.display().to_string()), "{err}");
+}
+
 #[test]
 fn lying_vertex_count_is_skipped() {
     let t = tempfile::tempdir().unwrap();

@@ -135,7 +135,8 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
             poses.iter().zip(&truth).map(|(a, b)| thermoflow_operators::metrics::pose_error(&m16(a), &m16(b))).collect();
         (e.iter().map(|x| x.0).sum::<f64>() / e.len() as f64, e.iter().map(|x| x.1).sum::<f64>() / e.len() as f64)
     };
-    let st = thermoflow::calibrate::load_station(room).unwrap();
+    let (st, errors) = thermoflow::calibrate::load_station(room);
+    assert!(errors.is_empty());
     let design = thermoflow::calibrate::read_head(&c.join("calibration.toml")).unwrap();
     let h = thermoflow::calibrate::head_of(&st, &design).unwrap();
     let rig = thermoflow_operators::rig::RigAxes::new(h.axes[0], h.axes[1], h.axes[2], h.axes[3]).unwrap();
