@@ -238,7 +238,7 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
         let all = |f: &dyn Fn(&ScanInputs) -> String| {
             hash_str(&room.scans.iter().map(|s| format!("{}:{}\n", s.scan, f(of(s)))).collect::<String>())
         };
-        let rig = if params.register_head || params.register_icp {
+        let rig = if params.registers_from_room() {
             // The ICP part of the key only when on, so keys of the other pipelines stay as they were.
             let icp = if params.register_icp { " refined by ICP" } else { "" };
             hash_str(&format!(
@@ -436,9 +436,9 @@ pub fn plan(campaign: &Campaign, params: &StageParams, out: &Path, only: Option<
             ScanPlan { scan: (*s).clone(), action, reasons }
         })
         .collect();
-    // Room-level visibility or fusion, and a self-calibrated head, tie a room's scans
-    // together: a room with any change is recomputed whole.
-    if params.needs_room() || params.register_head || params.register_icp {
+    // Room-level visibility or fusion, and poses estimated from the room's scans, tie a room's
+    // scans together: a room with any change is recomputed whole.
+    if params.ties_room() {
         for room in &campaign.rooms {
             let members = |p: &ScanPlan| p.scan.room == room.name;
             if plans.iter().filter(|p| members(p)).any(|p| !matches!(p.action, ScanAction::Keep(_))) {

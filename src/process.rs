@@ -117,6 +117,17 @@ impl StageParams {
         (self.rgb && (self.rgb_scope == OccluderScope::Room || self.rgb_fusion != Fusion::Off))
             || (self.tir && (self.tir_scope == OccluderScope::Room || self.tir_fusion != Fusion::Off))
     }
+
+    /// True when the scans' poses are estimated from the room's scans (stages "Head", "ICP").
+    pub fn registers_from_room(&self) -> bool {
+        self.register_head || self.register_icp
+    }
+
+    /// True when a scan's result depends on the room's other scans: a change to any of them
+    /// recomputes the room, and nothing is processed before the room is complete.
+    pub fn ties_room(&self) -> bool {
+        self.needs_room() || self.registers_from_room()
+    }
 }
 
 /// The registered surfaces of a room's scans, shared by the scans of that room.

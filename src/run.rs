@@ -290,7 +290,7 @@ pub(crate) type Registered = (
 pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Unit]) -> Registered {
     use thermoflow_operators::registration::{refine_poses, PoseRefinementParams};
     let (mut heads, mut poses) = (std::collections::HashMap::new(), std::collections::HashMap::new());
-    if !opts.params.register_head && !opts.params.register_icp {
+    if !opts.params.registers_from_room() {
         return (heads, poses);
     }
     let say = |line: String| {

@@ -97,7 +97,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
     let t0 = Instant::now();
     std::fs::create_dir_all(&opts.out).map_err(|e| crate::error::Error::output(&opts.out, e))?;
     crate::run::remove_stale_temps(&opts.out);
-    let live = !opts.params.needs_room() && !opts.params.register_head && !opts.params.register_icp;
+    let live = !opts.params.ties_room();
     let say = |line: String| {
         if opts.progress {
             eprintln!("{line}");

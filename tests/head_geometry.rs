@@ -104,35 +104,20 @@ fn head_self_calibration_recovers_the_head_as_built() {
 /// room's scans) brings the poses within mRRE 0.2° and mRTE 1 cm and below the head alone.
 #[test]
 fn icp_refinement_absorbs_angle_encoder_errors() {
-    use thermoflow_operators::frames::{Lidar, Room, Transform};
-    use thermoflow_operators::registration::RigidPose;
     let t = tempfile::tempdir().unwrap();
     let c = head_off_campaign(t.path(), 0.2);
     // The self-calibrated head alone (the stage's first step), measured against the truth.
     let campaign = thermoflow::campaign::Campaign::open(&c).unwrap();
     let room = &campaign.rooms[0];
-    let world_from_room = room.room_from_world.inverse();
-    let truth: Vec<RigidPose> = std::fs::read_to_string(c.join("ground_truth/poses.csv"))
+    // poses.csv: room ← LiDAR, row-major 4×4, in the room's scan order.
+    let truth: Vec<[f64; 16]> = std::fs::read_to_string(c.join("ground_truth/poses.csv"))
         .unwrap()
         .lines()
         .skip(1)
-        .map(|l| {
-            let m: Vec<f64> = l.split(',').skip(2).map(|v| v.parse().unwrap()).collect();
-            let rl = Transform::<Room, Lidar>::from_rotation_translation(
-                [[m[0], m[1], m[2]], [m[4], m[5], m[6]], [m[8], m[9], m[10]]],
-                [m[3], m[7], m[11]],
-            )
-            .unwrap();
-            (world_from_room * rl).matrix_parts()
-        })
+        .map(|l| <[f64; 16]>::try_from(l.split(',').skip(2).map(|v| v.parse().unwrap()).collect::<Vec<f64>>()).unwrap())
         .collect();
-    let m16 = |p: &RigidPose| {
-        let (r, t) = p;
-        [r[0][0], r[0][1], r[0][2], t[0], r[1][0], r[1][1], r[1][2], t[1], r[2][0], r[2][1], r[2][2], t[2], 0.0, 0.0, 0.0, 1.0]
-    };
-    let mean_error = |poses: &[RigidPose]| {
-        let e: Vec<(f64, f64)> =
-            poses.iter().zip(&truth).map(|(a, b)| thermoflow_operators::metrics::pose_error(&m16(a), &m16(b))).collect();
+    let mean_error = |poses: &[[f64; 16]]| {
+        let e: Vec<(f64, f64)> = poses.iter().zip(&truth).map(|(a, b)| thermoflow_operators::metrics::pose_error(a, b)).collect();
         (e.iter().map(|x| x.0).sum::<f64>() / e.len() as f64, e.iter().map(|x| x.1).sum::<f64>() / e.len() as f64)
     };
     let (st, errors) = thermoflow::calibrate::load_station(room);
@@ -140,7 +125,8 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
     let design = thermoflow::calibrate::read_head(&c.join("calibration.toml")).unwrap();
     let h = thermoflow::calibrate::head_of(&st, &design).unwrap();
     let rig = thermoflow_operators::rig::RigAxes::new(h.axes[0], h.axes[1], h.axes[2], h.axes[3]).unwrap();
-    let head: Vec<RigidPose> = st.angles.iter().map(|(y, p)| rig.world_from_lidar(*y, *p).matrix_parts()).collect();
+    let head: Vec<[f64; 16]> =
+        st.angles.iter().map(|(y, p)| (room.room_from_world * rig.world_from_lidar(*y, *p)).to_row_major()).collect();
     let e_head = mean_error(&head);
     // The pipeline stage end to end.
     let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-icp.toml");

@@ -6,8 +6,9 @@
 //! it, its start pose extrapolated by the correction the one before it received,
 //! point-to-point ICP with pairs within 25 cm and at most 50 iterations.
 use std::path::{Path, PathBuf};
+use thermoflow_operators::frames::{Lidar, Transform, World};
 use thermoflow_operators::metrics::pose_error;
-use thermoflow_operators::registration::{icp_point_to_point, PointIcpParams, PointMap, RigidPose};
+use thermoflow_operators::registration::{icp_point_to_point, PointIcpParams, PointIcpResult, PointMap};
 
 fn dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/registration_3dtk_dat")
@@ -21,13 +22,22 @@ fn read_scan(path: &Path) -> Vec<[f64; 3]> {
     numbers(path).chunks_exact(3).map(|v| [v[0] / 100.0, v[1] / 100.0, v[2] / 100.0]).collect()
 }
 
-/// 3DTK's EulerToMatrix4, row-major; metres.
-fn odometry(path: &Path) -> RigidPose {
+/// A pose of a scan in 3DTK's frame (the nearest rotation: the files print 6 digits).
+type Pose = Transform<World, Lidar>;
+
+fn pose(r: [[f64; 3]; 3], t: [f64; 3]) -> Pose {
+    let m = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
+    let q = nalgebra::UnitQuaternion::from_matrix(&m);
+    Transform::from_isometry(nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(t[0], t[1], t[2]), q))
+}
+
+/// 3DTK's EulerToMatrix4; metres.
+fn odometry(path: &Path) -> Pose {
     let v = numbers(path);
     let (sx, cx) = v[3].to_radians().sin_cos();
     let (sy, cy) = v[4].to_radians().sin_cos();
     let (sz, cz) = v[5].to_radians().sin_cos();
-    (
+    pose(
         [
             [cy * cz, -cy * sz, sy],
             [sx * sy * cz + cx * sz, -sx * sy * sz + cx * cz, -sx * cy],
@@ -38,32 +48,23 @@ fn odometry(path: &Path) -> RigidPose {
 }
 
 /// The last frame of a .frames file: 16 numbers, column-major (OpenGL), cm.
-fn slam6d(path: &Path) -> RigidPose {
+fn slam6d(path: &Path) -> Pose {
     let v = numbers(path);
     let last = &v[v.len() - 17..v.len() - 1];
-    ([0, 1, 2].map(|i| [last[i], last[4 + i], last[8 + i]]), [last[12] / 100.0, last[13] / 100.0, last[14] / 100.0])
+    pose([0, 1, 2].map(|i| [last[i], last[4 + i], last[8 + i]]), [last[12] / 100.0, last[13] / 100.0, last[14] / 100.0])
 }
 
-fn m16(p: &RigidPose) -> [f64; 16] {
-    let (r, t) = p;
-    [r[0][0], r[0][1], r[0][2], t[0], r[1][0], r[1][1], r[1][2], t[1], r[2][0], r[2][1], r[2][2], t[2], 0.0, 0.0, 0.0, 1.0]
+fn error(a: &Pose, b: &Pose) -> (f64, f64) {
+    pose_error(&a.to_row_major(), &b.to_row_major())
 }
 
-fn compose(a: &RigidPose, b: &RigidPose) -> RigidPose {
-    let m = |p: &RigidPose| nalgebra::Matrix4::from_row_slice(&m16(p));
-    let c = m(a) * m(b);
-    ([0, 1, 2].map(|i| [c[(i, 0)], c[(i, 1)], c[(i, 2)]]), [c[(0, 3)], c[(1, 3)], c[(2, 3)]])
+fn icp(target: &PointMap, scan: &[[f64; 3]], start: &Pose, params: &PointIcpParams) -> (Pose, PointIcpResult) {
+    let r = icp_point_to_point(target, scan, start.matrix_parts(), params).unwrap();
+    (pose(r.pose.0, r.pose.1), r)
 }
 
-fn inverse(a: &RigidPose) -> RigidPose {
-    let r = a.0;
-    let rt = [0, 1, 2].map(|i| [r[0][i], r[1][i], r[2][i]]);
-    let t = [0, 1, 2].map(|i| -(rt[i][0] * a.1[0] + rt[i][1] * a.1[1] + rt[i][2] * a.1[2]));
-    (rt, t)
-}
-
-fn moved(p: &RigidPose, pts: &[[f64; 3]]) -> Vec<[f64; 3]> {
-    pts.iter().map(|x| [0, 1, 2].map(|i| p.0[i][0] * x[0] + p.0[i][1] * x[1] + p.0[i][2] * x[2] + p.1[i])).collect()
+fn map_of(p: &Pose, pts: &[[f64; 3]]) -> PointMap {
+    PointMap::new(pts.iter().map(|x| p.apply(*x)).collect()).unwrap()
 }
 
 #[test]
@@ -74,32 +75,30 @@ fn icp_from_odometry_against_slam6d() {
     }
     let f = |name: &str| dir().join(name);
     let scans: Vec<Vec<[f64; 3]>> = (0..3).map(|k| read_scan(&f(&format!("scan{k:03}.3d")))).collect();
-    let odo: Vec<RigidPose> = (0..3).map(|k| odometry(&f(&format!("scan{k:03}.pose")))).collect();
-    let theirs: Vec<RigidPose> = (0..3).map(|k| slam6d(&f(&format!("scan{k:03}.frames")))).collect();
+    let odo: Vec<Pose> = (0..3).map(|k| odometry(&f(&format!("scan{k:03}.pose")))).collect();
+    let theirs: Vec<Pose> = (0..3).map(|k| slam6d(&f(&format!("scan{k:03}.frames")))).collect();
     let params = PointIcpParams::default();
-    let mut ours: Vec<RigidPose> = vec![odo[0]];
+    let mut ours: Vec<Pose> = vec![odo[0]];
     let mut found = Vec::new();
     for k in 1..3 {
         // slam6D's extrapolation: the correction of scan k−1 applied to scan k's odometry.
-        let start = compose(&compose(&ours[k - 1], &inverse(&odo[k - 1])), &odo[k]);
-        let target = PointMap::new(moved(&ours[k - 1], &scans[k - 1])).unwrap();
-        let r = icp_point_to_point(&target, &scans[k], start, &params).unwrap();
-        let (e0, e1) = (pose_error(&m16(&odo[k]), &m16(&theirs[k])), pose_error(&m16(&r.pose), &m16(&theirs[k])));
+        let start = ours[k - 1] * odo[k - 1].inverse() * odo[k];
+        let target = map_of(&ours[k - 1], &scans[k - 1]);
+        let (mine, r) = icp(&target, &scans[k], &start, &params);
+        let (e0, e1) = (error(&odo[k], &theirs[k]), error(&mine, &theirs[k]));
         // Started from slam6D's own pose for the scan, against slam6D's pose of the scan before.
-        let own = PointMap::new(moved(&theirs[k - 1], &scans[k - 1])).unwrap();
-        let fixed = icp_point_to_point(&own, &scans[k], theirs[k], &params).unwrap();
-        let drift = pose_error(&m16(&fixed.pose), &m16(&theirs[k]));
+        let (fixed, _) = icp(&map_of(&theirs[k - 1], &scans[k - 1]), &scans[k], &theirs[k], &params);
+        let drift = error(&fixed, &theirs[k]);
         // One iteration from the extrapolated start.
-        let one = icp_point_to_point(&target, &scans[k], start, &PointIcpParams { iterations: 1, ..params }).unwrap();
-        let e_one = pose_error(&m16(&one.pose), &m16(&theirs[k]));
-
+        let (one, _) = icp(&target, &scans[k], &start, &PointIcpParams { iterations: 1, ..params });
+        let e_one = error(&one, &theirs[k]);
         eprintln!(
             "scan{k:03}: odometry {:.3}° / {:.4} m from slam6D → ICP {:.3}° / {:.4} m ({} iterations, {} pairs, RMS {:.4} m); \
              ICP started at slam6D's pose moves {:.3}° / {:.4} m; one iteration from the start lands {:.3}° / {:.4} m from slam6D",
             e0.0, e0.1, e1.0, e1.1, r.iterations, r.pairs, r.rms_m, drift.0, drift.1, e_one.0, e_one.1
         );
         found.push((e1, drift, e_one));
-        ours.push(r.pose);
+        ours.push(mine);
     }
     // scan001: we land on slam6D's pose (required 0.2° / 2 cm), and it is a fixed point of
     // the same ICP.

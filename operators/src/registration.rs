@@ -225,6 +225,17 @@ fn rotate(pose: &RigidPose, n: [f64; 3]) -> Vector3<f64> {
     Vector3::from([0, 1, 2].map(|i| r[i][0] * n[0] + r[i][1] * n[1] + r[i][2] * n[2]))
 }
 
+/// A rigid pose from a rotation matrix and a translation.
+fn pose_from(r: &Matrix3<f64>, t: &Vector3<f64>) -> RigidPose {
+    ([0, 1, 2].map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]), [t[0], t[1], t[2]])
+}
+
+/// The pairing distance of round `round` of `rounds`: from `max` down to `min`, geometrically.
+fn round_distance(max: f64, min: f64, round: usize, rounds: usize) -> f64 {
+    let f = if rounds > 1 { round as f64 / (rounds - 1) as f64 } else { 1.0 };
+    max * (min / max).powf(f)
+}
+
 /// A point of scan i paired with a point of scan j and j's normal there: (i, point, j, point,
 /// normal), each in its own scan's LiDAR frame.
 type Pair = (usize, [f64; 3], usize, [f64; 3], [f64; 3]);
@@ -304,8 +315,7 @@ pub fn calibrate_head(
     let mut last = (0.0, 0usize);
     let rounds = p.rounds.max(1);
     for round in 0..rounds {
-        let f = if rounds > 1 { round as f64 / (rounds - 1) as f64 } else { 1.0 };
-        let dmax = p.max_distance_m * (p.min_distance_m / p.max_distance_m).powf(f);
+        let dmax = round_distance(p.max_distance_m, p.min_distance_m, round, rounds);
         let poses = poses_of(&head_from(design, &x), angles);
         let pairs = pair_scans(scans, &trees, &poses, p.samples, dmax);
         if pairs.len() < 50 {
@@ -455,8 +465,7 @@ pub fn refine_poses(scans: &[ScanSurface], init: &[RigidPose], p: &PoseRefinemen
     let rounds = p.rounds.max(1);
     let (mut rms_before, mut last) = (None, (0.0, 0usize));
     for round in 0..rounds {
-        let f = if rounds > 1 { round as f64 / (rounds - 1) as f64 } else { 1.0 };
-        let dmax = p.max_distance_m * (p.min_distance_m / p.max_distance_m).powf(f);
+        let dmax = round_distance(p.max_distance_m, p.min_distance_m, round, rounds);
         let pairs = pair_scans(scans, &trees, &poses, p.samples, dmax);
         if pairs.len() < 50 {
             return None;
@@ -498,9 +507,7 @@ pub fn refine_poses(scans: &[ScanSurface], init: &[RigidPose], p: &PoseRefinemen
             for (k, pose) in poses.iter_mut().enumerate() {
                 let dr = Rotation3::from_scaled_axis(Vector3::new(step[6 * k], step[6 * k + 1], step[6 * k + 2]));
                 let dt = Vector3::new(step[6 * k + 3], step[6 * k + 4], step[6 * k + 5]);
-                let r = dr.matrix() * Matrix3::from_fn(|i, j| pose.0[i][j]);
-                let t = Vector3::from(pose.1) + dt;
-                *pose = ([0, 1, 2].map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]), [t[0], t[1], t[2]]);
+                *pose = pose_from(&(dr.matrix() * Matrix3::from_fn(|i, j| pose.0[i][j])), &(Vector3::from(pose.1) + dt));
             }
             if step.norm() < 1e-9 {
                 break;
@@ -568,24 +575,22 @@ pub fn icp_point_to_point(target: &PointMap, source: &[[f64; 3]], init: RigidPos
     let (mut prev, mut prev2) = (f64::NAN, f64::NAN);
     let d2 = p.max_pair_m * p.max_pair_m;
     for it in 0..p.iterations.max(1) {
-        let pairs: Vec<([f64; 3], [f64; 3])> = source
+        let (src, dst): (Vec<[f64; 3]>, Vec<[f64; 3]>) = source
             .par_iter()
             .filter_map(|s| {
                 let x: [f64; 3] = apply_pose(&pose, *s).into();
                 let nn = target.tree.query(&x).nearest_one::<SquaredEuclidean<f64>>().execute();
                 (nn.distance <= d2).then(|| (x, target.points[nn.item as usize]))
             })
-            .collect();
-        let (src, dst): (Vec<[f64; 3]>, Vec<[f64; 3]>) = pairs.iter().copied().unzip();
+            .unzip();
         let step = absolute_orientation(&src, &dst, false).ok()?;
-        let rms = (pairs.iter().map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>()).sum::<f64>() / pairs.len() as f64).sqrt();
+        let sq: f64 = src.iter().zip(&dst).map(|(a, b)| (Vector3::from(*a) - Vector3::from(*b)).norm_squared()).sum();
+        let rms = (sq / src.len() as f64).sqrt();
         let r = Matrix3::from_fn(|i, j| step.rotation[i][j]);
-        let r0 = Matrix3::from_fn(|i, j| pose.0[i][j]);
-        let (rn, tn) = (r * r0, r * Vector3::from(pose.1) + Vector3::from(step.translation));
-        pose = ([0, 1, 2].map(|i| [rn[(i, 0)], rn[(i, 1)], rn[(i, 2)]]), tn.into());
+        pose = pose_from(&(r * Matrix3::from_fn(|i, j| pose.0[i][j])), &(r * Vector3::from(pose.1) + Vector3::from(step.translation)));
         let done = (rms - prev).abs() < p.epsilon_m && (rms - prev2).abs() < p.epsilon_m;
         if done || it + 1 == p.iterations.max(1) {
-            return Some(PointIcpResult { pose, iterations: it + 1, pairs: pairs.len(), rms_m: rms });
+            return Some(PointIcpResult { pose, iterations: it + 1, pairs: src.len(), rms_m: rms });
         }
         (prev2, prev) = (prev, rms);
     }
@@ -654,8 +659,7 @@ mod tests {
             })
             .collect();
         let start_r = Rotation3::from_euler_angles(0.02, 0.0, -0.01) * truth;
-        let m = start_r.matrix();
-        let init: RigidPose = ([0, 1, 2].map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]]), [t[0] + 0.05, t[1], t[2] - 0.03]);
+        let init = pose_from(start_r.matrix(), &Vector3::new(t[0] + 0.05, t[1], t[2] - 0.03));
         let r = icp_point_to_point(&target, &local, init, &PointIcpParams::default()).unwrap();
         let got = Matrix3::from_fn(|i, j| r.pose.0[i][j]);
         let angle = (((got * truth.matrix().transpose()).trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
@@ -727,8 +731,7 @@ mod tests {
                     nrm.push(Some([ln[0], ln[1], ln[2]]));
                 }
             }
-            let m = r.matrix();
-            truth.push(([0, 1, 2].map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]]), [o[0], o[1], o[2]]));
+            truth.push(pose_from(r.matrix(), &o));
             scans.push((pts, nrm));
         }
         let init: Vec<RigidPose> = truth
@@ -736,10 +739,7 @@ mod tests {
             .map(|(r, t)| {
                 let d = Rotation3::from_euler_angles(rng.unit() * 0.014 - 0.007, rng.unit() * 0.014 - 0.007, rng.unit() * 0.014 - 0.007);
                 let m = d.matrix() * Matrix3::from_fn(|i, j| r[i][j]);
-                (
-                    [0, 1, 2].map(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]]),
-                    [t[0] + rng.unit() * 0.004 - 0.002, t[1] + rng.unit() * 0.004 - 0.002, t[2]],
-                )
+                pose_from(&m, &Vector3::new(t[0] + rng.unit() * 0.004 - 0.002, t[1] + rng.unit() * 0.004 - 0.002, t[2]))
             })
             .collect();
         // The gauge: the refinement leaves the station's overall pose where the initial poses
