@@ -46,7 +46,7 @@ pub struct ThermalPoint {
 
 /// Some of a scan's points with what the element recognition needs of the scan.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-pub struct ScanPoints<P> {
+pub struct ScanPoints<C> {
     /// Room index in the campaign (name order).
     pub room: u32,
     /// Scan index within its room (name order).
@@ -58,18 +58,127 @@ pub struct ScanPoints<P> {
     /// The scan's angular point spacing, radians.
     pub spacing_rad: f64,
     /// Points.
-    pub points: Vec<P>,
+    pub points: C,
 }
 
-impl<P> ScanPoints<P> {
+impl<C> ScanPoints<C> {
     /// The same scan with other points.
-    pub fn with_points<Q>(&self, points: Vec<Q>) -> ScanPoints<Q> {
+    pub fn with_points<D>(&self, points: D) -> ScanPoints<D> {
         ScanPoints { room: self.room, scan: self.scan, name: self.name.clone(), origin: self.origin, spacing_rad: self.spacing_rad, points }
     }
 }
 
+/// The points of a scan that have a temperature, held until their room is complete (the
+/// room-level selection needs them all): 16 bytes per point where a list of [`ThermalPoint`]
+/// takes 32. Rows are a bit set over the scan's points; positions are the LiDAR's own f32
+/// coordinates with the scan's room-from-LiDAR transform when those reproduce the room-frame
+/// positions bit for bit (checked when built), else the room-frame positions themselves.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ThermalPoints {
+    /// Bit `i % 64` of word `i / 64`: row `i` has a temperature.
+    rows: Vec<u64>,
+    /// °C, per row with a temperature.
+    temperature_c: Vec<f32>,
+    /// Per row with a temperature.
+    positions: Positions,
+}
+
+/// Positions of [`ThermalPoints`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+enum Positions {
+    /// Room frame.
+    Room(Vec<[f64; 3]>),
+    /// LiDAR frame and the room-from-LiDAR rotation (row-major) and translation.
+    Lidar { rotation: [[f64; 3]; 3], translation: [f64; 3], xyz: Vec<[f32; 3]> },
+}
+
+impl Default for Positions {
+    fn default() -> Self {
+        Positions::Room(Vec::new())
+    }
+}
+
+impl ThermalPoints {
+    /// The rows of `temperature_c` that have one, at their room-frame positions `room`, which
+    /// `room_from_lidar` made of `lidar` (DESIGN §3; `room[i] = R·lidar[i] + t`, as
+    /// [`thermoflow_operators::frames::apply_parts`] computes it).
+    pub fn from_scan(
+        temperature_c: &[Option<f32>],
+        lidar: &[[f64; 3]],
+        room: &[[f64; 3]],
+        room_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+    ) -> Self {
+        let (rotation, translation) = room_from_lidar;
+        let mut rows = vec![0u64; temperature_c.len().div_ceil(64)];
+        let mut temps = Vec::new();
+        let mut xyz = Vec::new();
+        let mut exact = true;
+        for (i, t) in temperature_c.iter().enumerate() {
+            let Some(t) = t else { continue };
+            rows[i / 64] |= 1 << (i % 64);
+            temps.push(*t);
+            let narrow = lidar[i].map(|c| c as f32);
+            exact = exact
+                && thermoflow_operators::frames::apply_parts(&rotation, &translation, narrow.map(f64::from)).map(f64::to_bits)
+                    == room[i].map(f64::to_bits);
+            xyz.push(narrow);
+        }
+        let positions = if exact {
+            Positions::Lidar { rotation, translation, xyz }
+        } else {
+            Positions::Room(temperature_c.iter().zip(room).filter(|(t, _)| t.is_some()).map(|(_, p)| *p).collect())
+        };
+        ThermalPoints { rows, temperature_c: temps, positions }
+    }
+
+    /// Points given in the room frame (`point` increasing).
+    pub fn from_points(points: &[ThermalPoint]) -> Self {
+        let n = points.last().map_or(0, |p| p.point as usize + 1);
+        let mut rows = vec![0u64; n.div_ceil(64)];
+        for p in points {
+            rows[p.point as usize / 64] |= 1 << (p.point % 64);
+        }
+        let temperature_c = points.iter().map(|p| p.temperature_c).collect();
+        ThermalPoints { rows, temperature_c, positions: Positions::Room(points.iter().map(|p| p.position).collect()) }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.temperature_c.len()
+    }
+
+    /// True without points.
+    pub fn is_empty(&self) -> bool {
+        self.temperature_c.is_empty()
+    }
+
+    /// The points in row order.
+    pub fn iter(&self) -> impl Iterator<Item = ThermalPoint> + Clone + '_ {
+        let rows = self.rows.iter().enumerate().flat_map(|(w, &word)| {
+            let mut bits = word;
+            std::iter::from_fn(move || {
+                (bits != 0).then(|| {
+                    let b = bits.trailing_zeros();
+                    bits &= bits - 1;
+                    (w * 64) as u32 + b
+                })
+            })
+        });
+        rows.zip(&self.temperature_c).enumerate().map(|(k, (point, &temperature_c))| ThermalPoint {
+            point,
+            position: match &self.positions {
+                Positions::Room(p) => p[k],
+                Positions::Lidar { rotation, translation, xyz } => {
+                    thermoflow_operators::frames::apply_parts(rotation, translation, xyz[k].map(f64::from))
+                }
+            },
+            temperature_c,
+        })
+    }
+}
+
 /// The points of a scan that have a temperature: the input of the room's selection.
-pub type ScanThermal = ScanPoints<ThermalPoint>;
+pub type ScanThermal = ScanPoints<ThermalPoints>;
 
 /// A selected point of a scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -85,16 +194,17 @@ pub struct SelectedPoint {
 }
 
 /// The selected points of one scan.
-pub type ScanSelection = ScanPoints<SelectedPoint>;
+pub type ScanSelection = ScanPoints<Vec<SelectedPoint>>;
 
 /// The hot/cold selection of a room (DESIGN §5) over all its scans: the neighbourhood of a
 /// point holds the room's points, not only its own scan's (a frame filled by one cooling
 /// panel would otherwise make the ceiling beside it look hot). Returns one selection per scan,
 /// in the order given.
 pub fn select_room(scans: &[&ScanThermal], params: &SelectionParams) -> Vec<ScanSelection> {
-    let positions: Vec<[f64; 3]> = scans.iter().flat_map(|s| s.points.iter().map(|p| p.position)).collect();
-    let temps: Vec<Option<f32>> = scans.iter().flat_map(|s| s.points.iter().map(|p| Some(p.temperature_c))).collect();
-    let kinds = thermoflow_operators::selection::select(&positions, &temps, params);
+    // Read where the scans hold them: a copy of a room's points was the largest allocation
+    // of a run (32 bytes per point at the room's end, while the next room's scans are in flight).
+    let points = scans.iter().flat_map(|s| s.points.iter().map(|p| (p.position, Some(p.temperature_c))));
+    let kinds = thermoflow_operators::selection::select_points(points, params);
     let mut at = 0;
     scans
         .iter()
@@ -477,4 +587,70 @@ pub fn cluster_points(points: &[[f64; 3]], params: ClusterParams, chunk: usize) 
             .collect::<Vec<_>>()
     });
     labels
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use thermoflow_operators::frames::apply_parts;
+
+    /// A scan's points: f32 LiDAR coordinates, a turned and shifted room frame, a temperature
+    /// on two rows in three.
+    type Scan = (Vec<Option<f32>>, Vec<[f64; 3]>, Vec<[f64; 3]>, ([[f64; 3]; 3], [f64; 3]));
+
+    fn scan(n: usize, narrow: bool) -> Scan {
+        let (s, c) = 0.3f64.sin_cos();
+        let parts = ([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], [1.25, -0.7, 1.4]);
+        let lidar: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let p = [(i as f64 * 0.37).sin() * 4.0, (i as f64 * 0.11).cos() * 3.0, i as f64 * 1e-3 + 0.1];
+                if narrow {
+                    p.map(|x| f64::from(x as f32))
+                } else {
+                    p
+                }
+            })
+            .collect();
+        let room = lidar.iter().map(|p| apply_parts(&parts.0, &parts.1, *p)).collect();
+        let temps = (0..n).map(|i| (i % 3 != 1).then_some(20.0 + i as f32 * 0.01)).collect();
+        (temps, lidar, room, parts)
+    }
+
+    fn plain(temps: &[Option<f32>], room: &[[f64; 3]]) -> Vec<ThermalPoint> {
+        temps
+            .iter()
+            .zip(room)
+            .enumerate()
+            .filter_map(|(i, (t, p))| Some(ThermalPoint { point: i as u32, position: *p, temperature_c: (*t)? }))
+            .collect()
+    }
+
+    #[test]
+    fn thermal_points_give_back_the_room_positions_bit_for_bit() {
+        for narrow in [true, false] {
+            let (temps, lidar, room, parts) = scan(1000, narrow);
+            let held = ThermalPoints::from_scan(&temps, &lidar, &room, parts);
+            // f32 LiDAR coordinates are held as such; others as room-frame positions.
+            assert_eq!(matches!(held.positions, Positions::Lidar { .. }), narrow);
+            let expected = plain(&temps, &room);
+            let got: Vec<ThermalPoint> = held.iter().collect();
+            assert_eq!(got.len(), held.len());
+            for (a, b) in got.iter().zip(&expected) {
+                assert_eq!((a.point, a.temperature_c.to_bits()), (b.point, b.temperature_c.to_bits()));
+                assert_eq!(a.position.map(f64::to_bits), b.position.map(f64::to_bits));
+            }
+            assert_eq!(got.len(), expected.len());
+            let again: Vec<ThermalPoint> = ThermalPoints::from_points(&expected).iter().collect();
+            assert_eq!(again, expected);
+        }
+    }
+
+    #[test]
+    fn a_room_position_the_transform_does_not_reproduce_keeps_the_room_frame() {
+        let (temps, lidar, mut room, parts) = scan(200, true);
+        room[5][2] += 1e-12;
+        let held = ThermalPoints::from_scan(&temps, &lidar, &room, parts);
+        assert!(matches!(held.positions, Positions::Room(_)));
+        assert_eq!(held.iter().collect::<Vec<_>>(), plain(&temps, &room));
+    }
 }

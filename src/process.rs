@@ -1,7 +1,7 @@
 //! The per-scan stages of the `trimodal-360` pipeline, each a thin composition of
 //! `thermoflow-operators` kernels over one scan record. The dataflow (engine.rs) wires them.
 use crate::campaign::{find_file, read_pose, CameraSetup, Campaign, Distance, Pose, RoomInfo, ScanRef};
-use crate::elements::{ScanThermal, ThermalPoint};
+use crate::elements::{ScanThermal, ThermalPoint, ThermalPoints};
 use crate::error::{Error, Result};
 use crate::images::{read_raw16, read_rgb};
 use crate::lidar::{read_lidar, LidarPoints};
@@ -877,13 +877,9 @@ pub fn thermal_points(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     let room = ctx.room_index(&w.scan.room);
     let scan = ctx.campaign.rooms[room as usize].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
-    let points = w
-        .temperature_c
-        .iter()
-        .enumerate()
-        .filter_map(|(i, t)| Some(ThermalPoint { point: i as u32, position: w.xyz_room[i], temperature_c: (*t)? }))
-        .collect();
-    let origin = w.room_from_lidar.expect("register runs before").apply([0.0, 0.0, 0.0]);
+    let room_from_lidar = w.room_from_lidar.expect("register runs before");
+    let points = ThermalPoints::from_scan(&w.temperature_c, &w.lidar.xyz, &w.xyz_room, room_from_lidar.matrix_parts());
+    let origin = room_from_lidar.apply([0.0, 0.0, 0.0]);
     w.thermal =
         Some(Arc::new(ScanThermal { room, scan: scan as u32, name: w.scan.scan.clone(), origin, spacing_rad: w.spacing_rad, points }));
     w.times.select = t0.elapsed().as_secs_f64();
@@ -899,7 +895,7 @@ pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> 
     let path = points_path(&ctx.out, &scan.room, &scan.scan);
     let skip = |e: Error| ScanOutcome::Skipped(Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() });
     let points = match read_thermal_points(&path) {
-        Ok(p) => p,
+        Ok(p) => ThermalPoints::from_points(&p),
         Err(e) => return skip(e),
     };
     let room = ctx.room_index(&scan.room);
@@ -919,6 +915,7 @@ fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
     use arrow_array::types::{Float32Type, Float64Type, UInt32Type};
     use arrow_array::Array;
     let mut out = Vec::new();
+    let mut previous: Option<u32> = None;
     for b in read_batches(path)? {
         let typed = |name: &str| -> Result<&dyn Array> { column(path, &b, name) };
         let bad = |name: &str| Error::input(path, format!("column {name} has the wrong type"));
@@ -927,6 +924,13 @@ fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
         let [x, y, z] = xyz;
         let (x, y, z) = (x?, y?, z?);
         let t = typed("temperature_c")?.as_primitive_opt::<Float32Type>().ok_or_else(|| bad("temperature_c"))?;
+        // Rows are held as a bit set over the scan's points (ThermalPoints), so in order.
+        for i in 0..b.num_rows() {
+            if previous.is_some_and(|p| point.value(i) <= p) {
+                return Err(Error::input(path, "column point is not increasing"));
+            }
+            previous = Some(point.value(i));
+        }
         out.extend((0..b.num_rows()).filter(|i| t.is_valid(*i)).map(|i| ThermalPoint {
             point: point.value(i),
             position: [x.value(i), y.value(i), z.value(i)],

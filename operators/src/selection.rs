@@ -139,6 +139,21 @@ pub fn median(v: &mut [f32]) -> Option<f64> {
 
 /// The neighbourhood median (module doc) of every point with a temperature, °C.
 pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
+    let (cell_ids, reference) = cell_references(points.iter().copied().zip(temps.iter().copied()), radius_m);
+    cell_ids.iter().map(|&c| if c == NO_CELL { None } else { reference[c as usize] }).collect()
+}
+
+/// Cell id of a point without a temperature.
+const NO_CELL: u32 = u32::MAX;
+
+/// Each point's cell id ([`NO_CELL`] without a temperature) and each cell's reference: the
+/// median of the cell medians around it (module doc). `points` is walked twice and never
+/// collected, so a room's points are read where they are held: 4 bytes per point and a few
+/// per cell on top of them.
+fn cell_references<I>(points: I, radius_m: f64) -> (Vec<u32>, Vec<Option<f64>>)
+where
+    I: Iterator<Item = ([f64; 3], Option<f32>)> + Clone,
+{
     let side = radius_m / CELLS_PER_RADIUS;
     let cell_of = |p: &[f64; 3]| p.map(|c| crate::floor_i64(c / side));
     // Each point's cell looked up once; the temperatures grouped by cell in one array (a
@@ -146,18 +161,18 @@ pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m
     let mut index: HashMap<[i64; 3], u32> = HashMap::default();
     let mut keys: Vec<[i64; 3]> = Vec::new();
     let cell_ids: Vec<u32> = points
-        .iter()
-        .zip(temps)
+        .clone()
         .map(|(p, t)| match t {
-            Some(_) => *index.entry(cell_of(p)).or_insert_with_key(|k| {
+            Some(_) => *index.entry(cell_of(&p)).or_insert_with_key(|k| {
                 keys.push(*k);
                 (keys.len() - 1) as u32
             }),
-            None => u32::MAX,
+            None => NO_CELL,
         })
         .collect();
+    drop(index);
     let mut start = vec![0usize; keys.len() + 1];
-    for &c in cell_ids.iter().filter(|c| **c != u32::MAX) {
+    for &c in cell_ids.iter().filter(|c| **c != NO_CELL) {
         start[c as usize + 1] += 1;
     }
     for c in 0..keys.len() {
@@ -165,14 +180,16 @@ pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m
     }
     let mut grouped = vec![0f32; start[keys.len()]];
     let mut next = start.clone();
-    for (&c, t) in cell_ids.iter().zip(temps) {
+    for (&c, (_, t)) in cell_ids.iter().zip(points) {
         if let Some(t) = t {
-            grouped[next[c as usize]] = *t;
+            grouped[next[c as usize]] = t;
             next[c as usize] += 1;
         }
     }
+    drop(next);
     let cell_median: HashMap<[i64; 3], f32> =
         keys.iter().enumerate().filter_map(|(c, k)| median(&mut grouped[start[c]..start[c + 1]]).map(|m| (*k, m as f32))).collect();
+    drop(grouped);
     let reach = CELLS_PER_RADIUS as i64;
     let offsets: Vec<[i64; 3]> = (-reach..=reach)
         .flat_map(|i| (-reach..=reach).flat_map(move |j| (-reach..=reach).map(move |k| [i, j, k])))
@@ -187,26 +204,31 @@ pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m
             median(&mut around)
         })
         .collect();
-    cell_ids.iter().map(|&c| if c == u32::MAX { None } else { reference[c as usize] }).collect()
+    (cell_ids, reference)
 }
 
 /// Selects the hot and cold points of a scan or room: `points` in the room frame, `temps`
 /// in °C (None: no temperature, never selected).
 pub fn select(points: &[[f64; 3]], temps: &[Option<f32>], params: &SelectionParams) -> Vec<Option<Kind>> {
-    let medians = if params.relative() {
-        neighbourhood_median(points, temps, params.neighbourhood_radius_m)
-    } else {
-        temps.iter().map(|t| t.map(|_| 0.0)).collect()
+    select_points(points.iter().copied().zip(temps.iter().copied()), params)
+}
+
+/// [`select`] over (position, temperature) pairs, walked three times and never collected:
+/// the room's points stay where they are held (per scan), and the selection needs 9 bytes
+/// per point beside them instead of a copy of them all.
+pub fn select_points<I>(points: I, params: &SelectionParams) -> Vec<Option<Kind>>
+where
+    I: Iterator<Item = ([f64; 3], Option<f32>)> + Clone,
+{
+    let classify = |(p, t): ([f64; 3], Option<f32>), median: Option<f64>| match (t, median) {
+        (Some(t), Some(m)) if params.in_band(p[2]) => params.classify(t as f64, m),
+        _ => None,
     };
-    points
-        .iter()
-        .zip(temps)
-        .zip(medians)
-        .map(|((p, t), m)| match (t, m) {
-            (Some(t), Some(m)) if params.in_band(p[2]) => params.classify(*t as f64, m),
-            _ => None,
-        })
-        .collect()
+    if !params.relative() {
+        return points.map(|pt| classify(pt, Some(0.0))).collect();
+    }
+    let (cell_ids, reference) = cell_references(points.clone(), params.neighbourhood_radius_m);
+    points.zip(cell_ids).map(|(pt, c)| classify(pt, if c == NO_CELL { None } else { reference[c as usize] })).collect()
 }
 
 #[cfg(test)]
