@@ -353,15 +353,21 @@ pub fn run_scans(
         })
         .map_err(|e| Error::Internal(format!("loader thread: {e}")))?;
     let receivers = Arc::new(receivers);
-    // The kernels' data parallelism (rayon) runs in a pool of as many threads as workers: a
-    // worker is one core's worth of compute, so runs scale with --workers.
-    let pool = Arc::new(
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("thermoflow-kernel-{i}"))
-            .build()
-            .map_err(|e| Error::Internal(format!("thread pool: {e}")))?,
-    );
+    // The kernels' data parallelism (rayon) runs in a pool of one thread per worker, each
+    // worker its own: a worker is one core's worth of compute, so runs scale with --workers.
+    // With one pool shared by the workers, a pool thread waiting on a join took up the other
+    // worker's job and the join's owner then waited for that whole job: 2 s of 19 s idle on
+    // one of two cores (perf sched, big4, 2 workers).
+    let pools = (0..threads)
+        .map(|w| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .thread_name(move |_| format!("thermoflow-kernel-{w}"))
+                .build()
+                .map(Arc::new)
+                .map_err(|e| Error::Internal(format!("thread pool: {e}")))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let room_units = Arc::new(room_units);
     // Partitions reach the disk on a thread of their own. Only in one process: in a cluster a
     // scan's outcome travels to process 0 (which writes run.json) only once its partition is
@@ -390,6 +396,7 @@ pub fn run_scans(
         let (stash_fresh, stash_reused, stash_take) = (stash.clone(), stash.clone(), stash.clone());
         let done = finished.clone();
         let room_units = room_units.clone();
+        let pool = &pools[worker.index() % threads];
         let (p1, p2, p3) = (pool.clone(), pool.clone(), pool.clone());
         let commits = commits.clone();
         let input_ref = &mut input;
