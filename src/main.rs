@@ -6,6 +6,11 @@ use std::process::ExitCode;
 use thermoflow::run::{run, RunOptions};
 use thermoflow_datasets::synth::{self, SynthConfig};
 
+/// The cores this process may use (1 when unknown).
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 #[derive(Parser)]
 #[command(name = "thermoflow", version, about = "Dataflow engine for tri-modal (LiDAR + RGB + thermal) building scans")]
 struct Cli {
@@ -35,8 +40,9 @@ enum Command {
         /// Pipeline spec (default: the built-in trimodal-360, pipelines/trimodal-360.toml).
         #[arg(long)]
         pipeline: Option<PathBuf>,
-        /// Timely worker threads (per process).
-        #[arg(long, default_value_t = 1)]
+        /// Timely worker threads (per process), each one core's worth of compute (default: the
+        /// cores this process may use). Tables are identical for any number.
+        #[arg(long, default_value_t = cores())]
         workers: usize,
         /// Processes of a timely cluster (each started with its own --process).
         #[arg(long, default_value_t = 1)]
