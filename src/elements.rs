@@ -131,15 +131,19 @@ impl ThermalPoints {
         ThermalPoints { rows, temperature_c: temps, positions }
     }
 
-    /// Points given in the room frame (`point` increasing).
-    pub fn from_points(points: &[ThermalPoint]) -> Self {
+    /// Points given in the room frame; None unless `point` is strictly increasing (the rows
+    /// are a bit set, so in row order).
+    pub fn from_points(points: &[ThermalPoint]) -> Option<Self> {
+        if points.windows(2).any(|w| w[1].point <= w[0].point) {
+            return None;
+        }
         let n = points.last().map_or(0, |p| p.point as usize + 1);
         let mut rows = vec![0u64; n.div_ceil(64)];
         for p in points {
             rows[p.point as usize / 64] |= 1 << (p.point % 64);
         }
         let temperature_c = points.iter().map(|p| p.temperature_c).collect();
-        ThermalPoints { rows, temperature_c, positions: Positions::Room(points.iter().map(|p| p.position).collect()) }
+        Some(ThermalPoints { rows, temperature_c, positions: Positions::Room(points.iter().map(|p| p.position).collect()) })
     }
 
     /// Number of points.
@@ -640,8 +644,9 @@ mod tests {
                 assert_eq!(a.position.map(f64::to_bits), b.position.map(f64::to_bits));
             }
             assert_eq!(got.len(), expected.len());
-            let again: Vec<ThermalPoint> = ThermalPoints::from_points(&expected).iter().collect();
+            let again: Vec<ThermalPoint> = ThermalPoints::from_points(&expected).expect("increasing").iter().collect();
             assert_eq!(again, expected);
+            assert!(ThermalPoints::from_points(&[expected[1].clone(), expected[0].clone()]).is_none());
         }
     }
 

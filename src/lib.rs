@@ -37,10 +37,9 @@ pub use error::{Error, Result};
 /// Memory: jemalloc, configured in `.cargo/config.toml` (one arena, freed pages kept for
 /// reuse, transparent huge pages). With glibc's malloc the engine's peak RSS grew with the
 /// campaign while its live memory did not: each thread's arena kept the buffers it had
-/// allocated once another thread freed them (measured with 2 workers, `/usr/bin/time -v
-/// thermoflow run`: 1 room 543-589 MB, 10 rooms 688-764 MB, 1.17-1.34×; with this
-/// allocator 397-426 and 456-458 MB, 1.07-1.15×, at the same wall time). Declared in the
-/// library so that the tests and benches measure what the binary runs.
+/// allocated once another thread freed them (the paired measurements are in the README,
+/// "Pipelines and the engine"). Declared in the library so that the tests and benches
+/// measure what the binary runs.
 #[cfg(target_os = "linux")]
 #[global_allocator]
 static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;

@@ -188,8 +188,8 @@ pub struct RunContext {
     /// Per room, the head's axes estimated from its scans (stage "Head"); others use the
     /// calibration's.
     pub heads: std::collections::HashMap<String, thermoflow_operators::rig::RigAxes>,
-    /// Per (room, scan), the pose refined by ICP (stage "ICP"); others follow the head.
-    pub poses: std::collections::HashMap<(String, String), Transform<World, Lidar>>,
+    /// Per room and scan, the pose refined by ICP (stage "ICP"); others follow the head.
+    pub poses: std::collections::HashMap<String, std::collections::HashMap<String, Transform<World, Lidar>>>,
     /// The lineage keys written with every partition.
     pub keys: Arc<crate::lineage::CampaignKeys>,
 }
@@ -502,7 +502,7 @@ pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     let room = ctx.room(&w.scan.room);
     let rig = ctx.heads.get(&w.scan.room).unwrap_or(&ctx.campaign.calibration.rig);
-    let world_from_lidar = match ctx.poses.get(&(w.scan.room.clone(), w.scan.scan.clone())) {
+    let world_from_lidar = match ctx.poses.get(&w.scan.room).and_then(|p| p.get(&w.scan.scan)) {
         Some(refined) => *refined,
         None => rig.world_from_lidar(w.pose.yaw_rad, w.pose.pitch_rad),
     };
@@ -894,8 +894,10 @@ pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> 
     let t0 = Instant::now();
     let path = points_path(&ctx.out, &scan.room, &scan.scan);
     let skip = |e: Error| ScanOutcome::Skipped(Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() });
-    let points = match read_thermal_points(&path) {
-        Ok(p) => ThermalPoints::from_points(&p),
+    let points = match read_thermal_points(&path)
+        .and_then(|p| ThermalPoints::from_points(&p).ok_or_else(|| Error::input(&path, "column point is not increasing")))
+    {
+        Ok(p) => p,
         Err(e) => return skip(e),
     };
     let room = ctx.room_index(&scan.room);
@@ -915,7 +917,6 @@ fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
     use arrow_array::types::{Float32Type, Float64Type, UInt32Type};
     use arrow_array::Array;
     let mut out = Vec::new();
-    let mut previous: Option<u32> = None;
     for b in read_batches(path)? {
         let typed = |name: &str| -> Result<&dyn Array> { column(path, &b, name) };
         let bad = |name: &str| Error::input(path, format!("column {name} has the wrong type"));
@@ -924,13 +925,6 @@ fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
         let [x, y, z] = xyz;
         let (x, y, z) = (x?, y?, z?);
         let t = typed("temperature_c")?.as_primitive_opt::<Float32Type>().ok_or_else(|| bad("temperature_c"))?;
-        // Rows are held as a bit set over the scan's points (ThermalPoints), so in order.
-        for i in 0..b.num_rows() {
-            if previous.is_some_and(|p| point.value(i) <= p) {
-                return Err(Error::input(path, "column point is not increasing"));
-            }
-            previous = Some(point.value(i));
-        }
         out.extend((0..b.num_rows()).filter(|i| t.is_valid(*i)).map(|i| ThermalPoint {
             point: point.value(i),
             position: [x.value(i), y.value(i), z.value(i)],

@@ -280,7 +280,7 @@ pub(crate) fn progress_printer(
 /// Per room, the head's axes and the refined scan poses.
 pub(crate) type Registered = (
     std::collections::HashMap<String, thermoflow_operators::rig::RigAxes>,
-    std::collections::HashMap<(String, String), Transform<World, Lidar>>,
+    std::collections::HashMap<String, std::collections::HashMap<String, Transform<World, Lidar>>>,
 );
 
 /// Per room, when the pipeline asks for them: the head's axes self-calibrated from its scans
@@ -341,11 +341,12 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
                 say(format!("{}: too few overlaps between its scans for ICP; the head's poses are used", room.name));
                 continue;
             };
-            for (scan, (rot, tr)) in st.scans.iter().zip(&r.poses) {
-                if let Some(pose) = Transform::<World, Lidar>::from_rotation_translation(*rot, *tr) {
-                    poses.insert((room.name.clone(), scan.clone()), pose);
-                }
-            }
+            let refined = st
+                .scans
+                .iter()
+                .zip(&r.poses)
+                .filter_map(|(scan, (rot, tr))| Some((scan.clone(), Transform::<World, Lidar>::from_rotation_translation(*rot, *tr)?)));
+            poses.insert(room.name.clone(), refined.collect());
             say(format!(
                 "poses of {} refined by ICP: scan-to-scan RMS {:.4} → {:.4} m over {} pairs ({:.1} s)",
                 room.name,
