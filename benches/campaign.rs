@@ -10,12 +10,12 @@
 //! Run: `THERMOFLOW_BENCH_SHAPE=realistic cargo bench --bench campaign`.
 mod common;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use thermoflow::run::run;
+use thermoflow::engine::run::run;
 
 fn bench_campaign(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
     let campaign = common::bench_campaign_dir(dir.path(), 1);
-    let probe = thermoflow::campaign::Campaign::open(&campaign).unwrap();
+    let probe = thermoflow::config::campaign::Campaign::open(&campaign).unwrap();
     let n_scans = probe.scans().count();
     let mut g = c.benchmark_group("campaign");
     g.sample_size(10);

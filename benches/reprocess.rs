@@ -20,7 +20,7 @@ mod common;
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::path::Path;
 use std::time::{Duration, Instant};
-use thermoflow::run::run;
+use thermoflow::engine::run::run;
 
 /// A copy of `from`'s settings files whose scan directories are symlinks to `from`'s.
 fn shadow(from: &Path, to: &Path) {

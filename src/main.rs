@@ -3,7 +3,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use thermoflow::run::{run, RunOptions};
+use thermoflow::engine::run::{run, RunOptions};
 use thermoflow_datasets::synth::{self, SynthConfig};
 
 /// The cores this process may use (1 when unknown).
@@ -248,7 +248,7 @@ enum Command {
 
 #[derive(Subcommand)]
 enum ThermalCommand {
-    /// Raw → temperature for a JSON batch (see `thermoflow::thermal_tool`); prints JSON.
+    /// Raw → temperature for a JSON batch (see `thermoflow::tools::thermal_tool`); prints JSON.
     Batch {
         /// The batch file.
         input: PathBuf,
@@ -407,7 +407,7 @@ enum CalibrateCommand {
 enum CameraCommand {
     /// Project points and undistort pixels given in a JSON batch; prints JSON results.
     Batch {
-        /// The batch file (see `thermoflow::camera_tool`).
+        /// The batch file (see `thermoflow::tools::camera_tool`).
         input: PathBuf,
     },
     /// Write an undistorted (rectified) copy of a camera image, for display.
@@ -445,12 +445,12 @@ fn real_main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Run { campaign, out, pipeline, workers, processes, process, hostfile, watch, poll, idle_exit, quiet, json, explain } => {
             let pipeline = match pipeline {
-                Some(p) => thermoflow::pipeline::read_pipeline(&p)?,
-                None => thermoflow::pipeline::Pipeline::default(),
+                Some(p) => thermoflow::config::pipeline::read_pipeline(&p)?,
+                None => thermoflow::config::pipeline::Pipeline::default(),
             };
             let campaign = match campaign {
                 Some(c) => c,
-                None => thermoflow::demo::ensure_demo()?,
+                None => thermoflow::tools::demo::ensure_demo()?,
             };
             if workers == 0 || processes == 0 {
                 anyhow::bail!("--workers and --processes must be at least 1");
@@ -460,7 +460,7 @@ fn real_main() -> anyhow::Result<()> {
             }
             let addresses = match (processes, hostfile) {
                 (1, _) => Vec::new(),
-                (_, Some(h)) => thermoflow::engine::read_hostfile(&h, processes)?,
+                (_, Some(h)) => thermoflow::engine::dataflow::read_hostfile(&h, processes)?,
                 (_, None) => anyhow::bail!("--processes {processes} needs --hostfile"),
             };
             if watch && processes > 1 {
@@ -469,12 +469,12 @@ fn real_main() -> anyhow::Result<()> {
             if !(poll.is_finite() && poll > 0.0) || idle_exit.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
                 anyhow::bail!("--poll must be > 0 and --idle-exit ≥ 0 seconds");
             }
-            let layout = thermoflow::engine::Layout { workers, process, addresses };
+            let layout = thermoflow::engine::dataflow::Layout { workers, process, addresses };
             let opts =
                 RunOptions { campaign, out: out.clone(), layout, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
             if explain {
-                let c = thermoflow::campaign::Campaign::open(&opts.campaign)?;
-                let plan = thermoflow::run::plan(&opts, &c);
+                let c = thermoflow::config::campaign::Campaign::open(&opts.campaign)?;
+                let plan = thermoflow::engine::run::plan(&opts, &c);
                 if json {
                     println!("{}", serde_json::to_string_pretty(&plan.to_json())?);
                 } else {
@@ -486,12 +486,12 @@ fn real_main() -> anyhow::Result<()> {
                 let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
                 let flag = stop.clone();
                 ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))?;
-                let w = thermoflow::watch::WatchOptions {
+                let w = thermoflow::engine::watch::WatchOptions {
                     poll: std::time::Duration::from_secs_f64(poll),
                     idle_exit: idle_exit.map(std::time::Duration::from_secs_f64),
                     stop,
                 };
-                thermoflow::watch::watch(&opts, &w)?
+                thermoflow::engine::watch::watch(&opts, &w)?
             } else {
                 run(&opts)?
             };
@@ -505,17 +505,17 @@ fn real_main() -> anyhow::Result<()> {
         }
         Command::Pipeline(PipelineCommand::Show { file }) => {
             let (p, source) = match &file {
-                Some(f) => (thermoflow::pipeline::read_pipeline(f)?, f.display().to_string()),
-                None => (thermoflow::pipeline::Pipeline::default(), "built in: pipelines/trimodal-360.toml".into()),
+                Some(f) => (thermoflow::config::pipeline::read_pipeline(f)?, f.display().to_string()),
+                None => (thermoflow::config::pipeline::Pipeline::default(), "built in: pipelines/trimodal-360.toml".into()),
             };
             print!("{}", p.show(&source));
         }
         Command::Calibrate(CalibrateCommand::Import { from, fisheye, camera_id, calibration, camera }) => {
             let colmap = from.file_name().is_some_and(|n| n.to_string_lossy().ends_with(".txt"));
             let imported = if colmap {
-                thermoflow::calibrate::read_colmap(&from, camera_id)?
+                thermoflow::tools::calibrate::read_colmap(&from, camera_id)?
             } else {
-                thermoflow::calibrate::read_opencv(&from, fisheye)?
+                thermoflow::tools::calibrate::read_opencv(&from, fisheye)?
             };
             match (&calibration, &camera) {
                 (Some(cal), Some(cam)) if cam == "rgb" || cam == "tir" => imported.write(cal, cam)?,
@@ -544,7 +544,7 @@ fn real_main() -> anyhow::Result<()> {
             let report = match (corners, images.is_empty()) {
                 (Some(corners), true) => {
                     let size = size.ok_or_else(|| anyhow::anyhow!("--corners needs --size WxH"))?;
-                    thermoflow::calibrate::intrinsics(&corners, board, square, size)?
+                    thermoflow::tools::calibrate::intrinsics(&corners, board, square, size)?
                 }
                 (None, false) => {
                     let all = board.0 * board.1;
@@ -552,20 +552,23 @@ fn real_main() -> anyhow::Result<()> {
                     if !(6..=all).contains(&min) || !(2..=50).contains(&window) {
                         anyhow::bail!("--min-corners must be 6..={all} and --window 2..=50");
                     }
-                    let d = thermoflow::calibrate::detect_corners(&images, board, window, min, half_outer_squares)?;
+                    let d = thermoflow::tools::calibrate::detect_corners(&images, board, window, min, half_outer_squares)?;
                     for m in &d.missed {
                         eprintln!("{}: no board found (at least {min} of {all} corners); skipped", m.display());
                     }
                     let n: usize = d.views.iter().map(|(_, c)| c.iter().flatten().count()).sum();
                     eprintln!("{} of {} images with a board, {n} corners", d.views.len(), d.views.len() + d.missed.len());
                     if let Some(f) = &save_corners {
-                        thermoflow::sink::write_bytes(f, thermoflow::calibrate::corners_json(&d.views).to_string().as_bytes())?;
+                        thermoflow::output::sink::write_bytes(
+                            f,
+                            thermoflow::tools::calibrate::corners_json(&d.views).to_string().as_bytes(),
+                        )?;
                     }
                     if size.is_some_and(|s| s != d.size) {
                         anyhow::bail!("--size differs from the images' {}x{}", d.size.0, d.size.1);
                     }
                     let first = images[0].clone();
-                    thermoflow::calibrate::intrinsics_from_views(&d.views, board, square, d.size)
+                    thermoflow::tools::calibrate::intrinsics_from_views(&d.views, board, square, d.size)
                         .map_err(|e| thermoflow::Error::input(first, e))?
                 }
                 _ => anyhow::bail!("give --corners FILE or --images FILE|DIR …"),
@@ -586,7 +589,7 @@ fn real_main() -> anyhow::Result<()> {
             if !(max_px.is_finite() && max_px > 0.0) || min_intensity.is_some_and(|v| !v.is_finite()) {
                 anyhow::bail!("--max-px must be > 0 and --min-intensity finite");
             }
-            let search = thermoflow::calibrate::TargetSearch {
+            let search = thermoflow::tools::calibrate::TargetSearch {
                 camera,
                 rooms,
                 scans,
@@ -594,13 +597,13 @@ fn real_main() -> anyhow::Result<()> {
                 polarity: if cold { Polarity::Below } else { Polarity::Above },
                 max_px,
             };
-            let report = thermoflow::calibrate::extract_targets(&campaign, &search)?;
+            let report = thermoflow::tools::calibrate::extract_targets(&campaign, &search)?;
             if report.scans.is_empty() {
                 anyhow::bail!("{}: no scans match --room/--scan", campaign.display());
             }
             let csv = report.csv();
             match &out {
-                Some(f) => thermoflow::sink::write_bytes(f, csv.as_bytes())?,
+                Some(f) => thermoflow::output::sink::write_bytes(f, csv.as_bytes())?,
                 None if !json => print!("{csv}"),
                 None => {}
             }
@@ -611,7 +614,7 @@ fn real_main() -> anyhow::Result<()> {
             }
         }
         Command::Calibrate(CalibrateCommand::Head { campaign, rooms, write, json }) => {
-            let report = thermoflow::calibrate::calibrate_head(&campaign, &rooms)?;
+            let report = thermoflow::tools::calibrate::calibrate_head(&campaign, &rooms)?;
             if write {
                 report.write(&campaign.join("calibration.toml"))?;
                 eprintln!("wrote [rig] of {}", campaign.join("calibration.toml").display());
@@ -640,9 +643,9 @@ fn real_main() -> anyhow::Result<()> {
             if !(threshold_px.is_finite() && threshold_px > 0.0) {
                 anyhow::bail!("--threshold-px must be > 0");
             }
-            let report = thermoflow::calibrate::pnp(&calibration, &camera, &targets, threshold_px, !no_refine)?;
+            let report = thermoflow::tools::calibrate::pnp(&calibration, &camera, &targets, threshold_px, !no_refine)?;
             if write {
-                thermoflow::calibrate::write_extrinsics(&calibration, &report)?;
+                thermoflow::tools::calibrate::write_extrinsics(&calibration, &report)?;
             }
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
@@ -654,19 +657,19 @@ fn real_main() -> anyhow::Result<()> {
             }
         }
         Command::Camera(CameraCommand::Batch { input }) => {
-            let results = thermoflow::camera_tool::batch(&input)?;
+            let results = thermoflow::tools::camera_tool::batch(&input)?;
             println!("{}", serde_json::to_string(&serde_json::json!({ "cases": results }))?);
         }
         Command::Camera(CameraCommand::Rectify { calibration, camera, input, output }) => {
-            thermoflow::camera_tool::rectify(&calibration, &camera, &input, &output)?;
+            thermoflow::tools::camera_tool::rectify(&calibration, &camera, &input, &output)?;
             println!("wrote {}", output.display());
         }
         Command::Thermal(ThermalCommand::Batch { input }) => {
-            let t = thermoflow::thermal_tool::batch(&input)?;
+            let t = thermoflow::tools::thermal_tool::batch(&input)?;
             println!("{}", serde_json::to_string(&serde_json::json!({ "temperature_c": t }))?);
         }
         Command::Thermal(ThermalCommand::Inspect { file, json }) => {
-            let r = thermoflow::flir::inspect(&file)?;
+            let r = thermoflow::input::flir::inspect(&file)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {
@@ -693,7 +696,7 @@ fn real_main() -> anyhow::Result<()> {
             use thermoflow_operators::radiometry::{AtmosphereConstants, PlanckConstants};
             let (planck, atmosphere) = match calibration {
                 Some(c) => {
-                    let cal = thermoflow::campaign::read_calibration(&c)?;
+                    let cal = thermoflow::config::campaign::read_calibration(&c)?;
                     (cal.radiometry.planck, cal.radiometry.atmosphere)
                 }
                 None => (
@@ -701,21 +704,21 @@ fn real_main() -> anyhow::Result<()> {
                     AtmosphereConstants { alpha1: 0.006569, alpha2: 0.01262, beta1: -0.002276, beta2: -0.00667, x: 1.9 },
                 ),
             };
-            let rows = thermoflow::sensitivity::table(planck, atmosphere, object_temp_c);
-            thermoflow::sensitivity::write(&out, &rows)?;
+            let rows = thermoflow::tools::sensitivity::table(planck, atmosphere, object_temp_c);
+            thermoflow::tools::sensitivity::write(&out, &rows)?;
             for model in ["two-path", "single-path"] {
                 println!("{model}: ± half-range of T_obj over each sweep (object {object_temp_c} °C; base ε 0.9, 20 °C, RH 60 %, 3 m):");
-                for (p, _) in thermoflow::sensitivity::sweeps() {
-                    println!("  {p:<18} ±{:.4} K", thermoflow::sensitivity::spread(&rows, p, model));
+                for (p, _) in thermoflow::tools::sensitivity::sweeps() {
+                    println!("  {p:<18} ±{:.4} K", thermoflow::tools::sensitivity::spread(&rows, p, model));
                 }
             }
             println!("wrote {}/sensitivity.csv and sensitivity.png", out.display());
         }
         Command::Plan { fov, rom, overlap, weights, json, png, poses } => {
             let fov = thermoflow_operators::planning::Fov { h_deg: fov.0, v_deg: fov.1 };
-            let given = poses.map(|p| thermoflow::plan::read_poses(&p)).transpose()?;
-            let plan =
-                thermoflow::plan::make_plan(fov, [rom.0, rom.1], overlap, [weights.0, weights.1], given).map_err(anyhow::Error::msg)?;
+            let given = poses.map(|p| thermoflow::tools::plan::read_poses(&p)).transpose()?;
+            let plan = thermoflow::tools::plan::make_plan(fov, [rom.0, rom.1], overlap, [weights.0, weights.1], given)
+                .map_err(anyhow::Error::msg)?;
             if let Some(png) = png {
                 plan.write_png(&png)?;
             }
@@ -747,12 +750,12 @@ fn real_main() -> anyhow::Result<()> {
         }
         Command::Render { out, dir, truth, room, step_deg } => {
             let dir = dir.unwrap_or_else(|| out.join("render"));
-            for f in thermoflow::render::render(&out, &dir, truth.as_deref(), room.as_deref(), step_deg)? {
+            for f in thermoflow::tools::render::render(&out, &dir, truth.as_deref(), room.as_deref(), step_deg)? {
                 println!("wrote {}", f.display());
             }
         }
         Command::Eval { out, truth, json } => {
-            let report = thermoflow::eval::evaluate(&out, &truth)?;
+            let report = thermoflow::tools::eval::evaluate(&out, &truth)?;
             println!("{}", report.text());
             if let Some(path) = json {
                 let body = serde_json::to_vec_pretty(&report)?;
@@ -760,11 +763,11 @@ fn real_main() -> anyhow::Result<()> {
             }
         }
         Command::RegisterStations { campaign, room, control, with_scale, write, json } => {
-            let c = thermoflow::campaign::Campaign::open(&campaign)?;
+            let c = thermoflow::config::campaign::Campaign::open(&campaign)?;
             if !c.rooms.iter().any(|r| r.name == room) {
                 anyhow::bail!("{}: no room '{room}'", campaign.join("rooms").display());
             }
-            let fit = thermoflow::register::fit_station(&room, &control, with_scale)?;
+            let fit = thermoflow::tools::register::fit_station(&room, &control, with_scale)?;
             if write {
                 let path = fit.write(&campaign)?;
                 eprintln!("wrote [station] of {}", path.display());

@@ -205,7 +205,7 @@ fn calibration_and_plan_inputs() {
     assert_fatal(&pnp(&[targets.to_str().unwrap()]), &targets);
     assert_eq!(std::fs::read_to_string(&cal).unwrap(), before);
     // Exact targets from the campaign's own extrinsics: --write keeps every other line.
-    let setup = thermoflow::campaign::read_calibration(&cal).unwrap().rgb;
+    let setup = thermoflow::config::campaign::read_calibration(&cal).unwrap().rgb;
     let mut csv = String::from("target,x,y,z,u,v\n");
     for (i, p) in
         [[0.3, 0.2, 3.0], [-0.5, 0.1, 4.0], [0.1, -0.4, 2.5], [0.6, 0.5, 5.0], [-0.2, -0.3, 3.5], [0.0, 0.1, 6.0]].iter().enumerate()
@@ -222,7 +222,7 @@ fn calibration_and_plan_inputs() {
     let changed: Vec<(&str, &str)> = before.lines().zip(after.lines()).filter(|(a, b)| a != b).collect();
     assert_eq!(before.lines().count(), after.lines().count());
     assert!(changed.iter().all(|(a, _)| a.starts_with("rotation") || a.starts_with("translation")), "{changed:?}");
-    let again = thermoflow::campaign::read_calibration(&cal).unwrap().rgb.camera_from_lidar.matrix_parts();
+    let again = thermoflow::config::campaign::read_calibration(&cal).unwrap().rgb.camera_from_lidar.matrix_parts();
     let (r0, t0) = setup.camera_from_lidar.matrix_parts();
     for k in 0..3 {
         assert!((again.1[k] - t0[k]).abs() < 1e-9);

@@ -126,7 +126,7 @@ fn run_finds_the_elements_of_a_synthetic_campaign() {
             assert!(out.path().join(table).join(format!("room={room}")).join("part-0.parquet").is_file(), "{table} {room}");
         }
     }
-    let report = thermoflow::eval::evaluate(out.path(), campaign).unwrap();
+    let report = thermoflow::tools::eval::evaluate(out.path(), campaign).unwrap();
     let e = &report.elements;
     // A 3-pose, 4000-point campaign sees few elements well; those it reports are right.
     assert!(e.detected > 0 && e.truth > 0, "{e:?}");
@@ -159,9 +159,9 @@ fn run_finds_the_elements_of_a_synthetic_campaign() {
             let (cx, cy, kind) = table.iter().find(|t| t.0 == id).map(|t| (t.1, t.2, t.3.clone())).expect("marker of a table element");
             let (px, py) = ((cx - x0) * ppm, (y0 - cy) * ppm);
             assert!((px - m["px"].as_f64().unwrap()).abs() < 1e-6 && (py - m["py"].as_f64().unwrap()).abs() < 1e-6);
-            let colour = if kind == "hot" { thermoflow::render::HOT_MARKER } else { thermoflow::render::COLD_MARKER };
+            let colour = if kind == "hot" { thermoflow::tools::render::HOT_MARKER } else { thermoflow::tools::render::COLD_MARKER };
             // The ring's leftmost pixel (the right side may carry the number).
-            let p = ceiling.get_pixel((px - thermoflow::render::RING_PX).round() as u32, py.round() as u32).0;
+            let p = ceiling.get_pixel((px - thermoflow::tools::render::RING_PX).round() as u32, py.round() as u32).0;
             assert_eq!(p, colour, "{room} element {id}");
             rings += 1;
         }

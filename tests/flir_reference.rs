@@ -3,7 +3,7 @@
 //! recorded raw images, temperatures match Thermimage fed full-precision constants.
 use serde_json::Value;
 use std::path::PathBuf;
-use thermoflow::flir::read_flir_jpeg;
+use thermoflow::input::flir::read_flir_jpeg;
 
 const FILES: [&str; 4] = ["flir_thermimage/IR_2412", "flir_read_thermal/ax8", "flir_read_thermal/flir_example", "flir_thermstats/FLIR8565"];
 

@@ -5,7 +5,7 @@
 mod common;
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 
-fn pose_errors(head_offset_m: f64, head_tilt_deg: f64) -> thermoflow::eval::EvalReport {
+fn pose_errors(head_offset_m: f64, head_tilt_deg: f64) -> thermoflow::tools::eval::EvalReport {
     let t = tempfile::tempdir().unwrap();
     let c = t.path().join("campaign");
     let cfg =
@@ -16,7 +16,7 @@ fn pose_errors(head_offset_m: f64, head_tilt_deg: f64) -> thermoflow::eval::Eval
     let out = t.path().join("out");
     let o = common::run(&c, &out, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    thermoflow::eval::evaluate(&out, &c).unwrap()
+    thermoflow::tools::eval::evaluate(&out, &c).unwrap()
 }
 
 /// Seed 51, 12 scans of 40 k points, the head built 3 cm / 1.5° off, with the given angle
@@ -56,7 +56,7 @@ fn design_values_of_a_head_built_off_show_the_seeds_errors() {
 fn head_self_calibration_recovers_the_head_as_built() {
     let t = tempfile::tempdir().unwrap();
     let c = head_off_campaign(t.path(), 0.0);
-    let report = thermoflow::calibrate::calibrate_head(&c, &[]).unwrap();
+    let report = thermoflow::tools::calibrate::calibrate_head(&c, &[]).unwrap();
     let truth = {
         let text = std::fs::read_to_string(c.join("ground_truth/rig.toml")).unwrap();
         let v: toml::Table = toml::from_str(&text).unwrap();
@@ -82,14 +82,14 @@ fn head_self_calibration_recovers_the_head_as_built() {
     let staged = t.path().join("staged");
     let o = common::run(&c, &staged, &["--pipeline", spec.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ev = thermoflow::eval::evaluate(&staged, &c).unwrap();
+    let ev = thermoflow::tools::eval::evaluate(&staged, &c).unwrap();
     eprintln!("trimodal-360-selfcal: mRRE {:.4}°, mRTE {:.4} m, OR(0.05) {:.3}", ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]);
     assert!(ev.mrre_deg <= 0.2 && ev.mrte_m <= 0.01, "{} {}", ev.mrre_deg, ev.mrte_m);
     report.write(&c.join("calibration.toml")).unwrap();
     let out = t.path().join("out");
     let o = common::run(&c, &out, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ev = thermoflow::eval::evaluate(&out, &c).unwrap();
+    let ev = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
     eprintln!(
         "registered with the estimated head: mRRE {:.4}°, mRTE {:.4} m, OR(0.05) {:.3}",
         ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]
@@ -107,7 +107,7 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
     let t = tempfile::tempdir().unwrap();
     let c = head_off_campaign(t.path(), 0.2);
     // The self-calibrated head alone (the stage's first step), measured against the truth.
-    let campaign = thermoflow::campaign::Campaign::open(&c).unwrap();
+    let campaign = thermoflow::config::campaign::Campaign::open(&c).unwrap();
     let room = &campaign.rooms[0];
     // poses.csv: room ← LiDAR, row-major 4×4, in the room's scan order.
     let truth: Vec<[f64; 16]> = std::fs::read_to_string(c.join("ground_truth/poses.csv"))
@@ -120,10 +120,10 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
         let e: Vec<(f64, f64)> = poses.iter().zip(&truth).map(|(a, b)| thermoflow_operators::metrics::pose_error(a, b)).collect();
         (e.iter().map(|x| x.0).sum::<f64>() / e.len() as f64, e.iter().map(|x| x.1).sum::<f64>() / e.len() as f64)
     };
-    let (st, errors) = thermoflow::calibrate::load_station(room);
+    let (st, errors) = thermoflow::tools::calibrate::load_station(room);
     assert!(errors.is_empty());
-    let design = thermoflow::calibrate::read_head(&c.join("calibration.toml")).unwrap();
-    let h = thermoflow::calibrate::head_of(&st, &design).unwrap();
+    let design = thermoflow::tools::calibrate::read_head(&c.join("calibration.toml")).unwrap();
+    let h = thermoflow::tools::calibrate::head_of(&st, &design).unwrap();
     let rig = thermoflow_operators::rig::RigAxes::new(h.axes[0], h.axes[1], h.axes[2], h.axes[3]).unwrap();
     let head: Vec<[f64; 16]> =
         st.angles.iter().map(|(y, p)| (room.room_from_world * rig.world_from_lidar(*y, *p)).to_row_major()).collect();
@@ -133,7 +133,7 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
     let out = t.path().join("out");
     let o = common::run(&c, &out, &["--pipeline", spec.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ev = thermoflow::eval::evaluate(&out, &c).unwrap();
+    let ev = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
     eprintln!(
         "encoder errors 0.2°: self-calibrated head mRRE {:.4}°, mRTE {:.4} m; trimodal-360-icp (head + ICP) {:.4}°, {:.4} m, OR(0.05) {:.3}",
         e_head.0, e_head.1, ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]

@@ -125,7 +125,8 @@ fn pipeline_show_lists_every_parameter() {
     ] {
         assert!(s.contains(key), "{key} missing:\n{s}");
     }
-    let n_params: usize = ["register", "project", "elements"].iter().map(|k| thermoflow::pipeline::params_of(k).len()).sum::<usize>()
-        + thermoflow::pipeline::params_of("project").len();
+    let n_params: usize =
+        ["register", "project", "elements"].iter().map(|k| thermoflow::config::pipeline::params_of(k).len()).sum::<usize>()
+            + thermoflow::config::pipeline::params_of("project").len();
     assert_eq!(s.lines().filter(|l| l.starts_with("    ") && l.contains(" = ")).count(), n_params);
 }

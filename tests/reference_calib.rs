@@ -76,7 +76,7 @@ fn intrinsics_from_opencv_corners() {
     };
     let corners =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard/detected_corners_subpix_opencv4.json");
-    let ours = thermoflow::calibrate::intrinsics(&corners, (9, 6), 0.025, (640, 480)).unwrap();
+    let ours = thermoflow::tools::calibrate::intrinsics(&corners, (9, 6), 0.025, (640, 480)).unwrap();
     let run = &r["runs"]["default_flags_0"];
     let k = &run["K"];
     let rel = |a: f64, b: f64| ((a - b) / b).abs();
@@ -105,7 +105,7 @@ fn import_opencv_yaml() {
         eprintln!("shared reference data not present; skipped");
         return;
     }
-    let c = thermoflow::calibrate::read_opencv(&yml, false).unwrap();
+    let c = thermoflow::tools::calibrate::read_opencv(&yml, false).unwrap();
     assert_eq!((c.model.as_str(), c.width, c.height), ("brown-conrady", 640, 480));
     assert_eq!((c.fx, c.fy, c.cx, c.cy), (535.91573396163199, 535.91573396163199, 342.28315473308373, 235.57082909788173));
     assert_eq!(
@@ -117,7 +117,7 @@ fn import_opencv_yaml() {
     let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/sample-campaign/calibration.toml");
     std::fs::copy(src, &cal).unwrap();
     c.write(&cal, "rgb").unwrap();
-    let rgb = thermoflow::campaign::read_calibration(&cal).unwrap().rgb;
+    let rgb = thermoflow::config::campaign::read_calibration(&cal).unwrap().rgb;
     assert_eq!((rgb.camera.intrinsics.fx, rgb.camera.intrinsics.width), (535.91573396163199, 640));
 }
 
@@ -144,7 +144,7 @@ fn chessboard_detection_on_opencv_samples() {
     let mut off = 0;
     let mut ours = serde_json::Map::new();
     for (name, corners) in theirs.as_object().unwrap() {
-        let d = thermoflow::calibrate::detect_corners(&[dir.join(name)], (9, 6), 11, 54, false).unwrap();
+        let d = thermoflow::tools::calibrate::detect_corners(&[dir.join(name)], (9, 6), 11, 54, false).unwrap();
         assert!(d.missed.is_empty(), "{name}: no board found");
         let found: Vec<_> = d.views[0].1.iter().map(|p| p.unwrap()).collect();
         let mut image_worst: f64 = 0.0;
@@ -180,7 +180,7 @@ fn chessboard_detection_on_opencv_samples() {
     let t = tempfile::tempdir().unwrap();
     let file = t.path().join("ours.json");
     std::fs::write(&file, Value::Object(ours).to_string()).unwrap();
-    let cal = thermoflow::calibrate::intrinsics(&file, (9, 6), 0.025, (640, 480)).unwrap();
+    let cal = thermoflow::tools::calibrate::intrinsics(&file, (9, 6), 0.025, (640, 480)).unwrap();
     let run = &r["runs"]["default_flags_0"];
     let k = &run["K"];
     let rel = |a: f64, b: f64| ((a - b) / b).abs();
@@ -207,13 +207,13 @@ fn lwir_coded_target_calibrates() {
         eprintln!("shared reference data not present; skipped");
         return;
     }
-    let d = thermoflow::calibrate::detect_corners(&[dir], (11, 9), 11, 40, true).unwrap();
+    let d = thermoflow::tools::calibrate::detect_corners(&[dir], (11, 9), 11, 40, true).unwrap();
     let n: usize = d.views.iter().map(|(_, c)| c.iter().flatten().count()).sum();
     eprintln!("{} of {} images with a board, {n} corners", d.views.len(), d.views.len() + d.missed.len());
     // The marker hides 21 of the 99 corners; a corner found there would be a false one.
     assert!(d.views.iter().all(|(_, c)| c.iter().flatten().count() <= 78));
     assert!(d.views.len() >= 40 && n >= 40 * 50, "{} views, {n} corners", d.views.len());
-    let cal = thermoflow::calibrate::intrinsics_from_views(&d.views, (11, 9), 0.0505, d.size).unwrap();
+    let cal = thermoflow::tools::calibrate::intrinsics_from_views(&d.views, (11, 9), 0.0505, d.size).unwrap();
     eprint!("{}", cal.text());
     // OpenCV's calibrateCamera on these corners gives the same (tests/python).
     assert!(cal.rms_px < 0.6 && (cal.fx / cal.fy - 1.0).abs() < 0.02, "{}", cal.text());

@@ -4,7 +4,7 @@
 //! `calibrate pnp` on them must bring the extrinsics back near the truth.
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use std::collections::HashMap;
-use thermoflow::calibrate::{extract_targets, pnp, replace_keys, TargetSearch};
+use thermoflow::tools::calibrate::{extract_targets, pnp, replace_keys, TargetSearch};
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 use thermoflow_operators::targets::Polarity;
 
@@ -27,7 +27,7 @@ fn targets_are_found_paired_and_recalibrate_the_tir_camera() {
     let cfg = SynthConfig { rooms: 1, seed: 3, poses: 12, points_per_scan: 60_000, targets: 16, ..SynthConfig::default() };
     write_campaign(&c, &cfg).unwrap();
     let cal_path = c.join("calibration.toml");
-    let truth = thermoflow::campaign::read_calibration(&cal_path).unwrap();
+    let truth = thermoflow::config::campaign::read_calibration(&cal_path).unwrap();
     let (r_true, t_true) = truth.tir.camera_from_lidar.matrix_parts();
 
     // True target centres in each scan's LiDAR frame.

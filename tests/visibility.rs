@@ -5,14 +5,14 @@ use common::*;
 use std::path::Path;
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 
-fn eval(campaign: &std::path::Path, out: &std::path::Path, pipeline: Option<&std::path::Path>) -> thermoflow::eval::EvalReport {
+fn eval(campaign: &std::path::Path, out: &std::path::Path, pipeline: Option<&std::path::Path>) -> thermoflow::tools::eval::EvalReport {
     let mut extra = vec![];
     if let Some(p) = pipeline {
         extra = vec!["--pipeline", p.to_str().unwrap()];
     }
     let o = run(campaign, out, &extra);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    thermoflow::eval::evaluate(out, campaign).unwrap()
+    thermoflow::tools::eval::evaluate(out, campaign).unwrap()
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! `thermoflow register-stations`: a room's [station] (DESIGN §2) from control points by
 //! absolute orientation (Umeyama), with residuals.
-use crate::calibrate::{fmt_matrix, fmt_vec, replace_keys};
 use crate::error::{Error, Result};
+use crate::tools::calibrate::{fmt_matrix, fmt_vec, replace_keys};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use thermoflow_operators::registration::absolute_orientation;
@@ -30,7 +30,7 @@ pub type ControlPoint = (String, [f64; 3], [f64; 3]);
 /// frame, metres); columns found by name, `name` optional, `#` lines skipped.
 pub fn read_control(path: &Path) -> Result<Vec<ControlPoint>> {
     let cols = ["station_x", "station_y", "station_z", "room_x", "room_y", "room_z"];
-    Ok(crate::calibrate::read_csv_columns(path, &cols, "name")?
+    Ok(crate::tools::calibrate::read_csv_columns(path, &cols, "name")?
         .into_iter()
         .map(|(n, v)| (n, [v[0], v[1], v[2]], [v[3], v[4], v[5]]))
         .collect())
@@ -95,9 +95,9 @@ impl StationFit {
             };
             format!("{old}{sep}[station]\nrotation = {}\ntranslation = {}\n", keys[0].1, keys[1].1)
         });
-        crate::sink::write_bytes(&path, new.as_bytes())?;
+        crate::output::sink::write_bytes(&path, new.as_bytes())?;
         // The result must read back as a valid room.
-        crate::campaign::Campaign::open(campaign)?;
+        crate::config::campaign::Campaign::open(campaign)?;
         Ok(path)
     }
 }

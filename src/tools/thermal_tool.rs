@@ -6,7 +6,7 @@
 //! "single-path", "cases": [{"raw", "emissivity", "distance_m", "reflected_c", "atmosphere_c",
 //! "relative_humidity", "ir_window_c"?, "ir_window_transmission"?}]}`. Output: one
 //! temperature (°C) or null per case.
-use crate::campaign::RadiometricConstants;
+use crate::config::campaign::RadiometricConstants;
 use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::path::Path;

@@ -1,12 +1,12 @@
 //! The per-scan stages of the `trimodal-360` pipeline, each a thin composition of
 //! `thermoflow-operators` kernels over one scan record. The dataflow (engine.rs) wires them.
-use crate::campaign::{find_file, read_pose, CameraSetup, Campaign, Distance, Pose, RoomInfo, ScanRef};
+use crate::config::campaign::{find_file, read_pose, CameraSetup, Campaign, Distance, Pose, RoomInfo, ScanRef};
 use crate::elements::{ScanThermal, ThermalPoint, ThermalPoints};
 use crate::error::{Error, Result};
-use crate::images::{read_raw16, read_rgb};
-use crate::lidar::{read_lidar, LidarPoints};
-use crate::lineage::Recompute;
-use crate::schema;
+use crate::incremental::lineage::Recompute;
+use crate::input::images::{read_raw16, read_rgb};
+use crate::input::lidar::{read_lidar, LidarPoints};
+use crate::output::schema;
 use arrow_array::builder::{Float32Builder, UInt16Builder, UInt8Builder};
 use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int32Array, RecordBatch, UInt32Array};
 use rayon::prelude::*;
@@ -191,7 +191,7 @@ pub struct RunContext {
     /// Per room and scan, the pose refined by ICP (stage "ICP"); others follow the head.
     pub poses: std::collections::HashMap<String, std::collections::HashMap<String, Transform<World, Lidar>>>,
     /// The lineage keys written with every partition.
-    pub keys: Arc<crate::lineage::CampaignKeys>,
+    pub keys: Arc<crate::incremental::lineage::CampaignKeys>,
 }
 
 impl RunContext {
@@ -242,13 +242,13 @@ pub struct ScanWork {
     rgb: Arc<RgbImage>,
     tir: Arc<RawImage>,
     /// Constants embedded in a radiometric tir.jpg.
-    embedded: Option<crate::flir::FlirConstants>,
+    embedded: Option<crate::input::flir::FlirConstants>,
     room_from_lidar: Option<Transform<Room, Lidar>>,
     xyz_room: Vec<[f64; 3]>,
     range_m: Vec<f32>,
     spacing_rad: f64,
     /// The scan's cached surface, read by the loader when a projection will need it.
-    cached: Option<crate::meshcache::Entry>,
+    cached: Option<crate::incremental::meshcache::Entry>,
     mesh: Option<ScanMesh>,
     room: Option<Arc<RoomSurface>>,
     rgb_cols: Option<CameraColumns<[u8; 3]>>,
@@ -372,7 +372,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
     let what = redo.as_ref().map(|r| r.0);
     let rgb_on = ctx.params.rgb && what.is_none_or(|r| r.rgb);
     let tir_on = ctx.params.tir && what.is_none_or(|r| r.tir || r.thermal);
-    type Tir = (Arc<RawImage>, Option<crate::flir::FlirConstants>);
+    type Tir = (Arc<RawImage>, Option<crate::input::flir::FlirConstants>);
     let read = || -> Result<(Pose, LidarPoints, Arc<RgbImage>, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
         let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
@@ -390,7 +390,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
             (Arc::new(RawImage { width: 0, height: 0, data: Vec::new() }), None)
         } else if let Some(tir_path) = tir_path.as_ref().ok().filter(|p| is_jpg(p)) {
             // A FLIR radiometric JPEG: raw counts plus the camera's embedded constants.
-            let f = crate::flir::read_flir_jpeg(tir_path)?;
+            let f = crate::input::flir::read_flir_jpeg(tir_path)?;
             let expect = size(&cal.tir);
             if (f.width, f.height) != expect {
                 return Err(Error::input(
@@ -416,8 +416,8 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         }
     };
     // The cached surface when a projection will need it: read here, with the scan's files.
-    let cached = match (crate::lineage::mesh_edge(&ctx.params), lidar_hash(ctx, &scan)) {
-        (Some(_), Some(hash)) if projects(&redo) => crate::meshcache::load(&ctx.out, &scan.room, &scan.scan, hash),
+    let cached = match (crate::incremental::lineage::mesh_edge(&ctx.params), lidar_hash(ctx, &scan)) {
+        (Some(_), Some(hash)) if projects(&redo) => crate::incremental::meshcache::load(&ctx.out, &scan.room, &scan.scan, hash),
         _ => None,
     };
     Ok(ScanWork {
@@ -529,7 +529,7 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         Some(r) => r.old.spacing_rad,
         None => angular_spacing(&w.lidar.xyz),
     };
-    if let Some(edge) = crate::lineage::mesh_edge(&ctx.params).filter(|_| projects) {
+    if let Some(edge) = crate::incremental::lineage::mesh_edge(&ctx.params).filter(|_| projects) {
         // The mesh from the cache when this LiDAR file was meshed before with this edge and
         // spacing; else from its cached triangulation; else from scratch (and cached).
         let derived = w.cached.take().map_or_else(|| Err(triangulate(&w.lidar.xyz)), |e| e.mesh_for(edge, w.spacing_rad));
@@ -538,7 +538,8 @@ pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
             Err(tri) => {
                 let mesh = mesh_from_triangulation(&w.lidar.xyz, w.spacing_rad, edge, &tri);
                 if let Some(h) = lidar_hash(ctx, &w.scan) {
-                    let _ = crate::meshcache::store(&ctx.out, &w.scan.room, &w.scan.scan, h, &tri, (edge, w.spacing_rad, &mesh));
+                    let _ =
+                        crate::incremental::meshcache::store(&ctx.out, &w.scan.room, &w.scan.scan, h, &tri, (edge, w.spacing_rad, &mesh));
                 }
                 mesh
             }
@@ -912,7 +913,7 @@ pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> 
 
 /// The rows of a points partition that have a temperature.
 fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
-    use crate::eval::{column, read_batches};
+    use crate::tools::eval::{column, read_batches};
     use arrow_array::cast::AsArray;
     use arrow_array::types::{Float32Type, Float64Type, UInt32Type};
     use arrow_array::Array;
@@ -1004,7 +1005,7 @@ fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
 /// scan's summary.
 /// With `committer`, the partition's fsync and rename are left to it (its failures are the
 /// caller's to report).
-pub fn write_points(ctx: &RunContext, mut w: ScanWork, committer: Option<&crate::sink::Committer>) -> ScanOutcome {
+pub fn write_points(ctx: &RunContext, mut w: ScanWork, committer: Option<&crate::output::sink::Committer>) -> ScanOutcome {
     let t0 = Instant::now();
     let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
     let tir = w.tir_cols.as_ref().expect("project_tir ran");
@@ -1037,11 +1038,15 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork, committer: Option<&crate:
     };
     let path = points_path(&ctx.out, &w.scan.room, &w.scan.scan);
     let lineage = ctx.keys.scan(&w.scan.room, &w.scan.scan).map(|keys| {
-        let l = crate::lineage::ScanLineage { version: crate::lineage::LINEAGE_VERSION, keys: keys.clone(), summary: summary.clone() };
-        (crate::lineage::METADATA_KEY, serde_json::to_string(&l).expect("lineage serialises"))
+        let l = crate::incremental::lineage::ScanLineage {
+            version: crate::incremental::lineage::LINEAGE_VERSION,
+            keys: keys.clone(),
+            summary: summary.clone(),
+        };
+        (crate::incremental::lineage::METADATA_KEY, serde_json::to_string(&l).expect("lineage serialises"))
     });
     let result = match &w.redo {
-        None => points_batch(&w).and_then(|b| crate::sink::write_parquet_with(&path, &schema::points(), &[b], lineage, committer)),
+        None => points_batch(&w).and_then(|b| crate::output::sink::write_parquet_with(&path, &schema::points(), &[b], lineage, committer)),
         // A partial recomputation encodes the recomputed groups' columns and copies the others.
         Some(r) => {
             let mut names: Vec<&str> = Vec::new();
@@ -1053,7 +1058,7 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork, committer: Option<&crate:
             let schema = schema::points();
             let indices = names.iter().map(|c| schema.index_of(c).expect("group columns are points columns"));
             let replace = indices.zip(points_columns(&w, r.what, false)).collect();
-            crate::sink::rewrite_parquet(&path, (&path, r.file.clone()), &schema, &replace, lineage, committer)
+            crate::output::sink::rewrite_parquet(&path, (&path, r.file.clone()), &schema, &replace, lineage, committer)
         }
     };
     if let Err(e) = result {

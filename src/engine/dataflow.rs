@@ -17,12 +17,12 @@
 //! and its workers take scans from a shared queue as they become free; a room-level pipeline
 //! pins each room to worker `room index % workers`. Per-room state (the hot/cold selection,
 //! the clustering) is exchanged by room.
-use crate::campaign::ScanRef;
+use crate::config::campaign::ScanRef;
 use crate::elements::{self, GridKey, ScanSelection, ScanThermal};
 use crate::error::{Error, Result};
-use crate::lineage::Recompute;
-use crate::process::{self, RunContext, ScanOutcome, ScanSummary};
-use crate::weightcache::Weights;
+use crate::incremental::lineage::Recompute;
+use crate::incremental::weightcache::Weights;
+use crate::stages::process::{self, RunContext, ScanOutcome, ScanSummary};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use differential_dataflow::AsCollection;
 use serde::{Deserialize, Serialize};
@@ -79,9 +79,9 @@ pub struct RoomElements {
 
 impl RoomElements {
     /// The lineage its tables are written with (None without a key).
-    pub fn lineage(&self, key: Option<&crate::lineage::Group>) -> Option<crate::lineage::RoomLineage> {
-        key.map(|k| crate::lineage::RoomLineage {
-            version: crate::lineage::LINEAGE_VERSION,
+    pub fn lineage(&self, key: Option<&crate::incremental::lineage::Group>) -> Option<crate::incremental::lineage::RoomLineage> {
+        key.map(|k| crate::incremental::lineage::RoomLineage {
+            version: crate::incremental::lineage::LINEAGE_VERSION,
             key: k.clone(),
             hot: self.hot,
             cold: self.cold,
@@ -372,7 +372,7 @@ pub fn run_scans(
     // Partitions reach the disk on a thread of their own. Only in one process: in a cluster a
     // scan's outcome travels to process 0 (which writes run.json) only once its partition is
     // in place.
-    let committer = if layout.processes() == 1 { Some(Arc::new(crate::sink::Committer::new()?)) } else { None };
+    let committer = if layout.processes() == 1 { Some(Arc::new(crate::output::sink::Committer::new()?)) } else { None };
     let commits = committer.clone();
     let out = ctx.out.clone();
     let guards = timely::execute(layout.config(), move |worker| {

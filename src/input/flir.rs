@@ -1,7 +1,7 @@
 //! FLIR radiometric JPEG input: the APP1 "FLIR" segments hold an FFF file whose records carry
 //! the raw thermal image (TIFF, byte-swapped PNG or plain 16-bit) and the camera's Planck,
 //! atmospheric and scene constants (record layout as documented by exiftool's FLIR tags).
-use crate::campaign::RadiometricConstants;
+use crate::config::campaign::RadiometricConstants;
 use crate::error::{Error, Result};
 use serde::Serialize;
 use std::path::Path;

@@ -8,8 +8,8 @@
 //!   cold, numbered) and, with `--truth`, the true elements (white crosses); a colour bar.
 //!   `ceiling_<room>.json` gives the pixel mapping and the drawn markers.
 use crate::error::{Error, Result};
-use crate::eval::{column, partitions, read_batches, read_detected, read_scan_poses, read_truth_elements, ElementRow};
-use crate::sensitivity::{line, put, text};
+use crate::tools::eval::{column, partitions, read_batches, read_detected, read_scan_poses, read_truth_elements, ElementRow};
+use crate::tools::sensitivity::{line, put, text};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type};
 use arrow_array::Array;
@@ -299,7 +299,7 @@ pub fn render(out: &Path, dir: &Path, truth: Option<&Path>, only_room: Option<&s
         let origin = o.iter().fold([0.0; 3], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]);
         let save = |img: &image::RgbImage, name: String| -> Result<PathBuf> {
             let path = dir.join(name);
-            crate::sink::write_atomic(&path, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(&path, e)))?;
+            crate::output::sink::write_atomic(&path, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(&path, e)))?;
             Ok(path)
         };
         written.push(save(&panorama(&pts.xyz, &pts.temp, origin, step_deg), format!("panorama_{room}.png"))?);
@@ -308,7 +308,7 @@ pub fn render(out: &Path, dir: &Path, truth: Option<&Path>, only_room: Option<&s
         written.push(save(&img, format!("ceiling_{room}.png"))?);
         let json = serde_json::to_vec_pretty(&view).map_err(|e| Error::Internal(e.to_string()))?;
         let jpath = dir.join(format!("ceiling_{room}.json"));
-        crate::sink::write_atomic(&jpath, |f| std::io::Write::write_all(f, &json).map_err(|e| Error::output(&jpath, e)))?;
+        crate::output::sink::write_atomic(&jpath, |f| std::io::Write::write_all(f, &json).map_err(|e| Error::output(&jpath, e)))?;
         written.push(jpath);
     }
     Ok(written)

@@ -1,11 +1,11 @@
 //! `thermoflow run`: opens a campaign, runs the dataflow, writes the run-level tables
 //! (scans, run.json) and returns the closing summary.
-use crate::campaign::Campaign;
+use crate::config::campaign::Campaign;
 use crate::elements;
-use crate::engine::{self, Layout, Progress, Unit};
+use crate::engine::dataflow::{self as engine, Layout, Progress, Unit};
 use crate::error::{Error, Result};
-use crate::process::{RunContext, ScanOutcome, ScanSummary, Skipped, StageParams, StageTimes};
-use crate::schema;
+use crate::output::schema;
+use crate::stages::process::{RunContext, ScanOutcome, ScanSummary, Skipped, StageParams, StageTimes};
 use arrow_array::builder::{Float64Builder, ListBuilder};
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use serde::Serialize;
@@ -301,11 +301,11 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
     // Only rooms with scans to compute (a room whose scans are all current keeps its own).
     let computes = |room: &str| units.iter().any(|u| u.scan.room == room && matches!(u.task, engine::Task::Compute(_)));
     let design = &campaign.calibration.rig;
-    let design_axes = crate::calibrate::read_head(&campaign.root.join("calibration.toml")).ok();
+    let design_axes = crate::tools::calibrate::read_head(&campaign.root.join("calibration.toml")).ok();
     for room in campaign.rooms.iter().filter(|r| computes(&r.name) && r.scans.len() >= 2) {
         let t = std::time::Instant::now();
         // Scans that cannot be read are left out here (and skipped with their error later).
-        let (st, errors) = crate::calibrate::load_station(room);
+        let (st, errors) = crate::tools::calibrate::load_station(room);
         // A warning, so printed with --quiet too.
         for e in errors.iter().filter(|_| opts.layout.is_leader()) {
             eprintln!("{}: left out of the head and ICP estimates: {e}", room.name);
@@ -315,9 +315,9 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
         }
         let mut rig = *design;
         if let (true, Some(d), true) = (opts.params.register_head, design_axes, st.scans.len() >= 3) {
-            if let Some(e) = crate::calibrate::head_of(&st, &d) {
+            if let Some(e) = crate::tools::calibrate::head_of(&st, &d) {
                 if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e.axes[0], e.axes[1], e.axes[2], e.axes[3]) {
-                    let h = crate::calibrate::HeadReport::new(vec![room.name.clone()], d, &e);
+                    let h = crate::tools::calibrate::HeadReport::new(vec![room.name.clone()], d, &e);
                     say(format!(
                         "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
                         room.name,
@@ -364,7 +364,7 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
 /// images. When no scan of the campaign has them, the pipeline does not fit the campaign (a
 /// single scan without them is skipped with its error, as any bad scan).
 pub fn check_inputs(opts: &RunOptions, campaign: &Campaign) -> Result<()> {
-    use crate::process::{RGB_EXTENSIONS, TIR_EXTENSIONS};
+    use crate::stages::process::{RGB_EXTENSIONS, TIR_EXTENSIONS};
     let scans: Vec<_> = campaign.scans().collect();
     if scans.is_empty() {
         return Ok(());
@@ -373,7 +373,7 @@ pub fn check_inputs(opts: &RunOptions, campaign: &Campaign) -> Result<()> {
         (opts.params.rgb, "rgb", &RGB_EXTENSIONS[..], "RGB", "pipelines/lidar-thermal.toml computes no RGB columns"),
         (opts.params.tir, "tir", &TIR_EXTENSIONS[..], "TIR", "pipelines/rgb-only.toml computes no TIR columns"),
     ] {
-        if on && !scans.iter().any(|s| crate::campaign::find_file(&s.dir, stem, exts).is_ok()) {
+        if on && !scans.iter().any(|s| crate::config::campaign::find_file(&s.dir, stem, exts).is_ok()) {
             return Err(Error::input(
                 &scans[0].dir,
                 format!(
@@ -395,19 +395,19 @@ pub struct Kept {
     /// Scans whose partitions are current (their stored summaries).
     pub outcomes: Vec<ScanOutcome>,
     /// Rooms whose elements tables are current.
-    pub rooms: std::collections::HashMap<String, crate::lineage::RoomLineage>,
+    pub rooms: std::collections::HashMap<String, crate::incremental::lineage::RoomLineage>,
     /// Scans whose partitions are current (kept, or only read back for their room).
     pub current: u64,
 }
 
 /// The plan of a run on `opts.out`: what is current, what is recomputed and why.
-pub fn plan(opts: &RunOptions, campaign: &Campaign) -> crate::lineage::Plan {
-    crate::lineage::plan(campaign, &opts.params, &opts.out, None)
+pub fn plan(opts: &RunOptions, campaign: &Campaign) -> crate::incremental::lineage::Plan {
+    crate::incremental::lineage::plan(campaign, &opts.params, &opts.out, None)
 }
 
 /// Splits a plan into the dataflow's units and what is kept as it is.
-pub fn units_of(plan: crate::lineage::Plan) -> (Vec<Unit>, Kept, crate::lineage::CampaignKeys) {
-    use crate::lineage::ScanAction;
+pub fn units_of(plan: crate::incremental::lineage::Plan) -> (Vec<Unit>, Kept, crate::incremental::lineage::CampaignKeys) {
+    use crate::incremental::lineage::ScanAction;
     let mut kept = Kept::default();
     for r in &plan.rooms {
         if let Some(l) = &r.current {
@@ -512,7 +512,7 @@ pub(crate) fn finish(
         }
     }
     let mut report = RunReport {
-        format_version: crate::campaign::FORMAT_VERSION,
+        format_version: crate::config::campaign::FORMAT_VERSION,
         thermoflow_version: env!("CARGO_PKG_VERSION").to_string(),
         campaign: opts.campaign.display().to_string(),
         campaign_name: campaign.name.clone(),
@@ -534,7 +534,7 @@ pub(crate) fn finish(
     let done: Vec<&ScanSummary> = outcomes.iter().filter_map(|o| if let ScanOutcome::Done(s) = o { Some(s) } else { None }).collect();
     let skipped: Vec<Skipped> =
         outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
-    crate::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
+    crate::output::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
     remove_stale_partitions(&opts.out, &done)?;
     remove_stale_meshes(&opts.out, campaign);
     remove_stale_weights(&opts.out, campaign);
@@ -595,7 +595,7 @@ pub(crate) fn finish(
     report.wall_seconds = t0.elapsed().as_secs_f64();
     let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::Internal(e.to_string()))?;
     let path = opts.out.join("run.json");
-    crate::sink::write_atomic(&path, |f| std::io::Write::write_all(f, &json).map_err(|e| Error::output(&path, e)))?;
+    crate::output::sink::write_atomic(&path, |f| std::io::Write::write_all(f, &json).map_err(|e| Error::output(&path, e)))?;
     Ok(report)
 }
 

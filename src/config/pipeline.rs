@@ -17,7 +17,7 @@
 //! The parameter table of each kind ([`params_of`]) is the one source of names, defaults,
 //! ranges and docs: validation and `thermoflow pipeline show` both read it.
 use crate::error::{Error, Result};
-use crate::process::{OccluderScope, Sampling, StageParams};
+use crate::stages::process::{OccluderScope, Sampling, StageParams};
 use std::collections::BTreeMap;
 use std::path::Path;
 use thermoflow_operators::clustering::{ClusterParams, MergeParams};
@@ -29,7 +29,7 @@ use thermoflow_operators::visibility::{Occluders, VisibilityParams};
 pub const DEFAULT_PIPELINE: &str = "trimodal-360";
 
 /// The default pipeline's spec, built in (the same text as pipelines/trimodal-360.toml).
-pub const DEFAULT_SPEC: &str = include_str!("../pipelines/trimodal-360.toml");
+pub const DEFAULT_SPEC: &str = include_str!("../../pipelines/trimodal-360.toml");
 
 /// A parameter value.
 #[derive(Debug, Clone, PartialEq)]

@@ -91,10 +91,10 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
         csv += &format!("{},{},{},{},{}\n", r.parameter, r.value, r.model, r.t_obj_c, r.delta_k);
     }
     let p = dir.join("sensitivity.csv");
-    crate::sink::write_atomic(&p, |f| std::io::Write::write_all(f, csv.as_bytes()).map_err(|e| Error::output(&p, e)))?;
+    crate::output::sink::write_atomic(&p, |f| std::io::Write::write_all(f, csv.as_bytes()).map_err(|e| Error::output(&p, e)))?;
     let img = plot(rows);
     let p = dir.join("sensitivity.png");
-    crate::sink::write_atomic(&p, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(&p, e)))
+    crate::output::sink::write_atomic(&p, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(&p, e)))
 }
 
 const GLYPHS: &[(char, [u8; 5])] = &[

@@ -13,8 +13,8 @@
 //! ([`Grid::within`]), so the result equals [`thermoflow_operators::clustering::components`]
 //! on the same points after every change.
 use crate::error::{Error, Result};
-use crate::schema;
-use crate::weightcache::Weights;
+use crate::incremental::weightcache::Weights;
+use crate::output::schema;
 use arrow_array::{ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, UInt32Array};
 use differential_dataflow::input::{Input, InputSession};
 use differential_dataflow::{AsCollection, VecCollection};
@@ -516,13 +516,19 @@ pub fn element_points_batch(elements: &[Element]) -> Result<RecordBatch> {
 }
 
 /// Writes both partitions of a room.
-pub fn write_room(out: &Path, room: &str, elements: &[Element], lineage: Option<&crate::lineage::RoomLineage>) -> Result<()> {
-    let dir = |t: &str| crate::lineage::elements_path(out, t, room);
-    let meta = || lineage.map(|l| (crate::lineage::METADATA_KEY, serde_json::to_string(l).expect("lineage serialises")));
+pub fn write_room(out: &Path, room: &str, elements: &[Element], lineage: Option<&crate::incremental::lineage::RoomLineage>) -> Result<()> {
+    let dir = |t: &str| crate::incremental::lineage::elements_path(out, t, room);
+    let meta = || lineage.map(|l| (crate::incremental::lineage::METADATA_KEY, serde_json::to_string(l).expect("lineage serialises")));
     // element_points first: a room's tables are current only when both hold the same lineage,
     // so a crash between the two renames leaves them visibly out of date.
-    crate::sink::write_parquet_with(&dir("element_points"), &schema::element_points(), &[element_points_batch(elements)?], meta(), None)?;
-    crate::sink::write_parquet_with(&dir("elements"), &schema::elements(), &[elements_batch(elements)?], meta(), None)
+    crate::output::sink::write_parquet_with(
+        &dir("element_points"),
+        &schema::element_points(),
+        &[element_points_batch(elements)?],
+        meta(),
+        None,
+    )?;
+    crate::output::sink::write_parquet_with(&dir("elements"), &schema::elements(), &[elements_batch(elements)?], meta(), None)
 }
 
 /// Reads x, y, z columns of a CSV file with a header (other columns ignored).

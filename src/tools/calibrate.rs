@@ -96,7 +96,7 @@ pub struct TargetReport {
 
 /// SQPnP + RANSAC (+ LM when `lm`) for `which` camera of `calibration` from `targets`.
 pub fn pnp(calibration: &Path, which: &str, targets_path: &Path, threshold_px: f64, lm: bool) -> Result<PnpReport> {
-    let cal = crate::campaign::read_calibration(calibration)?;
+    let cal = crate::config::campaign::read_calibration(calibration)?;
     let setup = match which {
         "rgb" => cal.rgb,
         "tir" => cal.tir,
@@ -229,8 +229,8 @@ pub fn write_extrinsics(calibration: &Path, report: &PnpReport) -> Result<()> {
 pub fn rewrite_calibration(calibration: &Path, table: &str, keys: &[(&str, String)]) -> Result<()> {
     let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
     let new = replace_keys(&text, table, keys).ok_or_else(|| Error::input(calibration, format!("no [{table}] table")))?;
-    crate::sink::write_bytes(calibration, new.as_bytes())?;
-    crate::campaign::read_calibration(calibration).map(|_| ())
+    crate::output::sink::write_bytes(calibration, new.as_bytes())?;
+    crate::config::campaign::read_calibration(calibration).map(|_| ())
 }
 
 #[cfg(test)]
@@ -772,7 +772,7 @@ impl TargetsReport {
 /// calibration and pairs them with blobs by mutual nearest neighbours. Correspondences of all
 /// the scans constrain the one camera-from-LiDAR transform (each in its own scan's LiDAR frame).
 pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<TargetsReport> {
-    use crate::campaign::{find_file, Campaign};
+    use crate::config::campaign::{find_file, Campaign};
     use thermoflow_operators::targets::{auto_intensity_threshold, find_blobs, lidar_targets, propose_correspondences, BlobParams};
     let c = Campaign::open(campaign)?;
     let setup = match search.camera.as_str() {
@@ -785,17 +785,17 @@ pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<Targets
     let wanted = |list: &[String], name: &str| list.is_empty() || list.iter().any(|n| n == name);
     for scan in c.scans().filter(|s| wanted(&search.rooms, &s.room) && wanted(&search.scans, &s.scan)) {
         let lidar_path = find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?;
-        let lidar = crate::lidar::read_lidar(&lidar_path)?;
+        let lidar = crate::input::lidar::read_lidar(&lidar_path)?;
         let Some(intensity) = &lidar.intensity else {
             return Err(Error::input(lidar_path, "no intensity: retro-reflective targets cannot be told apart"));
         };
         let thr = search.min_intensity.or_else(|| auto_intensity_threshold(intensity)).unwrap_or(f64::INFINITY);
         let found = lidar_targets(&lidar.xyz, intensity, thr, 0.05, 10, 0.5);
         let (values, width, height) = if search.camera == "tir" {
-            let img = crate::images::read_raw16(&find_file(&scan.dir, "tir", &["png", "tiff", "tif"])?, size)?;
+            let img = crate::input::images::read_raw16(&find_file(&scan.dir, "tir", &["png", "tiff", "tif"])?, size)?;
             (img.data.iter().map(|&v| v as f32).collect::<Vec<f32>>(), img.width, img.height)
         } else {
-            let img = crate::images::read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size)?;
+            let img = crate::input::images::read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size)?;
             let luma = img.data.chunks_exact(3).map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).collect();
             (luma, img.width, img.height)
         };
@@ -868,7 +868,7 @@ pub fn read_head(calibration: &Path) -> Result<[[f64; 3]; 4]> {
 /// Head self-calibration from one station's scans: the first room of `rooms` (all rooms when
 /// empty) with at least 3 scans whose overlaps give an estimate.
 pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
-    calibrate_head_of(&crate::campaign::Campaign::open(campaign)?, rooms)
+    calibrate_head_of(&crate::config::campaign::Campaign::open(campaign)?, rooms)
 }
 
 /// A station's scans prepared for registration: up to 30 k points of each (every k-th), their
@@ -884,14 +884,15 @@ pub struct Station {
 
 /// Reads a room's scans for registration: the station of the scans that could be read, and
 /// the errors of those that could not.
-pub fn load_station(room: &crate::campaign::RoomInfo) -> (Station, Vec<Error>) {
+pub fn load_station(room: &crate::config::campaign::RoomInfo) -> (Station, Vec<Error>) {
     use thermoflow_operators::registration::estimate_normals;
     let mut st = Station { scans: Vec::new(), surfaces: Vec::new(), angles: Vec::new() };
     let mut errors = Vec::new();
     for scan in &room.scans {
         let read = || -> Result<_> {
-            let pose = crate::campaign::read_pose(&scan.dir.join("pose.toml"))?;
-            let lidar = crate::lidar::read_lidar(&crate::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
+            let pose = crate::config::campaign::read_pose(&scan.dir.join("pose.toml"))?;
+            let lidar =
+                crate::input::lidar::read_lidar(&crate::config::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
             Ok((pose, lidar))
         };
         match read() {
@@ -917,7 +918,7 @@ pub fn head_of(st: &Station, design: &[[f64; 3]; 4]) -> Option<thermoflow_operat
 }
 
 /// [`calibrate_head`] on an opened campaign.
-pub fn calibrate_head_of(c: &crate::campaign::Campaign, rooms: &[String]) -> Result<HeadReport> {
+pub fn calibrate_head_of(c: &crate::config::campaign::Campaign, rooms: &[String]) -> Result<HeadReport> {
     let campaign = c.root.as_path();
     let design = read_head(&campaign.join("calibration.toml"))?;
     let mut used = Vec::new();

@@ -174,7 +174,7 @@ pub fn store(out: &Path, room: &str, scan: &str, lidar_hash: &str, tri: &[usize]
     bytes.extend_from_slice(&spacing.to_bits().to_le_bytes());
     bytes.extend_from_slice(&(points as u64).to_le_bytes());
     pack(&mut bytes, &raw)?;
-    crate::sink::write_bytes(&path(out, room, scan), &bytes)
+    crate::output::sink::write_bytes(&path(out, room, scan), &bytes)
 }
 
 #[cfg(test)]

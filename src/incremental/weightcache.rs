@@ -28,7 +28,7 @@ pub fn path(out: &Path, room: &str) -> PathBuf {
 /// The key of an element's samples.
 pub fn key(samples: &[Sample]) -> u128 {
     let mut h = twox_hash::XxHash3_128::new();
-    h.write(format!("{} {}", env!("CARGO_PKG_VERSION"), crate::lineage::LINEAGE_VERSION).as_bytes());
+    h.write(format!("{} {}", env!("CARGO_PKG_VERSION"), crate::incremental::lineage::LINEAGE_VERSION).as_bytes());
     h.write(&(samples.len() as u64).to_le_bytes());
     let mut buf = Vec::with_capacity(64);
     for s in samples {
@@ -90,7 +90,7 @@ impl Weights {
                 bytes.extend(v.to_le_bytes());
             }
         }
-        crate::sink::write_bytes(&path(out, room), &bytes)
+        crate::output::sink::write_bytes(&path(out, room), &bytes)
     }
 }
 

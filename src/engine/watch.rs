@@ -8,12 +8,12 @@
 //! read back from their partitions, so the final tables are those of a batch run over the
 //! same scans. A pipeline whose stages need a room's other scans (room-scope occlusion,
 //! fusion, head self-calibration) runs entirely at the end.
-use crate::campaign::{Campaign, ScanRef};
-use crate::engine::{self, Unit};
+use crate::config::campaign::{Campaign, ScanRef};
+use crate::engine::dataflow::{self as engine, Unit};
+use crate::engine::run::{RunOptions, RunReport};
 use crate::error::Result;
-use crate::lineage::ScanSet;
-use crate::process::RunContext;
-use crate::run::{RunOptions, RunReport};
+use crate::incremental::lineage::ScanSet;
+use crate::stages::process::RunContext;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -96,7 +96,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
     let start = SystemTime::now();
     let t0 = Instant::now();
     std::fs::create_dir_all(&opts.out).map_err(|e| crate::error::Error::output(&opts.out, e))?;
-    crate::run::remove_stale_temps(&opts.out);
+    crate::engine::run::remove_stale_temps(&opts.out);
     let live = !opts.params.ties_room();
     let say = |line: String| {
         if opts.progress {
@@ -110,7 +110,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
         if live { "" } else { "; this pipeline needs whole rooms: scans are processed when the watch ends" }
     ));
     let (tx, rx) = crossbeam::channel::bounded(1024);
-    let printer = crate::run::progress_printer(rx, None, opts.progress);
+    let printer = crate::engine::run::progress_printer(rx, None, opts.progress);
     let mut seen: HashMap<PathBuf, Fingerprint> = HashMap::new();
     let mut taken: HashSet<Key> = HashSet::new();
     let mut settings: Option<Fingerprint> = None;
@@ -157,13 +157,13 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
                     taken.extend(fresh.iter().cloned());
                 }
                 if !batch.is_empty() && live {
-                    let plan = crate::lineage::plan(&campaign, &opts.params, &opts.out, Some(&batch));
+                    let plan = crate::incremental::lineage::plan(&campaign, &opts.params, &opts.out, Some(&batch));
                     if edited {
                         for line in plan.explain().lines() {
                             say(format!("  {line}"));
                         }
                     }
-                    let (units, _, keys) = crate::run::units_of(plan);
+                    let (units, _, keys) = crate::engine::run::units_of(plan);
                     // Scans already current need nothing live (the end reads them back).
                     let units: Vec<Unit> = units.into_iter().filter(|u| matches!(u.task, engine::Task::Compute(_))).collect();
                     if !units.is_empty() {
@@ -202,13 +202,13 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
         }
         room.scans = kept;
     }
-    crate::run::check_inputs(opts, &campaign)?;
-    let plan = crate::lineage::plan(&campaign, &opts.params, &opts.out, None);
-    let (units, kept, keys) = crate::run::units_of(plan);
-    let (heads, poses) = crate::run::register_rooms(opts, &campaign, &units);
+    crate::engine::run::check_inputs(opts, &campaign)?;
+    let plan = crate::incremental::lineage::plan(&campaign, &opts.params, &opts.out, None);
+    let (units, kept, keys) = crate::engine::run::units_of(plan);
+    let (heads, poses) = crate::engine::run::register_rooms(opts, &campaign, &units);
     let ctx =
         Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, poses, keys: Arc::new(keys) });
     let output = engine::run_scans(ctx.clone(), units, &opts.layout, true, tx);
     let _ = printer.join();
-    crate::run::finish(opts, &ctx, output?, kept, start, t0)
+    crate::engine::run::finish(opts, &ctx, output?, kept, start, t0)
 }

@@ -41,7 +41,7 @@ pub const MAX_POINTS_PER_SCAN: usize = u32::MAX as usize;
 /// Reads a scan file, by extension.
 pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
     let pts = match path.extension().and_then(|e| e.to_str()) {
-        Some("ply") => crate::ply::read_ply(path)?,
+        Some("ply") => crate::input::ply::read_ply(path)?,
         Some("parquet") => read_parquet(path)?,
         Some("las") => read_las(path)?,
         _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply, .parquet or .las)")),
