@@ -1,11 +1,9 @@
 //! The library side of the commands other than `run`: calibration from measurements,
 //! evaluation against ground truth, pictures, pose planning, the demo campaign.
 pub mod calibrate;
-pub mod camera_tool;
 pub mod demo;
 pub mod eval;
 pub mod plan;
 pub mod register;
 pub mod render;
 pub mod sensitivity;
-pub mod thermal_tool;

@@ -5,9 +5,9 @@
 //! "distortion"}, "points": [[x, y, z], …], "pixels": [[u, v], …]}]}` (points in the camera
 //! frame). Output: per case `projected` ([u, v] or null), `reject` (null, "behind",
 //! "beyond-turning-point"), `undistorted` ([x/z, y/z] or null when the inverse does not converge).
-use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use thermoflow::error::{Error, Result};
 use thermoflow_operators::camera::{Camera, Intrinsics, LensModel, Pixel, ProjectionReject};
 
 #[derive(Debug, Deserialize)]
@@ -95,7 +95,7 @@ pub fn batch(input: &Path) -> Result<Vec<CaseResult>> {
 pub fn rectify(calibration: &Path, which: &str, input: &Path, output: &Path) -> Result<()> {
     use thermoflow_operators::camera::rectification_map;
     use thermoflow_operators::sampling::remap;
-    let cal = crate::config::campaign::read_calibration(calibration)?;
+    let cal = thermoflow::config::campaign::read_calibration(calibration)?;
     let setup = match which {
         "rgb" => cal.rgb,
         "tir" => cal.tir,
@@ -105,15 +105,15 @@ pub fn rectify(calibration: &Path, which: &str, input: &Path, output: &Path) -> 
     let map = rectification_map(&setup.camera);
     let png = |e: image::ImageError| Error::output(output, e);
     if which == "rgb" {
-        let img = crate::input::images::read_rgb(input, (i.width, i.height))?;
+        let img = thermoflow::input::images::read_rgb(input, (i.width, i.height))?;
         let out = remap(&img.data, i.width, i.height, 3, &map, |v| v.round().clamp(0.0, 255.0) as u8);
         let buf = image::RgbImage::from_raw(i.width, i.height, out).ok_or_else(|| Error::Internal("rectified buffer size".into()))?;
-        crate::output::sink::write_atomic(output, |f| buf.write_to(f, image::ImageFormat::Png).map_err(png))
+        thermoflow::output::sink::write_atomic(output, |f| buf.write_to(f, image::ImageFormat::Png).map_err(png))
     } else {
-        let img = crate::input::images::read_raw16(input, (i.width, i.height))?;
+        let img = thermoflow::input::images::read_raw16(input, (i.width, i.height))?;
         let out = remap(&img.data, i.width, i.height, 1, &map, |v| v.round().clamp(0.0, 65535.0) as u16);
         let buf = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(i.width, i.height, out)
             .ok_or_else(|| Error::Internal("rectified buffer size".into()))?;
-        crate::output::sink::write_atomic(output, |f| buf.write_to(f, image::ImageFormat::Png).map_err(png))
+        thermoflow::output::sink::write_atomic(output, |f| buf.write_to(f, image::ImageFormat::Png).map_err(png))
     }
 }

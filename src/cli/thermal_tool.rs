@@ -6,10 +6,10 @@
 //! "single-path", "cases": [{"raw", "emissivity", "distance_m", "reflected_c", "atmosphere_c",
 //! "relative_humidity", "ir_window_c"?, "ir_window_transmission"?}]}`. Output: one
 //! temperature (°C) or null per case.
-use crate::config::campaign::RadiometricConstants;
-use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::path::Path;
+use thermoflow::config::campaign::RadiometricConstants;
+use thermoflow::error::{Error, Result};
 use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, IrWindow, Radiometry, Scene};
 
 #[derive(Debug, Deserialize)]

@@ -1,0 +1,93 @@
+//! The `thermoflow` commands: one module and one clap `Args` per command. They live in the
+//! binary, so the library cannot depend on them.
+mod calibrate;
+mod camera;
+mod camera_tool;
+mod cluster;
+mod eval;
+mod parse;
+mod pipeline;
+mod plan;
+mod register_stations;
+mod render;
+mod run;
+mod sensitivity;
+mod synth;
+mod thermal;
+mod thermal_tool;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "thermoflow", version, about = "Dataflow engine for tri-modal (LiDAR + RGB + thermal) building scans")]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Process a campaign into points and scans tables (no CAMPAIGN: the built-in demo).
+    Run(run::Args),
+
+    /// Pipeline specs: show the graph and every parameter.
+    #[command(subcommand)]
+    Pipeline(pipeline::Command),
+
+    /// Camera-model tools.
+    #[command(subcommand)]
+    Camera(camera::Command),
+
+    /// Calibration of the rig from measurements.
+    #[command(subcommand)]
+    Calibrate(calibrate::Command),
+
+    /// Thermal-image tools.
+    #[command(subcommand)]
+    Thermal(thermal::Command),
+
+    /// Object temperature against ε, reflected temperature, humidity and distance (seed Fig. 10):
+    /// a CSV table and a PNG plot.
+    Sensitivity(sensitivity::Args),
+
+    /// Metrics of a run against a synthetic campaign's ground truth (DESIGN §7).
+    Eval(eval::Args),
+
+    /// Euclidean connected components of a CSV point set (columns x, y, z) with the engine's
+    /// incremental clustering; prints `point,cluster` (cluster empty below --min-points).
+    Cluster(cluster::Args),
+
+    /// PNG pictures of a run per room: a temperature panorama from the rig (seed 002 Eq. 3)
+    /// and the ceiling seen from below with the detected (and true) elements.
+    Render(render::Args),
+
+    /// Head poses covering the range of motion (seed 000 Algorithm 1) and a visiting order
+    /// of least weighted travel; CSV `index,yaw_deg,pitch_deg` in visiting order on stdout.
+    Plan(plan::Args),
+
+    /// A room's [station] from control points (CSV `name,station_x,station_y,station_z,
+    /// room_x,room_y,room_z`: the station's frame W ↔ the room frame) by absolute orientation
+    /// (Umeyama); prints residuals; `--write` puts rotation/translation into room.toml.
+    RegisterStations(register_stations::Args),
+
+    /// Write a synthetic campaign with ground truth.
+    Synth(synth::Args),
+}
+
+/// Parses the command line and runs the command.
+pub fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Run(a) => run::exec(a),
+        Command::Pipeline(a) => pipeline::exec(a),
+        Command::Camera(a) => camera::exec(a),
+        Command::Calibrate(a) => calibrate::exec(a),
+        Command::Thermal(a) => thermal::exec(a),
+        Command::Sensitivity(a) => sensitivity::exec(a),
+        Command::Eval(a) => eval::exec(a),
+        Command::Cluster(a) => cluster::exec(a),
+        Command::Render(a) => render::exec(a),
+        Command::Plan(a) => plan::exec(a),
+        Command::RegisterStations(a) => register_stations::exec(a),
+        Command::Synth(a) => synth::exec(a),
+    }
+}

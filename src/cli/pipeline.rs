@@ -1,0 +1,33 @@
+//! `thermoflow pipeline`.
+use std::path::PathBuf;
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Validates a spec and prints its graph and every parameter with its value, default,
+    /// range and doc (no FILE: the built-in trimodal-360).
+    Show(ShowArgs),
+}
+
+/// Runs the subcommand.
+pub fn exec(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Show(a) => show(a),
+    }
+}
+
+#[derive(clap::Args)]
+pub struct ShowArgs {
+    /// Pipeline spec (pipelines/*.toml).
+    file: Option<PathBuf>,
+}
+
+pub fn show(args: ShowArgs) -> anyhow::Result<()> {
+    let ShowArgs { file } = args;
+
+    let (p, source) = match &file {
+        Some(f) => (thermoflow::config::pipeline::read_pipeline(f)?, f.display().to_string()),
+        None => (thermoflow::config::pipeline::Pipeline::default(), "built in: pipelines/trimodal-360.toml".into()),
+    };
+    print!("{}", p.show(&source));
+    Ok(())
+}

@@ -1,0 +1,114 @@
+//! `thermoflow run`.
+use super::parse::cores;
+use std::path::PathBuf;
+use thermoflow::engine::run::{run, RunOptions};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Campaign directory (DESIGN §2).
+    campaign: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "thermoflow-out")]
+    out: PathBuf,
+    /// Pipeline spec (default: the built-in trimodal-360, pipelines/trimodal-360.toml).
+    #[arg(long)]
+    pipeline: Option<PathBuf>,
+    /// Timely worker threads (per process), each one core's worth of compute (default: the
+    /// cores this process may use). Tables are identical for any number.
+    #[arg(long, default_value_t = cores())]
+    workers: usize,
+    /// Processes of a timely cluster (each started with its own --process).
+    #[arg(long, default_value_t = 1)]
+    processes: usize,
+    /// This process's index in the cluster, 0..processes; process 0 writes the run-level
+    /// tables and run.json, every process writes the points partitions of its scans.
+    #[arg(long, default_value_t = 0)]
+    process: usize,
+    /// The cluster's addresses: one host:port per line, process 0 first.
+    #[arg(long)]
+    hostfile: Option<PathBuf>,
+    /// Process scans as they appear while the rig is still capturing (a scan is taken
+    /// when its pose.toml exists and its files stay unchanged for one poll interval);
+    /// Ctrl-C or --idle-exit ends the watch and writes the final tables.
+    #[arg(long)]
+    watch: bool,
+    /// With --watch: seconds between looks at the campaign.
+    #[arg(long, default_value_t = 0.5)]
+    poll: f64,
+    /// With --watch: finish when no new scan completed for this many seconds.
+    #[arg(long)]
+    idle_exit: Option<f64>,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+    /// Print run.json to stdout instead of the summary.
+    #[arg(long)]
+    json: bool,
+    /// List what a run on OUT would recompute and why (from the lineage stored with
+    /// every partition), without running; with --json as JSON.
+    #[arg(long)]
+    explain: bool,
+}
+
+pub fn exec(args: Args) -> anyhow::Result<()> {
+    let Args { campaign, out, pipeline, workers, processes, process, hostfile, watch, poll, idle_exit, quiet, json, explain } = args;
+
+    let pipeline = match pipeline {
+        Some(p) => thermoflow::config::pipeline::read_pipeline(&p)?,
+        None => thermoflow::config::pipeline::Pipeline::default(),
+    };
+    let campaign = match campaign {
+        Some(c) => c,
+        None => thermoflow::tools::demo::ensure_demo()?,
+    };
+    if workers == 0 || processes == 0 {
+        anyhow::bail!("--workers and --processes must be at least 1");
+    }
+    if process >= processes {
+        anyhow::bail!("--process {process} is not below --processes {processes}");
+    }
+    let addresses = match (processes, hostfile) {
+        (1, _) => Vec::new(),
+        (_, Some(h)) => thermoflow::engine::dataflow::read_hostfile(&h, processes)?,
+        (_, None) => anyhow::bail!("--processes {processes} needs --hostfile"),
+    };
+    if watch && processes > 1 {
+        anyhow::bail!("--watch runs in one process (use --workers)");
+    }
+    if !(poll.is_finite() && poll > 0.0) || idle_exit.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
+        anyhow::bail!("--poll must be > 0 and --idle-exit ≥ 0 seconds");
+    }
+    let layout = thermoflow::engine::dataflow::Layout { workers, process, addresses };
+    let opts = RunOptions { campaign, out: out.clone(), layout, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
+    if explain {
+        let c = thermoflow::config::campaign::Campaign::open(&opts.campaign)?;
+        let plan = thermoflow::engine::run::plan(&opts, &c);
+        if json {
+            println!("{}", serde_json::to_string_pretty(&plan.to_json())?);
+        } else {
+            println!("{}", plan.explain());
+        }
+        return Ok(());
+    }
+    let report = if watch {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))?;
+        let w = thermoflow::engine::watch::WatchOptions {
+            poll: std::time::Duration::from_secs_f64(poll),
+            idle_exit: idle_exit.map(std::time::Duration::from_secs_f64),
+            stop,
+        };
+        thermoflow::engine::watch::watch(&opts, &w)?
+    } else {
+        run(&opts)?
+    };
+    if process > 0 {
+        println!("process {process}: done; process 0 writes the run-level tables and run.json");
+    } else if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("{}", report.summary(&out));
+    }
+    Ok(())
+}
