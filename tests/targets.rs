@@ -4,7 +4,8 @@
 //! `calibrate pnp` on them must bring the extrinsics back near the truth.
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use std::collections::HashMap;
-use thermoflow::tools::calibrate::{extract_targets, pnp, replace_keys, TargetSearch};
+use thermoflow::config::edit::replace_keys;
+use thermoflow::tools::calibrate::{extract_targets, pnp, TargetSearch};
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 use thermoflow_operators::targets::Polarity;
 

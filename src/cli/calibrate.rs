@@ -261,7 +261,7 @@ pub struct HeadArgs {
 pub fn head(args: HeadArgs) -> anyhow::Result<()> {
     let HeadArgs { campaign, rooms, write, json } = args;
 
-    let report = thermoflow::tools::calibrate::calibrate_head(&campaign, &rooms)?;
+    let report = thermoflow::stages::head::calibrate_head(&campaign, &rooms)?;
     if write {
         report.write(&campaign.join("calibration.toml"))?;
         eprintln!("wrote [rig] of {}", campaign.join("calibration.toml").display());

@@ -16,8 +16,8 @@
 //! (planck, needs TIR) ; `write_points` writes the last of them, `elements` needs `thermal`.
 //! The parameter table of each kind ([`params_of`]) is the one source of names, defaults,
 //! ranges and docs: validation and `thermoflow pipeline show` both read it.
+use crate::config::params::{OccluderScope, Sampling, StageParams};
 use crate::error::{Error, Result};
-use crate::stages::process::{OccluderScope, Sampling, StageParams};
 use std::collections::BTreeMap;
 use std::path::Path;
 use thermoflow_operators::clustering::{ClusterParams, MergeParams};

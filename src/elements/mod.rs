@@ -14,6 +14,7 @@
 //! on the same points after every change.
 use crate::error::{Error, Result};
 use crate::incremental::weightcache::Weights;
+use crate::output::records::{ScanPoints, ScanThermal};
 use crate::output::schema;
 use arrow_array::{ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, UInt32Array};
 use differential_dataflow::input::{Input, InputSession};
@@ -32,157 +33,6 @@ use timely::dataflow::channels::pact::Exchange as ExchangePact;
 use timely::dataflow::operators::generic::operator::Operator;
 use timely::dataflow::operators::probe::Handle as ProbeHandle;
 use timely::dataflow::operators::Capability;
-
-/// A point with a temperature.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ThermalPoint {
-    /// Row in the scan's points table.
-    pub point: u32,
-    /// Room frame, metres.
-    pub position: [f64; 3],
-    /// °C.
-    pub temperature_c: f32,
-}
-
-/// Some of a scan's points with what the element recognition needs of the scan.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-pub struct ScanPoints<C> {
-    /// Room index in the campaign (name order).
-    pub room: u32,
-    /// Scan index within its room (name order).
-    pub scan: u32,
-    /// Scan name.
-    pub name: String,
-    /// The scan's LiDAR origin, room frame.
-    pub origin: [f64; 3],
-    /// The scan's angular point spacing, radians.
-    pub spacing_rad: f64,
-    /// Points.
-    pub points: C,
-}
-
-impl<C> ScanPoints<C> {
-    /// The same scan with other points.
-    pub fn with_points<D>(&self, points: D) -> ScanPoints<D> {
-        ScanPoints { room: self.room, scan: self.scan, name: self.name.clone(), origin: self.origin, spacing_rad: self.spacing_rad, points }
-    }
-}
-
-/// The points of a scan that have a temperature, held until their room is complete (the
-/// room-level selection needs them all): 16 bytes per point where a list of [`ThermalPoint`]
-/// takes 32. Rows are a bit set over the scan's points; positions are the LiDAR's own f32
-/// coordinates with the scan's room-from-LiDAR transform when those reproduce the room-frame
-/// positions bit for bit (checked when built), else the room-frame positions themselves.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-pub struct ThermalPoints {
-    /// Bit `i % 64` of word `i / 64`: row `i` has a temperature.
-    rows: Vec<u64>,
-    /// °C, per row with a temperature.
-    temperature_c: Vec<f32>,
-    /// Per row with a temperature.
-    positions: Positions,
-}
-
-/// Positions of [`ThermalPoints`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-enum Positions {
-    /// Room frame.
-    Room(Vec<[f64; 3]>),
-    /// LiDAR frame and the room-from-LiDAR rotation (row-major) and translation.
-    Lidar { rotation: [[f64; 3]; 3], translation: [f64; 3], xyz: Vec<[f32; 3]> },
-}
-
-impl Default for Positions {
-    fn default() -> Self {
-        Positions::Room(Vec::new())
-    }
-}
-
-impl ThermalPoints {
-    /// The rows of `temperature_c` that have one, at their room-frame positions `room`, which
-    /// `room_from_lidar` made of `lidar` (DESIGN §3; `room[i] = R·lidar[i] + t`, as
-    /// [`thermoflow_operators::frames::apply_parts`] computes it).
-    pub fn from_scan(
-        temperature_c: &[Option<f32>],
-        lidar: &[[f64; 3]],
-        room: &[[f64; 3]],
-        room_from_lidar: ([[f64; 3]; 3], [f64; 3]),
-    ) -> Self {
-        let (rotation, translation) = room_from_lidar;
-        let mut rows = vec![0u64; temperature_c.len().div_ceil(64)];
-        let mut temps = Vec::new();
-        let mut xyz = Vec::new();
-        let mut exact = true;
-        for (i, t) in temperature_c.iter().enumerate() {
-            let Some(t) = t else { continue };
-            rows[i / 64] |= 1 << (i % 64);
-            temps.push(*t);
-            let narrow = lidar[i].map(|c| c as f32);
-            exact = exact
-                && thermoflow_operators::frames::apply_parts(&rotation, &translation, narrow.map(f64::from)).map(f64::to_bits)
-                    == room[i].map(f64::to_bits);
-            xyz.push(narrow);
-        }
-        let positions = if exact {
-            Positions::Lidar { rotation, translation, xyz }
-        } else {
-            Positions::Room(temperature_c.iter().zip(room).filter(|(t, _)| t.is_some()).map(|(_, p)| *p).collect())
-        };
-        ThermalPoints { rows, temperature_c: temps, positions }
-    }
-
-    /// Points given in the room frame; None unless `point` is strictly increasing (the rows
-    /// are a bit set, so in row order).
-    pub fn from_points(points: &[ThermalPoint]) -> Option<Self> {
-        if points.windows(2).any(|w| w[1].point <= w[0].point) {
-            return None;
-        }
-        let n = points.last().map_or(0, |p| p.point as usize + 1);
-        let mut rows = vec![0u64; n.div_ceil(64)];
-        for p in points {
-            rows[p.point as usize / 64] |= 1 << (p.point % 64);
-        }
-        let temperature_c = points.iter().map(|p| p.temperature_c).collect();
-        Some(ThermalPoints { rows, temperature_c, positions: Positions::Room(points.iter().map(|p| p.position).collect()) })
-    }
-
-    /// Number of points.
-    pub fn len(&self) -> usize {
-        self.temperature_c.len()
-    }
-
-    /// True without points.
-    pub fn is_empty(&self) -> bool {
-        self.temperature_c.is_empty()
-    }
-
-    /// The points in row order.
-    pub fn iter(&self) -> impl Iterator<Item = ThermalPoint> + Clone + '_ {
-        let rows = self.rows.iter().enumerate().flat_map(|(w, &word)| {
-            let mut bits = word;
-            std::iter::from_fn(move || {
-                (bits != 0).then(|| {
-                    let b = bits.trailing_zeros();
-                    bits &= bits - 1;
-                    (w * 64) as u32 + b
-                })
-            })
-        });
-        rows.zip(&self.temperature_c).enumerate().map(|(k, (point, &temperature_c))| ThermalPoint {
-            point,
-            position: match &self.positions {
-                Positions::Room(p) => p[k],
-                Positions::Lidar { rotation, translation, xyz } => {
-                    thermoflow_operators::frames::apply_parts(rotation, translation, xyz[k].map(f64::from))
-                }
-            },
-            temperature_c,
-        })
-    }
-}
-
-/// The points of a scan that have a temperature: the input of the room's selection.
-pub type ScanThermal = ScanPoints<ThermalPoints>;
 
 /// A selected point of a scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -517,7 +367,7 @@ pub fn element_points_batch(elements: &[Element]) -> Result<RecordBatch> {
 
 /// Writes both partitions of a room.
 pub fn write_room(out: &Path, room: &str, elements: &[Element], lineage: Option<&crate::incremental::lineage::RoomLineage>) -> Result<()> {
-    let dir = |t: &str| crate::incremental::lineage::elements_path(out, t, room);
+    let dir = |t: &str| crate::output::layout::elements_path(out, t, room);
     let meta = || lineage.map(|l| (crate::incremental::lineage::METADATA_KEY, serde_json::to_string(l).expect("lineage serialises")));
     // element_points first: a room's tables are current only when both hold the same lineage,
     // so a crash between the two renames leaves them visibly out of date.

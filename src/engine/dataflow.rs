@@ -18,11 +18,13 @@
 //! pins each room to worker `room index % workers`. Per-room state (the hot/cold selection,
 //! the clustering) is exchanged by room.
 use crate::config::campaign::ScanRef;
-use crate::elements::{self, GridKey, ScanSelection, ScanThermal};
+use crate::elements::{self, GridKey, ScanSelection};
 use crate::error::{Error, Result};
 use crate::incremental::lineage::Recompute;
 use crate::incremental::weightcache::Weights;
-use crate::stages::process::{self, RunContext, ScanOutcome, ScanSummary};
+use crate::output::records::ScanThermal;
+use crate::output::records::{ScanOutcome, ScanSummary};
+use crate::stages::process::{self, RunContext};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use differential_dataflow::AsCollection;
 use serde::{Deserialize, Serialize};
@@ -516,8 +518,12 @@ pub fn run_scans(
     for (path, error) in committer.map(|c| c.finish()).unwrap_or_default() {
         for o in all.outcomes.iter_mut() {
             if let ScanOutcome::Done(s) = o {
-                if process::points_path(&out, &s.room, &s.scan) == path {
-                    *o = ScanOutcome::Skipped(process::Skipped { room: s.room.clone(), scan: s.scan.clone(), error: error.to_string() });
+                if crate::output::layout::points_path(&out, &s.room, &s.scan) == path {
+                    *o = ScanOutcome::Skipped(crate::output::records::Skipped {
+                        room: s.room.clone(),
+                        scan: s.scan.clone(),
+                        error: error.to_string(),
+                    });
                 }
             }
         }
@@ -561,7 +567,7 @@ fn gather_rooms<'scope>(stream: StreamVec<'scope, u64, Work>, room_units: Arc<Ha
         .container::<Vec<_>>()
 }
 
-type Work = std::result::Result<process::ScanWork, process::Skipped>;
+type Work = std::result::Result<process::ScanWork, crate::output::records::Skipped>;
 
 /// A scan's contribution to its room's selection: room index and its thermal points
 /// (None when the scan was skipped).

@@ -1,11 +1,13 @@
 //! `thermoflow run`: opens a campaign, runs the dataflow, writes the run-level tables
 //! (scans, run.json) and returns the closing summary.
 use crate::config::campaign::Campaign;
+use crate::config::params::StageParams;
 use crate::elements;
 use crate::engine::dataflow::{self as engine, Layout, Progress, Unit};
 use crate::error::{Error, Result};
+use crate::output::records::{ScanOutcome, ScanSummary, Skipped, StageTimes};
 use crate::output::schema;
-use crate::stages::process::{RunContext, ScanOutcome, ScanSummary, Skipped, StageParams, StageTimes};
+use crate::stages::process::RunContext;
 use arrow_array::builder::{Float64Builder, ListBuilder};
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use serde::Serialize;
@@ -301,11 +303,11 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
     // Only rooms with scans to compute (a room whose scans are all current keeps its own).
     let computes = |room: &str| units.iter().any(|u| u.scan.room == room && matches!(u.task, engine::Task::Compute(_)));
     let design = &campaign.calibration.rig;
-    let design_axes = crate::tools::calibrate::read_head(&campaign.root.join("calibration.toml")).ok();
+    let design_axes = crate::stages::head::read_head(&campaign.root.join("calibration.toml")).ok();
     for room in campaign.rooms.iter().filter(|r| computes(&r.name) && r.scans.len() >= 2) {
         let t = std::time::Instant::now();
         // Scans that cannot be read are left out here (and skipped with their error later).
-        let (st, errors) = crate::tools::calibrate::load_station(room);
+        let (st, errors) = crate::stages::head::load_station(room);
         // A warning, so printed with --quiet too.
         for e in errors.iter().filter(|_| opts.layout.is_leader()) {
             eprintln!("{}: left out of the head and ICP estimates: {e}", room.name);
@@ -315,9 +317,9 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
         }
         let mut rig = *design;
         if let (true, Some(d), true) = (opts.params.register_head, design_axes, st.scans.len() >= 3) {
-            if let Some(e) = crate::tools::calibrate::head_of(&st, &d) {
+            if let Some(e) = crate::stages::head::head_of(&st, &d) {
                 if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e.axes[0], e.axes[1], e.axes[2], e.axes[3]) {
-                    let h = crate::tools::calibrate::HeadReport::new(vec![room.name.clone()], d, &e);
+                    let h = crate::stages::head::HeadReport::new(vec![room.name.clone()], d, &e);
                     say(format!(
                         "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
                         room.name,
@@ -364,7 +366,7 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
 /// images. When no scan of the campaign has them, the pipeline does not fit the campaign (a
 /// single scan without them is skipped with its error, as any bad scan).
 pub fn check_inputs(opts: &RunOptions, campaign: &Campaign) -> Result<()> {
-    use crate::stages::process::{RGB_EXTENSIONS, TIR_EXTENSIONS};
+    use crate::input::images::{RGB_EXTENSIONS, TIR_EXTENSIONS};
     let scans: Vec<_> = campaign.scans().collect();
     if scans.is_empty() {
         return Ok(());

@@ -18,8 +18,11 @@
 //! (xxh3-128), so reformatting a TOML file or editing a comment recomputes nothing; every key
 //! also holds thermoflow's version.
 use crate::config::campaign::{find_file, read_pose, Campaign, ScanRef};
+use crate::config::params::StageParams;
 use crate::error::{Error, Result};
-use crate::stages::process::{ScanSummary, StageParams, RGB_EXTENSIONS, TIR_EXTENSIONS};
+use crate::input::images::{RGB_EXTENSIONS, TIR_EXTENSIONS};
+use crate::output::layout::elements_path;
+use crate::output::records::ScanSummary;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -388,28 +391,23 @@ pub struct Plan {
     pub keys: CampaignKeys,
 }
 
-/// The elements partition of a room.
-pub fn elements_path(out: &Path, table: &str, room: &str) -> std::path::PathBuf {
-    out.join(table).join(format!("room={room}")).join("part-0.parquet")
-}
-
 /// Compares the campaign's keys with the lineage stored in `out`; with `only`, for those
 /// scans alone (and no rooms).
 pub fn plan(campaign: &Campaign, params: &StageParams, out: &Path, only: Option<&ScanSet>) -> Plan {
     let keys = campaign_keys(campaign, params, only);
     let scans: Vec<&ScanRef> = campaign.scans().filter(|s| only.is_none_or(|o| o.contains(&(s.room.clone(), s.scan.clone())))).collect();
     let stored: Vec<Option<ScanLineage>> =
-        scans.par_iter().map(|s| read_stored::<ScanLineage>(&crate::stages::process::points_path(out, &s.room, &s.scan))).collect();
+        scans.par_iter().map(|s| read_stored::<ScanLineage>(&crate::output::layout::points_path(out, &s.room, &s.scan))).collect();
     // Recomputing the thermal columns alone takes the raw counts from the stored tir_raw:
     // exact only for nearest-pixel sampling without fusion (else the TIR columns are redone).
-    let raw_exact = params.tir_sampling == crate::stages::process::Sampling::Nearest && params.tir_fusion == Fusion::Off;
+    let raw_exact = params.tir_sampling == crate::config::params::Sampling::Nearest && params.tir_fusion == Fusion::Off;
     let mut plans: Vec<ScanPlan> = scans
         .iter()
         .zip(stored)
         .map(|(s, old)| {
             let new = keys.scan(&s.room, &s.scan).expect("keys of every scan");
             let Some(old) = old else {
-                let path = crate::stages::process::points_path(out, &s.room, &s.scan);
+                let path = crate::output::layout::points_path(out, &s.room, &s.scan);
                 let why = if path.exists() { "its partition has no lineage of this version" } else { "not in the output yet" };
                 return ScanPlan { scan: (*s).clone(), action: ScanAction::Fresh, reasons: vec![why.into()] };
             };

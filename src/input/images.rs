@@ -45,3 +45,9 @@ pub fn read_raw16(path: &Path, expect: (u32, u32)) -> Result<RawImage> {
         )),
     }
 }
+
+/// Extensions of the RGB image, in the order looked for.
+pub const RGB_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+
+/// Extensions of the TIR image, in the order looked for.
+pub const TIR_EXTENSIONS: [&str; 4] = ["png", "tiff", "tif", "jpg"];

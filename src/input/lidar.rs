@@ -1,39 +1,10 @@
 //! LiDAR scan input: `lidar.ply`, `lidar.parquet` (columns x, y, z, optional intensity, label)
 //! or `lidar.las` (classification as label).
 use crate::error::{Error, Result};
+use crate::input::points::LidarPoints;
 use arrow_array::{cast::AsArray, types::*, Array, ArrayRef};
 use arrow_schema::DataType;
 use std::path::Path;
-
-/// A scan's points in the LiDAR frame, struct-of-arrays, in file order.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct LidarPoints {
-    /// Positions in metres, LiDAR frame.
-    pub xyz: Vec<[f64; 3]>,
-    /// Intensity, when the file has one.
-    pub intensity: Option<Vec<f32>>,
-    /// Semantic label, when the file has one.
-    pub label: Option<Vec<i32>>,
-}
-
-impl LidarPoints {
-    /// Empty, with room for `n` points.
-    pub fn with_capacity(n: usize, intensity: bool, label: bool) -> Self {
-        Self {
-            xyz: Vec::with_capacity(n),
-            intensity: intensity.then(|| Vec::with_capacity(n)),
-            label: label.then(|| Vec::with_capacity(n)),
-        }
-    }
-    /// Number of points.
-    pub fn len(&self) -> usize {
-        self.xyz.len()
-    }
-    /// True without points.
-    pub fn is_empty(&self) -> bool {
-        self.xyz.is_empty()
-    }
-}
 
 /// The row limit of a scan (the `point` column is uint32).
 pub const MAX_POINTS_PER_SCAN: usize = u32::MAX as usize;

@@ -4,3 +4,4 @@ pub mod flir;
 pub mod images;
 pub mod lidar;
 pub mod ply;
+pub mod points;

@@ -1,7 +1,7 @@
 //! PLY reader for LiDAR scans: ascii, binary little and big endian; `x y z` as float or double,
 //! optional `intensity` and `label` of any numeric type; other elements and properties skipped.
 use crate::error::{Error, Result};
-use crate::input::lidar::LidarPoints;
+use crate::input::points::LidarPoints;
 use std::path::Path;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -354,3 +354,13 @@ mod tests {
         assert_eq!(std::fs::read(&fresh).unwrap(), std::fs::read(&old).unwrap());
     }
 }
+
+/// Sets `keys` of `[table]` in calibration.toml (see [`replace_keys`]), writes it atomically,
+/// and checks that the file still reads as a calibration.
+pub fn rewrite_calibration(calibration: &Path, table: &str, keys: &[(&str, String)]) -> Result<()> {
+    let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
+    let new =
+        crate::config::edit::replace_keys(&text, table, keys).ok_or_else(|| Error::input(calibration, format!("no [{table}] table")))?;
+    write_bytes(calibration, new.as_bytes())?;
+    crate::config::campaign::read_calibration(calibration).map(|_| ())
+}

@@ -1,134 +1,31 @@
 //! The per-scan stages of the `trimodal-360` pipeline, each a thin composition of
 //! `thermoflow-operators` kernels over one scan record. The dataflow (engine.rs) wires them.
 use crate::config::campaign::{find_file, read_pose, CameraSetup, Campaign, Distance, Pose, RoomInfo, ScanRef};
-use crate::elements::{ScanThermal, ThermalPoint, ThermalPoints};
+use crate::config::params::{OccluderScope, Sampling, StageParams};
 use crate::error::{Error, Result};
 use crate::incremental::lineage::Recompute;
 use crate::input::images::{read_raw16, read_rgb};
-use crate::input::lidar::{read_lidar, LidarPoints};
+use crate::input::images::{RGB_EXTENSIONS, TIR_EXTENSIONS};
+use crate::input::lidar::read_lidar;
+use crate::input::points::LidarPoints;
+use crate::output::layout::points_path;
+use crate::output::records::{ScanOutcome, ScanSummary, Skipped, StageTimes};
+use crate::output::records::{ScanThermal, ThermalPoint, ThermalPoints};
 use crate::output::schema;
 use arrow_array::builder::{Float32Builder, UInt16Builder, UInt8Builder};
 use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int32Array, RecordBatch, UInt32Array};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
-use thermoflow_operators::clustering::{ClusterParams, MergeParams};
 use thermoflow_operators::frames::{Lidar, Room, Transform, World};
 use thermoflow_operators::fusion::{choose, Fusion, View};
 use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
-use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::{
     angular_spacing, mesh_from_triangulation, project_queries, project_visible, triangulate, Projected, ScanMesh, Surface, Visibility,
     VisibilityParams,
 };
-
-/// Which surfaces occlude in a camera's visibility test.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum OccluderScope {
-    /// The scan's own points (streams scan by scan).
-    #[default]
-    Scan,
-    /// Every registered scan of the room (a room's scans are held together).
-    Room,
-}
-
-/// How colour and raw counts are read at a projected pixel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Sampling {
-    /// The pixel (floor(u + 0.5), floor(v + 0.5)) (DESIGN §3).
-    #[default]
-    Nearest,
-    /// Bilinear over the four neighbours that hold the point's own surface (never across an
-    /// occlusion edge); temperatures from the unrounded raw value, `tir_raw` rounded.
-    Bilinear,
-}
-
-/// Pipeline parameters the stages read.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StageParams {
-    /// Project into the RGB camera (false: the RGB columns are null, rgb_visible false, and
-    /// no RGB image is read).
-    pub rgb: bool,
-    /// Project into the TIR camera and convert to temperatures (false: TIR columns and
-    /// temperatures are null, no TIR image is read).
-    pub tir: bool,
-    /// Find elements (the elements and element_points tables).
-    pub elements: bool,
-    /// Occlusion test of the RGB camera.
-    pub rgb_visibility: VisibilityParams,
-    /// Occlusion test of the TIR camera.
-    pub tir_visibility: VisibilityParams,
-    /// Occluders of the RGB camera.
-    pub rgb_scope: OccluderScope,
-    /// Occluders of the TIR camera.
-    pub tir_scope: OccluderScope,
-    /// Pixel sampling of the RGB image.
-    pub rgb_sampling: Sampling,
-    /// Pixel sampling of the TIR image.
-    pub tir_sampling: Sampling,
-    /// Multi-view fusion of the RGB samples.
-    pub rgb_fusion: Fusion,
-    /// Multi-view fusion of the TIR samples.
-    pub tir_fusion: Fusion,
-    /// Hot/cold selection of the element recognition.
-    pub selection: SelectionParams,
-    /// Clustering of the selected points.
-    pub clustering: ClusterParams,
-    /// Merging of a room's clusters that are fragments of one element.
-    pub merge: MergeParams,
-    /// Stage "Head": register each room's scans with the head's axes self-calibrated from
-    /// that room's scans (calibration.toml untouched) instead of its design values.
-    pub register_head: bool,
-    /// Stage "ICP": each room's scan poses refined from the head's by multi-view
-    /// point-to-plane ICP over the room's scans.
-    pub register_icp: bool,
-}
-
-impl Default for StageParams {
-    /// The trimodal-360 pipeline: both cameras, elements, the operators' default parameters.
-    fn default() -> Self {
-        Self {
-            rgb: true,
-            tir: true,
-            elements: true,
-            rgb_visibility: VisibilityParams::default(),
-            tir_visibility: VisibilityParams::default(),
-            rgb_scope: OccluderScope::default(),
-            tir_scope: OccluderScope::default(),
-            rgb_sampling: Sampling::default(),
-            tir_sampling: Sampling::default(),
-            rgb_fusion: Fusion::Off,
-            tir_fusion: Fusion::Off,
-            selection: SelectionParams::default(),
-            clustering: ClusterParams::default(),
-            merge: MergeParams::default(),
-            register_head: false,
-            register_icp: false,
-        }
-    }
-}
-
-impl StageParams {
-    /// True when some camera needs the room's other scans.
-    pub fn needs_room(&self) -> bool {
-        (self.rgb && (self.rgb_scope == OccluderScope::Room || self.rgb_fusion != Fusion::Off))
-            || (self.tir && (self.tir_scope == OccluderScope::Room || self.tir_fusion != Fusion::Off))
-    }
-
-    /// True when the scans' poses are estimated from the room's scans (stages "Head", "ICP").
-    pub fn registers_from_room(&self) -> bool {
-        self.register_head || self.register_icp
-    }
-
-    /// True when a scan's result depends on the room's other scans: a change to any of them
-    /// recomputes the room, and nothing is processed before the room is complete.
-    pub fn ties_room(&self) -> bool {
-        self.needs_room() || self.registers_from_room()
-    }
-}
 
 /// The registered surfaces of a room's scans, shared by the scans of that room.
 #[derive(Debug, Default)]
@@ -205,33 +102,6 @@ impl RunContext {
     }
 }
 
-/// Seconds spent in each stage of one scan.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct StageTimes {
-    /// Reading and decoding pose, LiDAR and images.
-    pub load: f64,
-    /// Rig kinematics and station mapping.
-    pub register: f64,
-    /// Point spacing and the scan's surface mesh (occluders).
-    pub surface: f64,
-    /// RGB projection, occlusion and sampling.
-    pub project_rgb: f64,
-    /// TIR projection, occlusion and sampling.
-    pub project_tir: f64,
-    /// Multi-view fusion (zero when off).
-    #[serde(default)]
-    pub fuse: f64,
-    /// Raw counts to temperature.
-    pub planck: f64,
-    /// Collecting the points with a temperature for the element recognition.
-    pub select: f64,
-    /// Building and writing the points partition.
-    pub write: f64,
-    /// Run level: building and writing the elements tables of every room (the clustering
-    /// itself runs inside the dataflow, overlapped with the scans).
-    pub elements: f64,
-}
-
 /// A scan record flowing through the stages.
 #[derive(Debug)]
 pub struct ScanWork {
@@ -291,74 +161,6 @@ impl<S: Clone> CameraColumns<S> {
         Self { pixel: vec![None; n], visible: vec![false; n], sample: vec![None; n], n_occluded: 0 }
     }
 }
-
-/// A scan that could not be processed, and why.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Skipped {
-    /// Room name.
-    pub room: String,
-    /// Scan name.
-    pub scan: String,
-    /// One-line error naming the file.
-    pub error: String,
-}
-
-/// The result of one processed scan.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ScanSummary {
-    /// Room name.
-    pub room: String,
-    /// Scan name.
-    pub scan: String,
-    /// Yaw in degrees as read.
-    pub yaw_deg: f64,
-    /// Pitch in degrees as read.
-    pub pitch_deg: f64,
-    /// Points in the scan.
-    pub n_points: u64,
-    /// RGB-visible points.
-    pub n_rgb_visible: u64,
-    /// TIR-visible points.
-    pub n_tir_visible: u64,
-    /// Inside the RGB image but occluded.
-    pub n_rgb_occluded: u64,
-    /// Inside the TIR image but occluded.
-    pub n_tir_occluded: u64,
-    /// TIR-visible points whose raw count has no finite temperature.
-    pub n_temperature_undefined: u64,
-    /// Lowest temperature, °C (None without any).
-    pub t_min_c: Option<f32>,
-    /// Highest temperature, °C.
-    pub t_max_c: Option<f32>,
-    /// LiDAR → room frame, row-major 4×4.
-    pub lidar_to_world: Vec<f64>,
-    /// The scan's angular point spacing, radians (for the element recognition).
-    pub spacing_rad: f64,
-    /// Seconds per stage.
-    pub times: StageTimes,
-    /// Points with a temperature, for the element recognition (not in run.json).
-    #[serde(skip)]
-    pub thermal: Option<Arc<ScanThermal>>,
-}
-
-/// A scan's outcome, the record that reaches the run's final sinks.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum ScanOutcome {
-    /// Processed and written.
-    Done(ScanSummary),
-    /// Skipped with an error.
-    Skipped(Skipped),
-}
-
-/// The partition file of a scan's points.
-pub fn points_path(out: &Path, room: &str, scan: &str) -> PathBuf {
-    out.join("points").join(format!("room={room}")).join(format!("scan={scan}")).join("part-0.parquet")
-}
-
-/// Extensions of the RGB image, in the order looked for.
-pub const RGB_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
-/// Extensions of the TIR image, in the order looked for.
-pub const TIR_EXTENSIONS: [&str; 4] = ["png", "tiff", "tif", "jpg"];
 
 /// Stage "Load scan": pose, LiDAR and the images the pipeline uses, validated against the
 /// calibration.
@@ -913,7 +715,7 @@ pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> 
 
 /// The rows of a points partition that have a temperature.
 fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
-    use crate::tools::eval::{column, read_batches};
+    use crate::output::read::{column, read_batches};
     use arrow_array::cast::AsArray;
     use arrow_array::types::{Float32Type, Float64Type, UInt32Type};
     use arrow_array::Array;

@@ -2,7 +2,9 @@
 //! in the LiDAR frame and seen in the camera's image (seed 000: 15 heated/cooled targets,
 //! SQPnP). Kernels in `thermoflow_operators::pnp`; this module reads the targets, reports
 //! per-target errors and rewrites the two extrinsics keys of calibration.toml in place.
+use crate::config::edit::{fmt_matrix, fmt_vec, replace_keys};
 use crate::error::{Error, Result};
+use crate::output::sink::rewrite_calibration;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use thermoflow_operators::camera::Pixel;
@@ -151,14 +153,6 @@ impl PnpReport {
     }
 }
 
-pub(crate) fn fmt_vec(v: &[f64; 3]) -> String {
-    format!("[{:?}, {:?}, {:?}]", v[0], v[1], v[2])
-}
-
-pub(crate) fn fmt_matrix(m: &[[f64; 3]; 3]) -> String {
-    format!("[{}, {}, {}]", fmt_vec(&m[0]), fmt_vec(&m[1]), fmt_vec(&m[2]))
-}
-
 /// Rewrites `rotation` and `translation` of `[cameras.<camera>]` in calibration.toml text,
 /// keeping every other line (comments included); see [`replace_keys`].
 pub fn replace_extrinsics(text: &str, camera: &str, rotation: &[[f64; 3]; 3], translation: &[f64; 3]) -> Option<String> {
@@ -169,68 +163,10 @@ fn extrinsic_keys(rotation: &[[f64; 3]; 3], translation: &[f64; 3]) -> [(&'stati
     [("rotation", fmt_matrix(rotation)), ("translation", fmt_vec(translation))]
 }
 
-/// Sets `keys` (name, TOML value text) in table `[table]`, keeping every other line
-/// (comments included); keys that are missing are added under the table's header, in the
-/// given order. Arrays spanning several lines are replaced whole. None without the table.
-pub fn replace_keys(text: &str, table: &str, keys: &[(&str, String)]) -> Option<String> {
-    let header = format!("[{table}]");
-    let lines: Vec<&str> = text.lines().collect();
-    let start = lines.iter().position(|l| l.trim() == header)?;
-    // A table header, not an array's continuation line such as `  [0, 1, 0],`.
-    let is_header = |l: &str| {
-        let t = l.trim_start();
-        t.starts_with('[') && t.trim_start_matches('[').chars().next().is_some_and(|c| c.is_alphabetic() || c == '_' || c == '"')
-    };
-    let end = lines[start + 1..].iter().position(|l| is_header(l)).map_or(lines.len(), |k| start + 1 + k);
-    let mut out: Vec<String> = lines[..=start].iter().map(|s| s.to_string()).collect();
-    let mut written = vec![false; keys.len()];
-    let mut i = start + 1;
-    while i < end {
-        let l = lines[i];
-        let key = l.split('=').next().map(str::trim).unwrap_or("");
-        if let Some(k) = keys.iter().position(|(name, _)| *name == key).filter(|_| l.contains('=')) {
-            // Skip to the line that closes the value (brackets balance).
-            let mut depth: i64 = 0;
-            let mut j = i;
-            loop {
-                let code = lines[j].split('#').next().unwrap_or("");
-                depth += code.matches('[').count() as i64 - code.matches(']').count() as i64;
-                if depth <= 0 || j + 1 >= end {
-                    break;
-                }
-                j += 1;
-            }
-            out.push(format!("{} = {}", keys[k].0, keys[k].1));
-            written[k] = true;
-            i = j + 1;
-            continue;
-        }
-        out.push(l.to_string());
-        i += 1;
-    }
-    let insert: Vec<String> = keys.iter().zip(&written).filter(|(_, w)| !**w).map(|((k, v), _)| format!("{k} = {v}")).collect();
-    out.splice(start + 1..start + 1, insert);
-    out.extend(lines[end..].iter().map(|s| s.to_string()));
-    let mut s = out.join("\n");
-    if text.ends_with('\n') {
-        s.push('\n');
-    }
-    Some(s)
-}
-
 /// Writes the report's extrinsics into calibration.toml (atomically), then checks that the
 /// file still reads and carries them.
 pub fn write_extrinsics(calibration: &Path, report: &PnpReport) -> Result<()> {
     rewrite_calibration(calibration, &format!("cameras.{}", report.camera), &extrinsic_keys(&report.rotation, &report.translation))
-}
-
-/// Sets `keys` of `[table]` in calibration.toml (see [`replace_keys`]), writes it atomically,
-/// and checks that the file still reads as a calibration.
-pub fn rewrite_calibration(calibration: &Path, table: &str, keys: &[(&str, String)]) -> Result<()> {
-    let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
-    let new = replace_keys(&text, table, keys).ok_or_else(|| Error::input(calibration, format!("no [{table}] table")))?;
-    crate::output::sink::write_bytes(calibration, new.as_bytes())?;
-    crate::config::campaign::read_calibration(calibration).map(|_| ())
 }
 
 #[cfg(test)]
@@ -820,151 +756,4 @@ pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<Targets
         report.scans.push((format!("{}/{}", scan.room, scan.scan), found.len(), blobs.len(), pairs.len()));
     }
     Ok(report)
-}
-
-/// The result of `calibrate head`.
-#[derive(Debug, Clone, Serialize)]
-pub struct HeadReport {
-    /// Rooms (stations) used.
-    pub rooms: Vec<String>,
-    /// calibration.toml's axes: yaw axis, yaw axis point, pitch axis, pitch axis point.
-    pub design: [[f64; 3]; 4],
-    /// The estimated axes, same order.
-    pub estimated: [[f64; 3]; 4],
-    /// Tilt of each estimated axis from the design one, degrees (yaw, pitch).
-    pub tilt_deg: [f64; 2],
-    /// Shift of each axis line across itself, metres (yaw, pitch).
-    pub shift_m: [f64; 2],
-    /// RMS point-to-plane distance between overlapping scans before and after, metres.
-    pub rms_before_m: f64,
-    /// See rms_before_m.
-    pub rms_after_m: f64,
-    /// Point pairs in the last round.
-    pub pairs: usize,
-}
-
-/// The `[rig]` values of a calibration.toml as written.
-pub fn read_head(calibration: &Path) -> Result<[[f64; 3]; 4]> {
-    let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
-    let v: toml::Table = toml::from_str(&text).map_err(|e| Error::input(calibration, e.message()))?;
-    let rig = v.get("rig").and_then(|r| r.as_table()).ok_or_else(|| Error::input(calibration, "no [rig] table"))?;
-    let mut out = [[0.0; 3]; 4];
-    for (k, key) in ["yaw_axis", "yaw_axis_point_m", "pitch_axis", "pitch_axis_point_m"].iter().enumerate() {
-        let a = rig
-            .get(*key)
-            .and_then(|a| a.as_array())
-            .filter(|a| a.len() == 3)
-            .ok_or_else(|| Error::input(calibration, format!("rig.{key}: expected 3 numbers")))?;
-        for (c, x) in a.iter().enumerate() {
-            out[k][c] = x
-                .as_float()
-                .or_else(|| x.as_integer().map(|i| i as f64))
-                .ok_or_else(|| Error::input(calibration, format!("rig.{key}: not a number")))?;
-        }
-    }
-    Ok(out)
-}
-
-/// Head self-calibration from one station's scans: the first room of `rooms` (all rooms when
-/// empty) with at least 3 scans whose overlaps give an estimate.
-pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
-    calibrate_head_of(&crate::config::campaign::Campaign::open(campaign)?, rooms)
-}
-
-/// A station's scans prepared for registration: up to 30 k points of each (every k-th), their
-/// normals (12 neighbours), and the recorded yaw and pitch, radians.
-pub struct Station {
-    /// Scan names, in the room's order.
-    pub scans: Vec<String>,
-    /// Points and normals per scan, LiDAR frame.
-    pub surfaces: Vec<thermoflow_operators::registration::ScanSurface>,
-    /// (yaw, pitch) per scan.
-    pub angles: Vec<(f64, f64)>,
-}
-
-/// Reads a room's scans for registration: the station of the scans that could be read, and
-/// the errors of those that could not.
-pub fn load_station(room: &crate::config::campaign::RoomInfo) -> (Station, Vec<Error>) {
-    use thermoflow_operators::registration::estimate_normals;
-    let mut st = Station { scans: Vec::new(), surfaces: Vec::new(), angles: Vec::new() };
-    let mut errors = Vec::new();
-    for scan in &room.scans {
-        let read = || -> Result<_> {
-            let pose = crate::config::campaign::read_pose(&scan.dir.join("pose.toml"))?;
-            let lidar =
-                crate::input::lidar::read_lidar(&crate::config::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
-            Ok((pose, lidar))
-        };
-        match read() {
-            Ok((pose, lidar)) if !lidar.xyz.is_empty() => {
-                let step = lidar.xyz.len().div_ceil(30_000).max(1);
-                let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
-                let normals = estimate_normals(&pts, 12, [0.0; 3]);
-                st.scans.push(scan.scan.clone());
-                st.surfaces.push((pts, normals));
-                st.angles.push((pose.yaw_rad, pose.pitch_rad));
-            }
-            Ok(_) => {}
-            Err(e) => errors.push(e),
-        }
-    }
-    (st, errors)
-}
-
-/// The head estimated from a station (None: too few overlaps).
-pub fn head_of(st: &Station, design: &[[f64; 3]; 4]) -> Option<thermoflow_operators::registration::HeadCalibration> {
-    use thermoflow_operators::registration::{calibrate_head as solve, HeadCalibrationParams};
-    solve(&st.surfaces, &st.angles, design, &HeadCalibrationParams::default())
-}
-
-/// [`calibrate_head`] on an opened campaign.
-pub fn calibrate_head_of(c: &crate::config::campaign::Campaign, rooms: &[String]) -> Result<HeadReport> {
-    let campaign = c.root.as_path();
-    let design = read_head(&campaign.join("calibration.toml"))?;
-    let mut used = Vec::new();
-    let mut estimate: Option<thermoflow_operators::registration::HeadCalibration> = None;
-    // One station: the first of `rooms` (all rooms when empty) with at least 3 scans.
-    for room in c.rooms.iter().filter(|r| (rooms.is_empty() || rooms.contains(&r.name)) && r.scans.len() >= 3) {
-        let (st, mut errors) = load_station(room);
-        if !errors.is_empty() {
-            return Err(errors.remove(0));
-        }
-        estimate = head_of(&st, &design);
-        if estimate.is_some() {
-            used.push(room.name.clone());
-            break;
-        }
-    }
-    let e = estimate.ok_or_else(|| Error::input(campaign, "no room with ≥ 3 overlapping scans to calibrate the head from"))?;
-    Ok(HeadReport::new(used, design, &e))
-}
-
-impl HeadReport {
-    /// The report of an estimate against the design values.
-    pub fn new(rooms: Vec<String>, design: [[f64; 3]; 4], e: &thermoflow_operators::registration::HeadCalibration) -> HeadReport {
-        use thermoflow_operators::registration::{axis_angle_deg as ang, distance_to_axis_m};
-        let shift = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| distance_to_axis_m(axis, q, p);
-        HeadReport {
-            rooms,
-            design,
-            estimated: e.axes,
-            tilt_deg: [ang(design[0], e.axes[0]), ang(design[2], e.axes[2])],
-            shift_m: [shift(e.axes[0], e.axes[1], design[1]), shift(e.axes[2], e.axes[3], design[3])],
-            rms_before_m: e.rms_before_m,
-            rms_after_m: e.rms_after_m,
-            pairs: e.pairs,
-        }
-    }
-
-    /// Writes the estimated axes into `[rig]` of calibration.toml, other lines kept.
-    pub fn write(&self, calibration: &Path) -> Result<()> {
-        let e = &self.estimated;
-        let keys = [
-            ("yaw_axis", fmt_vec(&e[0])),
-            ("yaw_axis_point_m", fmt_vec(&e[1])),
-            ("pitch_axis", fmt_vec(&e[2])),
-            ("pitch_axis_point_m", fmt_vec(&e[3])),
-        ];
-        rewrite_calibration(calibration, "rig", &keys)
-    }
 }

@@ -2,10 +2,10 @@
 //! (DESIGN §7): visibility per camera, temperature MAE, pose errors, overlap ratio, element
 //! precision, recall and centroid RMSE.
 use crate::error::{Error, Result};
+use crate::output::read::{column, partitions, read_batches};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, Int32Type, UInt32Type};
-use arrow_array::{Array, RecordBatch};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use arrow_array::Array;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -177,29 +177,6 @@ pub fn match_elements(detected: &[ElementRow], truth: &[ElementRow]) -> ElementM
         false_positives: detected.iter().zip(&used_d).filter(|(_, u)| !**u).map(|(d, _)| d.clone()).collect(),
         missed: truth.iter().zip(&used_t).filter(|(_, u)| !**u).map(|(t, _)| t.clone()).collect(),
     }
-}
-
-pub(crate) fn read_batches(path: &Path) -> Result<Vec<RecordBatch>> {
-    let f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
-    let r = ParquetRecordBatchReaderBuilder::try_new(f).and_then(|b| b.build()).map_err(|e| Error::input(path, e))?;
-    r.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::input(path, e))
-}
-
-pub(crate) fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a dyn Array> {
-    b.column_by_name(name).map(|c| c.as_ref()).ok_or_else(|| Error::input(path, format!("missing column {name}")))
-}
-
-pub(crate) fn partitions(dir: &Path, prefix: &str) -> Result<Vec<(String, std::path::PathBuf)>> {
-    let mut out = Vec::new();
-    let rd = std::fs::read_dir(dir).map_err(|e| Error::input(dir, e))?;
-    for e in rd.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        if let Some(v) = name.strip_prefix(prefix) {
-            out.push((v.to_string(), e.path()));
-        }
-    }
-    out.sort();
-    Ok(out)
 }
 
 /// (room, scan, lidar_to_world row-major) of every row of a run's scans table.

@@ -2,6 +2,7 @@
 //! evaluation against ground truth, pictures, pose planning, the demo campaign.
 pub mod calibrate;
 pub mod demo;
+pub mod draw;
 pub mod eval;
 pub mod plan;
 pub mod register;

@@ -2,7 +2,7 @@
 //! Algorithm 1) and a visiting order (TSP heuristic), as CSV / JSON and a picture of the
 //! frusta on the sphere with the tour. Kernels in `thermoflow_operators::planning`.
 use crate::error::{Error, Result};
-use crate::tools::sensitivity::{line, put, text};
+use crate::tools::draw::{line, put, text};
 use serde::Serialize;
 use std::path::Path;
 use thermoflow_operators::planning::{coverage, direction, from_plane, plan, tour, tour_cost, Coverage, Fov, Pose};

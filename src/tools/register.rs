@@ -1,7 +1,7 @@
 //! `thermoflow register-stations`: a room's [station] (DESIGN §2) from control points by
 //! absolute orientation (Umeyama), with residuals.
+use crate::config::edit::{fmt_matrix, fmt_vec, replace_keys};
 use crate::error::{Error, Result};
-use crate::tools::calibrate::{fmt_matrix, fmt_vec, replace_keys};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use thermoflow_operators::registration::absolute_orientation;

@@ -8,8 +8,9 @@
 //!   cold, numbered) and, with `--truth`, the true elements (white crosses); a colour bar.
 //!   `ceiling_<room>.json` gives the pixel mapping and the drawn markers.
 use crate::error::{Error, Result};
-use crate::tools::eval::{column, partitions, read_batches, read_detected, read_scan_poses, read_truth_elements, ElementRow};
-use crate::tools::sensitivity::{line, put, text};
+use crate::output::read::{column, partitions, read_batches};
+use crate::tools::draw::{line, put, text};
+use crate::tools::eval::{read_detected, read_scan_poses, read_truth_elements, ElementRow};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type};
 use arrow_array::Array;

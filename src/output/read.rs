@@ -1,0 +1,31 @@
+//! Reading our own Parquet tables back: batches, typed columns, hive partitions.
+use crate::error::{Error, Result};
+use arrow_array::{Array, RecordBatch};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use std::path::Path;
+
+/// All record batches of a Parquet file, errors naming the file.
+pub fn read_batches(path: &Path) -> Result<Vec<RecordBatch>> {
+    let f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
+    let r = ParquetRecordBatchReaderBuilder::try_new(f).and_then(|b| b.build()).map_err(|e| Error::input(path, e))?;
+    r.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::input(path, e))
+}
+
+/// The column `name` of a batch, or an error naming the file and the column.
+pub fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a dyn Array> {
+    b.column_by_name(name).map(|c| c.as_ref()).ok_or_else(|| Error::input(path, format!("missing column {name}")))
+}
+
+/// The hive partitions `prefix=VALUE/part-0.parquet` directly under `dir`, sorted by value.
+pub fn partitions(dir: &Path, prefix: &str) -> Result<Vec<(String, std::path::PathBuf)>> {
+    let mut out = Vec::new();
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::input(dir, e))?;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(v) = name.strip_prefix(prefix) {
+            out.push((v.to_string(), e.path()));
+        }
+    }
+    out.sort();
+    Ok(out)
+}

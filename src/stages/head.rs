@@ -1,0 +1,154 @@
+//! Registration by the head's self-calibration: a station's scans loaded for it, the
+//! estimated axes against the design values.
+use crate::config::edit::fmt_vec;
+use crate::error::{Error, Result};
+use crate::output::sink::rewrite_calibration;
+use serde::Serialize;
+use std::path::Path;
+
+/// The result of `calibrate head`.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeadReport {
+    /// Rooms (stations) used.
+    pub rooms: Vec<String>,
+    /// calibration.toml's axes: yaw axis, yaw axis point, pitch axis, pitch axis point.
+    pub design: [[f64; 3]; 4],
+    /// The estimated axes, same order.
+    pub estimated: [[f64; 3]; 4],
+    /// Tilt of each estimated axis from the design one, degrees (yaw, pitch).
+    pub tilt_deg: [f64; 2],
+    /// Shift of each axis line across itself, metres (yaw, pitch).
+    pub shift_m: [f64; 2],
+    /// RMS point-to-plane distance between overlapping scans before and after, metres.
+    pub rms_before_m: f64,
+    /// See rms_before_m.
+    pub rms_after_m: f64,
+    /// Point pairs in the last round.
+    pub pairs: usize,
+}
+
+/// The `[rig]` values of a calibration.toml as written.
+pub fn read_head(calibration: &Path) -> Result<[[f64; 3]; 4]> {
+    let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
+    let v: toml::Table = toml::from_str(&text).map_err(|e| Error::input(calibration, e.message()))?;
+    let rig = v.get("rig").and_then(|r| r.as_table()).ok_or_else(|| Error::input(calibration, "no [rig] table"))?;
+    let mut out = [[0.0; 3]; 4];
+    for (k, key) in ["yaw_axis", "yaw_axis_point_m", "pitch_axis", "pitch_axis_point_m"].iter().enumerate() {
+        let a = rig
+            .get(*key)
+            .and_then(|a| a.as_array())
+            .filter(|a| a.len() == 3)
+            .ok_or_else(|| Error::input(calibration, format!("rig.{key}: expected 3 numbers")))?;
+        for (c, x) in a.iter().enumerate() {
+            out[k][c] = x
+                .as_float()
+                .or_else(|| x.as_integer().map(|i| i as f64))
+                .ok_or_else(|| Error::input(calibration, format!("rig.{key}: not a number")))?;
+        }
+    }
+    Ok(out)
+}
+
+/// Head self-calibration from one station's scans: the first room of `rooms` (all rooms when
+/// empty) with at least 3 scans whose overlaps give an estimate.
+pub fn calibrate_head(campaign: &Path, rooms: &[String]) -> Result<HeadReport> {
+    calibrate_head_of(&crate::config::campaign::Campaign::open(campaign)?, rooms)
+}
+
+/// A station's scans prepared for registration: up to 30 k points of each (every k-th), their
+/// normals (12 neighbours), and the recorded yaw and pitch, radians.
+pub struct Station {
+    /// Scan names, in the room's order.
+    pub scans: Vec<String>,
+    /// Points and normals per scan, LiDAR frame.
+    pub surfaces: Vec<thermoflow_operators::registration::ScanSurface>,
+    /// (yaw, pitch) per scan.
+    pub angles: Vec<(f64, f64)>,
+}
+
+/// Reads a room's scans for registration: the station of the scans that could be read, and
+/// the errors of those that could not.
+pub fn load_station(room: &crate::config::campaign::RoomInfo) -> (Station, Vec<Error>) {
+    use thermoflow_operators::registration::estimate_normals;
+    let mut st = Station { scans: Vec::new(), surfaces: Vec::new(), angles: Vec::new() };
+    let mut errors = Vec::new();
+    for scan in &room.scans {
+        let read = || -> Result<_> {
+            let pose = crate::config::campaign::read_pose(&scan.dir.join("pose.toml"))?;
+            let lidar =
+                crate::input::lidar::read_lidar(&crate::config::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
+            Ok((pose, lidar))
+        };
+        match read() {
+            Ok((pose, lidar)) if !lidar.xyz.is_empty() => {
+                let step = lidar.xyz.len().div_ceil(30_000).max(1);
+                let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
+                let normals = estimate_normals(&pts, 12, [0.0; 3]);
+                st.scans.push(scan.scan.clone());
+                st.surfaces.push((pts, normals));
+                st.angles.push((pose.yaw_rad, pose.pitch_rad));
+            }
+            Ok(_) => {}
+            Err(e) => errors.push(e),
+        }
+    }
+    (st, errors)
+}
+
+/// The head estimated from a station (None: too few overlaps).
+pub fn head_of(st: &Station, design: &[[f64; 3]; 4]) -> Option<thermoflow_operators::registration::HeadCalibration> {
+    use thermoflow_operators::registration::{calibrate_head as solve, HeadCalibrationParams};
+    solve(&st.surfaces, &st.angles, design, &HeadCalibrationParams::default())
+}
+
+/// [`calibrate_head`] on an opened campaign.
+pub fn calibrate_head_of(c: &crate::config::campaign::Campaign, rooms: &[String]) -> Result<HeadReport> {
+    let campaign = c.root.as_path();
+    let design = read_head(&campaign.join("calibration.toml"))?;
+    let mut used = Vec::new();
+    let mut estimate: Option<thermoflow_operators::registration::HeadCalibration> = None;
+    // One station: the first of `rooms` (all rooms when empty) with at least 3 scans.
+    for room in c.rooms.iter().filter(|r| (rooms.is_empty() || rooms.contains(&r.name)) && r.scans.len() >= 3) {
+        let (st, mut errors) = load_station(room);
+        if !errors.is_empty() {
+            return Err(errors.remove(0));
+        }
+        estimate = head_of(&st, &design);
+        if estimate.is_some() {
+            used.push(room.name.clone());
+            break;
+        }
+    }
+    let e = estimate.ok_or_else(|| Error::input(campaign, "no room with ≥ 3 overlapping scans to calibrate the head from"))?;
+    Ok(HeadReport::new(used, design, &e))
+}
+
+impl HeadReport {
+    /// The report of an estimate against the design values.
+    pub fn new(rooms: Vec<String>, design: [[f64; 3]; 4], e: &thermoflow_operators::registration::HeadCalibration) -> HeadReport {
+        use thermoflow_operators::registration::{axis_angle_deg as ang, distance_to_axis_m};
+        let shift = |axis: [f64; 3], p: [f64; 3], q: [f64; 3]| distance_to_axis_m(axis, q, p);
+        HeadReport {
+            rooms,
+            design,
+            estimated: e.axes,
+            tilt_deg: [ang(design[0], e.axes[0]), ang(design[2], e.axes[2])],
+            shift_m: [shift(e.axes[0], e.axes[1], design[1]), shift(e.axes[2], e.axes[3], design[3])],
+            rms_before_m: e.rms_before_m,
+            rms_after_m: e.rms_after_m,
+            pairs: e.pairs,
+        }
+    }
+
+    /// Writes the estimated axes into `[rig]` of calibration.toml, other lines kept.
+    pub fn write(&self, calibration: &Path) -> Result<()> {
+        let e = &self.estimated;
+        let keys = [
+            ("yaw_axis", fmt_vec(&e[0])),
+            ("yaw_axis_point_m", fmt_vec(&e[1])),
+            ("pitch_axis", fmt_vec(&e[2])),
+            ("pitch_axis_point_m", fmt_vec(&e[3])),
+        ];
+        rewrite_calibration(calibration, "rig", &keys)
+    }
+}
