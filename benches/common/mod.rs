@@ -3,7 +3,7 @@
 //! otherwise `default_rooms` rooms × 6 poses × 50 k points, 640×360 PNG). THERMOFLOW_BENCH_ROOMS,
 //! _POSES, _POINTS override the generated shape.
 use std::path::{Path, PathBuf};
-use thermoflow::engine::dataflow::Layout;
+use thermoflow::engine::layout::Layout;
 use thermoflow::engine::run::RunOptions;
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 

@@ -17,13 +17,14 @@
 //! and its workers take scans from a shared queue as they become free; a room-level pipeline
 //! pins each room to worker `room index % workers`. Per-room state (the hot/cold selection,
 //! the clustering) is exchanged by room.
-use crate::config::campaign::ScanRef;
 use crate::elements::{self, GridKey, ScanSelection};
+use crate::engine::admission;
+use crate::engine::layout::Layout;
+use crate::engine::loader::{self, Handoff, Slot, Unit, Work};
 use crate::error::{Error, Result};
-use crate::incremental::lineage::Recompute;
 use crate::incremental::weightcache::Weights;
+use crate::output::records::ScanOutcome;
 use crate::output::records::ScanThermal;
-use crate::output::records::{ScanOutcome, ScanSummary};
 use crate::stages::process::{self, RunContext};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use differential_dataflow::AsCollection;
@@ -176,119 +177,6 @@ fn room_elements<'scope>(
         .container::<Vec<_>>()
 }
 
-/// How the dataflow is laid out over threads and processes.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Layout {
-    /// Timely worker threads per process.
-    pub workers: usize,
-    /// This process's index.
-    pub process: usize,
-    /// `host:port` of every process (empty: a single process).
-    pub addresses: Vec<String>,
-}
-
-impl Layout {
-    /// One process with `workers` threads.
-    pub fn local(workers: usize) -> Self {
-        Self { workers: workers.max(1), process: 0, addresses: Vec::new() }
-    }
-
-    /// Number of processes.
-    pub fn processes(&self) -> usize {
-        self.addresses.len().max(1)
-    }
-
-    /// True on the process that collects the run-level outputs.
-    pub fn is_leader(&self) -> bool {
-        self.process == 0
-    }
-
-    fn config(&self) -> timely::Config {
-        let communication = if self.addresses.len() > 1 {
-            timely::CommunicationConfig::Cluster {
-                threads: self.workers,
-                process: self.process,
-                addresses: self.addresses.clone(),
-                report: false,
-                zerocopy: false,
-            }
-        } else if self.workers > 1 {
-            timely::CommunicationConfig::Process(self.workers)
-        } else {
-            timely::CommunicationConfig::Thread
-        };
-        // Arrangements keep merging while idle, so the retracted records of finished rooms
-        // are compacted away instead of lingering in the clustering's traces.
-        let mut worker = timely::WorkerConfig::default();
-        differential_dataflow::configure(&mut worker, &differential_dataflow::Config::default().idle_merge_effort(Some(10_000)));
-        timely::Config { communication, worker }
-    }
-}
-
-/// Reads a hostfile: one `host:port` per line (blank lines and `#` comments ignored).
-pub fn read_hostfile(path: &std::path::Path, processes: usize) -> Result<Vec<String>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
-    let hosts: Vec<String> =
-        text.lines().map(|l| l.split('#').next().unwrap_or("").trim()).filter(|l| !l.is_empty()).map(str::to_string).collect();
-    for h in &hosts {
-        if h.rsplit_once(':').is_none_or(|(host, port)| host.is_empty() || port.parse::<u16>().is_err()) {
-            return Err(Error::input(path, format!("'{h}' is not host:port")));
-        }
-    }
-    if hosts.len() < processes {
-        return Err(Error::input(path, format!("{} addresses for --processes {processes}", hosts.len())));
-    }
-    Ok(hosts.into_iter().take(processes).collect())
-}
-
-/// A scan the run covers and what to do with it.
-#[derive(Debug, Clone)]
-pub struct Unit {
-    /// Which scan.
-    pub scan: ScanRef,
-    /// Compute it, or read it back.
-    pub task: Task,
-    /// Its room's elements are recomputed in this run (false: they are current and the
-    /// scan's points do not enter the clustering).
-    pub elements: bool,
-}
-
-/// What the dataflow does with a scan.
-#[derive(Debug, Clone)]
-pub enum Task {
-    /// Process it from its files: all column groups, or (a rerun) those listed, the others
-    /// read from its partition (with its stored summary).
-    Compute(Option<(Recompute, Box<ScanSummary>)>),
-    /// Its partition is current (stored summary): only read back its points with a
-    /// temperature for the room-level stages.
-    ReadBack(Box<ScanSummary>),
-}
-
-impl Unit {
-    /// A scan processed from its files, clustered with its room.
-    pub fn fresh(scan: ScanRef) -> Self {
-        Self { scan, task: Task::Compute(None), elements: true }
-    }
-}
-
-/// What a worker finds in its local stash under a token.
-enum Slot {
-    Fresh(Box<Work>),
-    Reused(Box<(ScanRef, ScanSummary)>),
-}
-
-/// A token (the unit's place in the run) and its decoded scan, loader → worker.
-type Handoff = (u64, Loaded);
-
-/// A decoded scan handed from the loader to a worker.
-struct Loaded {
-    slot: Slot,
-    room: String,
-    /// The room's index: the timely time of its records (rooms are epochs, so a room's
-    /// element recognition completes, and its state is freed, while later rooms run).
-    epoch: u64,
-}
-
 /// Runs the per-scan dataflow on `layout`; with `elements` also the room-level element
 /// recognition.
 pub fn run_scans(
@@ -331,29 +219,8 @@ pub fn run_scans(
         let (s, r) = bounded(threads);
         (vec![s], vec![r; threads])
     };
-    let loader_ctx = ctx.clone();
     let routes: Vec<usize> = mine.iter().map(|(i, u)| if room_level { target(*i, u) - first } else { 0 }).collect();
-    let loader = std::thread::Builder::new()
-        .name("thermoflow-loader".into())
-        .spawn(move || {
-            for ((seq, unit), route) in mine.into_iter().zip(routes) {
-                let room = unit.scan.room.clone();
-                let epoch = u64::from(loader_ctx.room_index(&room));
-                let slot = match unit.task {
-                    Task::ReadBack(summary) => Slot::Reused(Box::new((unit.scan, *summary))),
-                    Task::Compute(None) => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan, None))),
-                    // A partition that cannot be read back is recomputed from the scan's files.
-                    Task::Compute(redo) => match process::load(&loader_ctx, unit.scan.clone(), redo) {
-                        Err(_) => Slot::Fresh(Box::new(process::load(&loader_ctx, unit.scan, None))),
-                        partial => Slot::Fresh(Box::new(partial)),
-                    },
-                };
-                if senders[route].send((seq as u64, Loaded { slot, room, epoch })).is_err() {
-                    return; // the workers stopped (a failure is reported by timely)
-                }
-            }
-        })
-        .map_err(|e| Error::Internal(format!("loader thread: {e}")))?;
+    let loader = loader::spawn(ctx.clone(), mine, routes, senders)?;
     let receivers = Arc::new(receivers);
     // The kernels' data parallelism (rayon) runs in a pool of one thread per worker, each
     // worker its own: a worker is one core's worth of compute, so runs scale with --workers.
@@ -391,15 +258,13 @@ pub fn run_scans(
         let finished = Rc::new(Cell::new(0usize));
         let progress = progress.clone();
         let sink = collected.clone();
-        let mut input: InputHandle<u64, timely::container::CapacityContainerBuilder<Vec<u64>>> = InputHandle::new();
-        let (c2, c3, c4, c5, c6, c7, c8, c9) =
-            (ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone(), ctx.clone());
-        let (c5b, c10, c11) = (ctx.clone(), ctx.clone(), ctx.clone());
+        let mut input: admission::Tokens = InputHandle::new();
+        // Each operator's closure owns what it uses: the run context and the worker's kernel pool.
+        let ctx = ctx.clone();
         let (stash_fresh, stash_reused, stash_take) = (stash.clone(), stash.clone(), stash.clone());
         let done = finished.clone();
         let room_units = room_units.clone();
-        let pool = &pools[worker.index() % threads];
-        let (p1, p2, p3) = (pool.clone(), pool.clone(), pool.clone());
+        let pool = pools[worker.index() % threads].clone();
         let commits = commits.clone();
         let input_ref = &mut input;
         worker.dataflow::<u64, _, _>(move |scope| {
@@ -415,19 +280,31 @@ pub fn run_scans(
                     Some(Slot::Fresh(w)) => *w,
                     _ => unreachable!("partitioned on the slot kind"),
                 })
-                .map(move |r| p1.install(|| r.map(|w| process::surface(&c3, process::register(&c2, w)))));
+                .map({
+                    let (ctx, pool) = (ctx.clone(), pool.clone());
+                    move |r| pool.install(|| r.map(|w| process::surface(&ctx, process::register(&ctx, w))))
+                });
             let ready = if room_level { gather_rooms(surfaced, room_units.clone()) } else { surfaced };
             let fresh = ready
-                .map(move |r| p2.install(|| r.map(|w| process::fuse(&c5b, process::project_tir(&c5, process::project_rgb(&c4, w))))))
-                .map(move |r| {
-                    p3.install(|| match r.map(|w| process::thermal_points(&c7, process::planck(&c6, w))) {
-                        Ok(w) => process::write_points(&c8, w, commits.as_deref()),
-                        Err(s) => ScanOutcome::Skipped(s),
-                    })
+                .map({
+                    let (ctx, pool) = (ctx.clone(), pool.clone());
+                    move |r| pool.install(|| r.map(|w| process::fuse(&ctx, process::project_tir(&ctx, process::project_rgb(&ctx, w)))))
+                })
+                .map({
+                    let (ctx, pool) = (ctx.clone(), pool.clone());
+                    move |r| {
+                        pool.install(|| match r.map(|w| process::thermal_points(&ctx, process::planck(&ctx, w))) {
+                            Ok(w) => process::write_points(&ctx, w, commits.as_deref()),
+                            Err(s) => ScanOutcome::Skipped(s),
+                        })
+                    }
                 });
-            let reused = reused_tokens.map(move |seq| match stash_reused.borrow_mut().remove(&seq) {
-                Some(Slot::Reused(r)) => process::read_back(&c10, &r.0, r.1),
-                _ => unreachable!("partitioned on the slot kind"),
+            let reused = reused_tokens.map({
+                let ctx = ctx.clone();
+                move |seq| match stash_reused.borrow_mut().remove(&seq) {
+                    Some(Slot::Reused(r)) => process::read_back(&ctx, &r.0, r.1),
+                    _ => unreachable!("partitioned on the slot kind"),
+                }
             });
             let outcomes = fresh.concat(reused).inspect(move |o: &ScanOutcome| {
                 done.set(done.get() + 1);
@@ -435,11 +312,14 @@ pub fn run_scans(
             });
             if elements_on {
                 // Rooms whose elements are current take no part.
-                let parts = outcomes.clone().flat_map(move |o| {
-                    clustered.contains_key(outcome_key(&o).0).then(|| match o {
-                        ScanOutcome::Done(s) => (c9.room_index(&s.room), s.thermal),
-                        ScanOutcome::Skipped(s) => (c9.room_index(&s.room), None),
-                    })
+                let parts = outcomes.clone().flat_map({
+                    let ctx = ctx.clone();
+                    move |o| {
+                        clustered.contains_key(outcome_key(&o).0).then(|| match o {
+                            ScanOutcome::Done(s) => (ctx.room_index(&s.room), s.thermal),
+                            ScanOutcome::Skipped(s) => (ctx.room_index(&s.room), None),
+                        })
+                    }
                 });
                 let selections = select_rooms(parts, expected, selection_params);
                 // A room's records enter at its epoch and leave at the next: once its labels
@@ -454,7 +334,7 @@ pub fn run_scans(
                     })
                     .as_collection();
                 let labels = elements::cluster_dataflow(records, cluster_params).inner;
-                room_elements(selections, labels, c11.clone())
+                room_elements(selections, labels, ctx.clone())
                     .exchange(|_| 0)
                     .inspect(move |r: &RoomElements| found_sink.borrow_mut().push(r.clone()));
             }
@@ -470,38 +350,7 @@ pub fn run_scans(
                 .exchange(|_| 0)
                 .inspect(move |o: &ScanOutcome| sink.borrow_mut().push(o.clone()));
         });
-        // Admission: one scan (room-level: one room) in the dataflow at a time per worker.
-        let mut admitted = 0usize;
-        let mut current_room: Option<String> = None;
-        let mut pending: Option<Handoff> = None;
-        let mut open = true;
-        while open {
-            if pending.is_none() {
-                match rx.try_recv() {
-                    Ok(item) => pending = Some(item),
-                    Err(crossbeam::channel::TryRecvError::Empty) => {}
-                    Err(crossbeam::channel::TryRecvError::Disconnected) => open = false,
-                }
-            }
-            let idle = finished.get() == admitted;
-            if let Some((seq, loaded)) = pending.take() {
-                let same_room = room_level && current_room.as_deref() == Some(loaded.room.as_str());
-                if idle || same_room {
-                    current_room = Some(loaded.room.clone());
-                    // Units come in room order, so each worker's epochs only grow.
-                    if loaded.epoch > *input.time() {
-                        input.advance_to(loaded.epoch);
-                    }
-                    stash.borrow_mut().insert(seq, loaded.slot);
-                    input.send_batch(&mut vec![seq]);
-                    admitted += 1;
-                    worker.step();
-                    continue;
-                }
-                pending = Some((seq, loaded));
-            }
-            worker.step_or_park(Some(Duration::from_millis(2)));
-        }
+        admission::admit(worker, &mut input, &rx, &stash, &finished, room_level);
         drop(input);
         while worker.step_or_park(Some(Duration::from_millis(2))) {}
         (collected.take(), found.take())
@@ -566,8 +415,6 @@ fn gather_rooms<'scope>(stream: StreamVec<'scope, u64, Work>, room_units: Arc<Ha
         })
         .container::<Vec<_>>()
 }
-
-type Work = std::result::Result<process::ScanWork, crate::output::records::Skipped>;
 
 /// A scan's contribution to its room's selection: room index and its thermal points
 /// (None when the scan was skipped).

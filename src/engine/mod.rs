@@ -1,4 +1,7 @@
 //! The timely dataflow that runs the stages over a campaign, a whole run, and watch mode.
+mod admission;
 pub mod dataflow;
+pub mod layout;
+pub mod loader;
 pub mod run;
 pub mod watch;

@@ -3,7 +3,9 @@
 use crate::config::campaign::Campaign;
 use crate::config::params::StageParams;
 use crate::elements;
-use crate::engine::dataflow::{self as engine, Layout, Progress, Unit};
+use crate::engine::dataflow::{self as engine, Progress};
+use crate::engine::layout::Layout;
+use crate::engine::loader::{Task, Unit};
 use crate::error::{Error, Result};
 use crate::output::records::{ScanOutcome, ScanSummary, Skipped, StageTimes};
 use crate::output::schema;
@@ -37,7 +39,7 @@ pub struct RunOptions {
 /// Counts and timings of a finished run (also the body of run.json).
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
-    /// Output format version (DESIGN).
+    /// Output format version (docs/tables.md).
     pub format_version: u32,
     /// thermoflow version.
     pub thermoflow_version: String,
@@ -290,73 +292,29 @@ pub(crate) type Registered = (
 /// "ICP"). A room where either finds too few overlaps keeps what it had (the calibration's
 /// head, the head's poses).
 pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Unit]) -> Registered {
-    use thermoflow_operators::registration::{refine_poses, PoseRefinementParams};
     let (mut heads, mut poses) = (std::collections::HashMap::new(), std::collections::HashMap::new());
     if !opts.params.registers_from_room() {
         return (heads, poses);
     }
-    let say = |line: String| {
-        if opts.progress && opts.layout.is_leader() {
-            eprintln!("{line}");
-        }
-    };
     // Only rooms with scans to compute (a room whose scans are all current keeps its own).
-    let computes = |room: &str| units.iter().any(|u| u.scan.room == room && matches!(u.task, engine::Task::Compute(_)));
-    let design = &campaign.calibration.rig;
+    let computes = |room: &str| units.iter().any(|u| u.scan.room == room && matches!(u.task, Task::Compute(_)));
     let design_axes = crate::stages::head::read_head(&campaign.root.join("calibration.toml")).ok();
     for room in campaign.rooms.iter().filter(|r| computes(&r.name) && r.scans.len() >= 2) {
-        let t = std::time::Instant::now();
-        // Scans that cannot be read are left out here (and skipped with their error later).
-        let (st, errors) = crate::stages::head::load_station(room);
-        // A warning, so printed with --quiet too.
-        for e in errors.iter().filter(|_| opts.layout.is_leader()) {
-            eprintln!("{}: left out of the head and ICP estimates: {e}", room.name);
-        }
-        if st.scans.len() < 2 {
-            continue;
-        }
-        let mut rig = *design;
-        if let (true, Some(d), true) = (opts.params.register_head, design_axes, st.scans.len() >= 3) {
-            if let Some(e) = crate::stages::head::head_of(&st, &d) {
-                if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e.axes[0], e.axes[1], e.axes[2], e.axes[3]) {
-                    let h = crate::stages::head::HeadReport::new(vec![room.name.clone()], d, &e);
-                    say(format!(
-                        "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
-                        room.name,
-                        h.tilt_deg[0],
-                        h.shift_m[0],
-                        h.tilt_deg[1],
-                        h.shift_m[1],
-                        h.rms_before_m,
-                        h.rms_after_m,
-                        t.elapsed().as_secs_f64()
-                    ));
-                    heads.insert(room.name.clone(), axes);
-                    rig = axes;
-                }
+        let r = crate::stages::head::register_room(room, &campaign.calibration.rig, design_axes, &opts.params);
+        if opts.layout.is_leader() {
+            // A warning, so printed with --quiet too.
+            for e in &r.left_out {
+                eprintln!("{}: left out of the head and ICP estimates: {e}", room.name);
+            }
+            for line in r.notes.iter().filter(|_| opts.progress) {
+                eprintln!("{line}");
             }
         }
-        if opts.params.register_icp {
-            let t = std::time::Instant::now();
-            let init: Vec<_> = st.angles.iter().map(|(y, p)| rig.world_from_lidar(*y, *p).matrix_parts()).collect();
-            let Some(r) = refine_poses(&st.surfaces, &init, &PoseRefinementParams::default()) else {
-                say(format!("{}: too few overlaps between its scans for ICP; the head's poses are used", room.name));
-                continue;
-            };
-            let refined = st
-                .scans
-                .iter()
-                .zip(&r.poses)
-                .filter_map(|(scan, (rot, tr))| Some((scan.clone(), Transform::<World, Lidar>::from_rotation_translation(*rot, *tr)?)));
-            poses.insert(room.name.clone(), refined.collect());
-            say(format!(
-                "poses of {} refined by ICP: scan-to-scan RMS {:.4} → {:.4} m over {} pairs ({:.1} s)",
-                room.name,
-                r.rms_before_m,
-                r.rms_after_m,
-                r.pairs,
-                t.elapsed().as_secs_f64()
-            ));
+        if let Some(h) = r.head {
+            heads.insert(room.name.clone(), h);
+        }
+        if let Some(p) = r.poses {
+            poses.insert(room.name.clone(), p);
         }
     }
     (heads, poses)
@@ -372,8 +330,8 @@ pub fn check_inputs(opts: &RunOptions, campaign: &Campaign) -> Result<()> {
         return Ok(());
     }
     for (on, stem, exts, camera, instead) in [
-        (opts.params.rgb, "rgb", &RGB_EXTENSIONS[..], "RGB", "pipelines/lidar-thermal.toml computes no RGB columns"),
-        (opts.params.tir, "tir", &TIR_EXTENSIONS[..], "TIR", "pipelines/rgb-only.toml computes no TIR columns"),
+        (opts.params.rgb.on, "rgb", &RGB_EXTENSIONS[..], "RGB", "pipelines/lidar-thermal.toml computes no RGB columns"),
+        (opts.params.tir.on, "tir", &TIR_EXTENSIONS[..], "TIR", "pipelines/rgb-only.toml computes no TIR columns"),
     ] {
         if on && !scans.iter().any(|s| crate::config::campaign::find_file(&s.dir, stem, exts).is_ok()) {
             return Err(Error::input(
@@ -421,10 +379,10 @@ pub fn units_of(plan: crate::incremental::lineage::Plan) -> (Vec<Unit>, Kept, cr
         let elements = !kept.rooms.contains_key(&p.scan.room);
         kept.current += u64::from(matches!(p.action, ScanAction::Keep(_)));
         match p.action {
-            ScanAction::Fresh => units.push(Unit { scan: p.scan, task: engine::Task::Compute(None), elements }),
-            ScanAction::Partial(what, old) => units.push(Unit { scan: p.scan, task: engine::Task::Compute(Some((what, old))), elements }),
+            ScanAction::Fresh => units.push(Unit { scan: p.scan, task: Task::Compute(None), elements }),
+            ScanAction::Partial(what, old) => units.push(Unit { scan: p.scan, task: Task::Compute(Some((what, old))), elements }),
             // A current scan of a room whose elements are recomputed is read back for them.
-            ScanAction::Keep(old) if elements => units.push(Unit { scan: p.scan, task: engine::Task::ReadBack(old), elements }),
+            ScanAction::Keep(old) if elements => units.push(Unit { scan: p.scan, task: Task::ReadBack(old), elements }),
             ScanAction::Keep(old) => kept.outcomes.push(ScanOutcome::Done(*old)),
         }
     }

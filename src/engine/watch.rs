@@ -9,7 +9,8 @@
 //! same scans. A pipeline whose stages need a room's other scans (room-scope occlusion,
 //! fusion, head self-calibration) runs entirely at the end.
 use crate::config::campaign::{Campaign, ScanRef};
-use crate::engine::dataflow::{self as engine, Unit};
+use crate::engine::dataflow as engine;
+use crate::engine::loader::{Task, Unit};
 use crate::engine::run::{RunOptions, RunReport};
 use crate::error::Result;
 use crate::incremental::lineage::ScanSet;
@@ -165,7 +166,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
                     }
                     let (units, _, keys) = crate::engine::run::units_of(plan);
                     // Scans already current need nothing live (the end reads them back).
-                    let units: Vec<Unit> = units.into_iter().filter(|u| matches!(u.task, engine::Task::Compute(_))).collect();
+                    let units: Vec<Unit> = units.into_iter().filter(|u| matches!(u.task, Task::Compute(_))).collect();
                     if !units.is_empty() {
                         let ctx = Arc::new(RunContext {
                             campaign: campaign.clone(),

@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use crate::output::sink::rewrite_calibration;
 use serde::Serialize;
 use std::path::Path;
+use thermoflow_operators::frames::{Lidar, World};
 
 /// The result of `calibrate head`.
 #[derive(Debug, Clone, Serialize)]
@@ -151,4 +152,83 @@ impl HeadReport {
         ];
         rewrite_calibration(calibration, "rig", &keys)
     }
+}
+
+/// What the registration from a room's own scans found (stages "Head" and "ICP").
+#[derive(Debug, Default)]
+pub struct RoomRegistration {
+    /// The head's axes self-calibrated from the room's scans (None: too few overlaps, or the
+    /// pipeline keeps the calibration's).
+    pub head: Option<thermoflow_operators::rig::RigAxes>,
+    /// Each scan's pose refined by multi-view ICP (None: not asked, or too few overlaps).
+    pub poses: Option<std::collections::HashMap<String, thermoflow_operators::frames::Transform<World, Lidar>>>,
+    /// What was estimated, one line each, for the run's progress output.
+    pub notes: Vec<String>,
+    /// Scans that could not be read and were left out of the estimates (they are skipped
+    /// with their error by the per-scan stages).
+    pub left_out: Vec<Error>,
+}
+
+/// Registers a room from its scans as `params` asks: the head's axes self-calibrated against
+/// the design values `design_axes` (calibration.toml's `[rig]` as written; stage "Head",
+/// with at least 3 readable scans), then each scan's pose refined from the head's by
+/// multi-view point-to-plane ICP (stage "ICP"). `design` is the calibration's head.
+pub fn register_room(
+    room: &crate::config::campaign::RoomInfo,
+    design: &thermoflow_operators::rig::RigAxes,
+    design_axes: Option<[[f64; 3]; 4]>,
+    params: &crate::config::params::StageParams,
+) -> RoomRegistration {
+    use thermoflow_operators::frames::Transform;
+    use thermoflow_operators::registration::{refine_poses, PoseRefinementParams};
+    let t = std::time::Instant::now();
+    let (st, left_out) = load_station(room);
+    let mut out = RoomRegistration { left_out, ..Default::default() };
+    if st.scans.len() < 2 {
+        return out;
+    }
+    let mut rig = *design;
+    if let (true, Some(d), true) = (params.register_head, design_axes, st.scans.len() >= 3) {
+        if let Some(e) = head_of(&st, &d) {
+            if let Some(axes) = thermoflow_operators::rig::RigAxes::new(e.axes[0], e.axes[1], e.axes[2], e.axes[3]) {
+                let h = HeadReport::new(vec![room.name.clone()], d, &e);
+                out.notes.push(format!(
+                    "head of {}: yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m from the design; scan-to-scan RMS {:.4} → {:.4} m ({:.1} s)",
+                    room.name,
+                    h.tilt_deg[0],
+                    h.shift_m[0],
+                    h.tilt_deg[1],
+                    h.shift_m[1],
+                    h.rms_before_m,
+                    h.rms_after_m,
+                    t.elapsed().as_secs_f64()
+                ));
+                out.head = Some(axes);
+                rig = axes;
+            }
+        }
+    }
+    if params.register_icp {
+        let t = std::time::Instant::now();
+        let init: Vec<_> = st.angles.iter().map(|(y, p)| rig.world_from_lidar(*y, *p).matrix_parts()).collect();
+        let Some(r) = refine_poses(&st.surfaces, &init, &PoseRefinementParams::default()) else {
+            out.notes.push(format!("{}: too few overlaps between its scans for ICP; the head's poses are used", room.name));
+            return out;
+        };
+        let refined = st
+            .scans
+            .iter()
+            .zip(&r.poses)
+            .filter_map(|(scan, (rot, tr))| Some((scan.clone(), Transform::<World, Lidar>::from_rotation_translation(*rot, *tr)?)));
+        out.poses = Some(refined.collect());
+        out.notes.push(format!(
+            "poses of {} refined by ICP: scan-to-scan RMS {:.4} → {:.4} m over {} pairs ({:.1} s)",
+            room.name,
+            r.rms_before_m,
+            r.rms_after_m,
+            r.pairs,
+            t.elapsed().as_secs_f64()
+        ));
+    }
+    out
 }
