@@ -56,7 +56,7 @@ fn design_values_of_a_head_built_off_show_the_seeds_errors() {
 fn head_self_calibration_recovers_the_head_as_built() {
     let t = tempfile::tempdir().unwrap();
     let c = head_off_campaign(t.path(), 0.0);
-    let report = thermoflow::tools::calibrate::calibrate_head(&c, &[]).unwrap();
+    let report = thermoflow::stages::head::calibrate_head(&c, &[]).unwrap();
     let truth = {
         let text = std::fs::read_to_string(c.join("ground_truth/rig.toml")).unwrap();
         let v: toml::Table = toml::from_str(&text).unwrap();
@@ -120,10 +120,10 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
         let e: Vec<(f64, f64)> = poses.iter().zip(&truth).map(|(a, b)| thermoflow_operators::metrics::pose_error(a, b)).collect();
         (e.iter().map(|x| x.0).sum::<f64>() / e.len() as f64, e.iter().map(|x| x.1).sum::<f64>() / e.len() as f64)
     };
-    let (st, errors) = thermoflow::tools::calibrate::load_station(room);
+    let (st, errors) = thermoflow::stages::head::load_station(room);
     assert!(errors.is_empty());
-    let design = thermoflow::tools::calibrate::read_head(&c.join("calibration.toml")).unwrap();
-    let h = thermoflow::tools::calibrate::head_of(&st, &design).unwrap();
+    let design = thermoflow::stages::head::read_head(&c.join("calibration.toml")).unwrap();
+    let h = thermoflow::stages::head::head_of(&st, &design).unwrap();
     let rig = thermoflow_operators::rig::RigAxes::new(h.axes[0], h.axes[1], h.axes[2], h.axes[3]).unwrap();
     let head: Vec<[f64; 16]> =
         st.angles.iter().map(|(y, p)| (room.room_from_world * rig.world_from_lidar(*y, *p)).to_row_major()).collect();

@@ -6,6 +6,7 @@ use arrow_array::types::Float32Type;
 use arrow_array::{Array, RecordBatch};
 use common::{campaign, copy_campaign, files, run, thermoflow};
 use std::path::Path;
+use thermoflow::config::pipeline::OperatorKind;
 
 fn spec(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines").join(name).display().to_string()
@@ -125,8 +126,10 @@ fn pipeline_show_lists_every_parameter() {
     ] {
         assert!(s.contains(key), "{key} missing:\n{s}");
     }
-    let n_params: usize =
-        ["register", "project", "elements"].iter().map(|k| thermoflow::config::pipeline::params_of(k).len()).sum::<usize>()
-            + thermoflow::config::pipeline::params_of("project").len();
+    let n_params: usize = [OperatorKind::Register, OperatorKind::Project, OperatorKind::Elements]
+        .iter()
+        .map(|k| thermoflow::config::pipeline::params_of(*k).len())
+        .sum::<usize>()
+        + thermoflow::config::pipeline::params_of(OperatorKind::Project).len();
     assert_eq!(s.lines().filter(|l| l.starts_with("    ") && l.contains(" = ")).count(), n_params);
 }

@@ -116,7 +116,7 @@ fn import_opencv_yaml() {
     let cal = d.path().join("calibration.toml");
     let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/sample-campaign/calibration.toml");
     std::fs::copy(src, &cal).unwrap();
-    c.write(&cal, "rgb").unwrap();
+    c.write(&cal, thermoflow::config::params::CameraName::Rgb).unwrap();
     let rgb = thermoflow::config::campaign::read_calibration(&cal).unwrap().rgb;
     assert_eq!((rgb.camera.intrinsics.fx, rgb.camera.intrinsics.width), (535.91573396163199, 640));
 }

@@ -58,8 +58,14 @@ fn targets_are_found_paired_and_recalibrate_the_tir_camera() {
     .unwrap();
     std::fs::write(&cal_path, text).unwrap();
 
-    let search =
-        TargetSearch { camera: "tir".into(), rooms: vec![], scans: vec![], min_intensity: None, polarity: Polarity::Above, max_px: 40.0 };
+    let search = TargetSearch {
+        camera: thermoflow::config::params::CameraName::Tir,
+        rooms: vec![],
+        scans: vec![],
+        min_intensity: None,
+        polarity: Polarity::Above,
+        max_px: 40.0,
+    };
     let report = extract_targets(&c, &search).unwrap();
     eprint!("{}", report.text());
     assert!(report.proposed.len() >= 10, "{}", report.proposed.len());
@@ -92,7 +98,7 @@ fn targets_are_found_paired_and_recalibrate_the_tir_camera() {
 
     let csv = t.path().join("targets.csv");
     std::fs::write(&csv, report.csv()).unwrap();
-    let fit = pnp(&cal_path, "tir", &csv, 4.0, true).unwrap();
+    let fit = pnp(&cal_path, thermoflow::config::params::CameraName::Tir, &csv, 4.0, true).unwrap();
     let rot_before = rotation_deg(&r_bad, &m3(&r_true));
     let rot_after = rotation_deg(&m3(&fit.rotation), &m3(&r_true));
     let dist = |a: [f64; 3]| ((a[0] - t_true[0]).powi(2) + (a[1] - t_true[1]).powi(2) + (a[2] - t_true[2]).powi(2)).sqrt();

@@ -14,7 +14,7 @@
 //! ```
 
 /// How a point's value is chosen among the views that see it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub enum Fusion {
     /// Each scan keeps its own camera's sample.
     #[default]

@@ -14,7 +14,7 @@
 //! ```
 
 /// Absolute temperature in kelvin.
-#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd, serde::Serialize)]
 pub struct Kelvin(pub f64);
 /// Temperature in degrees Celsius (files, tables, display).
 #[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
@@ -35,7 +35,7 @@ impl From<Kelvin> for Celsius {
 }
 
 /// Planck constants of a radiometric camera (seed: R = r1, J1 = r2, J0 = o).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct PlanckConstants {
     /// R1.
     pub r1: f64,
@@ -73,7 +73,7 @@ impl PlanckConstants {
 }
 
 /// Atmospheric transmission constants (per camera, never hard-coded).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct AtmosphereConstants {
     /// α1.
     pub alpha1: f64,
@@ -88,7 +88,7 @@ pub struct AtmosphereConstants {
 }
 
 /// Which transmission formula (DESIGN §5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub enum AtmosphereModel {
     /// FLIR / Thermimage: τ = τ1·τ2 with each path d/2.
     #[default]
@@ -99,7 +99,7 @@ pub enum AtmosphereModel {
 
 /// An external IR window between camera and scene (Thermimage's IRT, IRWTemp; its
 /// reflection is taken as zero, as Thermimage does).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct IrWindow {
     /// Transmission, (0, 1].
     pub transmission: f64,

@@ -20,6 +20,13 @@ pub struct RigAxes {
 }
 
 impl RigAxes {
+    /// The axes as written in calibration.toml's `[rig]`: yaw axis (unit), a point on it,
+    /// pitch axis (unit), a point on it; LiDAR frame at the reference pose, metres.
+    pub fn to_arrays(&self) -> [[f64; 3]; 4] {
+        let a = |v: &Vector3<f64>| [v.x, v.y, v.z];
+        [a(&self.yaw_axis), a(&self.yaw_point.coords), a(&self.pitch_axis), a(&self.pitch_point.coords)]
+    }
+
     /// Axis directions are normalised; `None` for a zero-length or non-finite axis.
     pub fn new(yaw_axis: [f64; 3], yaw_point_m: [f64; 3], pitch_axis: [f64; 3], pitch_point_m: [f64; 3]) -> Option<Self> {
         let all = yaw_axis.iter().chain(&yaw_point_m).chain(&pitch_axis).chain(&pitch_point_m);

@@ -45,7 +45,7 @@ impl Visibility {
 }
 
 /// What the occluding surface is built from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub enum Occluders {
     /// A triangle mesh of the scan in the LiDAR's angular domain (Delaunay), with triangles
     /// across depth discontinuities removed, rasterised with interpolated depth: exact on
@@ -57,7 +57,7 @@ pub enum Occluders {
 }
 
 /// Parameters of the occlusion test.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct VisibilityParams {
     /// Test occlusion at all (false: every point inside the image is visible).
     pub occlusion: bool,

@@ -1,6 +1,7 @@
 //! `thermoflow calibrate`.
 use super::parse::{parse_board, parse_size};
 use std::path::PathBuf;
+use thermoflow::config::params::CameraName;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -56,7 +57,7 @@ pub struct ImportArgs {
     calibration: Option<PathBuf>,
     /// Which camera to write: rgb or tir.
     #[arg(long)]
-    camera: Option<String>,
+    camera: Option<CameraName>,
 }
 
 pub fn import(args: ImportArgs) -> anyhow::Result<()> {
@@ -69,9 +70,9 @@ pub fn import(args: ImportArgs) -> anyhow::Result<()> {
         thermoflow::tools::calibrate::read_opencv(&from, fisheye)?
     };
     match (&calibration, &camera) {
-        (Some(cal), Some(cam)) if cam == "rgb" || cam == "tir" => imported.write(cal, cam)?,
+        (Some(cal), Some(cam)) => imported.write(cal, *cam)?,
         (None, None) => {}
-        _ => anyhow::bail!("--calibration and --camera (rgb or tir) go together"),
+        _ => anyhow::bail!("--calibration and --camera go together"),
     }
     println!("{}", serde_json::to_string_pretty(&imported)?);
     Ok(())
@@ -113,7 +114,7 @@ pub struct IntrinsicsArgs {
     calibration: Option<PathBuf>,
     /// Which camera to write: rgb or tir.
     #[arg(long)]
-    camera: Option<String>,
+    camera: Option<CameraName>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -168,9 +169,9 @@ pub fn intrinsics(args: IntrinsicsArgs) -> anyhow::Result<()> {
         _ => anyhow::bail!("give --corners FILE or --images FILE|DIR …"),
     };
     match (&calibration, &camera) {
-        (Some(cal), Some(cam)) if cam == "rgb" || cam == "tir" => report.write(cal, cam)?,
+        (Some(cal), Some(cam)) => report.write(cal, *cam)?,
         (None, None) => {}
-        _ => anyhow::bail!("--calibration and --camera (rgb or tir) go together"),
+        _ => anyhow::bail!("--calibration and --camera go together"),
     }
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -186,7 +187,7 @@ pub struct TargetsArgs {
     campaign: PathBuf,
     /// Which camera: rgb or tir.
     #[arg(long)]
-    camera: String,
+    camera: CameraName,
     /// Only this room (repeatable).
     #[arg(long = "room")]
     rooms: Vec<String>,
@@ -295,7 +296,7 @@ pub struct PnpArgs {
     calibration: PathBuf,
     /// Which camera: rgb or tir.
     #[arg(long)]
-    camera: String,
+    camera: CameraName,
     /// The correspondences.
     #[arg(long)]
     targets: PathBuf,
@@ -320,7 +321,7 @@ pub fn pnp(args: PnpArgs) -> anyhow::Result<()> {
     if !(threshold_px.is_finite() && threshold_px > 0.0) {
         anyhow::bail!("--threshold-px must be > 0");
     }
-    let report = thermoflow::tools::calibrate::pnp(&calibration, &camera, &targets, threshold_px, !no_refine)?;
+    let report = thermoflow::tools::calibrate::pnp(&calibration, camera, &targets, threshold_px, !no_refine)?;
     if write {
         thermoflow::tools::calibrate::write_extrinsics(&calibration, &report)?;
     }

@@ -1,9 +1,16 @@
 //! `thermoflow camera`.
 use std::path::PathBuf;
+use thermoflow::config::params::CameraName;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
     /// Project points and undistort pixels given in a JSON batch; prints JSON results.
+    ///
+    /// The batch: `{"cases": [{"camera": {"model", "width", "height", "fx", "fy", "cx", "cy",
+    /// "distortion"}, "points": [[x, y, z], …] (camera frame, metres), "pixels": [[u, v],
+    /// …]}]}`. Per case it prints `projected` ([u, v] or null), `reject` (null, "behind",
+    /// "beyond-turning-point") and `undistorted` ([x/z, y/z], or null where the inverse does
+    /// not converge).
     Batch(BatchArgs),
 
     /// Write an undistorted (rectified) copy of a camera image, for display.
@@ -20,7 +27,7 @@ pub fn exec(command: Command) -> anyhow::Result<()> {
 
 #[derive(clap::Args)]
 pub struct BatchArgs {
-    /// The batch file (see `thermoflow::tools::camera_tool`).
+    /// The batch file.
     input: PathBuf,
 }
 
@@ -39,7 +46,7 @@ pub struct RectifyArgs {
     calibration: PathBuf,
     /// Which camera: rgb or tir.
     #[arg(long)]
-    camera: String,
+    camera: CameraName,
     /// The image (rgb.png/jpg, tir.png/tiff).
     input: PathBuf,
     /// Where to write the rectified PNG.
@@ -49,7 +56,7 @@ pub struct RectifyArgs {
 pub fn rectify(args: RectifyArgs) -> anyhow::Result<()> {
     let RectifyArgs { calibration, camera, input, output } = args;
 
-    super::camera_tool::rectify(&calibration, &camera, &input, &output)?;
+    super::camera_tool::rectify(&calibration, camera, &input, &output)?;
     println!("wrote {}", output.display());
     Ok(())
 }

@@ -7,6 +7,7 @@
 //! "beyond-turning-point"), `undistorted` ([x/z, y/z] or null when the inverse does not converge).
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use thermoflow::config::params::CameraName;
 use thermoflow::error::{Error, Result};
 use thermoflow_operators::camera::{Camera, Intrinsics, LensModel, Pixel, ProjectionReject};
 
@@ -92,19 +93,15 @@ pub fn batch(input: &Path) -> Result<Vec<CaseResult>> {
 }
 
 /// Writes an undistorted copy of `input` (a camera image of the rig in `calibration`).
-pub fn rectify(calibration: &Path, which: &str, input: &Path, output: &Path) -> Result<()> {
+pub fn rectify(calibration: &Path, which: CameraName, input: &Path, output: &Path) -> Result<()> {
     use thermoflow_operators::camera::rectification_map;
     use thermoflow_operators::sampling::remap;
     let cal = thermoflow::config::campaign::read_calibration(calibration)?;
-    let setup = match which {
-        "rgb" => cal.rgb,
-        "tir" => cal.tir,
-        other => return Err(Error::input(calibration, format!("no camera '{other}' (rgb or tir)"))),
-    };
+    let setup = *cal.camera(which);
     let i = setup.camera.intrinsics;
     let map = rectification_map(&setup.camera);
     let png = |e: image::ImageError| Error::output(output, e);
-    if which == "rgb" {
+    if which == CameraName::Rgb {
         let img = thermoflow::input::images::read_rgb(input, (i.width, i.height))?;
         let out = remap(&img.data, i.width, i.height, 3, &map, |v| v.round().clamp(0.0, 255.0) as u8);
         let buf = image::RgbImage::from_raw(i.width, i.height, out).ok_or_else(|| Error::Internal("rectified buffer size".into()))?;

@@ -6,12 +6,19 @@ pub enum Command {
     /// Validates a spec and prints its graph and every parameter with its value, default,
     /// range and doc (no FILE: the built-in trimodal-360).
     Show(ShowArgs),
+    /// Prints the pipeline reference in Markdown (docs/pipelines.md): the spec format, the
+    /// default pipeline and every operator's parameters with values, defaults and docs.
+    Reference,
 }
 
 /// Runs the subcommand.
 pub fn exec(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Show(a) => show(a),
+        Command::Reference => {
+            print!("{}", thermoflow::config::pipeline::reference_markdown());
+            Ok(())
+        }
     }
 }
 
@@ -21,9 +28,8 @@ pub struct ShowArgs {
     file: Option<PathBuf>,
 }
 
-pub fn show(args: ShowArgs) -> anyhow::Result<()> {
+fn show(args: ShowArgs) -> anyhow::Result<()> {
     let ShowArgs { file } = args;
-
     let (p, source) = match &file {
         Some(f) => (thermoflow::config::pipeline::read_pipeline(f)?, f.display().to_string()),
         None => (thermoflow::config::pipeline::Pipeline::default(), "built in: pipelines/trimodal-360.toml".into()),

@@ -1,4 +1,4 @@
-//! Campaign layout (DESIGN §2): campaign.toml, calibration.toml, rooms/<room>/room.toml,
+//! Campaign layout (docs/campaign-format.md): campaign.toml, calibration.toml, rooms/<room>/room.toml,
 //! rooms/<room>/scans/<scan>/{pose.toml, lidar.*, rgb.*, tir.*}. Parsed into typed,
 //! validated values before anything runs.
 use crate::error::{Error, Result};
@@ -167,7 +167,7 @@ pub struct RadiometricConstants {
 // ---------------------------------------------------------------- validated values
 
 /// How the radiometric distance of a point is found.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub enum Distance {
     /// ‖X_C‖, TIR camera centre to the point.
     Range,
@@ -176,7 +176,7 @@ pub enum Distance {
 }
 
 /// The [thermal] parameters that apply to a room.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Thermal {
     /// Default emissivity.
     pub emissivity: f64,
@@ -314,6 +314,16 @@ pub struct Calibration {
     pub tir: CameraSetup,
     /// Thermal camera's radiometry.
     pub radiometry: TirRadiometry,
+}
+
+impl Calibration {
+    /// One of the two cameras.
+    pub fn camera(&self, name: crate::config::params::CameraName) -> &CameraSetup {
+        match name {
+            crate::config::params::CameraName::Rgb => &self.rgb,
+            crate::config::params::CameraName::Tir => &self.tir,
+        }
+    }
 }
 
 fn camera_setup(path: &Path, which: &str, c: &CameraFile) -> Result<CameraSetup> {

@@ -4,8 +4,62 @@ use thermoflow_operators::fusion::Fusion;
 use thermoflow_operators::selection::SelectionParams;
 use thermoflow_operators::visibility::VisibilityParams;
 
+/// A word that a spec or a command line names one value of an enum by, parsed once into
+/// the enum. `NAMES[i]` is the word of `VALUES[i]`.
+pub trait Word: Sized + Copy + PartialEq + 'static {
+    /// The words, in the order of [`Word::VALUES`].
+    const NAMES: &'static [&'static str];
+    /// The values.
+    const VALUES: &'static [Self];
+
+    /// The value a word names, None for an unknown word.
+    fn from_word(s: &str) -> Option<Self> {
+        Self::NAMES.iter().position(|n| *n == s).map(|i| Self::VALUES[i])
+    }
+
+    /// The word of a value.
+    fn word(self) -> &'static str {
+        let i = Self::VALUES.iter().position(|v| *v == self).expect("every value has a word");
+        Self::NAMES[i]
+    }
+}
+
+/// One of the rig's two cameras, as calibration.toml (`[cameras.rgb]`, `[cameras.tir]`), the
+/// pipeline specs (`camera = "rgb"`) and the commands (`--camera rgb`) name them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum CameraName {
+    /// The RGB camera.
+    Rgb,
+    /// The thermal (TIR) camera.
+    Tir,
+}
+
+impl Word for CameraName {
+    const NAMES: &'static [&'static str] = &["rgb", "tir"];
+    const VALUES: &'static [Self] = &[CameraName::Rgb, CameraName::Tir];
+}
+
+impl std::fmt::Display for CameraName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.word())
+    }
+}
+
+impl serde::Serialize for CameraName {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.word())
+    }
+}
+
+impl std::str::FromStr for CameraName {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::from_word(s).ok_or_else(|| format!("unknown camera \"{s}\" (rgb or tir)"))
+    }
+}
+
 /// Which surfaces occlude in a camera's visibility test.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub enum OccluderScope {
     /// The scan's own points (streams scan by scan).
     #[default]
@@ -14,10 +68,15 @@ pub enum OccluderScope {
     Room,
 }
 
+impl Word for OccluderScope {
+    const NAMES: &'static [&'static str] = &["scan", "room"];
+    const VALUES: &'static [Self] = &[OccluderScope::Scan, OccluderScope::Room];
+}
+
 /// How colour and raw counts are read at a projected pixel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub enum Sampling {
-    /// The pixel (floor(u + 0.5), floor(v + 0.5)) (DESIGN §3).
+    /// The pixel (floor(u + 0.5), floor(v + 0.5)) (docs/campaign-format.md).
     #[default]
     Nearest,
     /// Bilinear over the four neighbours that hold the point's own surface (never across an
@@ -25,33 +84,54 @@ pub enum Sampling {
     Bilinear,
 }
 
+impl Word for Sampling {
+    const NAMES: &'static [&'static str] = &["nearest", "bilinear"];
+    const VALUES: &'static [Self] = &[Sampling::Nearest, Sampling::Bilinear];
+}
+
+/// What the pipeline asks of one camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraParams {
+    /// Project into the camera (false: its columns are null, nothing is visible to it, and
+    /// its images are not read; for the TIR camera, no temperatures either).
+    pub on: bool,
+    /// Occlusion test.
+    pub visibility: VisibilityParams,
+    /// Occluders.
+    pub scope: OccluderScope,
+    /// Pixel sampling.
+    pub sampling: Sampling,
+    /// Multi-view fusion of the samples.
+    pub fusion: Fusion,
+}
+
+impl CameraParams {
+    /// A camera projected into with the operators' defaults.
+    pub fn enabled() -> Self {
+        CameraParams {
+            on: true,
+            visibility: VisibilityParams::default(),
+            scope: OccluderScope::default(),
+            sampling: Sampling::default(),
+            fusion: Fusion::Off,
+        }
+    }
+
+    /// True when the camera needs the room's other scans (room-scope occluders or fusion).
+    pub fn needs_room(&self) -> bool {
+        self.on && (self.scope == OccluderScope::Room || self.fusion != Fusion::Off)
+    }
+}
+
 /// Pipeline parameters the stages read.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StageParams {
-    /// Project into the RGB camera (false: the RGB columns are null, rgb_visible false, and
-    /// no RGB image is read).
-    pub rgb: bool,
-    /// Project into the TIR camera and convert to temperatures (false: TIR columns and
-    /// temperatures are null, no TIR image is read).
-    pub tir: bool,
+    /// The RGB camera.
+    pub rgb: CameraParams,
+    /// The TIR camera (and the temperatures).
+    pub tir: CameraParams,
     /// Find elements (the elements and element_points tables).
     pub elements: bool,
-    /// Occlusion test of the RGB camera.
-    pub rgb_visibility: VisibilityParams,
-    /// Occlusion test of the TIR camera.
-    pub tir_visibility: VisibilityParams,
-    /// Occluders of the RGB camera.
-    pub rgb_scope: OccluderScope,
-    /// Occluders of the TIR camera.
-    pub tir_scope: OccluderScope,
-    /// Pixel sampling of the RGB image.
-    pub rgb_sampling: Sampling,
-    /// Pixel sampling of the TIR image.
-    pub tir_sampling: Sampling,
-    /// Multi-view fusion of the RGB samples.
-    pub rgb_fusion: Fusion,
-    /// Multi-view fusion of the TIR samples.
-    pub tir_fusion: Fusion,
     /// Hot/cold selection of the element recognition.
     pub selection: SelectionParams,
     /// Clustering of the selected points.
@@ -70,17 +150,9 @@ impl Default for StageParams {
     /// The trimodal-360 pipeline: both cameras, elements, the operators' default parameters.
     fn default() -> Self {
         Self {
-            rgb: true,
-            tir: true,
+            rgb: CameraParams::enabled(),
+            tir: CameraParams::enabled(),
             elements: true,
-            rgb_visibility: VisibilityParams::default(),
-            tir_visibility: VisibilityParams::default(),
-            rgb_scope: OccluderScope::default(),
-            tir_scope: OccluderScope::default(),
-            rgb_sampling: Sampling::default(),
-            tir_sampling: Sampling::default(),
-            rgb_fusion: Fusion::Off,
-            tir_fusion: Fusion::Off,
             selection: SelectionParams::default(),
             clustering: ClusterParams::default(),
             merge: MergeParams::default(),
@@ -93,8 +165,15 @@ impl Default for StageParams {
 impl StageParams {
     /// True when some camera needs the room's other scans.
     pub fn needs_room(&self) -> bool {
-        (self.rgb && (self.rgb_scope == OccluderScope::Room || self.rgb_fusion != Fusion::Off))
-            || (self.tir && (self.tir_scope == OccluderScope::Room || self.tir_fusion != Fusion::Off))
+        self.rgb.needs_room() || self.tir.needs_room()
+    }
+
+    /// The parameters of one camera.
+    pub fn camera(&self, name: CameraName) -> &CameraParams {
+        match name {
+            CameraName::Rgb => &self.rgb,
+            CameraName::Tir => &self.tir,
+        }
     }
 
     /// True when the scans' poses are estimated from the room's scans (stages "Head", "ICP").

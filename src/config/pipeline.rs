@@ -16,7 +16,7 @@
 //! (planck, needs TIR) ; `write_points` writes the last of them, `elements` needs `thermal`.
 //! The parameter table of each kind ([`params_of`]) is the one source of names, defaults,
 //! ranges and docs: validation and `thermoflow pipeline show` both read it.
-use crate::config::params::{OccluderScope, Sampling, StageParams};
+use crate::config::params::{CameraName, CameraParams, OccluderScope, Sampling, StageParams, Word};
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -98,8 +98,74 @@ pub struct Param {
     pub doc: &'static str,
 }
 
-/// The operator kinds.
-pub const KINDS: [&str; 7] = ["read_scans", "register", "surface", "project", "planck", "elements", "write_points"];
+/// The operator kinds of a spec (`op = "…"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum OperatorKind {
+    /// The source: each scan read and decoded.
+    ReadScans,
+    /// LiDAR → room frame.
+    Register,
+    /// Point spacing and the scan's surface.
+    Surface,
+    /// Projection into one camera.
+    Project,
+    /// Raw counts → temperatures.
+    Planck,
+    /// The elements tables.
+    Elements,
+    /// The points table.
+    WritePoints,
+}
+
+impl Word for OperatorKind {
+    const NAMES: &'static [&'static str] = &["read_scans", "register", "surface", "project", "planck", "elements", "write_points"];
+    const VALUES: &'static [Self] =
+        &[Self::ReadScans, Self::Register, Self::Surface, Self::Project, Self::Planck, Self::Elements, Self::WritePoints];
+}
+
+impl std::fmt::Display for OperatorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.word())
+    }
+}
+
+/// The `head` parameter of `register`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Head {
+    /// calibration.toml's axes.
+    Design,
+    /// Self-calibrated per room from its scans.
+    SelfCalibrate,
+}
+
+impl Word for Head {
+    const NAMES: &'static [&'static str] = &["design", "self-calibrate"];
+    const VALUES: &'static [Self] = &[Self::Design, Self::SelfCalibrate];
+}
+
+/// The `refine` parameter of `register`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refine {
+    /// The head's poses.
+    None,
+    /// Multi-view point-to-plane ICP per room.
+    Icp,
+}
+
+impl Word for Refine {
+    const NAMES: &'static [&'static str] = &["none", "icp"];
+    const VALUES: &'static [Self] = &[Self::None, Self::Icp];
+}
+
+impl Word for Occluders {
+    const NAMES: &'static [&'static str] = &["mesh", "splat"];
+    const VALUES: &'static [Self] = &[Occluders::Mesh, Occluders::Splat];
+}
+
+impl Word for Fusion {
+    const NAMES: &'static [&'static str] = &["off", "best", "median"];
+    const VALUES: &'static [Self] = &[Fusion::Off, Fusion::Best, Fusion::Median];
+}
 
 fn p(name: &'static str, domain: Domain, default: Value, doc: &'static str) -> Param {
     Param { name, domain, default, doc }
@@ -110,31 +176,32 @@ fn threshold(v: Option<f64>) -> Value {
 }
 
 /// The parameters of an operator kind (for `project`, of either camera).
-pub fn params_of(kind: &str) -> Vec<Param> {
+pub fn params_of(kind: OperatorKind) -> Vec<Param> {
     use Domain::*;
     use Value::*;
+    let words = |w: &'static [&'static str]| Words(w);
     match kind {
-        "register" => vec![
+        OperatorKind::Register => vec![
             p(
                 "head",
-                Words(&["design", "self-calibrate"]),
-                Word("design".into()),
+                words(Head::NAMES),
+                Word(Head::Design.word().into()),
                 "the head's axes: calibration.toml's, or self-calibrated per room from its scans' overlaps (calibration.toml untouched)",
             ),
             p(
                 "refine",
-                Words(&["none", "icp"]),
-                Word("none".into()),
+                words(Refine::NAMES),
+                Word(Refine::None.word().into()),
                 "per-scan poses: the head's, or refined per room by multi-view point-to-plane ICP from them (for angle encoder errors)",
             ),
         ],
-        "project" => {
+        OperatorKind::Project => {
             let d = VisibilityParams::default();
             vec![
-                p("camera", Words(&["rgb", "tir"]), Word("rgb".into()), "which camera of calibration.toml"),
+                p("camera", words(CameraName::NAMES), Word(CameraName::Rgb.word().into()), "which camera of calibration.toml"),
                 p("occlusion", Switch, Bool(d.occlusion), "test occlusion (false: every point inside the image is visible)"),
-                p("scope", Words(&["scan", "room"]), Word("scan".into()), "occluders: the scan's own points, or every registered scan of the room (holds a room's scans on one worker)"),
-                p("occluders", Words(&["mesh", "splat"]), Word("mesh".into()), "occluding surface: the scan triangulated in the LiDAR's angular domain, or discs around points"),
+                p("scope", words(OccluderScope::NAMES), Word(OccluderScope::default().word().into()), "occluders: the scan's own points, or every registered scan of the room (holds a room's scans on one worker)"),
+                p("occluders", words(Occluders::NAMES), Word(d.occluders.word().into()), "occluding surface: the scan triangulated in the LiDAR's angular domain, or discs around points"),
                 p("max_edge_spacings", Range(1.0, 1000.0), Number(d.max_edge_spacings), "mesh: triangle edges longer than this many point spacings are depth discontinuities"),
                 p("silhouette_spacings", Range(0.0, 10.0), Number(d.silhouette_spacings), "mesh: silhouettes extended by this many point spacings"),
                 p("abs_tolerance_m", Range(0.0, 10.0), Number(d.abs_tolerance_m), "depth tolerance, constant part (m); raise to ~3σ of the LiDAR's range noise"),
@@ -146,11 +213,11 @@ pub fn params_of(kind: &str) -> Vec<Param> {
                 p("splat_scale", Range(0.0, 10.0), Number(d.splat_scale), "splat: disc radius in point spacings"),
                 p("max_splat_px", Range(0.5, 64.0), Number(d.max_splat_px), "splat: largest disc radius, pixels"),
                 p("spacing_tolerance", Range(0.0, 100.0), Number(d.spacing_tolerance), "splat: tolerance in multiples of the local point spacing"),
-                p("sampling", Words(&["nearest", "bilinear"]), Word("nearest".into()), "pixel (floor(u + 0.5), floor(v + 0.5)), or bilinear over the neighbours on the point's own surface"),
-                p("fusion", Words(&["off", "best", "median"]), Word("off".into()), "take the sample from another scan's camera of the room: most head-on view, or median sample (holds a room on one worker)"),
+                p("sampling", words(Sampling::NAMES), Word(Sampling::default().word().into()), "pixel (floor(u + 0.5), floor(v + 0.5)), or bilinear over the neighbours on the point's own surface"),
+                p("fusion", words(Fusion::NAMES), Word(Fusion::default().word().into()), "take the sample from another scan's camera of the room: most head-on view, or median sample (holds a room on one worker)"),
             ]
         }
-        "elements" => {
+        OperatorKind::Elements => {
             let (s, c, m) = (SelectionParams::default(), ClusterParams::default(), MergeParams::default());
             vec![
                 p("hot_delta_k", Threshold(0.01, 1000.0), threshold(s.hot_delta_k), "hot when T − median of the neighbourhood ≥ this (K)"),
@@ -167,7 +234,7 @@ pub fn params_of(kind: &str) -> Vec<Param> {
                     "z_min_m",
                     Threshold(-1e4, 1e4),
                     threshold(s.z_min_m),
-                    "select only above this height of the room frame (the seed's ceiling slice)",
+                    "select only above this height of the room frame (the element recognition paper's ceiling slice)",
                 ),
                 p("z_max_m", Threshold(-1e4, 1e4), threshold(s.z_max_m), "select only below this height"),
                 p(
@@ -192,21 +259,20 @@ pub fn params_of(kind: &str) -> Vec<Param> {
                 ),
             ]
         }
-        _ => Vec::new(),
+        OperatorKind::ReadScans | OperatorKind::Surface | OperatorKind::Planck | OperatorKind::WritePoints => Vec::new(),
     }
 }
 
 /// Docs of the operator kinds.
-pub fn doc_of(kind: &str) -> &'static str {
+pub fn doc_of(kind: OperatorKind) -> &'static str {
     match kind {
-        "read_scans" => "reads and decodes each scan: pose.toml, the LiDAR file and the images the pipeline uses",
-        "register" => "rig kinematics (DESIGN §3) and the room's station transform: LiDAR → room frame",
-        "surface" => "the LiDAR's angular point spacing and the scan's surface mesh (occluders)",
-        "project" => "projection into a camera with the occlusion test; colour or raw count sampled at visible points",
-        "planck" => "raw counts → object temperature (two-path or single-path, DESIGN §5), per-point emissivity",
-        "elements" => "hot/cold selection and Euclidean clusters of each room: the elements tables",
-        "write_points" => "the points table, one Parquet partition per scan",
-        _ => "",
+        OperatorKind::ReadScans => "reads and decodes each scan: pose.toml, the LiDAR file and the images the pipeline uses",
+        OperatorKind::Register => "the head's kinematics and the room's station transform: LiDAR → room frame",
+        OperatorKind::Surface => "the LiDAR's angular point spacing and the scan's surface mesh (occluders)",
+        OperatorKind::Project => "projection into a camera with the occlusion test; colour or raw count sampled at visible points",
+        OperatorKind::Planck => "raw counts → object temperature (two-path or single-path atmosphere), per-point emissivity",
+        OperatorKind::Elements => "hot/cold selection and Euclidean clusters of each room: the elements tables",
+        OperatorKind::WritePoints => "the points table, one Parquet partition per scan",
     }
 }
 
@@ -216,7 +282,7 @@ pub struct Node {
     /// Its name in the spec.
     pub name: String,
     /// Its kind.
-    pub kind: String,
+    pub kind: OperatorKind,
     /// The operator it reads from.
     pub input: Option<String>,
     /// Every parameter of its kind with the value in force and whether the spec set it.
@@ -294,18 +360,21 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
     for (oname, v) in ops {
         let key = format!("operators.{oname}");
         let toml::Value::Table(t) = v else { return Err(err(format!("{key}: expected a table"))) };
+        let kinds = OperatorKind::NAMES.join(", ");
         let kind = match t.get("op") {
-            Some(toml::Value::String(s)) if KINDS.contains(&s.as_str()) => s.clone(),
-            Some(toml::Value::String(s)) => return Err(err(format!("{key}.op = \"{s}\": unknown operator (one of {})", KINDS.join(", ")))),
+            Some(toml::Value::String(s)) => match OperatorKind::from_word(s) {
+                Some(k) => k,
+                None => return Err(err(format!("{key}.op = \"{s}\": unknown operator (one of {kinds})"))),
+            },
             Some(_) => return Err(err(format!("{key}.op: expected a string"))),
-            None => return Err(err(format!("{key}.op: missing (one of {})", KINDS.join(", ")))),
+            None => return Err(err(format!("{key}.op: missing (one of {kinds})"))),
         };
         let input = match t.get("input") {
             None => None,
             Some(toml::Value::String(s)) => Some(s.clone()),
             Some(_) => return Err(err(format!("{key}.input: expected the name of an operator"))),
         };
-        let params = params_of(&kind);
+        let params = params_of(kind);
         let mut values: Vec<(Param, Value, bool)> = params.iter().map(|p| (p.clone(), p.default.clone(), false)).collect();
         for (pk, pv) in &t {
             if pk == "op" || pk == "input" {
@@ -321,7 +390,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
             slot.1 = check_value(&format!("{key}.{pk}"), &slot.0.domain, pv).map_err(err)?;
             slot.2 = true;
         }
-        if kind == "project" && !t.contains_key("camera") {
+        if kind == OperatorKind::Project && !t.contains_key("camera") {
             return Err(err(format!("{key}.camera: missing (\"rgb\" or \"tir\")")));
         }
         nodes.insert(oname.clone(), Node { name: oname, kind, input, values });
@@ -329,7 +398,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
     // The graph: inputs exist, sources have none, the types line up.
     for n in nodes.values() {
         let key = format!("operators.{}.input", n.name);
-        match (&n.input, n.kind == "read_scans") {
+        match (&n.input, n.kind == OperatorKind::ReadScans) {
             (Some(_), true) => return Err(err(format!("{key}: read_scans is a source and takes no input"))),
             (None, false) => return Err(err(format!("{key}: missing (the operator whose records {} takes)", n.kind))),
             (Some(i), false) if !nodes.contains_key(i) => {
@@ -342,13 +411,13 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
         }
         if let Some(i) = &n.input {
             if let Some(up) = nodes.get(i) {
-                if up.kind == "write_points" || up.kind == "elements" {
+                if matches!(up.kind, OperatorKind::WritePoints | OperatorKind::Elements) {
                     return Err(err(format!("{key} = \"{i}\": {} is a sink; its output cannot be read", up.kind)));
                 }
             }
         }
     }
-    let sources: Vec<&Node> = nodes.values().filter(|n| n.kind == "read_scans").collect();
+    let sources: Vec<&Node> = nodes.values().filter(|n| n.kind == OperatorKind::ReadScans).collect();
     if sources.len() != 1 {
         return Err(err(format!("operators: a pipeline has exactly one read_scans operator (found {})", sources.len())));
     }
@@ -372,14 +441,15 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
                     describe(up)
                 ))
             };
-            let out = match n.kind.as_str() {
-                "register" if up.stage == 0 => Record { stage: 1, ..up },
-                "register" => return Err(mismatch("scans (read_scans)")),
-                "surface" if up.stage == 1 => Record { stage: 2, ..up },
-                "surface" => return Err(mismatch("registered scans (register)")),
-                "project" => {
-                    let camera = value_of(n, "camera");
-                    let tir = camera == Value::Word("tir".into());
+            let out = match n.kind {
+                OperatorKind::Register if up.stage == 0 => Record { stage: 1, ..up },
+                OperatorKind::Register => return Err(mismatch("scans (read_scans)")),
+                OperatorKind::Surface if up.stage == 1 => Record { stage: 2, ..up },
+                OperatorKind::Surface => return Err(mismatch("registered scans (register)")),
+                OperatorKind::ReadScans => unreachable!("read_scans is the only source, typed before the walk"),
+                OperatorKind::Project => {
+                    let camera: CameraName = word(n, "camera");
+                    let tir = camera == CameraName::Tir;
                     if !(2..=3).contains(&up.stage) {
                         return Err(mismatch("surfaced scans (surface) or points projected into the other camera"));
                     }
@@ -388,13 +458,12 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
                     }
                     Record { stage: 3, rgb: up.rgb || !tir, tir: up.tir || tir }
                 }
-                "planck" if up.stage == 3 && up.tir => Record { stage: 4, ..up },
-                "planck" => return Err(mismatch("points projected into the TIR camera (project with camera = \"tir\")")),
-                "elements" if up.stage == 4 => up,
-                "elements" => return Err(mismatch("thermal points (planck)")),
-                "write_points" if up.stage >= 1 => up,
-                "write_points" => return Err(mismatch("registered scans or later")),
-                _ => unreachable!("kinds are checked"),
+                OperatorKind::Planck if up.stage == 3 && up.tir => Record { stage: 4, ..up },
+                OperatorKind::Planck => return Err(mismatch("points projected into the TIR camera (project with camera = \"tir\")")),
+                OperatorKind::Elements if up.stage == 4 => up,
+                OperatorKind::Elements => return Err(mismatch("thermal points (planck)")),
+                OperatorKind::WritePoints if up.stage >= 1 => up,
+                OperatorKind::WritePoints => return Err(mismatch("registered scans or later")),
             };
             types.insert(n.name.clone(), out);
             order.push(n.name.clone());
@@ -407,20 +476,21 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
     if let Some(n) = nodes.values().find(|n| !types.contains_key(&n.name)) {
         return Err(err(format!("operators.{}.input: not connected to read_scans (a cycle?)", n.name)));
     }
-    let count = |kind: &str| nodes.values().filter(|n| n.kind == kind).count();
-    for (kind, most) in [("register", 1), ("surface", 1), ("planck", 1), ("elements", 1), ("write_points", 1)] {
+    let count = |kind: OperatorKind| nodes.values().filter(|n| n.kind == kind).count();
+    for kind in [OperatorKind::Register, OperatorKind::Surface, OperatorKind::Planck, OperatorKind::Elements, OperatorKind::WritePoints] {
+        let most = 1;
         if count(kind) > most {
             return Err(err(format!("operators: more than one {kind} operator")));
         }
     }
     let writer = nodes
         .values()
-        .find(|n| n.kind == "write_points")
+        .find(|n| n.kind == OperatorKind::WritePoints)
         .ok_or_else(|| err("operators: no write_points operator (the points table is every pipeline's output)".into()))?;
     // The table holds every column computed: write_points reads the end of the point chain.
     let last = order
         .iter()
-        .filter(|o| matches!(nodes[*o].kind.as_str(), "register" | "surface" | "project" | "planck"))
+        .filter(|o| matches!(nodes[*o].kind, OperatorKind::Register | OperatorKind::Surface | OperatorKind::Project | OperatorKind::Planck))
         .max_by_key(|o| (types[*o].stage, types[*o].rgb as u8 + types[*o].tir as u8))
         .cloned()
         .unwrap_or_default();
@@ -431,7 +501,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
             writer.input.as_deref().unwrap_or("")
         )));
     }
-    if count("surface") == 0 || count("register") == 0 {
+    if count(OperatorKind::Surface) == 0 || count(OperatorKind::Register) == 0 {
         return Err(err("operators: register and surface are required".into()));
     }
     let nodes: Vec<Node> = order.into_iter().map(|o| nodes[&o].clone()).collect();
@@ -491,10 +561,11 @@ fn opt(n: &Node, name: &str) -> Option<f64> {
     }
 }
 
-fn word(n: &Node, name: &str) -> String {
+/// A word parameter as its enum (validated against the same word list when parsed).
+fn word<T: Word>(n: &Node, name: &str) -> T {
     match value_of(n, name) {
-        Value::Word(w) => w,
-        _ => String::new(),
+        Value::Word(w) => T::from_word(&w).unwrap_or_else(|| unreachable!("{}.{name} = {w} was validated against {:?}", n.name, T::NAMES)),
+        other => unreachable!("{}.{name} = {other} is not a word parameter", n.name),
     }
 }
 
@@ -504,17 +575,22 @@ fn flag(n: &Node, name: &str) -> bool {
 
 /// The stage parameters of a validated plan.
 fn stage_params(nodes: &[Node]) -> StageParams {
-    let mut sp = StageParams { rgb: false, tir: false, elements: false, ..StageParams::default() };
+    let mut sp = StageParams {
+        rgb: CameraParams { on: false, ..CameraParams::enabled() },
+        tir: CameraParams { on: false, ..CameraParams::enabled() },
+        elements: false,
+        ..StageParams::default()
+    };
     for n in nodes {
-        match n.kind.as_str() {
-            "register" => {
-                sp.register_head = word(n, "head") == "self-calibrate";
-                sp.register_icp = word(n, "refine") == "icp";
+        match n.kind {
+            OperatorKind::Register => {
+                sp.register_head = word::<Head>(n, "head") == Head::SelfCalibrate;
+                sp.register_icp = word::<Refine>(n, "refine") == Refine::Icp;
             }
-            "project" => {
+            OperatorKind::Project => {
                 let vis = VisibilityParams {
                     occlusion: flag(n, "occlusion"),
-                    occluders: if word(n, "occluders") == "splat" { Occluders::Splat } else { Occluders::Mesh },
+                    occluders: word(n, "occluders"),
                     splat_scale: num(n, "splat_scale"),
                     max_splat_px: num(n, "max_splat_px"),
                     abs_tolerance_m: num(n, "abs_tolerance_m"),
@@ -528,20 +604,20 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                     normal_tolerance: num(n, "normal_tolerance"),
                     surface_taps: true,
                 };
-                let scope = if word(n, "scope") == "room" { OccluderScope::Room } else { OccluderScope::Scan };
-                let sampling = if word(n, "sampling") == "bilinear" { Sampling::Bilinear } else { Sampling::Nearest };
-                let fusion = match word(n, "fusion").as_str() {
-                    "best" => Fusion::Best,
-                    "median" => Fusion::Median,
-                    _ => Fusion::Off,
+                let camera = CameraParams {
+                    on: true,
+                    visibility: vis,
+                    scope: word(n, "scope"),
+                    sampling: word(n, "sampling"),
+                    fusion: word(n, "fusion"),
                 };
-                if word(n, "camera") == "tir" {
-                    (sp.tir, sp.tir_visibility, sp.tir_scope, sp.tir_sampling, sp.tir_fusion) = (true, vis, scope, sampling, fusion);
+                if word::<CameraName>(n, "camera") == CameraName::Tir {
+                    sp.tir = camera;
                 } else {
-                    (sp.rgb, sp.rgb_visibility, sp.rgb_scope, sp.rgb_sampling, sp.rgb_fusion) = (true, vis, scope, sampling, fusion);
+                    sp.rgb = camera;
                 }
             }
-            "elements" => {
+            OperatorKind::Elements => {
                 sp.elements = true;
                 sp.selection = SelectionParams {
                     hot_delta_k: opt(n, "hot_delta_k"),
@@ -560,7 +636,7 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                     small_points: sp.clustering.min_points,
                 };
             }
-            _ => {}
+            OperatorKind::ReadScans | OperatorKind::Surface | OperatorKind::Planck | OperatorKind::WritePoints => {}
         }
     }
     sp
@@ -573,11 +649,11 @@ impl Pipeline {
         let mut s = format!("pipeline {} ({source})\n\ngraph (dataflow order):\n", self.name);
         for n in &self.nodes {
             let input = n.input.as_deref().map(|i| format!(" ← {i}")).unwrap_or_default();
-            s += &format!("  {:<14} {:<13}{input}\n", n.name, n.kind);
+            s += &format!("  {:<14} {:<13}{input}\n", n.name, n.kind.word());
         }
         s += "\noperators:\n";
         for n in &self.nodes {
-            s += &format!("\n  [{}] op = \"{}\": {}\n", n.name, n.kind, doc_of(&n.kind));
+            s += &format!("\n  [{}] op = \"{}\": {}\n", n.name, n.kind, doc_of(n.kind));
             for (p, v, set) in &n.values {
                 let mark = if *set && *v != p.default && p.name != "camera" { format!("  (default {})", p.default) } else { String::new() };
                 s += &format!("    {:<24} = {:<10}{mark}  {}; {}\n", p.name, v.to_string(), p.domain, p.doc);
@@ -586,13 +662,55 @@ impl Pipeline {
         let p = &self.params;
         s += &format!(
             "\nruns: rgb columns {}, tir columns and temperatures {}, elements {}, room-level state {}\n",
-            if p.rgb { "computed" } else { "null" },
-            if p.tir { "computed" } else { "null" },
+            if p.rgb.on { "computed" } else { "null" },
+            if p.tir.on { "computed" } else { "null" },
             if p.elements { "found" } else { "not computed" },
             if p.needs_room() { "yes (a room's scans held on one worker)" } else { "no (scans stream one by one)" }
         );
         s
     }
+}
+
+/// The pipeline reference page (`docs/pipelines.md`, printed by `thermoflow pipeline
+/// reference`): the spec format, the default pipeline, and every operator kind with each
+/// parameter's values, default and doc, all from the parameter table above.
+pub fn reference_markdown() -> String {
+    let mut s = String::from(
+        "# Pipelines\n\n\
+         <!-- Generated by `thermoflow pipeline reference` from the parameter table; do not edit. -->\n\n\
+         A pipeline spec is a TOML file with a `name` and one `[operators.NAME]` table per\n\
+         operator: `op` names its kind, `input` the operator whose records it takes, and every\n\
+         other key is a parameter of that kind. Records are typed along the chain: scans\n\
+         (`read_scans`) → registered (`register`) → surfaced (`surface`) → projected into one or\n\
+         both cameras (`project`, once per camera) → thermal (`planck`, after the TIR\n\
+         projection); `write_points` takes the last of them and `elements` needs thermal\n\
+         records. A spec is checked before anything runs: an unknown operator, key or word, a\n\
+         missing input, a type mismatch or a value out of range is one error naming the file and\n\
+         the dotted key. `thermoflow pipeline show FILE` prints a spec's graph and every\n\
+         parameter in force.\n\n",
+    );
+    s += "## The default pipeline (`trimodal-360`, built in)\n\n```toml\n";
+    s += DEFAULT_SPEC.trim_end();
+    s += "\n```\n\n## Operator kinds\n";
+    for kind in OperatorKind::VALUES {
+        s += &format!("\n### `{kind}`\n\n{}.\n", doc_of(*kind));
+        let params = params_of(*kind);
+        if params.is_empty() {
+            s += "\nNo parameters.\n";
+            continue;
+        }
+        s += "\n| parameter | values | default | what |\n|---|---|---|---|\n";
+        for p in params {
+            s += &format!(
+                "| `{}` | {} | `{}` | {} |\n",
+                p.name,
+                p.domain.to_string().replace('|', "\\|"),
+                p.default,
+                p.doc.replace('|', "\\|")
+            );
+        }
+    }
+    s
 }
 
 #[cfg(test)]
@@ -619,6 +737,17 @@ mod tests {
     }
 
     #[test]
+    fn docs_pipelines_md_is_the_generated_reference() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/pipelines.md");
+        let stored = std::fs::read_to_string(&path).unwrap_or_default();
+        assert!(
+            stored == reference_markdown(),
+            "{} is not the generated reference: run `cargo run -- pipeline reference > docs/pipelines.md`",
+            path.display()
+        );
+    }
+
+    #[test]
     fn default_spec_is_the_operators_defaults() {
         let p = Pipeline::default();
         let d = StageParams::default();
@@ -635,9 +764,9 @@ mod tests {
     #[test]
     fn subsets_compute_only_their_columns() {
         let lt = read_pipeline(&spec_dir().join("lidar-thermal.toml")).unwrap();
-        assert!(!lt.params.rgb && lt.params.tir && lt.params.elements);
+        assert!(!lt.params.rgb.on && lt.params.tir.on && lt.params.elements);
         let rgb = read_pipeline(&spec_dir().join("rgb-only.toml")).unwrap();
-        assert!(rgb.params.rgb && !rgb.params.tir && !rgb.params.elements);
+        assert!(rgb.params.rgb.on && !rgb.params.tir.on && !rgb.params.elements);
     }
 
     fn error_of(text: &str) -> String {

@@ -18,7 +18,7 @@
 //! (xxh3-128), so reformatting a TOML file or editing a comment recomputes nothing; every key
 //! also holds thermoflow's version.
 use crate::config::campaign::{find_file, read_pose, Campaign, ScanRef};
-use crate::config::params::StageParams;
+use crate::config::params::{CameraName, StageParams};
 use crate::error::{Error, Result};
 use crate::input::images::{RGB_EXTENSIONS, TIR_EXTENSIONS};
 use crate::output::layout::elements_path;
@@ -36,9 +36,10 @@ pub const METADATA_KEY: &str = "thermoflow.lineage";
 
 /// Version of the lineage record (a different one recomputes everything). Raised whenever a
 /// build writes other bytes for the same inputs, so that no partition of an earlier build
-/// counts as current: 2 — ids delta-encoded, mesh triangles in first-vertex order, surface
-/// weights from one neighbour query.
-pub const LINEAGE_VERSION: u32 = 2;
+/// counts as current, or when keys are derived anew: 2 — ids delta-encoded, mesh triangles in
+/// first-vertex order, surface weights from one neighbour query; 3 — keys hash the canonical
+/// JSON of the key records below instead of `Debug` text.
+pub const LINEAGE_VERSION: u32 = 3;
 
 fn hex(h: u128) -> String {
     format!("{h:032x}")
@@ -168,24 +169,145 @@ fn scan_inputs(scan: &ScanRef, params: &StageParams) -> ScanInputs {
     let file = |stem: &str, exts: &[&str]| hash_or_error(find_file(&scan.dir, stem, exts).and_then(|p| hash_file(&p)));
     ScanInputs {
         lidar: file("lidar", &["ply", "parquet", "las"]),
-        pose: hash_or_error(read_pose(&scan.dir.join("pose.toml")).map(|p| hash_str(&format!("{:?}", (p.yaw_deg, p.pitch_deg))))),
-        rgb: if params.rgb { file("rgb", &RGB_EXTENSIONS) } else { NOT_READ.into() },
-        tir: if params.tir { file("tir", &TIR_EXTENSIONS) } else { NOT_READ.into() },
+        pose: hash_or_error(
+            read_pose(&scan.dir.join("pose.toml")).map(|p| key_hash(&keys::Pose { yaw_deg: p.yaw_deg, pitch_deg: p.pitch_deg })),
+        ),
+        rgb: if params.rgb.on { file("rgb", &RGB_EXTENSIONS) } else { NOT_READ.into() },
+        tir: if params.tir.on { file("tir", &TIR_EXTENSIONS) } else { NOT_READ.into() },
     }
 }
 
-fn debug_hash(v: &impl std::fmt::Debug) -> String {
-    hash_str(&format!("{v:?}"))
+/// xxh3-128 of a key record's canonical JSON: serde_json writes a struct's fields in their
+/// declaration order and floats in their shortest round-trip form, so the text depends only
+/// on the values and on the key records below, never on a dependency's `Debug` output.
+pub fn key_hash(v: &impl Serialize) -> String {
+    hash_str(&serde_json::to_string(v).expect("key records serialise (no maps with non-string keys)"))
+}
+
+/// The key records: what each part of a key hashes, written out field by field.
+mod keys {
+    use crate::config::campaign::CameraSetup;
+    use crate::config::params::{CameraParams, OccluderScope, Sampling, StageParams};
+    use serde::Serialize;
+    use thermoflow_operators::camera::LensModel;
+    use thermoflow_operators::clustering::{ClusterParams, MergeParams};
+    use thermoflow_operators::fusion::Fusion;
+    use thermoflow_operators::rig::RigAxes;
+    use thermoflow_operators::selection::SelectionParams;
+    use thermoflow_operators::visibility::VisibilityParams;
+
+    /// A scan's recorded angles (pose.toml).
+    #[derive(Serialize)]
+    pub struct Pose {
+        pub yaw_deg: f64,
+        pub pitch_deg: f64,
+    }
+
+    /// calibration.toml's `[rig]`.
+    #[derive(Serialize)]
+    pub struct Rig {
+        pub yaw_axis: [f64; 3],
+        pub yaw_axis_point_m: [f64; 3],
+        pub pitch_axis: [f64; 3],
+        pub pitch_axis_point_m: [f64; 3],
+    }
+
+    impl Rig {
+        pub fn of(r: &RigAxes) -> Self {
+            let [yaw_axis, yaw_axis_point_m, pitch_axis, pitch_axis_point_m] = r.to_arrays();
+            Rig { yaw_axis, yaw_axis_point_m, pitch_axis, pitch_axis_point_m }
+        }
+    }
+
+    /// The registration of a room's scans estimated from those scans (stages Head, ICP).
+    #[derive(Serialize)]
+    pub struct RoomRegistration<'a> {
+        pub design: Rig,
+        pub head_self_calibrated: bool,
+        pub refined_by_icp: bool,
+        /// Hash of every scan's LiDAR file and pose, in scan order.
+        pub scans: &'a str,
+    }
+
+    /// One camera of calibration.toml.
+    #[derive(Serialize)]
+    pub struct Camera {
+        pub model: &'static str,
+        pub width: u32,
+        pub height: u32,
+        pub fx: f64,
+        pub fy: f64,
+        pub cx: f64,
+        pub cy: f64,
+        /// OpenCV order.
+        pub distortion: Vec<f64>,
+        /// Row-major 4×4, LiDAR → camera.
+        pub camera_from_lidar: [f64; 16],
+    }
+
+    impl Camera {
+        pub fn of(c: &CameraSetup) -> Self {
+            let i = &c.camera.intrinsics;
+            let (model, distortion) = match &c.camera.lens {
+                LensModel::Pinhole => ("pinhole", Vec::new()),
+                LensModel::BrownConrady(b) => ("brown-conrady", vec![b.k[0], b.k[1], b.p[0], b.p[1], b.k[2], b.k[3], b.k[4], b.k[5]]),
+                LensModel::KannalaBrandt(k) => ("kannala-brandt", k.k.to_vec()),
+            };
+            Camera {
+                model,
+                width: i.width,
+                height: i.height,
+                fx: i.fx,
+                fy: i.fy,
+                cx: i.cx,
+                cy: i.cy,
+                distortion,
+                camera_from_lidar: c.camera_from_lidar.to_row_major(),
+            }
+        }
+    }
+
+    /// The operators of one camera's projection.
+    #[derive(Serialize)]
+    pub struct CameraOperators<'a> {
+        pub visibility: &'a VisibilityParams,
+        pub scope: OccluderScope,
+        pub sampling: Sampling,
+        pub fusion: Fusion,
+        /// The longest mesh edge of the scan's surface, which both cameras share.
+        pub mesh_max_edge_spacings: Option<f64>,
+    }
+
+    impl<'a> CameraOperators<'a> {
+        pub fn of(c: &'a CameraParams, mesh_max_edge_spacings: Option<f64>) -> Self {
+            CameraOperators { visibility: &c.visibility, scope: c.scope, sampling: c.sampling, fusion: c.fusion, mesh_max_edge_spacings }
+        }
+    }
+
+    /// The element operators.
+    #[derive(Serialize)]
+    pub struct ElementOperators<'a> {
+        pub selection: &'a SelectionParams,
+        pub clustering: &'a ClusterParams,
+        pub merge: &'a MergeParams,
+    }
+
+    impl<'a> ElementOperators<'a> {
+        pub fn of(p: &'a StageParams) -> Self {
+            ElementOperators { selection: &p.selection, clustering: &p.clustering, merge: &p.merge }
+        }
+    }
 }
 
 /// The mesh the Surface stage builds and the edge length it uses (one mesh serves both
 /// cameras, so each camera's columns depend on the other's mesh parameter).
 pub fn mesh_edge(p: &StageParams) -> Option<f64> {
     let uses_mesh = |v: &VisibilityParams| v.occlusion && v.occluders == Occluders::Mesh;
-    match (p.rgb && uses_mesh(&p.rgb_visibility), p.tir && uses_mesh(&p.tir_visibility)) {
-        (true, true) => Some(p.tir_visibility.max_edge_spacings.max(p.rgb_visibility.max_edge_spacings)),
-        (true, false) => Some(p.rgb_visibility.max_edge_spacings),
-        (false, true) => Some(p.tir_visibility.max_edge_spacings),
+    let (rgb, tir) = (&p.rgb.visibility, &p.tir.visibility);
+    match (p.rgb.on && uses_mesh(rgb), p.tir.on && uses_mesh(tir)) {
+        (true, true) => Some(tir.max_edge_spacings.max(rgb.max_edge_spacings)),
+        (true, false) => Some(rgb.max_edge_spacings),
+        (false, true) => Some(tir.max_edge_spacings),
         (false, false) => None,
     }
 }
@@ -242,18 +364,16 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
             hash_str(&room.scans.iter().map(|s| format!("{}:{}\n", s.scan, f(of(s)))).collect::<String>())
         };
         let rig = if params.registers_from_room() {
-            // The ICP part of the key only when on, so keys of the other pipelines stay as they were.
-            let icp = if params.register_icp { " refined by ICP" } else { "" };
-            hash_str(&format!(
-                "{:?} head{} from {}{icp}",
-                cal.rig,
-                if params.register_head { "" } else { " (design)" },
-                all(&|i| format!("{} {}", i.lidar, i.pose))
-            ))
+            key_hash(&keys::RoomRegistration {
+                design: keys::Rig::of(&cal.rig),
+                head_self_calibrated: params.register_head,
+                refined_by_icp: params.register_icp,
+                scans: &all(&|i| format!("{} {}", i.lidar, i.pose)),
+            })
         } else {
-            debug_hash(&cal.rig)
+            key_hash(&keys::Rig::of(&cal.rig))
         };
-        let mesh = format!("{:?}", mesh_edge(params));
+        let mesh = mesh_edge(params);
         for s in &room.scans {
             let i = of(s);
             let mut geometry = BTreeMap::new();
@@ -269,15 +389,18 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
                 .into(),
                 rig.clone(),
             );
-            geometry.insert("room.toml [station]".into(), debug_hash(&room.room_from_world));
+            geometry.insert("room.toml [station]".into(), key_hash(&room.room_from_world.to_row_major()));
             let geometry = Group::new(geometry);
-            let camera = |on: bool, name: &str, image: &str, setup: String, ops: String, room_images: &dyn Fn(&ScanInputs) -> String| {
+            let camera = |name: CameraName, image: &str, room_images: &dyn Fn(&ScanInputs) -> String| {
+                let ops = params.camera(name);
+                let (on, setup) = (ops.on, key_hash(&keys::Camera::of(cal.camera(name))));
+                let ops = key_hash(&keys::CameraOperators::of(ops, mesh));
                 let mut parts = BTreeMap::new();
                 parts.insert("geometry".to_string(), geometry.key.clone());
                 if on {
                     parts.insert(format!("{}/{name} image", s.scan), image.to_string());
-                    parts.insert(format!("calibration.toml [cameras.{name}]"), hash_str(&setup));
-                    parts.insert(format!("pipeline ({name} operators)"), hash_str(&ops));
+                    parts.insert(format!("calibration.toml [cameras.{name}]"), setup);
+                    parts.insert(format!("pipeline ({name} operators)"), ops);
                     if room_level {
                         parts.insert("the room's scans (room-level visibility or fusion)".into(), all(room_images));
                     }
@@ -286,35 +409,23 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
                 }
                 Group::new(parts)
             };
+            let rgb = camera(CameraName::Rgb, &i.rgb, &|i| format!("{} {} {}", i.lidar, i.pose, i.rgb));
+            let tir = camera(CameraName::Tir, &i.tir, &|i| format!("{} {} {}", i.lidar, i.pose, i.tir));
             let p = params;
-            let rgb = camera(
-                p.rgb,
-                "rgb",
-                &i.rgb,
-                format!("{:?}", cal.rgb),
-                format!("{:?} {:?} {:?} {:?} {mesh}", p.rgb_visibility, p.rgb_scope, p.rgb_sampling, p.rgb_fusion),
-                &|i| format!("{} {} {}", i.lidar, i.pose, i.rgb),
-            );
-            let tir = camera(
-                p.tir,
-                "tir",
-                &i.tir,
-                format!("{:?}", cal.tir),
-                format!("{:?} {:?} {:?} {:?} {mesh}", p.tir_visibility, p.tir_scope, p.tir_sampling, p.tir_fusion),
-                &|i| format!("{} {} {}", i.lidar, i.pose, i.tir),
-            );
             let mut thermal = BTreeMap::new();
             thermal.insert("tir".to_string(), tir.key.clone());
-            if p.tir {
-                thermal.insert("calibration.toml [cameras.tir.radiometric]".into(), debug_hash(&cal.radiometry));
-                thermal.insert("[thermal] (campaign.toml, room.toml)".into(), debug_hash(&room.thermal));
+            if p.tir.on {
+                thermal.insert(
+                    "calibration.toml [cameras.tir.radiometric]".into(),
+                    key_hash(&(&cal.radiometry.planck, &cal.radiometry.atmosphere)),
+                );
+                thermal.insert("[thermal] (campaign.toml, room.toml)".into(), key_hash(&room.thermal));
             }
             let keys = ScanKeys { geometry, rgb, tir, thermal: Group::new(thermal) };
             out.scans.insert((s.room.clone(), s.scan.clone()), keys);
         }
         let mut parts = BTreeMap::new();
-        let ops = format!("{:?} {:?} {:?}", params.selection, params.clustering, params.merge);
-        parts.insert("pipeline (element operators)".to_string(), hash_str(&ops));
+        parts.insert("pipeline (element operators)".to_string(), key_hash(&keys::ElementOperators::of(params)));
         let scans_text: String = room
             .scans
             .iter()
@@ -400,7 +511,7 @@ pub fn plan(campaign: &Campaign, params: &StageParams, out: &Path, only: Option<
         scans.par_iter().map(|s| read_stored::<ScanLineage>(&crate::output::layout::points_path(out, &s.room, &s.scan))).collect();
     // Recomputing the thermal columns alone takes the raw counts from the stored tir_raw:
     // exact only for nearest-pixel sampling without fusion (else the TIR columns are redone).
-    let raw_exact = params.tir_sampling == crate::config::params::Sampling::Nearest && params.tir_fusion == Fusion::Off;
+    let raw_exact = params.tir.sampling == crate::config::params::Sampling::Nearest && params.tir.fusion == Fusion::Off;
     let mut plans: Vec<ScanPlan> = scans
         .iter()
         .zip(stored)
@@ -535,5 +646,102 @@ impl Plan {
     /// True when nothing is recomputed.
     pub fn is_current(&self) -> bool {
         self.scans.iter().all(|p| matches!(p.action, ScanAction::Keep(_))) && self.rooms.iter().all(|r| r.current.is_some())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::params::StageParams;
+
+    const CALIBRATION: &str = r#"format_version = 1
+[rig]
+yaw_axis = [0.0, 0.0, 1.0]
+yaw_axis_point_m = [0.0, 0.0, -0.125]
+pitch_axis = [1.0, 0.0, 0.0]
+pitch_axis_point_m = [0.0, 0.0, -0.048]
+
+[cameras.rgb]
+model = "brown-conrady"
+width = 64
+height = 36
+fx = 49.5
+fy = 49.25
+cx = 31.5
+cy = 17.5
+distortion = [-0.11, 0.045, 0.0007, -0.0005, -0.008]
+rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+translation = [0.06, -0.03, 0.02]
+
+[cameras.tir]
+model = "kannala-brandt"
+width = 46
+height = 34
+fx = 48.5
+fy = 48.5
+cx = 22.5
+cy = 16.5
+distortion = [0.01, -0.002, 0.0, 0.0]
+rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+translation = [-0.06, -0.03, 0.02]
+
+[cameras.tir.radiometric]
+planck_r1 = 21106.77
+planck_r2 = 0.012545258
+planck_b = 1501.0
+planck_f = 1.0
+planck_o = -7340.0
+atm_alpha1 = 0.006569
+atm_alpha2 = 0.01262
+atm_beta1 = -0.002276
+atm_beta2 = -0.00667
+atm_x = 1.9
+"#;
+
+    /// A campaign of one room and one scan whose files are fixed bytes (the images are not
+    /// decoded to be hashed).
+    fn campaign(dir: &Path) -> Campaign {
+        let scan = dir.join("rooms/room00/scans/s000");
+        std::fs::create_dir_all(&scan).unwrap();
+        std::fs::write(dir.join("campaign.toml"), "name = \"golden\"\nformat_version = 1\n[thermal]\nemissivity = 0.93\n").unwrap();
+        std::fs::write(dir.join("calibration.toml"), CALIBRATION).unwrap();
+        std::fs::write(dir.join("rooms/room00/room.toml"), "[thermal]\nrelative_humidity = 0.5\n").unwrap();
+        std::fs::write(scan.join("pose.toml"), "yaw_deg = 30.0\npitch_deg = -15.5\n").unwrap();
+        let ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 0 2\n0 1 2\n1 1 2\n";
+        std::fs::write(scan.join("lidar.ply"), ply).unwrap();
+        std::fs::write(scan.join("rgb.png"), b"rgb bytes").unwrap();
+        std::fs::write(scan.join("tir.png"), b"tir bytes").unwrap();
+        Campaign::open(dir).unwrap()
+    }
+
+    #[test]
+    fn key_records_are_canonical_json() {
+        let pose = keys::Pose { yaw_deg: 30.0, pitch_deg: -15.5 };
+        assert_eq!(serde_json::to_string(&pose).unwrap(), r#"{"yaw_deg":30.0,"pitch_deg":-15.5}"#);
+        let p = StageParams::default();
+        let ops = serde_json::to_string(&keys::ElementOperators::of(&p)).unwrap();
+        assert!(ops.starts_with(r#"{"selection":{"hot_delta_k":"#), "{ops}");
+    }
+
+    /// The keys of a fixed campaign under the default pipeline. A change here means every
+    /// stored partition is recomputed by the next run: it must come with a raise of
+    /// LINEAGE_VERSION or of the package version (both are part of every key), or be a
+    /// deliberate change of what a key covers.
+    #[test]
+    fn golden_keys_of_a_fixed_campaign() {
+        let t = tempfile::tempdir().unwrap();
+        let c = campaign(t.path());
+        let keys = campaign_keys(&c, &StageParams::default(), None);
+        let s = keys.scan("room00", "s000").unwrap();
+        let got =
+            [s.geometry.key.as_str(), s.rgb.key.as_str(), s.tir.key.as_str(), s.thermal.key.as_str(), keys.rooms["room00"].key.as_str()];
+        let want = [
+            "e99215c1352ebecd25e99ddfa1d66c8d",
+            "772417c488a6537ef92189ac28221199",
+            "1101d0734321fb57a56f3769311f0adb",
+            "6f443b31daee3ab2aa0a0401570806ff",
+            "38cb1528b1a487b9d39d5bdb38f8ee50",
+        ];
+        assert_eq!(got, want, "parts: {:#?}", s);
     }
 }

@@ -155,7 +155,7 @@ impl Default for Positions {
 
 impl ThermalPoints {
     /// The rows of `temperature_c` that have one, at their room-frame positions `room`, which
-    /// `room_from_lidar` made of `lidar` (DESIGN §3; `room[i] = R·lidar[i] + t`, as
+    /// `room_from_lidar` made of `lidar` (docs/campaign-format.md; `room[i] = R·lidar[i] + t`, as
     /// [`thermoflow_operators::frames::apply_parts`] computes it).
     pub fn from_scan(
         temperature_c: &[Option<f32>],
@@ -238,3 +238,70 @@ impl ThermalPoints {
 
 /// The points of a scan that have a temperature: the input of the room's selection.
 pub type ScanThermal = ScanPoints<ThermalPoints>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use thermoflow_operators::frames::apply_parts;
+
+    /// A scan's points: f32 LiDAR coordinates, a turned and shifted room frame, a temperature
+    /// on two rows in three.
+    type Scan = (Vec<Option<f32>>, Vec<[f64; 3]>, Vec<[f64; 3]>, ([[f64; 3]; 3], [f64; 3]));
+
+    fn scan(n: usize, narrow: bool) -> Scan {
+        let (s, c) = 0.3f64.sin_cos();
+        let parts = ([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], [1.25, -0.7, 1.4]);
+        let lidar: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let p = [(i as f64 * 0.37).sin() * 4.0, (i as f64 * 0.11).cos() * 3.0, i as f64 * 1e-3 + 0.1];
+                if narrow {
+                    p.map(|x| f64::from(x as f32))
+                } else {
+                    p
+                }
+            })
+            .collect();
+        let room = lidar.iter().map(|p| apply_parts(&parts.0, &parts.1, *p)).collect();
+        let temps = (0..n).map(|i| (i % 3 != 1).then_some(20.0 + i as f32 * 0.01)).collect();
+        (temps, lidar, room, parts)
+    }
+
+    fn plain(temps: &[Option<f32>], room: &[[f64; 3]]) -> Vec<ThermalPoint> {
+        temps
+            .iter()
+            .zip(room)
+            .enumerate()
+            .filter_map(|(i, (t, p))| Some(ThermalPoint { point: i as u32, position: *p, temperature_c: (*t)? }))
+            .collect()
+    }
+
+    #[test]
+    fn thermal_points_give_back_the_room_positions_bit_for_bit() {
+        for narrow in [true, false] {
+            let (temps, lidar, room, parts) = scan(1000, narrow);
+            let held = ThermalPoints::from_scan(&temps, &lidar, &room, parts);
+            // f32 LiDAR coordinates are held as such; others as room-frame positions.
+            assert_eq!(matches!(held.positions, Positions::Lidar { .. }), narrow);
+            let expected = plain(&temps, &room);
+            let got: Vec<ThermalPoint> = held.iter().collect();
+            assert_eq!(got.len(), held.len());
+            for (a, b) in got.iter().zip(&expected) {
+                assert_eq!((a.point, a.temperature_c.to_bits()), (b.point, b.temperature_c.to_bits()));
+                assert_eq!(a.position.map(f64::to_bits), b.position.map(f64::to_bits));
+            }
+            assert_eq!(got.len(), expected.len());
+            let again: Vec<ThermalPoint> = ThermalPoints::from_points(&expected).expect("increasing").iter().collect();
+            assert_eq!(again, expected);
+            assert!(ThermalPoints::from_points(&[expected[1].clone(), expected[0].clone()]).is_none());
+        }
+    }
+
+    #[test]
+    fn a_room_position_the_transform_does_not_reproduce_keeps_the_room_frame() {
+        let (temps, lidar, mut room, parts) = scan(200, true);
+        room[5][2] += 1e-12;
+        let held = ThermalPoints::from_scan(&temps, &lidar, &room, parts);
+        assert!(matches!(held.positions, Positions::Room(_)));
+        assert_eq!(held.iter().collect::<Vec<_>>(), plain(&temps, &room));
+    }
+}

@@ -1,4 +1,4 @@
-//! Arrow schemas of every output table (DESIGN §4), in one place.
+//! Arrow schemas of every output table (docs/tables.md), in one place.
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use std::sync::{Arc, OnceLock};
 

@@ -291,6 +291,16 @@ fn as_written(
     chunk.clone().into_builder().set_statistics(stats).build()
 }
 
+/// Sets `keys` of `[table]` in calibration.toml (see [`replace_keys`]), writes it atomically,
+/// and checks that the file still reads as a calibration.
+pub fn rewrite_calibration(calibration: &Path, table: &str, keys: &[(&str, String)]) -> Result<()> {
+    let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
+    let new =
+        crate::config::edit::replace_keys(&text, table, keys).ok_or_else(|| Error::input(calibration, format!("no [{table}] table")))?;
+    write_bytes(calibration, new.as_bytes())?;
+    crate::config::campaign::read_calibration(calibration).map(|_| ())
+}
+
 #[cfg(test)]
 mod tests {
     /// Files handed to a committer are in place, whole, after `finish`; one that cannot be
@@ -353,14 +363,4 @@ mod tests {
         rewrite_parquet(&old, (&old, bytes(&old)), &schema, &replace, Some(("k", "new".into())), None).unwrap();
         assert_eq!(std::fs::read(&fresh).unwrap(), std::fs::read(&old).unwrap());
     }
-}
-
-/// Sets `keys` of `[table]` in calibration.toml (see [`replace_keys`]), writes it atomically,
-/// and checks that the file still reads as a calibration.
-pub fn rewrite_calibration(calibration: &Path, table: &str, keys: &[(&str, String)]) -> Result<()> {
-    let text = std::fs::read_to_string(calibration).map_err(|e| Error::input(calibration, e))?;
-    let new =
-        crate::config::edit::replace_keys(&text, table, keys).ok_or_else(|| Error::input(calibration, format!("no [{table}] table")))?;
-    write_bytes(calibration, new.as_bytes())?;
-    crate::config::campaign::read_calibration(calibration).map(|_| ())
 }

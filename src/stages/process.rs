@@ -172,8 +172,8 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
     let cal = &ctx.campaign.calibration;
     let size = |c: &CameraSetup| (c.camera.intrinsics.width, c.camera.intrinsics.height);
     let what = redo.as_ref().map(|r| r.0);
-    let rgb_on = ctx.params.rgb && what.is_none_or(|r| r.rgb);
-    let tir_on = ctx.params.tir && what.is_none_or(|r| r.tir || r.thermal);
+    let rgb_on = ctx.params.rgb.on && what.is_none_or(|r| r.rgb);
+    let tir_on = ctx.params.tir.on && what.is_none_or(|r| r.tir || r.thermal);
     type Tir = (Arc<RawImage>, Option<crate::input::flir::FlirConstants>);
     let read = || -> Result<(Pose, LidarPoints, Arc<RgbImage>, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
@@ -299,7 +299,7 @@ fn read_kept(path: &Path, file: bytes::Bytes, what: Recompute, n: usize) -> Resu
     Ok(batch)
 }
 
-/// Stage "Register": rig kinematics (DESIGN §3) and the room's station transform.
+/// Stage "Register": rig kinematics (docs/campaign-format.md) and the room's station transform.
 pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     let room = ctx.room(&w.scan.room);
@@ -411,7 +411,7 @@ fn project<I: SampleAt + Sync>(
 /// Stage "Project RGB": visibility-checked projection and nearest-pixel colour.
 pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    if !ctx.params.rgb {
+    if !ctx.params.rgb.on {
         w.rgb_cols = Some(CameraColumns::absent(w.lidar.len()));
         return w;
     }
@@ -422,10 +422,10 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     }
     let (cols, _) = project(
         &ctx.campaign.calibration.rgb,
-        &ctx.params.rgb_visibility,
-        ctx.params.rgb_scope,
+        &ctx.params.rgb.visibility,
+        ctx.params.rgb.scope,
         &w,
-        ctx.params.rgb_sampling,
+        ctx.params.rgb.sampling,
         w.rgb.as_ref(),
     );
     w.rgb_cols = Some(cols);
@@ -438,7 +438,7 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 /// radiometric distance of each point.
 pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
-    if !ctx.params.tir {
+    if !ctx.params.tir.on {
         w.tir_cols = Some(CameraColumns::absent(w.lidar.len()));
         return w;
     }
@@ -464,10 +464,10 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     }
     let (cols, proj) = project(
         &ctx.campaign.calibration.tir,
-        &ctx.params.tir_visibility,
-        ctx.params.tir_scope,
+        &ctx.params.tir.visibility,
+        ctx.params.tir.scope,
         &w,
-        ctx.params.tir_sampling,
+        ctx.params.tir.sampling,
         w.tir.as_ref(),
     );
     w.tir_distance = proj
@@ -576,15 +576,15 @@ pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     let p = &ctx.params;
     let cal = &ctx.campaign.calibration;
-    if p.rgb && p.rgb_fusion != Fusion::Off && w.room.is_some() {
+    if p.rgb.on && p.rgb.fusion != Fusion::Off && w.room.is_some() {
         let mut cols = w.rgb_cols.take().expect("project_rgb runs before fuse");
         let luminance = |c: &[u8; 3]| 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
-        fuse_camera(&cal.rgb, &p.rgb_visibility, p.rgb_fusion, &w, &mut cols, luminance, |m, pr| m.rgb.at(p.rgb_sampling, pr));
+        fuse_camera(&cal.rgb, &p.rgb.visibility, p.rgb.fusion, &w, &mut cols, luminance, |m, pr| m.rgb.at(p.rgb.sampling, pr));
         w.rgb_cols = Some(cols);
     }
-    if p.tir && p.tir_fusion != Fusion::Off && w.room.is_some() {
+    if p.tir.on && p.tir.fusion != Fusion::Off && w.room.is_some() {
         let mut cols = w.tir_cols.take().expect("project_tir runs before fuse");
-        let replaced = fuse_camera(&cal.tir, &p.tir_visibility, p.tir_fusion, &w, &mut cols, |r| *r, |m, pr| m.tir.at(p.tir_sampling, pr));
+        let replaced = fuse_camera(&cal.tir, &p.tir.visibility, p.tir.fusion, &w, &mut cols, |r| *r, |m, pr| m.tir.at(p.tir.sampling, pr));
         for (i, d) in replaced {
             w.tir_distance[i] = d;
         }
@@ -596,7 +596,7 @@ pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 }
 
 /// Stage "Planck": per-point emissivity (by label) and object temperature (two-path or
-/// single-path, DESIGN §5). Undefined results are null and counted.
+/// single-path, docs/radiometry.md). Undefined results are null and counted.
 pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     let t0 = Instant::now();
     if let Some(r) = w.redo.as_ref().filter(|r| !r.what.thermal) {
@@ -737,7 +737,7 @@ fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
     Ok(out)
 }
 
-/// Builds the columns of a scan's points table (DESIGN §4) of the groups in `build`, in
+/// Builds the columns of a scan's points table (docs/tables.md) of the groups in `build`, in
 /// schema order.
 fn points_columns(w: &ScanWork, build: Recompute, geometry: bool) -> Vec<ArrayRef> {
     let n = w.lidar.len();
@@ -797,7 +797,7 @@ fn points_columns(w: &ScanWork, build: Recompute, geometry: bool) -> Vec<ArrayRe
     columns
 }
 
-/// Builds the points table of a scan (DESIGN §4).
+/// Builds the points table of a scan (docs/tables.md).
 fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
     let columns = points_columns(w, Recompute { rgb: true, tir: true, thermal: true }, true);
     RecordBatch::try_new(schema::points(), columns).map_err(|e| Error::Internal(format!("points batch: {e}")))

@@ -1,8 +1,9 @@
 //! `thermoflow calibrate pnp`: a camera's extrinsics (X_C = R·X_L + t) from targets measured
-//! in the LiDAR frame and seen in the camera's image (seed 000: 15 heated/cooled targets,
+//! in the LiDAR frame and seen in the camera's image (the tri-modal scanning paper's rig: 15 heated/cooled targets,
 //! SQPnP). Kernels in `thermoflow_operators::pnp`; this module reads the targets, reports
 //! per-target errors and rewrites the two extrinsics keys of calibration.toml in place.
 use crate::config::edit::{fmt_matrix, fmt_vec, replace_keys};
+use crate::config::params::CameraName;
 use crate::error::{Error, Result};
 use crate::output::sink::rewrite_calibration;
 use serde::Serialize;
@@ -68,7 +69,7 @@ pub fn read_targets(path: &Path) -> Result<Vec<Target>> {
 #[derive(Debug, Clone, Serialize)]
 pub struct PnpReport {
     /// Camera (rgb or tir).
-    pub camera: String,
+    pub camera: CameraName,
     /// Rotation, row-major (X_C = R·X_L + t).
     pub rotation: [[f64; 3]; 3],
     /// Translation, metres.
@@ -97,13 +98,9 @@ pub struct TargetReport {
 }
 
 /// SQPnP + RANSAC (+ LM when `lm`) for `which` camera of `calibration` from `targets`.
-pub fn pnp(calibration: &Path, which: &str, targets_path: &Path, threshold_px: f64, lm: bool) -> Result<PnpReport> {
+pub fn pnp(calibration: &Path, which: CameraName, targets_path: &Path, threshold_px: f64, lm: bool) -> Result<PnpReport> {
     let cal = crate::config::campaign::read_calibration(calibration)?;
-    let setup = match which {
-        "rgb" => cal.rgb,
-        "tir" => cal.tir,
-        other => return Err(Error::input(calibration, format!("no camera '{other}' (rgb or tir)"))),
-    };
+    let setup = *cal.camera(which);
     let targets = read_targets(targets_path)?;
     let points: Vec<[f64; 3]> = targets.iter().map(|t| t.lidar).collect();
     let pixels: Vec<Pixel> = targets.iter().map(|t| t.pixel).collect();
@@ -113,7 +110,7 @@ pub fn pnp(calibration: &Path, which: &str, targets_path: &Path, threshold_px: f
     let inlier_errors: Vec<Option<f64>> = errors.iter().zip(&robust.inliers).filter(|(_, i)| **i).map(|(e, _)| *e).collect();
     let rms_px = rms(&inlier_errors);
     Ok(PnpReport {
-        camera: which.to_string(),
+        camera: which,
         rotation: robust.pose.rotation,
         translation: robust.pose.translation,
         rms_px,
@@ -167,27 +164,6 @@ fn extrinsic_keys(rotation: &[[f64; 3]; 3], translation: &[f64; 3]) -> [(&'stati
 /// file still reads and carries them.
 pub fn write_extrinsics(calibration: &Path, report: &PnpReport) -> Result<()> {
     rewrite_calibration(calibration, &format!("cameras.{}", report.camera), &extrinsic_keys(&report.rotation, &report.translation))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn extrinsics_are_replaced_and_the_rest_kept() {
-        let text = "format_version = 1\n# rig\n[cameras.rgb]\nfx = 1.0 # focal\nrotation = [[1, 0, 0],\n  [0, 1, 0],\n  [0, 0, 1]]\ntranslation = [0.0, -0.06, 0.0]\n\n[cameras.tir]\nrotation = [[1,0,0],[0,1,0],[0,0,1]]\n";
-        let r = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
-        let out = replace_extrinsics(text, "rgb", &r, &[0.1, 0.2, 0.3]).unwrap();
-        assert_eq!(
-            out,
-            "format_version = 1\n# rig\n[cameras.rgb]\nfx = 1.0 # focal\nrotation = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]\ntranslation = [0.1, 0.2, 0.3]\n\n[cameras.tir]\nrotation = [[1,0,0],[0,1,0],[0,0,1]]\n"
-        );
-        // Missing keys are added under the header; another table is untouched.
-        let out = replace_extrinsics("[cameras.tir]\nfx = 2.0\n[rig]\n", "tir", &r, &[0.0; 3]).unwrap();
-        assert!(out.starts_with("[cameras.tir]\nrotation = [[0.0, -1.0"), "{out}");
-        assert!(out.ends_with("fx = 2.0\n[rig]\n"), "{out}");
-        assert!(replace_extrinsics(text, "nir", &r, &[0.0; 3]).is_none());
-    }
 }
 
 /// The result of an intrinsics calibration.
@@ -410,7 +386,7 @@ impl IntrinsicsReport {
     }
 
     /// Writes model, size, focal lengths, principal point and distortion of `[cameras.<camera>]`.
-    pub fn write(&self, calibration: &Path, camera: &str) -> Result<()> {
+    pub fn write(&self, calibration: &Path, camera: CameraName) -> Result<()> {
         let d = self.distortion;
         let keys = [
             ("model", "\"brown-conrady\"".to_string()),
@@ -426,7 +402,7 @@ impl IntrinsicsReport {
     }
 }
 
-/// A camera's intrinsics imported from another tool, in DESIGN §3's conventions.
+/// A camera's intrinsics imported from another tool, in docs/campaign-format.md's conventions.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ImportedCamera {
     /// "pinhole" | "brown-conrady" | "kannala-brandt".
@@ -526,7 +502,7 @@ pub fn read_opencv(path: &Path, fisheye: bool) -> Result<ImportedCamera> {
 }
 
 /// Reads one camera of a COLMAP `cameras.txt` (`CAMERA_ID MODEL WIDTH HEIGHT PARAMS…`; the
-/// first, or `camera_id`). COLMAP puts (0, 0) at the top-left pixel's corner, DESIGN §3 at
+/// first, or `camera_id`). COLMAP puts (0, 0) at the top-left pixel's corner, docs/campaign-format.md at
 /// its centre: cx, cy are shifted by −0.5. Models: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL,
 /// RADIAL, OPENCV, FULL_OPENCV, OPENCV_FISHEYE.
 pub fn read_colmap(path: &Path, camera_id: Option<u32>) -> Result<ImportedCamera> {
@@ -583,7 +559,7 @@ pub fn read_colmap(path: &Path, camera_id: Option<u32>) -> Result<ImportedCamera
 impl ImportedCamera {
     /// Writes model, size, focal lengths, principal point and distortion of
     /// `[cameras.<camera>]` (other lines kept), then re-reads the calibration.
-    pub fn write(&self, calibration: &Path, camera: &str) -> Result<()> {
+    pub fn write(&self, calibration: &Path, camera: CameraName) -> Result<()> {
         let list = self.distortion.iter().map(|d| format!("{d:?}")).collect::<Vec<_>>().join(", ");
         let mut keys = vec![
             ("model", format!("\"{}\"", self.model)),
@@ -633,7 +609,7 @@ mod import_tests {
 #[derive(Debug, Clone)]
 pub struct TargetSearch {
     /// rgb or tir.
-    pub camera: String,
+    pub camera: CameraName,
     /// Only these rooms (all when empty).
     pub rooms: Vec<String>,
     /// Only these scans (all when empty).
@@ -711,11 +687,7 @@ pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<Targets
     use crate::config::campaign::{find_file, Campaign};
     use thermoflow_operators::targets::{auto_intensity_threshold, find_blobs, lidar_targets, propose_correspondences, BlobParams};
     let c = Campaign::open(campaign)?;
-    let setup = match search.camera.as_str() {
-        "rgb" => &c.calibration.rgb,
-        "tir" => &c.calibration.tir,
-        other => return Err(Error::input(campaign.join("calibration.toml"), format!("no camera '{other}' (rgb or tir)"))),
-    };
+    let setup = c.calibration.camera(search.camera);
     let size = (setup.camera.intrinsics.width, setup.camera.intrinsics.height);
     let mut report = TargetsReport { proposed: Vec::new(), scans: Vec::new() };
     let wanted = |list: &[String], name: &str| list.is_empty() || list.iter().any(|n| n == name);
@@ -727,7 +699,7 @@ pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<Targets
         };
         let thr = search.min_intensity.or_else(|| auto_intensity_threshold(intensity)).unwrap_or(f64::INFINITY);
         let found = lidar_targets(&lidar.xyz, intensity, thr, 0.05, 10, 0.5);
-        let (values, width, height) = if search.camera == "tir" {
+        let (values, width, height) = if search.camera == CameraName::Tir {
             let img = crate::input::images::read_raw16(&find_file(&scan.dir, "tir", &["png", "tiff", "tif"])?, size)?;
             (img.data.iter().map(|&v| v as f32).collect::<Vec<f32>>(), img.width, img.height)
         } else {
@@ -756,4 +728,28 @@ pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<Targets
         report.scans.push((format!("{}/{}", scan.room, scan.scan), found.len(), blobs.len(), pairs.len()));
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extrinsics_are_replaced_and_the_rest_kept() {
+        let text = "format_version = 1\n# rig\n[cameras.rgb]\nfx = 1.0 # focal\nrotation = [[1, 0, 0],\n  [0, 1, 0],\n  [0, 0, 1]]\ntranslation = [0.0, -0.06, 0.0]\n\n[cameras.tir]\nrotation = [[1,0,0],[0,1,0],[0,0,1]]\n";
+        let r = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+        let out = replace_extrinsics(text, "rgb", &r, &[0.1, 0.2, 0.3]).unwrap();
+        assert_eq!(
+            out,
+            "format_version = 1\n# rig\n[cameras.rgb]\nfx = 1.0 # focal\nrotation = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]\ntranslation = [0.1, 0.2, 0.3]\n\n[cameras.tir]\nrotation = [[1,0,0],[0,1,0],[0,0,1]]\n"
+        );
+        // Missing keys are added to their table; another table is untouched.
+        let out = replace_extrinsics("[cameras.tir]\nfx = 2.0 # focal\n\n[rig]\nyaw_axis = [0, 0, 1]\n", "tir", &r, &[0.0; 3]).unwrap();
+        assert!(out.starts_with("[cameras.tir]\nfx = 2.0 # focal\nrotation = [[0.0, -1.0"), "{out}");
+        assert!(out.ends_with("translation = [0.0, 0.0, 0.0]\n\n[rig]\nyaw_axis = [0, 0, 1]\n"), "{out}");
+        let v: toml::Table = toml::from_str(&out).unwrap();
+        assert_eq!(v["cameras"]["tir"]["rotation"][0][1].as_float(), Some(-1.0));
+        assert!(replace_extrinsics(text, "nir", &r, &[0.0; 3]).is_none());
+        assert!(replace_extrinsics("[cameras.rgb\n", "rgb", &r, &[0.0; 3]).is_none(), "not TOML");
+    }
 }

@@ -1,5 +1,5 @@
 //! `thermoflow eval`: metrics of a run's tables against a synthetic campaign's ground truth
-//! (DESIGN §7): visibility per camera, temperature MAE, pose errors, overlap ratio, element
+//! (docs/campaign-format.md): visibility per camera, temperature MAE, pose errors, overlap ratio, element
 //! precision, recall and centroid RMSE.
 use crate::error::{Error, Result};
 use crate::output::read::{column, partitions, read_batches};
@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use thermoflow_operators::metrics::{overlap_ratio, pose_error, BinaryCounts};
 
-/// Overlap-ratio distances (DESIGN §7), metres.
+/// Overlap-ratio distances (docs/campaign-format.md), metres.
 pub const OVERLAP_LAMBDAS_M: [f64; 3] = [0.05, 0.10, 0.15];
 
 /// Visibility figures of one camera.
@@ -84,7 +84,7 @@ pub struct ElementMetrics {
     pub missed: Vec<ElementRow>,
 }
 
-/// Match distance of the element metrics (DESIGN §7), metres.
+/// Match distance of the element metrics (docs/campaign-format.md), metres.
 pub const ELEMENT_MATCH_M: f64 = 0.5;
 
 /// An element as a table or the ground truth lists it.
@@ -127,7 +127,7 @@ pub fn read_detected(out: &Path) -> Result<Vec<ElementRow>> {
     Ok(rows)
 }
 
-/// The true elements of `ground_truth/elements.csv` (DESIGN §7).
+/// The true elements of `ground_truth/elements.csv` (docs/campaign-format.md).
 pub fn read_truth_elements(path: &Path) -> Result<Vec<ElementRow>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
     let mut rows = Vec::new();

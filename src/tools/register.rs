@@ -1,4 +1,4 @@
-//! `thermoflow register-stations`: a room's [station] (DESIGN §2) from control points by
+//! `thermoflow register-stations`: a room's [station] (docs/campaign-format.md) from control points by
 //! absolute orientation (Umeyama), with residuals.
 use crate::config::edit::{fmt_matrix, fmt_vec, replace_keys};
 use crate::error::{Error, Result};
@@ -74,13 +74,13 @@ impl StationFit {
     }
 
     /// Writes `[station]` into the room's room.toml (created if missing), other lines kept.
-    /// DESIGN's [station] is rigid: a fit with a scale other than 1 cannot be written.
+    /// [station] is rigid: a fit with a scale other than 1 cannot be written.
     pub fn write(&self, campaign: &Path) -> Result<PathBuf> {
         let path = campaign.join("rooms").join(&self.room).join("room.toml");
         if (self.scale - 1.0).abs() > 1e-9 {
             return Err(Error::input(
                 &path,
-                format!("[station] is rigid (DESIGN §2) but the fit has scale {:?}; fit without --with-scale", self.scale),
+                format!("[station] is rigid (docs/campaign-format.md) but the fit has scale {:?}; fit without --with-scale", self.scale),
             ));
         }
         let old = if path.exists() { std::fs::read_to_string(&path).map_err(|e| Error::input(&path, e))? } else { String::new() };
