@@ -55,6 +55,7 @@ fn flir_files_match_exiftool_and_thermimage() {
             assert!((ours - theirs).abs() <= 1e-12 * theirs.abs().max(1.0) * 1e3, "{stem} {key}: {ours} vs exiftool {theirs}");
         }
         assert_eq!((img.width, img.height), (num(&ex["RawThermalImageWidth"]) as u32, num(&ex["RawThermalImageHeight"]) as u32));
+        assert_eq!(Some(img.container), ex["RawThermalImageType"].as_str(), "{stem}: raw container named otherwise than exiftool");
         let png = image::open(base().join(format!("{stem}.raw16.png"))).unwrap().into_luma16();
         assert_eq!(img.raw, png.into_raw(), "{stem}: raw counts differ from the recorded raw image");
         let reference: Value =

@@ -46,22 +46,22 @@ enum Command {
     #[command(subcommand)]
     Thermal(thermal::Command),
 
-    /// Object temperature against ε, reflected temperature, humidity and distance (seed Fig. 10):
+    /// Object temperature against ε, reflected temperature, humidity and distance (the tri-modal scanning paper's Fig. 10):
     /// a CSV table and a PNG plot.
     Sensitivity(sensitivity::Args),
 
-    /// Metrics of a run against a synthetic campaign's ground truth (DESIGN §7).
+    /// Metrics of a run against a synthetic campaign's ground truth (docs/campaign-format.md).
     Eval(eval::Args),
 
     /// Euclidean connected components of a CSV point set (columns x, y, z) with the engine's
     /// incremental clustering; prints `point,cluster` (cluster empty below --min-points).
     Cluster(cluster::Args),
 
-    /// PNG pictures of a run per room: a temperature panorama from the rig (seed 002 Eq. 3)
+    /// PNG pictures of a run per room: a temperature panorama from the rig (the element recognition paper's Eq. 3)
     /// and the ceiling seen from below with the detected (and true) elements.
     Render(render::Args),
 
-    /// Head poses covering the range of motion (seed 000 Algorithm 1) and a visiting order
+    /// Head poses covering the range of motion (the tri-modal scanning paper's Algorithm 1) and a visiting order
     /// of least weighted travel; CSV `index,yaw_deg,pitch_deg` in visiting order on stdout.
     Plan(plan::Args),
 

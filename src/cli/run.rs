@@ -5,7 +5,7 @@ use thermoflow::engine::run::{run, RunOptions};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Campaign directory (DESIGN §2).
+    /// Campaign directory (docs/campaign-format.md).
     campaign: Option<PathBuf>,
     /// Output directory.
     #[arg(long, default_value = "thermoflow-out")]
@@ -69,7 +69,7 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
     }
     let addresses = match (processes, hostfile) {
         (1, _) => Vec::new(),
-        (_, Some(h)) => thermoflow::engine::dataflow::read_hostfile(&h, processes)?,
+        (_, Some(h)) => thermoflow::engine::layout::read_hostfile(&h, processes)?,
         (_, None) => anyhow::bail!("--processes {processes} needs --hostfile"),
     };
     if watch && processes > 1 {
@@ -78,7 +78,7 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
     if !(poll.is_finite() && poll > 0.0) || idle_exit.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
         anyhow::bail!("--poll must be > 0 and --idle-exit ≥ 0 seconds");
     }
-    let layout = thermoflow::engine::dataflow::Layout { workers, process, addresses };
+    let layout = thermoflow::engine::layout::Layout { workers, process, addresses };
     let opts = RunOptions { campaign, out: out.clone(), layout, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
     if explain {
         let c = thermoflow::config::campaign::Campaign::open(&opts.campaign)?;

@@ -7,7 +7,7 @@ pub struct Args {
     #[arg(long, default_value = "sensitivity")]
     out: PathBuf,
     /// Take Planck and atmospheric constants from this calibration.toml (default: the
-    /// seed's FLIR constants of DESIGN §2).
+    /// FLIR constants of the tri-modal scanning paper, as in docs/campaign-format.md).
     #[arg(long)]
     calibration: Option<PathBuf>,
     /// Object temperature at the base setting, °C.

@@ -40,7 +40,8 @@ pub struct FlirImage {
     pub height: u32,
     /// Raw counts, row-major.
     pub raw: Vec<u16>,
-    /// How the raw image was stored: "TIFF", "PNG" or "RAW".
+    /// How the raw image is stored, named as exiftool's RawThermalImageType names it: "PNG",
+    /// or "TIFF" (a TIFF, or plain 16-bit words, which exiftool hands out wrapped in a TIFF).
     pub container: &'static str,
     /// Embedded constants.
     pub constants: FlirConstants,
@@ -162,7 +163,7 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
         (data, if png { "PNG" } else { "TIFF" })
     } else {
         let data: Option<Vec<u16>> = (0..n).map(|i| r.u16(0x20 + 2 * i)).collect();
-        (data.ok_or_else(|| bad("raw data shorter than width × height"))?, "RAW")
+        (data.ok_or_else(|| bad("raw data shorter than width × height"))?, "TIFF")
     };
     if raw.len() != n {
         return Err(Error::input(path, format!("raw image holds {} values, header says {width}×{height}", raw.len())));
@@ -244,16 +245,60 @@ pub struct Inspection {
     pub t_max_c: f64,
     /// Mean.
     pub t_mean_c: f64,
+    /// Median.
+    pub t_median_c: f64,
     /// Pixels without a finite temperature.
     pub n_undefined: u64,
+    /// The pixels asked for, in the order asked.
+    pub pixels: Vec<PixelTemperature>,
 }
 
-/// Reads a FLIR JPEG and summarises it.
-pub fn inspect(path: &Path) -> Result<Inspection> {
+/// The raw count and temperature of one pixel.
+#[derive(Debug, Clone, Serialize)]
+pub struct PixelTemperature {
+    /// Column.
+    pub u: u32,
+    /// Row.
+    pub v: u32,
+    /// Raw count.
+    pub raw: u16,
+    /// °C with the embedded settings; None where the formula has no finite value.
+    pub temperature_c: Option<f64>,
+}
+
+/// A temperature image, row-major, °C (None where undefined).
+#[derive(Debug, Clone)]
+pub struct TemperatureImage {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Per pixel.
+    pub temperature_c: Vec<Option<f64>>,
+}
+
+/// Reads a FLIR JPEG and summarises it with the camera's embedded settings; `pixels`
+/// (column, row) are reported one by one (an error names one outside the image).
+pub fn inspect(path: &Path, pixels: &[(u32, u32)]) -> Result<(Inspection, TemperatureImage)> {
     let img = read_flir_jpeg(path)?;
-    let temps: Vec<f64> = img.raw.iter().filter_map(|r| img.constants.temperature_c(*r as f64)).collect();
+    let all: Vec<Option<f64>> = img.raw.iter().map(|r| img.constants.temperature_c(*r as f64)).collect();
+    let mut temps: Vec<f64> = all.iter().flatten().copied().collect();
+    temps.sort_by(f64::total_cmp);
     let n = temps.len().max(1) as f64;
-    Ok(Inspection {
+    let median = match temps.len() {
+        0 => f64::NAN,
+        k if k % 2 == 1 => temps[k / 2],
+        k => 0.5 * (temps[k / 2 - 1] + temps[k / 2]),
+    };
+    let mut asked = Vec::new();
+    for &(u, v) in pixels {
+        if u >= img.width || v >= img.height {
+            return Err(Error::input(path, format!("pixel {u},{v} is outside the {}×{} raw image", img.width, img.height)));
+        }
+        let i = (v * img.width + u) as usize;
+        asked.push(PixelTemperature { u, v, raw: img.raw[i], temperature_c: all[i] });
+    }
+    let inspection = Inspection {
         file: path.display().to_string(),
         width: img.width,
         height: img.height,
@@ -261,10 +306,13 @@ pub fn inspect(path: &Path) -> Result<Inspection> {
         raw_min: img.raw.iter().copied().min().unwrap_or(0),
         raw_max: img.raw.iter().copied().max().unwrap_or(0),
         raw_mean: img.raw.iter().map(|v| *v as f64).sum::<f64>() / img.raw.len().max(1) as f64,
-        t_min_c: temps.iter().copied().fold(f64::INFINITY, f64::min),
-        t_max_c: temps.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        t_min_c: temps.first().copied().unwrap_or(f64::NAN),
+        t_max_c: temps.last().copied().unwrap_or(f64::NAN),
         t_mean_c: temps.iter().sum::<f64>() / n,
+        t_median_c: median,
         n_undefined: (img.raw.len() - temps.len()) as u64,
+        pixels: asked,
         constants: img.constants,
-    })
+    };
+    Ok((inspection, TemperatureImage { width: img.width, height: img.height, temperature_c: all }))
 }

@@ -1,21 +1,36 @@
-//! Pixel drawing for the PNG pictures: lines, points, a small bitmap font.
+//! Drawing on the PNG pictures: points, lines and text. Text is set in DejaVu Sans (embedded;
+//! its licence is `fonts/LICENSE-DejaVu.txt`) through plotters, so labels carry every letter
+//! and Δ, ε, °, ±.
+use plotters::prelude::*;
+use plotters::style::FontStyle;
 
-/// Draws `s` in the 3×5 bitmap font, `scale` pixels per dot, top-left at (x, y).
-pub fn text(img: &mut image::RgbImage, x: i64, y: i64, s: &str, scale: i64, colour: [u8; 3]) {
-    for (k, ch) in s.chars().enumerate() {
-        let Some((_, rows)) = GLYPHS.iter().find(|g| g.0 == ch.to_ascii_uppercase()) else { continue };
-        for (r, bits) in rows.iter().enumerate() {
-            for c in 0..3 {
-                if bits & (4 >> c) != 0 {
-                    for dy in 0..scale {
-                        for dx in 0..scale {
-                            put(img, x + k as i64 * 4 * scale + c * scale + dx, y + r as i64 * scale + dy, colour);
-                        }
-                    }
-                }
-            }
+/// The font family every picture's text is set in.
+pub const FAMILY: &str = "DejaVu Sans";
+
+static FONT: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
+
+/// Registers the embedded font with plotters (once per process).
+pub fn ensure_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_err() {
+            unreachable!("the embedded DejaVu Sans parses");
         }
-    }
+    });
+}
+
+/// Draws `s` with its top-left corner at (x, y), `size_px` pixels high, antialiased over
+/// what is there.
+pub fn text(img: &mut image::RgbImage, x: i64, y: i64, s: &str, size_px: u32, colour: [u8; 3]) {
+    ensure_font();
+    let (w, h) = img.dimensions();
+    let root = BitMapBackend::with_buffer(img.as_mut(), (w, h)).into_drawing_area();
+    let rgb = RGBColor(colour[0], colour[1], colour[2]);
+    let style = TextStyle::from((FAMILY, f64::from(size_px)).into_font()).color(&rgb);
+    let (x, y) = (x.clamp(i32::MIN as i64, i32::MAX as i64) as i32, y.clamp(i32::MIN as i64, i32::MAX as i64) as i32);
+    // Text outside the image is clipped by the backend; nothing else can fail on a buffer.
+    let _ = root.draw_text(s, &style, (x, y));
+    let _ = root.present();
 }
 
 /// Sets one pixel, ignoring positions outside the image.
@@ -37,43 +52,16 @@ pub fn line(img: &mut image::RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64
     }
 }
 
-const GLYPHS: &[(char, [u8; 5])] = &[
-    ('A', [2, 5, 7, 5, 5]),
-    ('B', [6, 5, 6, 5, 6]),
-    ('C', [3, 4, 4, 4, 3]),
-    ('D', [6, 5, 5, 5, 6]),
-    ('E', [7, 4, 6, 4, 7]),
-    ('F', [7, 4, 6, 4, 4]),
-    ('G', [3, 4, 5, 5, 3]),
-    ('H', [5, 5, 7, 5, 5]),
-    ('I', [7, 2, 2, 2, 7]),
-    ('K', [5, 5, 6, 5, 5]),
-    ('L', [4, 4, 4, 4, 7]),
-    ('M', [5, 7, 7, 5, 5]),
-    ('N', [6, 5, 5, 5, 5]),
-    ('O', [2, 5, 5, 5, 2]),
-    ('P', [6, 5, 6, 4, 4]),
-    ('R', [6, 5, 6, 5, 5]),
-    ('S', [3, 4, 2, 1, 6]),
-    ('T', [7, 2, 2, 2, 2]),
-    ('U', [5, 5, 5, 5, 7]),
-    ('V', [5, 5, 5, 5, 2]),
-    ('W', [5, 5, 7, 7, 5]),
-    ('Y', [5, 5, 2, 2, 2]),
-    ('0', [7, 5, 5, 5, 7]),
-    ('1', [2, 6, 2, 2, 7]),
-    ('2', [6, 1, 2, 4, 7]),
-    ('3', [6, 1, 2, 1, 6]),
-    ('4', [5, 5, 7, 1, 1]),
-    ('5', [7, 4, 6, 1, 6]),
-    ('6', [3, 4, 7, 5, 7]),
-    ('7', [7, 1, 2, 2, 2]),
-    ('8', [7, 5, 7, 5, 7]),
-    ('9', [7, 5, 7, 1, 6]),
-    ('.', [0, 0, 0, 0, 2]),
-    ('-', [0, 0, 7, 0, 0]),
-    ('+', [0, 2, 7, 2, 0]),
-    ('%', [5, 1, 2, 4, 5]),
-    ('=', [0, 7, 0, 7, 0]),
-    (':', [0, 2, 0, 2, 0]),
-];
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_puts_glyphs_where_asked() {
+        let mut img = image::RgbImage::from_pixel(120, 40, image::Rgb([255, 255, 255]));
+        text(&mut img, 10, 10, "ΔT 20 °C", 16, [0, 0, 0]);
+        let dark: Vec<(u32, u32)> = img.enumerate_pixels().filter(|(_, _, p)| p.0[0] < 128).map(|(x, y, _)| (x, y)).collect();
+        assert!(dark.len() > 40, "{} dark pixels", dark.len());
+        assert!(dark.iter().all(|&(x, y)| (8..120).contains(&x) && (8..32).contains(&y)), "glyphs outside their box");
+    }
+}

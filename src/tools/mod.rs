@@ -8,3 +8,4 @@ pub mod plan;
 pub mod register;
 pub mod render;
 pub mod sensitivity;
+pub mod thermal;

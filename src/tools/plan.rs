@@ -1,4 +1,4 @@
-//! `thermoflow plan`: head poses for full coverage of the range of motion (seed 000,
+//! `thermoflow plan`: head poses for full coverage of the range of motion (the tri-modal scanning paper,
 //! Algorithm 1) and a visiting order (TSP heuristic), as CSV / JSON and a picture of the
 //! frusta on the sphere with the tour. Kernels in `thermoflow_operators::planning`.
 use crate::error::{Error, Result};
@@ -113,7 +113,7 @@ pub fn make_plan(fov: Fov, rom: [f64; 2], overlap: f64, weights: [f64; 2], given
 }
 
 impl Plan {
-    /// `index,yaw_deg,pitch_deg` in visiting order (DESIGN §6).
+    /// `index,yaw_deg,pitch_deg` in visiting order (docs/commands.md).
     pub fn csv(&self) -> String {
         let mut s = String::from("index,yaw_deg,pitch_deg\n");
         for p in &self.poses {
@@ -192,14 +192,20 @@ impl Plan {
                     put(&mut img, *x as i64 + dx, *y as i64 + dy, [0, 0, 0]);
                 }
             }
-            text(&mut img, *x as i64 + 6, *y as i64 - 12, &p.index.to_string(), 2, [0, 0, 0]);
+            text(&mut img, *x as i64 + 6, *y as i64 - 16, &p.index.to_string(), 13, [0, 0, 0]);
         }
         text(
             &mut img,
             12,
             12,
-            &format!("{} POSES  FOV {} {}  OVERLAP {}", self.poses.len(), self.fov_deg[0], self.fov_deg[1], self.overlap),
-            2,
+            &format!(
+                "{} poses · field of view {}° × {}° · overlap {} %",
+                self.poses.len(),
+                self.fov_deg[0],
+                self.fov_deg[1],
+                self.overlap * 100.0
+            ),
+            15,
             [0, 0, 0],
         );
         crate::output::sink::write_atomic(path, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(path, e)))

@@ -1,6 +1,6 @@
 //! `thermoflow render`: the pictures a surveyor looks at, per room, from a run's tables.
 //!
-//! * `panorama_<room>.png`: the room seen from the rig (seed 002, Eq. 3): azimuth across,
+//! * `panorama_<room>.png`: the room seen from the rig (the element recognition paper, Eq. 3): azimuth across,
 //!   elevation down, `step_deg` per pixel, each pixel the temperature of the nearest point
 //!   (z-buffer on range) of every scan, holes filled from neighbours; a colour bar in °C.
 //! * `ceiling_<room>.png`: the ceiling slice (the top `CEILING_SLICE_M` of the room) seen from
@@ -167,9 +167,10 @@ fn colour_bar(img: &mut image::RgbImage, range: [f32; 2]) {
     for k in 0..=4 {
         let x = x0 + (x1 - x0 - 1) * k / 4;
         let t = range[0] + (range[1] - range[0]) * k as f32 / 4.0;
-        let label = format!("{t:.1} C");
-        let tx = (x - label.len() as i64 * 4).clamp(0, w - label.len() as i64 * 8);
-        text(img, tx, top + 22, &label, 2, [230, 230, 230]);
+        let label = format!("{t:.1} °C");
+        let width = label.chars().count() as i64 * 7;
+        let tx = (x - width / 2).clamp(0, (w - width).max(0));
+        text(img, tx, top + 20, &label, 13, [230, 230, 230]);
     }
 }
 
@@ -269,7 +270,7 @@ pub fn ceiling(
                 put(&mut img, (px + (RING_PX + dr) * co).round() as i64, (py + (RING_PX + dr) * s).round() as i64, col);
             }
         }
-        text(&mut img, (px + RING_PX + 3.0) as i64, (py - RING_PX) as i64, &e.element.to_string(), 2, col);
+        text(&mut img, (px + RING_PX + 3.0) as i64, (py - RING_PX - 4.0) as i64, &e.element.to_string(), 13, col);
         markers.push(Marker { element: e.element, kind: e.kind.clone(), truth: false, px, py });
     }
     colour_bar(&mut img, range);

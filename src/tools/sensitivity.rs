@@ -1,9 +1,8 @@
 //! `thermoflow sensitivity`: how the object temperature of one raw count moves when one
-//! scene parameter changes and the others stay at the seed's indoor values (seed 000, Fig. 10:
+//! scene parameter changes and the others stay at the seed's indoor values (the tri-modal scanning paper, Fig. 10:
 //! ε = 0.9, T_refl = T_atm = 20 °C, RH = 60 %, d = 3 m), for both atmosphere models. Writes a
 //! CSV table and a PNG plot.
 use crate::error::{Error, Result};
-use crate::tools::draw::{line, text};
 use serde::Serialize;
 use std::path::Path;
 use thermoflow_operators::radiometry::{AtmosphereConstants, AtmosphereModel, Celsius, PlanckConstants, Radiometry, Scene};
@@ -93,47 +92,70 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
     }
     let p = dir.join("sensitivity.csv");
     crate::output::sink::write_atomic(&p, |f| std::io::Write::write_all(f, csv.as_bytes()).map_err(|e| Error::output(&p, e)))?;
-    let img = plot(rows);
     let p = dir.join("sensitivity.png");
+    let img = plot(rows).map_err(|e| Error::output(&p, format!("chart: {e}")))?;
     crate::output::sink::write_atomic(&p, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(&p, e)))
 }
 
 /// Four panels (one per parameter): ΔT against the parameter, two-path red, single-path blue.
-fn plot(rows: &[Row]) -> image::RgbImage {
-    let (pw, ph) = (460i64, 320i64);
-    let mut img = image::RgbImage::from_pixel(2 * pw as u32, 2 * ph as u32, image::Rgb([255, 255, 255]));
-    let titles = [
-        ("emissivity", "EMISSIVITY"),
-        ("reflected_temp_c", "REFLECTED TEMPERATURE C"),
-        ("relative_humidity", "RELATIVE HUMIDITY"),
-        ("distance_m", "DISTANCE M"),
-    ];
-    for (k, (param, title)) in titles.iter().enumerate() {
-        let (ox, oy) = ((k as i64 % 2) * pw, (k as i64 / 2) * ph);
-        let (l, r, t, b) = (ox + 70, ox + pw - 20, oy + 40, oy + ph - 40);
-        let sel: Vec<&Row> = rows.iter().filter(|x| x.parameter == *param).collect();
-        let (xmin, xmax) = sel.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, x| (a.0.min(x.value), a.1.max(x.value)));
-        let ymax = sel.iter().map(|x| x.delta_k.abs()).fold(1e-6, f64::max) * 1.1;
-        let to_px = |x: f64, y: f64| {
-            (l as f64 + (x - xmin) / (xmax - xmin) * (r - l) as f64, (t + b) as f64 / 2.0 - y / ymax * (b - t) as f64 / 2.0)
-        };
-        let grey = [120, 120, 120];
-        line(&mut img, (l as f64, t as f64), (l as f64, b as f64), grey);
-        line(&mut img, (l as f64, b as f64), (r as f64, b as f64), grey);
-        line(&mut img, to_px(xmin, 0.0), to_px(xmax, 0.0), [200, 200, 200]);
-        text(&mut img, l, oy + 12, title, 3, [0, 0, 0]);
-        text(&mut img, l - 6, b + 10, &format!("{xmin}"), 2, [0, 0, 0]);
-        text(&mut img, r - 40, b + 10, &format!("{xmax}"), 2, [0, 0, 0]);
-        text(&mut img, ox + 4, t, &format!("+{ymax:.3}"), 2, [0, 0, 0]);
-        text(&mut img, ox + 4, b - 10, &format!("-{ymax:.3}"), 2, [0, 0, 0]);
-        text(&mut img, ox + 4, (t + b) / 2 - 5, "DT K", 2, [0, 0, 0]);
-        for (model, colour) in [("two-path", [220, 40, 40]), ("single-path", [40, 80, 220])] {
-            let pts: Vec<(f64, f64)> = sel.iter().filter(|x| x.model == model).map(|x| to_px(x.value, x.delta_k)).collect();
-            for w in pts.windows(2) {
-                line(&mut img, w[0], w[1], colour);
+/// The four sweeps as a 2×2 chart: ΔT of the object temperature against each parameter,
+/// one line per atmosphere model.
+fn plot(rows: &[Row]) -> std::result::Result<image::RgbImage, String> {
+    use plotters::prelude::*;
+    crate::tools::draw::ensure_font();
+    let f = crate::tools::draw::FAMILY;
+    let (w, h) = (1000u32, 720u32);
+    let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
+    {
+        let root = BitMapBackend::with_buffer(img.as_mut(), (w, h)).into_drawing_area();
+        let panels = [
+            ("emissivity", "emissivity ε", 1.0),
+            ("reflected_temp_c", "reflected temperature (°C)", 1.0),
+            ("relative_humidity", "relative humidity (%)", 100.0),
+            ("distance_m", "distance (m)", 1.0),
+        ];
+        let e = |e: &dyn std::fmt::Display| e.to_string();
+        for (area, (param, label, scale)) in root.split_evenly((2, 2)).iter().zip(panels) {
+            let sel: Vec<&Row> = rows.iter().filter(|x| x.parameter == param).collect();
+            let (lo, hi) = sel.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, x| (a.0.min(x.value * scale), a.1.max(x.value * scale)));
+            if !(lo < hi) {
+                continue;
             }
+            let ymax = sel.iter().map(|x| x.delta_k.abs()).fold(1e-3, f64::max) * 1.15;
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("ΔT against {label}"), (f, 17))
+                .margin(12)
+                .x_label_area_size(42)
+                .y_label_area_size(64)
+                .build_cartesian_2d(lo..hi, -ymax..ymax)
+                .map_err(|x| e(&x))?;
+            chart
+                .configure_mesh()
+                .x_desc(label)
+                .y_desc("ΔT (K)")
+                .label_style((f, 13))
+                .axis_desc_style((f, 14))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(|x| e(&x))?;
+            for (model, colour) in [("two-path", RGBColor(220, 40, 40)), ("single-path", RGBColor(40, 80, 220))] {
+                let line: Vec<(f64, f64)> = sel.iter().filter(|x| x.model == model).map(|x| (x.value * scale, x.delta_k)).collect();
+                chart
+                    .draw_series(LineSeries::new(line, colour.stroke_width(2)))
+                    .map_err(|x| e(&x))?
+                    .label(model)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(160, 160, 160))
+                .label_font((f, 13))
+                .draw()
+                .map_err(|x| e(&x))?;
         }
+        root.present().map_err(|x| e(&x))?;
     }
-    text(&mut img, pw - 150, 2 * ph - 16, "RED: TWO-PATH  BLUE: SINGLE-PATH", 2, [0, 0, 0]);
-    img
+    Ok(img)
 }
