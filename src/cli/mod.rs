@@ -27,42 +27,51 @@ pub struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Process a campaign into points and scans tables (no CAMPAIGN: the built-in demo).
+    /// Process a campaign (no CAMPAIGN: the built-in demo): reads its campaign.toml,
+    /// calibration.toml and rooms/*/scans/*; writes OUT/points, scans, elements and
+    /// element_points (Parquet) and OUT/run.json, recomputing only what changed since the last
+    /// run on OUT.
     Run(run::Args),
 
-    /// Pipeline specs: show the graph and every parameter.
+    /// Pipeline specs: a spec's graph and every parameter, or the whole reference.
     #[command(subcommand)]
     Pipeline(pipeline::Command),
 
-    /// Camera-model tools.
+    /// Camera-model tools: projection batches, rectified images.
     #[command(subcommand)]
     Camera(camera::Command),
 
-    /// Calibration of the rig from measurements.
+    /// Calibration of the rig from measurements: intrinsics, extrinsics, targets, the head;
+    /// results printed, and written into calibration.toml with --write/--calibration.
     #[command(subcommand)]
     Calibrate(calibrate::Command),
 
-    /// Thermal-image tools.
+    /// Thermal-image tools: FLIR radiometric JPEGs, raw → temperature batches.
     #[command(subcommand)]
     Thermal(thermal::Command),
 
-    /// Object temperature against ε, reflected temperature, humidity and distance (the tri-modal scanning paper's Fig. 10):
-    /// a CSV table and a PNG plot.
+    /// How the object temperature moves with ε, reflected temperature, humidity and distance
+    /// (the tri-modal scanning paper's Fig. 10): writes OUT/sensitivity.csv and a chart,
+    /// OUT/sensitivity.png.
     Sensitivity(sensitivity::Args),
 
-    /// Metrics of a run against a synthetic campaign's ground truth (docs/campaign-format.md).
+    /// Metrics of a run against a synthetic campaign's ground truth: reads the run's tables and
+    /// the campaign's ground_truth/; prints visibility, temperature, pose and element metrics
+    /// (and writes them as JSON with --json).
     Eval(eval::Args),
 
     /// Euclidean connected components of a CSV point set (columns x, y, z) with the engine's
     /// incremental clustering; prints `point,cluster` (cluster empty below --min-points).
     Cluster(cluster::Args),
 
-    /// PNG pictures of a run per room: a temperature panorama from the rig (the element recognition paper's Eq. 3)
-    /// and the ceiling seen from below with the detected (and true) elements.
+    /// Pictures of a run, per room: reads the run's tables; writes a temperature panorama
+    /// from the rig (the element recognition paper's Eq. 3) and the ceiling seen from below
+    /// with the detected (and true) elements, as PNG with a JSON of the markers.
     Render(render::Args),
 
-    /// Head poses covering the range of motion (the tri-modal scanning paper's Algorithm 1) and a visiting order
-    /// of least weighted travel; CSV `index,yaw_deg,pitch_deg` in visiting order on stdout.
+    /// Head poses covering the range of motion (the tri-modal scanning paper's Algorithm 1)
+    /// and a visiting order of least weighted travel; prints CSV `index,yaw_deg,pitch_deg` in
+    /// visiting order (or JSON), optionally a PNG of the frusta and the tour.
     Plan(plan::Args),
 
     /// A room's [station] from control points (CSV `name,station_x,station_y,station_z,
@@ -70,7 +79,9 @@ enum Command {
     /// (Umeyama); prints residuals; `--write` puts rotation/translation into room.toml.
     RegisterStations(register_stations::Args),
 
-    /// Write a synthetic campaign with ground truth.
+    /// Write a synthetic campaign with ground truth into OUT: rooms with walls, furniture,
+    /// lights, cooling panels, pipes, a radiator and a low-emissivity board, scanned by a
+    /// simulated rig (LiDAR noise, lens distortion, parallax, thermal noise).
     Synth(synth::Args),
 }
 

@@ -20,7 +20,7 @@
 use crate::elements::{self, GridKey, ScanSelection};
 use crate::engine::admission;
 use crate::engine::layout::Layout;
-use crate::engine::loader::{self, Handoff, Slot, Unit, Work};
+use crate::engine::loader::{self, Handoff, Slot, Unit};
 use crate::error::{Error, Result};
 use crate::incremental::weightcache::Weights;
 use crate::output::records::ScanOutcome;
@@ -382,12 +382,18 @@ pub fn run_scans(
     Ok(all)
 }
 
+/// A registered scan with its surface (or why it was skipped).
+type Surfaced = std::result::Result<process::RegisteredScan, crate::output::records::Skipped>;
+
 /// Operator "Gather room": holds a room's scans until all of its units arrived (or the input
 /// ends), then attaches the room's surfaces to each of them (see [`process::attach_room`]).
-fn gather_rooms<'scope>(stream: StreamVec<'scope, u64, Work>, room_units: Arc<HashMap<String, usize>>) -> StreamVec<'scope, u64, Work> {
+fn gather_rooms<'scope>(
+    stream: StreamVec<'scope, u64, Surfaced>,
+    room_units: Arc<HashMap<String, usize>>,
+) -> StreamVec<'scope, u64, Surfaced> {
     stream
         .unary_frontier(Pipeline, "Gather room", move |_cap, _info| {
-            let mut stash: BTreeMap<String, (Capability<u64>, Vec<Work>)> = BTreeMap::new();
+            let mut stash: BTreeMap<String, (Capability<u64>, Vec<Surfaced>)> = BTreeMap::new();
             move |(input, frontier), output| {
                 input.for_each_stamp(|cap, data| {
                     if let Some(cap) = cap.retain_least(output.output_index()) {

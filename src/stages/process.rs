@@ -47,12 +47,12 @@ struct RoomMember {
 
 /// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
 /// with all records of the rooms this worker holds.
-pub fn attach_room(works: Vec<Result<ScanWork, Skipped>>) -> Vec<Result<ScanWork, Skipped>> {
+pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>) -> Vec<Result<RegisteredScan, Skipped>> {
     let mut rooms: std::collections::BTreeMap<String, RoomSurface> = Default::default();
     for w in works.iter().flatten() {
         rooms.entry(w.scan.room.clone()).or_default().members.push(RoomMember {
             scan: w.scan.scan.clone(),
-            room_from_lidar: w.room_from_lidar.expect("register ran"),
+            room_from_lidar: w.room_from_lidar,
             xyz: w.lidar.xyz.clone(),
             spacing_rad: w.spacing_rad,
             rgb: w.rgb.clone(),
@@ -113,7 +113,6 @@ pub struct ScanWork {
     tir: Arc<RawImage>,
     /// Constants embedded in a radiometric tir.jpg.
     embedded: Option<crate::input::flir::FlirConstants>,
-    room_from_lidar: Option<Transform<Room, Lidar>>,
     xyz_room: Vec<[f64; 3]>,
     range_m: Vec<f32>,
     spacing_rad: f64,
@@ -121,8 +120,6 @@ pub struct ScanWork {
     cached: Option<crate::incremental::meshcache::Entry>,
     mesh: Option<ScanMesh>,
     room: Option<Arc<RoomSurface>>,
-    rgb_cols: Option<CameraColumns<[u8; 3]>>,
-    tir_cols: Option<CameraColumns<f64>>,
     /// Distance TIR camera → point, metres (for radiometry).
     tir_distance: Vec<f64>,
     emissivity: Vec<f32>,
@@ -154,6 +151,12 @@ struct CameraColumns<S> {
     n_occluded: u64,
 }
 
+impl<S> Default for CameraColumns<S> {
+    fn default() -> Self {
+        Self { pixel: Vec::new(), visible: Vec::new(), sample: Vec::new(), n_occluded: 0 }
+    }
+}
+
 impl<S: Clone> CameraColumns<S> {
     /// The columns of a camera the pipeline does not use: null pixels and samples, nothing
     /// visible.
@@ -161,6 +164,50 @@ impl<S: Clone> CameraColumns<S> {
         Self { pixel: vec![None; n], visible: vec![false; n], sample: vec![None; n], n_occluded: 0 }
     }
 }
+
+/// A scan after stage "Register": the loaded scan with its room-frame transform (stages
+/// "Surface" and "Gather room" add its surfaces). Reads through to the loaded scan.
+#[derive(Debug)]
+pub struct RegisteredScan {
+    work: ScanWork,
+    room_from_lidar: Transform<Room, Lidar>,
+}
+
+/// A scan after stage "Project RGB": its RGB columns (null ones when the pipeline does not
+/// project into the RGB camera, or kept ones in a rerun).
+#[derive(Debug)]
+pub struct RgbScan {
+    registered: RegisteredScan,
+    rgb_cols: CameraColumns<[u8; 3]>,
+}
+
+/// A scan after stage "Project TIR": projected into both cameras; the record of the stages
+/// "Fuse", "Planck", "Thermal points" and "Write points".
+#[derive(Debug)]
+pub struct ProjectedScan {
+    rgb: RgbScan,
+    tir_cols: CameraColumns<f64>,
+}
+
+/// Each stage's record reads (and writes) through to the record it extends.
+macro_rules! extends {
+    ($outer:ty, $field:ident, $inner:ty) => {
+        impl std::ops::Deref for $outer {
+            type Target = $inner;
+            fn deref(&self) -> &$inner {
+                &self.$field
+            }
+        }
+        impl std::ops::DerefMut for $outer {
+            fn deref_mut(&mut self) -> &mut $inner {
+                &mut self.$field
+            }
+        }
+    };
+}
+extends!(RegisteredScan, work, ScanWork);
+extends!(RgbScan, registered, RegisteredScan);
+extends!(ProjectedScan, rgb, RgbScan);
 
 /// Stage "Load scan": pose, LiDAR and the images the pipeline uses, validated against the
 /// calibration.
@@ -229,15 +276,12 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         rgb,
         tir,
         embedded,
-        room_from_lidar: None,
         xyz_room: Vec::new(),
         range_m: Vec::new(),
         spacing_rad: 0.0,
         cached,
         mesh: None,
         room: None,
-        rgb_cols: None,
-        tir_cols: None,
         tir_distance: Vec::with_capacity(n),
         emissivity: Vec::new(),
         temperature_c: Vec::new(),
@@ -300,7 +344,7 @@ fn read_kept(path: &Path, file: bytes::Bytes, what: Recompute, n: usize) -> Resu
 }
 
 /// Stage "Register": rig kinematics (docs/campaign-format.md) and the room's station transform.
-pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+pub fn register(ctx: &RunContext, mut w: ScanWork) -> RegisteredScan {
     let t0 = Instant::now();
     let room = ctx.room(&w.scan.room);
     let rig = ctx.heads.get(&w.scan.room).unwrap_or(&ctx.campaign.calibration.rig);
@@ -315,14 +359,13 @@ pub fn register(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
     if w.redo.is_none() {
         w.range_m = w.lidar.xyz.par_iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() as f32).collect();
     }
-    w.room_from_lidar = Some(room_from_lidar);
     w.times.register = t0.elapsed().as_secs_f64();
-    w
+    RegisteredScan { work: w, room_from_lidar }
 }
 
 /// Stage "Surface": the LiDAR's angular point spacing and, when a camera's occlusion test
 /// uses it, the scan's surface mesh.
-pub fn surface(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+pub fn surface(ctx: &RunContext, mut w: RegisteredScan) -> RegisteredScan {
     let t0 = Instant::now();
     // A partial recomputation keeps the geometry, so the spacing is the stored one; one that
     // projects into neither camera needs no mesh.
@@ -382,7 +425,7 @@ fn project<I: SampleAt + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     scope: OccluderScope,
-    w: &ScanWork,
+    w: &RegisteredScan,
     sampling: Sampling,
     image: &I,
 ) -> (CameraColumns<I::Value>, Vec<Projected>) {
@@ -390,8 +433,8 @@ fn project<I: SampleAt + Sync>(
     let params = &VisibilityParams { surface_taps: sampling == Sampling::Bilinear, ..*params };
     // The room's other scans, mapped into this scan's LiDAR frame.
     let mut others: Vec<(Vec<[f64; 3]>, &RoomMember)> = Vec::new();
-    if let (OccluderScope::Room, Some(room), Some(here)) = (scope, &w.room, w.room_from_lidar) {
-        let lidar_from_room = here.inverse();
+    if let (OccluderScope::Room, Some(room)) = (scope, &w.room) {
+        let lidar_from_room = w.room_from_lidar.inverse();
         for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
             let (r, t) = (lidar_from_room * m.room_from_lidar).matrix_parts();
             others.push((m.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect(), m));
@@ -409,16 +452,15 @@ fn project<I: SampleAt + Sync>(
 }
 
 /// Stage "Project RGB": visibility-checked projection and nearest-pixel colour.
-pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+pub fn project_rgb(ctx: &RunContext, mut w: RegisteredScan) -> RgbScan {
     let t0 = Instant::now();
     if !ctx.params.rgb.on {
-        w.rgb_cols = Some(CameraColumns::absent(w.lidar.len()));
-        return w;
+        let rgb_cols = CameraColumns::absent(w.lidar.len());
+        return RgbScan { registered: w, rgb_cols };
     }
-    if let Some(r) = w.redo.as_ref().filter(|r| !r.what.rgb) {
+    if let Some(n_occluded) = w.redo.as_ref().filter(|r| !r.what.rgb).map(|r| r.old.n_rgb_occluded) {
         // Kept: the stored columns are copied as they are.
-        w.rgb_cols = Some(CameraColumns { pixel: Vec::new(), visible: Vec::new(), sample: Vec::new(), n_occluded: r.old.n_rgb_occluded });
-        return w;
+        return RgbScan { registered: w, rgb_cols: CameraColumns { n_occluded, ..Default::default() } };
     }
     let (cols, _) = project(
         &ctx.campaign.calibration.rgb,
@@ -428,26 +470,27 @@ pub fn project_rgb(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
         ctx.params.rgb.sampling,
         w.rgb.as_ref(),
     );
-    w.rgb_cols = Some(cols);
     w.rgb = Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() });
     w.times.project_rgb = t0.elapsed().as_secs_f64();
-    w
+    RgbScan { registered: w, rgb_cols: cols }
 }
 
 /// Stage "Project TIR": visibility-checked projection, nearest-pixel raw count and the
 /// radiometric distance of each point.
-pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
     let t0 = Instant::now();
     if !ctx.params.tir.on {
-        w.tir_cols = Some(CameraColumns::absent(w.lidar.len()));
-        return w;
+        let tir_cols = CameraColumns::absent(w.lidar.len());
+        return ProjectedScan { rgb: w, tir_cols };
     }
-    if let Some(r) = w.redo.as_ref().filter(|r| !r.what.tir) {
+    let kept = w.redo.as_ref().filter(|r| !r.what.tir).map(|r| {
         use arrow_array::{cast::AsArray, types::UInt16Type};
         // Kept: the stored columns are copied; the raw counts feed new temperatures.
         let raw = r.columns.column_by_name("tir_raw").expect("read_kept reads tir_raw").as_primitive::<UInt16Type>();
         let sample = raw.iter().map(|v| v.map(f64::from)).collect();
-        w.tir_cols = Some(CameraColumns { pixel: Vec::new(), visible: Vec::new(), sample, n_occluded: r.old.n_tir_occluded });
+        CameraColumns { sample, n_occluded: r.old.n_tir_occluded, ..Default::default() }
+    });
+    if let Some(tir_cols) = kept {
         // The radiometric distance exactly as the projection computes it.
         let (rot, trans) = ctx.campaign.calibration.tir.camera_from_lidar.matrix_parts();
         w.tir_distance = w
@@ -460,7 +503,7 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
             })
             .collect();
         w.times.project_tir = t0.elapsed().as_secs_f64();
-        return w;
+        return ProjectedScan { rgb: w, tir_cols };
     }
     let (cols, proj) = project(
         &ctx.campaign.calibration.tir,
@@ -477,10 +520,9 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
             (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
         })
         .collect();
-    w.tir_cols = Some(cols);
     w.tir = Arc::new(RawImage { width: 0, height: 0, data: Vec::new() });
     w.times.project_tir = t0.elapsed().as_secs_f64();
-    w
+    ProjectedScan { rgb: w, tir_cols: cols }
 }
 
 /// The views of a scan's points that other scans' cameras of the room add: per point, the
@@ -488,12 +530,13 @@ pub fn project_tir(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 fn other_views<S: Copy + Send + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
-    w: &ScanWork,
+    w: &RegisteredScan,
     visible: &[usize],
     sample: impl Fn(&RoomMember, &Projected) -> Option<(S, f64)> + Sync,
 ) -> Vec<Vec<(View, S)>> {
     let mut views: Vec<Vec<(View, S)>> = vec![Vec::new(); visible.len()];
-    let (Some(room), Some(here)) = (&w.room, w.room_from_lidar) else { return views };
+    let Some(room) = &w.room else { return views };
+    let here = w.room_from_lidar;
     let pose = setup.camera_from_lidar.matrix_parts();
     let centre_in_lidar = setup.camera_from_lidar.inverse().apply([0.0; 3]);
     let normals = w.mesh.as_ref().map(|m| &m.normals);
@@ -534,7 +577,7 @@ fn fuse_camera<S: Copy + Send + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     mode: Fusion,
-    w: &ScanWork,
+    w: &RegisteredScan,
     cols: &mut CameraColumns<S>,
     key: impl Fn(&S) -> f64 + Sync,
     sample: impl Fn(&RoomMember, &Projected) -> Option<S> + Sync,
@@ -572,23 +615,23 @@ fn fuse_camera<S: Copy + Send + Sync>(
 /// Stage "Fuse views": with multi-view fusion on, each visible point's colour and raw count
 /// may come from another scan's camera of the room (see [`Fusion`]); the radiometric
 /// distance follows the chosen TIR view. A no-op otherwise.
-pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+pub fn fuse(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let t0 = Instant::now();
     let p = &ctx.params;
     let cal = &ctx.campaign.calibration;
     if p.rgb.on && p.rgb.fusion != Fusion::Off && w.room.is_some() {
-        let mut cols = w.rgb_cols.take().expect("project_rgb runs before fuse");
+        let mut cols = std::mem::take(&mut w.rgb_cols);
         let luminance = |c: &[u8; 3]| 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
         fuse_camera(&cal.rgb, &p.rgb.visibility, p.rgb.fusion, &w, &mut cols, luminance, |m, pr| m.rgb.at(p.rgb.sampling, pr));
-        w.rgb_cols = Some(cols);
+        w.rgb_cols = cols;
     }
     if p.tir.on && p.tir.fusion != Fusion::Off && w.room.is_some() {
-        let mut cols = w.tir_cols.take().expect("project_tir runs before fuse");
+        let mut cols = std::mem::take(&mut w.tir_cols);
         let replaced = fuse_camera(&cal.tir, &p.tir.visibility, p.tir.fusion, &w, &mut cols, |r| *r, |m, pr| m.tir.at(p.tir.sampling, pr));
         for (i, d) in replaced {
             w.tir_distance[i] = d;
         }
-        w.tir_cols = Some(cols);
+        w.tir_cols = cols;
     }
     w.room = None;
     w.times.fuse = t0.elapsed().as_secs_f64();
@@ -597,13 +640,15 @@ pub fn fuse(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 
 /// Stage "Planck": per-point emissivity (by label) and object temperature (two-path or
 /// single-path, docs/radiometry.md). Undefined results are null and counted.
-pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let t0 = Instant::now();
-    if let Some(r) = w.redo.as_ref().filter(|r| !r.what.thermal) {
+    let kept = w.redo.as_ref().filter(|r| !r.what.thermal).map(|r| {
         use arrow_array::{cast::AsArray, types::Float32Type};
         let t = r.columns.column_by_name("temperature_c").expect("read_kept reads temperature_c").as_primitive::<Float32Type>();
-        w.temperature_c = t.iter().collect();
-        w.n_undefined = r.old.n_temperature_undefined;
+        (t.iter().collect(), r.old.n_temperature_undefined)
+    });
+    if let Some((temperature_c, n_undefined)) = kept {
+        (w.temperature_c, w.n_undefined) = (temperature_c, n_undefined);
         w.times.planck = t0.elapsed().as_secs_f64();
         return w;
     }
@@ -634,7 +679,7 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
             }
         })
         .collect();
-    let tir = w.tir_cols.as_ref().expect("project_tir runs before planck");
+    let tir = &w.tir_cols;
     let scene_for =
         |e: f64| Scene { emissivity: e, reflected: th.reflected, atmosphere: th.atmosphere, relative_humidity: th.relative_humidity };
     let uniform_e = w.emissivity.first().filter(|e0| w.emissivity.iter().all(|e| e == *e0)).copied();
@@ -676,11 +721,11 @@ pub fn planck(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
 
 /// Stage "Thermal points": the scan's points with a temperature, in the room frame, for the
 /// room-level hot/cold selection of the element recognition.
-pub fn thermal_points(ctx: &RunContext, mut w: ScanWork) -> ScanWork {
+pub fn thermal_points(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let t0 = Instant::now();
     let room = ctx.room_index(&w.scan.room);
     let scan = ctx.campaign.rooms[room as usize].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
-    let room_from_lidar = w.room_from_lidar.expect("register runs before");
+    let room_from_lidar = w.room_from_lidar;
     let points = ThermalPoints::from_scan(&w.temperature_c, &w.lidar.xyz, &w.xyz_room, room_from_lidar.matrix_parts());
     let origin = room_from_lidar.apply([0.0, 0.0, 0.0]);
     w.thermal =
@@ -739,7 +784,7 @@ fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
 
 /// Builds the columns of a scan's points table (docs/tables.md) of the groups in `build`, in
 /// schema order.
-fn points_columns(w: &ScanWork, build: Recompute, geometry: bool) -> Vec<ArrayRef> {
+fn points_columns(w: &ProjectedScan, build: Recompute, geometry: bool) -> Vec<ArrayRef> {
     let n = w.lidar.len();
     let mut columns: Vec<ArrayRef> = Vec::new();
     let uv = |cols: &[Option<(f32, f32)>], k: usize| {
@@ -766,7 +811,7 @@ fn points_columns(w: &ScanWork, build: Recompute, geometry: bool) -> Vec<ArrayRe
         ]);
     }
     if build.rgb {
-        let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
+        let rgb = &w.rgb_cols;
         let mut chans = [UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n)];
         for s in &rgb.sample {
             for (k, b) in chans.iter_mut().enumerate() {
@@ -784,7 +829,7 @@ fn points_columns(w: &ScanWork, build: Recompute, geometry: bool) -> Vec<ArrayRe
         ]);
     }
     if build.tir {
-        let tir = w.tir_cols.as_ref().expect("project_tir ran");
+        let tir = &w.tir_cols;
         let mut raw = UInt16Builder::with_capacity(n);
         raw.extend(tir.sample.iter().map(|r| r.map(|r| r.round().clamp(0.0, 65535.0) as u16)));
         columns.extend([uv(&tir.pixel, 0), uv(&tir.pixel, 1), Arc::new(BooleanArray::from(tir.visible.clone())), Arc::new(raw.finish())]);
@@ -798,7 +843,7 @@ fn points_columns(w: &ScanWork, build: Recompute, geometry: bool) -> Vec<ArrayRe
 }
 
 /// Builds the points table of a scan (docs/tables.md).
-fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
+fn points_batch(w: &ProjectedScan) -> Result<RecordBatch> {
     let columns = points_columns(w, Recompute { rgb: true, tir: true, thermal: true }, true);
     RecordBatch::try_new(schema::points(), columns).map_err(|e| Error::Internal(format!("points batch: {e}")))
 }
@@ -807,10 +852,9 @@ fn points_batch(w: &ScanWork) -> Result<RecordBatch> {
 /// scan's summary.
 /// With `committer`, the partition's fsync and rename are left to it (its failures are the
 /// caller's to report).
-pub fn write_points(ctx: &RunContext, mut w: ScanWork, committer: Option<&crate::output::sink::Committer>) -> ScanOutcome {
+pub fn write_points(ctx: &RunContext, mut w: ProjectedScan, committer: Option<&crate::output::sink::Committer>) -> ScanOutcome {
     let t0 = Instant::now();
-    let rgb = w.rgb_cols.as_ref().expect("project_rgb ran");
-    let tir = w.tir_cols.as_ref().expect("project_tir ran");
+    let (rgb, tir) = (&w.rgb_cols, &w.tir_cols);
     let temps = w.temperature_c.iter().flatten();
     let t_min = temps.clone().copied().reduce(f32::min);
     let t_max = temps.copied().reduce(f32::max);
@@ -833,7 +877,7 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork, committer: Option<&crate:
         n_temperature_undefined: w.n_undefined,
         t_min_c: t_min,
         t_max_c: t_max,
-        lidar_to_world: w.room_from_lidar.expect("register ran").to_row_major().to_vec(),
+        lidar_to_world: w.room_from_lidar.to_row_major().to_vec(),
         spacing_rad: w.spacing_rad,
         times: StageTimes::default(),
         thermal: None,
@@ -867,7 +911,7 @@ pub fn write_points(ctx: &RunContext, mut w: ScanWork, committer: Option<&crate:
         return ScanOutcome::Skipped(Skipped { room: w.scan.room.clone(), scan: w.scan.scan.clone(), error: e.to_string() });
     }
     w.times.write = t0.elapsed().as_secs_f64();
-    summary.times = w.times;
+    summary.times = std::mem::take(&mut w.times);
     summary.thermal = w.thermal.take();
     ScanOutcome::Done(summary)
 }
