@@ -168,7 +168,7 @@ fn hash_or_error(r: Result<String>) -> String {
 fn scan_inputs(scan: &ScanRef, params: &StageParams) -> ScanInputs {
     let file = |stem: &str, exts: &[&str]| hash_or_error(find_file(&scan.dir, stem, exts).and_then(|p| hash_file(&p)));
     ScanInputs {
-        lidar: file("lidar", &["ply", "parquet", "las"]),
+        lidar: file("lidar", &crate::input::lidar::LIDAR_EXTENSIONS),
         pose: hash_or_error(
             read_pose(&scan.dir.join("pose.toml")).map(|p| key_hash(&keys::Pose { yaw_deg: p.yaw_deg, pitch_deg: p.pitch_deg })),
         ),

@@ -9,6 +9,9 @@ use std::path::Path;
 /// The row limit of a scan (the `point` column is uint32).
 pub const MAX_POINTS_PER_SCAN: usize = u32::MAX as usize;
 
+/// Extensions of the LiDAR file, in the order looked for.
+pub const LIDAR_EXTENSIONS: [&str; 3] = ["ply", "parquet", "las"];
+
 /// Reads a scan file, by extension.
 pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
     let pts = match path.extension().and_then(|e| e.to_str()) {

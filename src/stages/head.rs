@@ -76,8 +76,11 @@ pub fn load_station(room: &crate::config::campaign::RoomInfo) -> (Station, Vec<E
     for scan in &room.scans {
         let read = || -> Result<_> {
             let pose = crate::config::campaign::read_pose(&scan.dir.join("pose.toml"))?;
-            let lidar =
-                crate::input::lidar::read_lidar(&crate::config::campaign::find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
+            let lidar = crate::input::lidar::read_lidar(&crate::config::campaign::find_file(
+                &scan.dir,
+                "lidar",
+                &crate::input::lidar::LIDAR_EXTENSIONS,
+            )?)?;
             Ok((pose, lidar))
         };
         match read() {

@@ -224,7 +224,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
     type Tir = (Arc<RawImage>, Option<crate::input::flir::FlirConstants>);
     let read = || -> Result<(Pose, LidarPoints, Arc<RgbImage>, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
-        let lidar = read_lidar(&find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?)?;
+        let lidar = read_lidar(&find_file(&scan.dir, "lidar", &crate::input::lidar::LIDAR_EXTENSIONS)?)?;
         let rgb = if rgb_on {
             Arc::new(read_rgb(&find_file(&scan.dir, "rgb", &RGB_EXTENSIONS)?, size(&cal.rgb))?)
         } else {

@@ -692,7 +692,7 @@ pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<Targets
     let mut report = TargetsReport { proposed: Vec::new(), scans: Vec::new() };
     let wanted = |list: &[String], name: &str| list.is_empty() || list.iter().any(|n| n == name);
     for scan in c.scans().filter(|s| wanted(&search.rooms, &s.room) && wanted(&search.scans, &s.scan)) {
-        let lidar_path = find_file(&scan.dir, "lidar", &["ply", "parquet", "las"])?;
+        let lidar_path = find_file(&scan.dir, "lidar", &crate::input::lidar::LIDAR_EXTENSIONS)?;
         let lidar = crate::input::lidar::read_lidar(&lidar_path)?;
         let Some(intensity) = &lidar.intensity else {
             return Err(Error::input(lidar_path, "no intensity: retro-reflective targets cannot be told apart"));
@@ -703,7 +703,7 @@ pub fn extract_targets(campaign: &Path, search: &TargetSearch) -> Result<Targets
             let img = crate::input::images::read_raw16(&find_file(&scan.dir, "tir", &["png", "tiff", "tif"])?, size)?;
             (img.data.iter().map(|&v| v as f32).collect::<Vec<f32>>(), img.width, img.height)
         } else {
-            let img = crate::input::images::read_rgb(&find_file(&scan.dir, "rgb", &["png", "jpg", "jpeg"])?, size)?;
+            let img = crate::input::images::read_rgb(&find_file(&scan.dir, "rgb", &crate::input::images::RGB_EXTENSIONS)?, size)?;
             let luma = img.data.chunks_exact(3).map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).collect();
             (luma, img.width, img.height)
         };
