@@ -28,6 +28,7 @@ pub mod rng;
 pub mod sampling;
 pub mod selection;
 pub mod targets;
+pub mod triangulation;
 pub mod visibility;
 
 /// ⌊x⌋ as an integer, exactly `x.floor() as i64` (saturating; NaN → 0) without the call to

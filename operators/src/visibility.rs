@@ -20,6 +20,7 @@
 //! ```
 use crate::camera::{Camera, Pixel, ProjectionReject};
 use crate::frames::apply_parts;
+use crate::triangulation::triangulate;
 use rayon::prelude::*;
 
 /// Per-point outcome of a visibility-checked projection.
@@ -219,72 +220,11 @@ pub struct ScanMesh {
 /// discontinuity, not the long triangles Delaunay lays over holes and the hull.
 pub const SKIRT_MAX_SPACINGS: f64 = 3.0;
 
-/// Triangulates a single-viewpoint scan in its angular domain (gnomonic projection about the
-/// mean direction, or azimuth/elevation when the scan spans more than 80° from it) and drops
+/// Triangulates a single-viewpoint scan in its angular domain ([`triangulate`]) and drops
 /// triangles with an edge longer than `max_edge_spacings` local point spacings: those span a
 /// depth discontinuity.
 pub fn scan_mesh(points_in_lidar: &[[f64; 3]], angular_spacing_rad: f64, max_edge_spacings: f64) -> ScanMesh {
-    mesh_from_triangulation(points_in_lidar, angular_spacing_rad, max_edge_spacings, &triangulate(points_in_lidar))
-}
-
-/// The Delaunay triangulation of a single-viewpoint scan in its angular domain (the costly
-/// half of [`scan_mesh`]; a function of the points alone): point indices, three per triangle,
-/// ordered by their smallest index (see [`order_by_first_vertex`]).
-pub fn triangulate(points_in_lidar: &[[f64; 3]]) -> Vec<usize> {
-    let unit = |p: &[f64; 3]| {
-        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt().max(1e-12);
-        [p[0] / r, p[1] / r, p[2] / r]
-    };
-    let mut m = [0.0; 3];
-    for p in points_in_lidar {
-        let d = unit(p);
-        (0..3).for_each(|k| m[k] += d[k]);
-    }
-    let m = unit(&m);
-    let helper = if m[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
-    let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-    let e1 = unit(&cross(helper, m));
-    let e2 = cross(m, e1);
-    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    let narrow = points_in_lidar.iter().all(|p| dot(unit(p), m) > 0.17);
-    let plane: Vec<delaunator::Point> = points_in_lidar
-        .iter()
-        .map(|p| {
-            let d = unit(p);
-            let (a, b, c) = (dot(d, e1), dot(d, e2), dot(d, m));
-            if narrow {
-                delaunator::Point { x: a / c, y: b / c }
-            } else {
-                delaunator::Point { x: a.atan2(c), y: b.clamp(-1.0, 1.0).asin() }
-            }
-        })
-        .collect();
-    order_by_first_vertex(&delaunator::triangulate(&plane).triangles, points_in_lidar.len())
-}
-
-/// Triangles (three indices each, below `n`) reordered by their smallest index, ties in their
-/// given order, each keeping its winding. A LiDAR's points come in scan order, so neighbouring
-/// indices are neighbouring samples: in this order the passes over the mesh (edge tests,
-/// normals, rasterisation) read points, pixels and depths nearly in sequence, not at random
-/// as in the sweep order Delaunay builds them in. Measured on a 200 k-point synthetic scan:
-/// deriving its mesh 25 → 11 ms (with the squared edge test), projecting it into the RGB
-/// camera 74 → 66 ms. A counting sort, O(triangles + n).
-pub fn order_by_first_vertex(triangles: &[usize], n: usize) -> Vec<usize> {
-    let first = |t: &[usize]| t[0].min(t[1]).min(t[2]);
-    let mut start = vec![0usize; n + 1];
-    for t in triangles.chunks_exact(3) {
-        start[first(t) + 1] += 1;
-    }
-    for i in 0..n {
-        start[i + 1] += start[i];
-    }
-    let mut out = vec![0usize; triangles.len() - triangles.len() % 3];
-    for t in triangles.chunks_exact(3) {
-        let at = &mut start[first(t)];
-        out[*at * 3..*at * 3 + 3].copy_from_slice(t);
-        *at += 1;
-    }
-    out
+    mesh_from_triangulation(points_in_lidar, angular_spacing_rad, max_edge_spacings, &triangulate(points_in_lidar).indices)
 }
 
 /// [`scan_mesh`] from a triangulation ([`triangulate`] of the same points): drops the
@@ -357,17 +297,23 @@ pub fn mesh_from_triangulation(
 /// test's tolerance.
 const TRIANGLE_MARGIN: f64 = 1e-6;
 
+/// One depth-buffer pixel: the nearest surface's depth there, its slack, and its depth change
+/// per buffer pixel along x and y (0 for splats), so depth is evaluated at a point's exact
+/// position, not the pixel centre. Together, as every write and read takes all four.
+#[derive(Debug, Clone, Copy)]
+struct Texel {
+    depth: f32,
+    slack: f32,
+    gradient: [f32; 2],
+}
+
 /// Nearest surface depth per depth-buffer pixel, with the depth change per pixel of the
 /// surface that wrote it.
 struct DepthBuffer {
     width: i64,
     height: i64,
     scale: f64,
-    depth: Vec<f32>,
-    slack: Vec<f32>,
-    /// Depth change per buffer pixel along x and y of the surface that wrote the pixel (0 for
-    /// splats), so depth is evaluated at a point's exact position, not the pixel centre.
-    gradient: Vec<[f32; 2]>,
+    texels: Vec<Texel>,
 }
 
 impl DepthBuffer {
@@ -375,7 +321,7 @@ impl DepthBuffer {
         let width = ((camera.intrinsics.width as f64) / scale).ceil() as i64;
         let height = ((camera.intrinsics.height as f64) / scale).ceil() as i64;
         let n = (width * height) as usize;
-        DepthBuffer { width, height, scale, depth: vec![f32::INFINITY; n], slack: vec![0.0; n], gradient: vec![[0.0; 2]; n] }
+        DepthBuffer { width, height, scale, texels: vec![Texel { depth: f32::INFINITY, slack: 0.0, gradient: [0.0; 2] }; n] }
     }
 
     /// Buffer coordinates (pixel centres at +0.5) of an image pixel.
@@ -386,11 +332,9 @@ impl DepthBuffer {
 
     #[inline]
     fn write(&mut self, x: i64, y: i64, z: f32, slack: f32, gradient: [f32; 2]) {
-        let i = (y * self.width + x) as usize;
-        if z < self.depth[i] {
-            self.depth[i] = z;
-            self.slack[i] = slack;
-            self.gradient[i] = gradient;
+        let t = &mut self.texels[(y * self.width + x) as usize];
+        if z < t.depth {
+            *t = Texel { depth: z, slack, gradient };
         }
     }
 
@@ -410,7 +354,7 @@ impl DepthBuffer {
                 let dx = x as f64 + 0.5 - bu;
                 if dx * dx + dy * dy <= r2 {
                     if let Some(j) = behind {
-                        let current = self.depth[(y * self.width + x) as usize] as f64;
+                        let current = self.texels[(y * self.width + x) as usize].depth as f64;
                         if current.is_finite() && current <= z + j {
                             continue;
                         }
@@ -423,6 +367,10 @@ impl DepthBuffer {
 
     /// Rasterises a triangle (buffer coordinates, camera depths); depth interpolated in 1/z;
     /// slack = `gradient_tolerance` × the plane's depth change per buffer pixel.
+    ///
+    /// The barycentric weights and the inverse depth are affine in the pixel centre, so each
+    /// is set up once per triangle as `a·x + b·y + c` and the pixel loop has no division but
+    /// the depth's own.
     fn triangle(&mut self, v: [(f64, f64); 3], z: [f64; 3], gradient_tolerance: f64) {
         let (x0, y0) = v[0];
         let area = (v[1].0 - x0) * (v[2].1 - y0) - (v[2].0 - x0) * (v[1].1 - y0);
@@ -432,38 +380,54 @@ impl DepthBuffer {
         // Pixels whose centre (x + 0.5) lies in the triangle's bounding box (with a margin for
         // the inside test's tolerance).
         const MARGIN: f64 = TRIANGLE_MARGIN;
-        let lo = |c: f64| (c - 0.5 - MARGIN).ceil().max(0.0) as i64;
-        let min_x = lo(v.iter().map(|p| p.0).fold(f64::INFINITY, f64::min));
-        let max_x = (v.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max) - 0.5 + MARGIN).floor().min((self.width - 1) as f64) as i64;
-        let min_y = lo(v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min));
-        let max_y = (v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max) - 0.5 + MARGIN).floor().min((self.height - 1) as f64) as i64;
+        let ceil = |c: f64| -crate::floor_i64(-c);
+        let (lo_x, hi_x) = (v[0].0.min(v[1].0).min(v[2].0), v[0].0.max(v[1].0).max(v[2].0));
+        let (lo_y, hi_y) = (v[0].1.min(v[1].1).min(v[2].1), v[0].1.max(v[1].1).max(v[2].1));
+        let min_x = ceil(lo_x - 0.5 - MARGIN).max(0);
+        let max_x = crate::floor_i64(hi_x - 0.5 + MARGIN).min(self.width - 1);
+        let min_y = ceil(lo_y - 0.5 - MARGIN).max(0);
+        let max_y = crate::floor_i64(hi_y - 0.5 + MARGIN).min(self.height - 1);
         if min_x > max_x || min_y > max_y {
             return;
         }
-        // Depth gradient of the plane through the three vertices, per buffer pixel, and the
-        // inverse depths: set up at the first pixel inside (a triangle of a dense scan in a
-        // small image often covers no pixel centre).
-        let setup = || {
-            let gx = ((z[1] - z[0]) * (v[2].1 - y0) - (z[2] - z[0]) * (v[1].1 - y0)) / area;
-            let gy = ((z[2] - z[0]) * (v[1].0 - x0) - (z[1] - z[0]) * (v[2].0 - x0)) / area;
-            let g = (gradient_tolerance * (gx * gx + gy * gy).sqrt()) as f32;
-            (g, [gx as f32, gy as f32], [1.0 / z[0], 1.0 / z[1], 1.0 / z[2]])
+        // Weight k of a pixel centre (px, py): the signed area of the triangle it spans with
+        // the edge opposite vertex k, over the triangle's area.
+        let inv_area = 1.0 / area;
+        let edge = |i: usize, j: usize| {
+            let ((xi, yi), (xj, yj)) = (v[i], v[j]);
+            [(yi - yj) * inv_area, (xj - xi) * inv_area, (xi * yj - xj * yi) * inv_area]
         };
-        let mut plane: Option<(f32, [f32; 2], [f64; 3])> = None;
+        let (e0, e1) = (edge(1, 2), edge(2, 0));
+        let inv = [1.0 / z[0], 1.0 / z[1], 1.0 / z[2]];
+        // 1/z = w0/z0 + w1/z1 + (1 - w0 - w1)/z2.
+        let iz = [
+            e0[0] * (inv[0] - inv[2]) + e1[0] * (inv[1] - inv[2]),
+            e0[1] * (inv[0] - inv[2]) + e1[1] * (inv[1] - inv[2]),
+            e0[2] * (inv[0] - inv[2]) + e1[2] * (inv[1] - inv[2]) + inv[2],
+        ];
+        // Depth gradient of the plane through the three vertices, per buffer pixel: set up at
+        // the first pixel inside (a triangle of a dense scan in a small image often covers no
+        // pixel centre).
+        let setup = || {
+            let gx = ((z[1] - z[0]) * (v[2].1 - y0) - (z[2] - z[0]) * (v[1].1 - y0)) * inv_area;
+            let gy = ((z[2] - z[0]) * (v[1].0 - x0) - (z[1] - z[0]) * (v[2].0 - x0)) * inv_area;
+            ((gradient_tolerance * (gx * gx + gy * gy).sqrt()) as f32, [gx as f32, gy as f32])
+        };
+        let mut plane: Option<(f32, [f32; 2])> = None;
         for y in min_y..=max_y {
             let py = y as f64 + 0.5;
+            let (r0, r1, rz) = (e0[1] * py + e0[2], e1[1] * py + e1[2], iz[1] * py + iz[2]);
             for x in min_x..=max_x {
-                let pxx = x as f64 + 0.5;
-                let w0 = ((v[1].0 - pxx) * (v[2].1 - py) - (v[2].0 - pxx) * (v[1].1 - py)) / area;
-                let w1 = ((v[2].0 - pxx) * (v[0].1 - py) - (v[0].0 - pxx) * (v[2].1 - py)) / area;
-                let w2 = 1.0 - w0 - w1;
-                if w0 < -1e-9 || w1 < -1e-9 || w2 < -1e-9 {
+                let px = x as f64 + 0.5;
+                let w0 = e0[0] * px + r0;
+                let w1 = e1[0] * px + r1;
+                if w0 < -1e-9 || w1 < -1e-9 || 1.0 - w0 - w1 < -1e-9 {
                     continue;
                 }
-                let (g, grad, inv) = *plane.get_or_insert_with(setup);
-                let iz = w0 * inv[0] + w1 * inv[1] + w2 * inv[2];
-                if iz > 0.0 {
-                    self.write(x, y, (1.0 / iz) as f32, g, grad);
+                let (g, grad) = *plane.get_or_insert_with(setup);
+                let inv_z = iz[0] * px + rz;
+                if inv_z > 0.0 {
+                    self.write(x, y, (1.0 / inv_z) as f32, g, grad);
                 }
             }
         }
@@ -475,10 +439,10 @@ impl DepthBuffer {
     fn at(&self, px: Pixel) -> (f64, f64) {
         let (bu, bv) = self.to_buf(px);
         let (x, y) = ((bu.floor() as i64).clamp(0, self.width - 1), (bv.floor() as i64).clamp(0, self.height - 1));
-        let i = (y * self.width + x) as usize;
-        let [gx, gy] = self.gradient[i];
-        let z = self.depth[i] as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
-        (z, self.slack[i] as f64)
+        let t = self.texels[(y * self.width + x) as usize];
+        let [gx, gy] = t.gradient;
+        let z = t.depth as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
+        (z, t.slack as f64)
     }
 }
 
@@ -523,28 +487,30 @@ fn rasterize(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&ScanMesh>,
             // Each vertex in buffer coordinates once, with the sides of the buffer it lies
             // beyond: a triangle whose three vertices lie beyond one side covers no pixel.
             let (w, h) = (buffer.width as f64, buffer.height as f64);
-            let corners: Vec<((f64, f64), u8)> = stage
+            let corners: Vec<((f64, f64), f64, u8)> = stage
                 .iter()
-                .map(|(px, _, _)| match px {
+                .map(|(px, pc, _)| match px {
                     Ok(p) => {
                         let (x, y) = buffer.to_buf(*p);
                         let code = u8::from(x < 0.5 - TRIANGLE_MARGIN)
                             | u8::from(x > w - 0.5 + TRIANGLE_MARGIN) << 1
                             | u8::from(y < 0.5 - TRIANGLE_MARGIN) << 2
                             | u8::from(y > h - 0.5 + TRIANGLE_MARGIN) << 3;
-                        ((x, y), code)
+                        ((x, y), pc[2], code)
                     }
-                    Err(_) => ((f64::NAN, f64::NAN), 0x80),
+                    Err(_) => ((f64::NAN, f64::NAN), f64::NAN, 0x80),
                 })
                 .collect();
             let mut draw = |triangles: &[[u32; 3]]| {
-                for t in triangles.iter().filter(|t| t.iter().all(|&i| (i as usize) < stage.len())) {
-                    let [a, b, c] = t.map(|i| corners[i as usize]);
-                    if (a.1 | b.1 | c.1) & 0x80 != 0 || a.1 & b.1 & c.1 != 0 {
+                for t in triangles {
+                    let (Some(a), Some(b), Some(c)) = (corners.get(t[0] as usize), corners.get(t[1] as usize), corners.get(t[2] as usize))
+                    else {
+                        continue;
+                    };
+                    if (a.2 | b.2 | c.2) & 0x80 != 0 || a.2 & b.2 & c.2 != 0 {
                         continue;
                     }
-                    let z = t.map(|i| stage[i as usize].1[2]);
-                    buffer.triangle([a.0, b.0, c.0], z, params.gradient_tolerance);
+                    buffer.triangle([a.0, b.0, c.0], [a.1, b.1, c.1], params.gradient_tolerance);
                 }
             };
             draw(&mesh.triangles);
@@ -732,24 +698,6 @@ mod tests {
         }
         let s = angular_spacing(&pts);
         assert!((s / step - 1.0).abs() < 0.15, "spacing {} vs {}", s.to_degrees(), step.to_degrees());
-    }
-
-    #[test]
-    fn triangles_ordered_by_their_smallest_index_keep_winding_and_ties() {
-        let tris = [5, 1, 3, 0, 4, 2, 9, 2, 7, 1, 8, 6, 3, 0, 2, 2, 9, 4];
-        let out = order_by_first_vertex(&tris, 10);
-        // Smallest indices 1, 0, 2, 1, 0, 2 → stable: (0 4 2), (3 0 2), (5 1 3), (1 8 6), (9 2 7), (2 9 4).
-        assert_eq!(out, vec![0, 4, 2, 3, 0, 2, 5, 1, 3, 1, 8, 6, 9, 2, 7, 2, 9, 4]);
-    }
-
-    #[test]
-    fn a_scan_triangulation_is_in_first_vertex_order() {
-        let pts: Vec<[f64; 3]> =
-            (0..30).flat_map(|i| (0..30).map(move |j| [i as f64 * 0.01 + 0.002 * (j % 3) as f64, j as f64 * 0.01, 1.0])).collect();
-        let tri = triangulate(&pts);
-        assert!(tri.len() >= 3 * 29 * 29 * 2 - 3 * 60, "{}", tri.len() / 3);
-        let firsts: Vec<usize> = tri.chunks(3).map(|t| t[0].min(t[1]).min(t[2])).collect();
-        assert!(firsts.windows(2).all(|w| w[0] <= w[1]));
     }
 }
 

@@ -1,5 +1,6 @@
 //! The mesh cache: a scan's Delaunay triangulation (the costly half of its surface mesh, a
-//! function of its LiDAR points alone) and the mesh derived from it, kept beside the output in
+//! function of its LiDAR points alone, made when the points come in no scan-line order) and
+//! the mesh derived from it, kept beside the output in
 //! `DIR/.thermoflow/mesh/<room>/<scan>.tri`, so a rerun that projects again (a camera's
 //! calibration or visibility parameters changed) neither triangulates nor derives the mesh
 //! again. The loader reads an entry with the scan's files; a rerun's workers then start at
@@ -180,7 +181,8 @@ pub fn store(out: &Path, room: &str, scan: &str, lidar_hash: &str, tri: &[usize]
 #[cfg(test)]
 mod tests {
     use super::*;
-    use thermoflow_operators::visibility::{angular_spacing, mesh_from_triangulation, triangulate};
+    use thermoflow_operators::triangulation::triangulate;
+    use thermoflow_operators::visibility::{angular_spacing, mesh_from_triangulation};
 
     #[test]
     fn round_trip_and_key_check() {
@@ -195,7 +197,7 @@ mod tests {
                 pts.push([a * d, b * d, d]);
             }
         }
-        let tri = triangulate(&pts);
+        let tri = triangulate(&pts).indices;
         let spacing = angular_spacing(&pts);
         let mesh = mesh_from_triangulation(&pts, spacing, 8.0, &tri);
         assert!(!mesh.skirts.is_empty() && mesh.silhouette.iter().any(|s| *s) && mesh.triangles.len() < tri.len() / 3);
