@@ -191,6 +191,19 @@ pub fn write_parquet_with(
     )
 }
 
+/// One Parquet file's bytes, encoded as [`write_parquet_with`] encodes them (the floor bench
+/// measures this encoding alone).
+pub fn parquet_bytes(schema: &SchemaRef, batches: &[RecordBatch]) -> Result<Vec<u8>> {
+    let internal = |e: parquet::errors::ParquetError| Error::Internal(format!("parquet encoding: {e}"));
+    let mut out = Vec::new();
+    let mut w = ArrowWriter::try_new(&mut out, schema.clone(), Some(properties(schema))).map_err(internal)?;
+    for b in batches {
+        w.write(b).map_err(internal)?;
+    }
+    w.close().map_err(internal)?;
+    Ok(out)
+}
+
 /// Writes `path` atomically as a copy of the Parquet file `old` (its path and bytes; written
 /// by [`write_parquet_with`] with the same schema) whose columns listed in `replace` (column
 /// index → the new values, all rows) are encoded anew. The other column chunks are copied as
