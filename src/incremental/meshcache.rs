@@ -9,18 +9,22 @@
 //! depends on the longest edge and the point spacing: with other values only the
 //! triangulation is used. Entries are written aside and renamed, as every output.
 //!
-//! Format: `TFMESH1\n`, the key's length (u32 LE) and bytes, the triangulation's length
-//! (u64 LE), the length of its packed bytes (u64 LE) and zstd of the index deltas (zigzag,
-//! u32 LE: neighbouring triangles share vertices, so the deltas are small). Then the mesh:
+//! Format: `TFMESH2\n`, the key's length (u32 LE) and bytes, how the triangulation was made
+//! (one byte: 0 Delaunay, 1 scan lines), its length (u64 LE), and for Delaunay the length of
+//! its packed bytes (u64 LE) and zstd of the index deltas (zigzag, u32 LE: neighbouring
+//! triangles share vertices, so the deltas are small). A scan-line triangulation is not
+//! stored: the loader makes it again from the points (a few ms, and the same indices; an
+//! entry whose count differs is ignored), which saves compressing 3 MB per scan. Then the mesh:
 //! the longest edge and the spacing (f64 bits, u64 LE), the point count (u64 LE), and zstd of
 //! one bit per triangle (kept), one bit per triangle (skirt), and the normals (f32 LE, the 12
 //! bytes of a point's normal split into 12 streams, so the slowly varying exponents pack).
 //! About 3 MB per 200 k-point scan.
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
+use thermoflow_operators::triangulation::{triangulate, Method, Triangulation};
 use thermoflow_operators::visibility::ScanMesh;
 
-const MAGIC: &[u8] = b"TFMESH1\n";
+const MAGIC: &[u8] = b"TFMESH2\n";
 
 /// The cache entry of a scan.
 pub fn path(out: &Path, room: &str, scan: &str) -> PathBuf {
@@ -34,8 +38,8 @@ fn key_of(lidar_hash: &str) -> String {
 /// A scan's cached surface.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Entry {
-    /// The triangulation (three point indices per triangle).
-    pub triangulation: Vec<usize>,
+    /// The triangulation.
+    pub triangulation: Triangulation,
     /// The mesh derived from it, with the longest edge (spacings) and point spacing (radians)
     /// it was derived with.
     pub mesh: Option<(f64, f64, ScanMesh)>,
@@ -43,7 +47,7 @@ pub struct Entry {
 
 impl Entry {
     /// The mesh for this longest edge and spacing, or the triangulation to derive it from.
-    pub fn mesh_for(self, max_edge_spacings: f64, spacing_rad: f64) -> std::result::Result<ScanMesh, Vec<usize>> {
+    pub fn mesh_for(self, max_edge_spacings: f64, spacing_rad: f64) -> std::result::Result<ScanMesh, Triangulation> {
         match self.mesh {
             Some((e, s, m)) if e.to_bits() == max_edge_spacings.to_bits() && s.to_bits() == spacing_rad.to_bits() => Ok(m),
             _ => Err(self.triangulation),
@@ -75,38 +79,47 @@ fn pack(out: &mut Vec<u8>, raw: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// The cached surface of a scan whose LiDAR file hashes to `lidar_hash`, if any.
-pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str) -> Option<Entry> {
+/// The cached surface of a scan whose LiDAR file hashes to `lidar_hash`, if any; `xyz` are
+/// the scan's LiDAR points (a scan-line triangulation is made again from them).
+pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3]]) -> Option<Entry> {
     let bytes = std::fs::read(path(out, room, scan)).ok()?;
     let mut rest = bytes.strip_prefix(MAGIC)?;
     let len = u32::from_le_bytes(take(&mut rest, 4)?.try_into().ok()?) as usize;
     if take(&mut rest, len)? != key_of(lidar_hash).as_bytes() {
         return None;
     }
+    let method = take(&mut rest, 1)?[0];
     let n = take_u64(&mut rest)? as usize;
-    let raw = unpack(&mut rest, n.checked_mul(4)?)?;
-    let mut prev = 0i64;
-    let triangulation: Vec<usize> = raw
-        .chunks_exact(4)
-        .map(|c| {
-            let z = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-            prev += i64::from((z >> 1) as i32 ^ -((z & 1) as i32));
-            prev as usize
-        })
-        .collect();
+    let triangulation = match method {
+        0 => {
+            let raw = unpack(&mut rest, n.checked_mul(4)?)?;
+            let mut prev = 0i64;
+            let indices = raw
+                .chunks_exact(4)
+                .map(|c| {
+                    let z = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+                    prev += i64::from((z >> 1) as i32 ^ -((z & 1) as i32));
+                    prev as usize
+                })
+                .collect();
+            Triangulation { indices, method: Method::Delaunay }
+        }
+        1 => Some(triangulate(xyz)).filter(|t| t.method == Method::ScanLines && t.indices.len() == n)?,
+        _ => return None,
+    };
     let edge = f64::from_bits(take_u64(&mut rest)?);
     let spacing = f64::from_bits(take_u64(&mut rest)?);
     let points = take_u64(&mut rest)? as usize;
     let tris = n / 3;
     let bits = tris.div_ceil(8);
     let raw = unpack(&mut rest, (2 * bits).checked_add(points.checked_mul(12)?)?)?;
-    if triangulation.iter().any(|&i| i >= points) {
+    if points != xyz.len() || triangulation.indices.iter().any(|&i| i >= points) {
         return None;
     }
     let bit = |b: &[u8], i: usize| b[i / 8] >> (i % 8) & 1 == 1;
     let (keep, skirt, normals) = (&raw[..bits], &raw[bits..2 * bits], &raw[2 * bits..]);
     let mut mesh = ScanMesh { silhouette: vec![false; points], ..Default::default() };
-    for (i, t) in triangulation.chunks_exact(3).enumerate() {
+    for (i, t) in triangulation.indices.chunks_exact(3).enumerate() {
         let t3 = [t[0] as u32, t[1] as u32, t[2] as u32];
         if bit(keep, i) {
             mesh.triangles.push(t3);
@@ -127,25 +140,39 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str) -> Option<Entr
     Some(Entry { triangulation, mesh: Some((edge, spacing, mesh)) })
 }
 
-/// Stores a scan's triangulation and the mesh derived from it (`mesh_from_triangulation` of
-/// it with this longest edge and spacing). A failure to write only costs a later rerun the
-/// time.
-pub fn store(out: &Path, room: &str, scan: &str, lidar_hash: &str, tri: &[usize], mesh: (f64, f64, &ScanMesh)) -> Result<()> {
-    let mut raw = Vec::with_capacity(tri.len() * 4);
-    let mut prev = 0i64;
-    for &i in tri {
-        let d = i as i64 - prev;
-        prev = i as i64;
-        let d = i32::try_from(d).map_err(|_| Error::Internal("triangulation index out of range".into()))?;
-        raw.extend_from_slice(&(((d << 1) ^ (d >> 31)) as u32).to_le_bytes());
-    }
+/// Stores a scan's triangulation (a Delaunay one; a scan-line one is only marked) and the
+/// mesh derived from it (`mesh_from_triangulation` of it with this longest edge and
+/// spacing). A failure to write only costs a later rerun the time.
+pub fn store(
+    out: &Path,
+    room: &str,
+    scan: &str,
+    lidar_hash: &str,
+    triangulation: &Triangulation,
+    mesh: (f64, f64, &ScanMesh),
+) -> Result<()> {
+    let tri = &triangulation.indices;
     let key = key_of(lidar_hash);
     let mut bytes = Vec::with_capacity(tri.len() * 2 + 64);
     bytes.extend_from_slice(MAGIC);
     bytes.extend_from_slice(&(key.len() as u32).to_le_bytes());
     bytes.extend_from_slice(key.as_bytes());
+    bytes.push(match triangulation.method {
+        Method::Delaunay => 0,
+        Method::ScanLines => 1,
+    });
     bytes.extend_from_slice(&(tri.len() as u64).to_le_bytes());
-    pack(&mut bytes, &raw)?;
+    if triangulation.method == Method::Delaunay {
+        let mut raw = Vec::with_capacity(tri.len() * 4);
+        let mut prev = 0i64;
+        for &i in tri {
+            let d = i as i64 - prev;
+            prev = i as i64;
+            let d = i32::try_from(d).map_err(|_| Error::Internal("triangulation index out of range".into()))?;
+            raw.extend_from_slice(&(((d << 1) ^ (d >> 31)) as u32).to_le_bytes());
+        }
+        pack(&mut bytes, &raw)?;
+    }
     // The kept triangles and the skirts appear in the triangulation's order.
     let (edge, spacing, mesh) = mesh;
     let tris = tri.len() / 3;
@@ -181,14 +208,12 @@ pub fn store(out: &Path, room: &str, scan: &str, lidar_hash: &str, tri: &[usize]
 #[cfg(test)]
 mod tests {
     use super::*;
-    use thermoflow_operators::triangulation::triangulate;
     use thermoflow_operators::visibility::{angular_spacing, mesh_from_triangulation};
 
     #[test]
     fn round_trip_and_key_check() {
-        let dir = tempfile::tempdir().unwrap();
         // A wall at 2 m with a box 1 m in front of part of it: kept triangles, skirts and
-        // silhouettes.
+        // silhouettes; in scan order (scan lines) and shuffled (Delaunay).
         let mut pts = Vec::new();
         for i in -30..30 {
             for j in -20..20 {
@@ -197,21 +222,31 @@ mod tests {
                 pts.push([a * d, b * d, d]);
             }
         }
-        let tri = triangulate(&pts).indices;
-        let spacing = angular_spacing(&pts);
-        let mesh = mesh_from_triangulation(&pts, spacing, 8.0, &tri);
-        assert!(!mesh.skirts.is_empty() && mesh.silhouette.iter().any(|s| *s) && mesh.triangles.len() < tri.len() / 3);
-        store(dir.path(), "room00", "s000", "abc", &tri, (8.0, spacing, &mesh)).unwrap();
-        let entry = load(dir.path(), "room00", "s000", "abc").unwrap();
-        assert_eq!(entry.triangulation, tri);
-        assert_eq!(entry.clone().mesh_for(8.0, spacing), Ok(mesh));
-        assert_eq!(entry.mesh_for(6.0, spacing), Err(tri), "another longest edge: the triangulation only");
-        assert_eq!(load(dir.path(), "room00", "s000", "abd"), None, "another LiDAR file");
-        assert_eq!(load(dir.path(), "room00", "s001", "abc"), None, "no entry");
-        let bytes = std::fs::read(path(dir.path(), "room00", "s000")).unwrap();
-        std::fs::write(path(dir.path(), "room00", "s000"), &bytes[..bytes.len() - 9]).unwrap();
-        assert_eq!(load(dir.path(), "room00", "s000", "abc"), None, "a truncated entry");
-        std::fs::write(path(dir.path(), "room00", "s000"), b"TFTRI2\ngarbage").unwrap();
-        assert_eq!(load(dir.path(), "room00", "s000", "abc"), None, "an entry of an older format");
+        let mut shuffled = pts.clone();
+        let mut rng = thermoflow_operators::rng::XorShift::new(5);
+        for i in (1..shuffled.len()).rev() {
+            shuffled.swap(i, (rng.unit() * (i + 1) as f64) as usize % (i + 1));
+        }
+        for (pts, method) in [(pts, Method::ScanLines), (shuffled, Method::Delaunay)] {
+            let dir = tempfile::tempdir().unwrap();
+            let tri = triangulate(&pts);
+            assert_eq!(tri.method, method);
+            let spacing = angular_spacing(&pts);
+            let mesh = mesh_from_triangulation(&pts, spacing, 8.0, &tri.indices);
+            assert!(!mesh.skirts.is_empty() && mesh.silhouette.iter().any(|s| *s) && mesh.triangles.len() < tri.indices.len() / 3);
+            store(dir.path(), "room00", "s000", "abc", &tri, (8.0, spacing, &mesh)).unwrap();
+            let entry = load(dir.path(), "room00", "s000", "abc", &pts).unwrap();
+            assert_eq!(entry.triangulation, tri);
+            assert_eq!(entry.clone().mesh_for(8.0, spacing), Ok(mesh));
+            assert_eq!(entry.mesh_for(6.0, spacing), Err(tri), "another longest edge: the triangulation only");
+            assert_eq!(load(dir.path(), "room00", "s000", "abd", &pts), None, "another LiDAR file");
+            assert_eq!(load(dir.path(), "room00", "s001", "abc", &pts), None, "no entry");
+            assert_eq!(load(dir.path(), "room00", "s000", "abc", &pts[1..]), None, "other points");
+            let bytes = std::fs::read(path(dir.path(), "room00", "s000")).unwrap();
+            std::fs::write(path(dir.path(), "room00", "s000"), &bytes[..bytes.len() - 9]).unwrap();
+            assert_eq!(load(dir.path(), "room00", "s000", "abc", &pts), None, "a truncated entry");
+            std::fs::write(path(dir.path(), "room00", "s000"), b"TFMESH1\ngarbage").unwrap();
+            assert_eq!(load(dir.path(), "room00", "s000", "abc", &pts), None, "an entry of an older format");
+        }
     }
 }

@@ -22,7 +22,7 @@ use thermoflow_operators::frames::{Lidar, Room, Transform, World};
 use thermoflow_operators::fusion::{choose, Fusion, View};
 use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Scene};
 use thermoflow_operators::sampling::{RawImage, RgbImage};
-use thermoflow_operators::triangulation::{triangulate, Method};
+use thermoflow_operators::triangulation::triangulate;
 use thermoflow_operators::visibility::{
     angular_spacing, mesh_from_triangulation, project_queries, project_visible, Projected, ScanMesh, Surface, Visibility, VisibilityParams,
 };
@@ -266,7 +266,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
     };
     // The cached surface when a projection will need it: read here, with the scan's files.
     let cached = match (crate::incremental::lineage::mesh_edge(&ctx.params), lidar_hash(ctx, &scan)) {
-        (Some(_), Some(hash)) if projects(&redo) => crate::incremental::meshcache::load(&ctx.out, &scan.room, &scan.scan, hash),
+        (Some(_), Some(hash)) if projects(&redo) => crate::incremental::meshcache::load(&ctx.out, &scan.room, &scan.scan, hash, &lidar.xyz),
         _ => None,
     };
     Ok(ScanWork {
@@ -376,22 +376,14 @@ pub fn surface(ctx: &RunContext, mut w: RegisteredScan) -> RegisteredScan {
     };
     if let Some(edge) = crate::incremental::lineage::mesh_edge(&ctx.params).filter(|_| projects) {
         // The mesh from the cache when this LiDAR file was meshed before with this edge and
-        // spacing; else from its cached triangulation; else from scratch. Only a Delaunay
-        // triangulation is cached: one along the scan lines is cheaper to make again than to
-        // compress and write.
+        // spacing; else from its cached triangulation; else from scratch (and cached).
         let derived = w.cached.take().map_or(Err(None), |e| e.mesh_for(edge, w.spacing_rad).map_err(Some));
         w.mesh = Some(match derived {
             Ok(mesh) => mesh,
             Err(cached) => {
-                let (tri, cache) = match cached {
-                    Some(tri) => (tri, true),
-                    None => {
-                        let t = triangulate(&w.lidar.xyz);
-                        (t.indices, t.method == Method::Delaunay)
-                    }
-                };
-                let mesh = mesh_from_triangulation(&w.lidar.xyz, w.spacing_rad, edge, &tri);
-                if let Some(h) = lidar_hash(ctx, &w.scan).filter(|_| cache) {
+                let tri = cached.unwrap_or_else(|| triangulate(&w.lidar.xyz));
+                let mesh = mesh_from_triangulation(&w.lidar.xyz, w.spacing_rad, edge, &tri.indices);
+                if let Some(h) = lidar_hash(ctx, &w.scan) {
                     let _ =
                         crate::incremental::meshcache::store(&ctx.out, &w.scan.room, &w.scan.scan, h, &tri, (edge, w.spacing_rad, &mesh));
                 }
