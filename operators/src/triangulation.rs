@@ -6,8 +6,8 @@
 //! in one angular coordinate, and the lines follow each other across the other. When a
 //! scan has that structure, [`triangulate`] joins neighbouring lines by a zipper walk, in
 //! O(n) and with every point a vertex. Otherwise (points in no particular order) it falls
-//! back to the general Delaunay triangulation, O(n log n) and about 15× slower on a
-//! 120 k-point scan.
+//! back to the general Delaunay triangulation, O(n log n) and about 8× slower on a
+//! 120 k-point scan (about 90 ms against 11, projection onto the plane included).
 //!
 //! ```
 //! use thermoflow_operators::triangulation::{triangulate, Method};
