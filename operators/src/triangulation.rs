@@ -76,10 +76,10 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 impl AngularPlane {
-    fn of(points_in_lidar: &[[f64; 3]]) -> AngularPlane {
+    /// The plane of these unit directions.
+    fn of(directions: &[[f64; 3]]) -> AngularPlane {
         let mut m = [0.0; 3];
-        for p in points_in_lidar {
-            let d = unit(p);
+        for d in directions {
             (0..3).for_each(|k| m[k] += d[k]);
         }
         let m = unit(&m);
@@ -87,12 +87,12 @@ impl AngularPlane {
         let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
         let e1 = unit(&cross(helper, m));
         let e2 = cross(m, e1);
-        let narrow = points_in_lidar.iter().all(|p| dot(unit(p), m) > 0.17);
+        let narrow = directions.iter().all(|d| dot(*d, m) > 0.17);
         AngularPlane { axes: [e1, e2, m], narrow }
     }
 
-    fn at(&self, p: &[f64; 3]) -> [f64; 2] {
-        let d = unit(p);
+    /// A unit direction's place on the plane.
+    fn at(&self, d: [f64; 3]) -> [f64; 2] {
         let [a, b, c] = self.axes.map(|e| dot(d, e));
         if self.narrow {
             [a / c, b / c]
@@ -104,8 +104,9 @@ impl AngularPlane {
 
 /// The points' directions on their [`AngularPlane`].
 fn angular_plane(points_in_lidar: &[[f64; 3]]) -> Vec<[f64; 2]> {
-    let plane = AngularPlane::of(points_in_lidar);
-    points_in_lidar.iter().map(|p| plane.at(p)).collect()
+    let directions: Vec<[f64; 3]> = points_in_lidar.iter().map(unit).collect();
+    let plane = AngularPlane::of(&directions);
+    directions.iter().map(|d| plane.at(*d)).collect()
 }
 
 /// The scan's lines: runs of consecutive points strictly monotone along one axis of the
@@ -125,10 +126,12 @@ fn scan_lines(plane: &[[f64; 2]]) -> Option<Lines> {
     // A new line starts where the sequence turns back along the axis, or jumps: a step
     // longer than four times the median step (a raster's return to the next row's start).
     // Squared lengths throughout.
-    let step = |i: usize| (plane[i][0] - plane[i - 1][0]).powi(2) + (plane[i][1] - plane[i - 1][1]).powi(2);
-    let mut steps: Vec<f64> = (1..n).map(step).collect();
-    let mid = steps.len() / 2;
-    let jump = 16.0 * *steps.select_nth_unstable_by(mid, f64::total_cmp).1;
+    // `steps[i - 1]`: from point i − 1 to point i.
+    let steps: Vec<f64> = (1..n).map(|i| (plane[i][0] - plane[i - 1][0]).powi(2) + (plane[i][1] - plane[i - 1][1]).powi(2)).collect();
+    let mut sorted = steps.clone();
+    let mid = sorted.len() / 2;
+    let jump = 16.0 * *sorted.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let step = |i: usize| steps[i - 1];
     let mut best: Option<(f64, Lines)> = None;
     for axis in 0..2 {
         let mut runs = Vec::new();
@@ -322,14 +325,14 @@ mod tests {
         let flipped = areas.iter().filter(|a| **a * sign <= 0.0).count();
         assert!(flipped * 500 <= areas.len(), "{flipped} of {} triangles turned over", areas.len());
         // Directions on the raster's regular (unjittered) grid, in from its border.
-        let basis = AngularPlane::of(pts);
+        let basis = AngularPlane::of(&pts.iter().map(unit).collect::<Vec<_>>());
         let mut rng = XorShift::new(11);
         let mut not_once = 0;
         for _ in 0..400 {
             let i = 2.0 + rng.unit() * (cols as f64 - 4.0);
             let j = 2.0 + rng.unit() * (rows as f64 - 4.0);
             let (a, b) = (i * 0.004 - 0.4, j * 0.004 - 0.3);
-            let q = basis.at(&[a.tan() * 2.0, b.tan() * 2.0, 2.0]);
+            let q = basis.at(unit(&[a.tan() * 2.0, b.tan() * 2.0, 2.0]));
             let inside = t
                 .indices
                 .chunks(3)

@@ -189,7 +189,6 @@ mod keys {
     use crate::config::campaign::CameraSetup;
     use crate::config::params::{CameraParams, OccluderScope, Sampling, StageParams};
     use serde::Serialize;
-    use thermoflow_operators::camera::LensModel;
     use thermoflow_operators::clustering::{ClusterParams, MergeParams};
     use thermoflow_operators::fusion::Fusion;
     use thermoflow_operators::rig::RigAxes;
@@ -248,20 +247,15 @@ mod keys {
     impl Camera {
         pub fn of(c: &CameraSetup) -> Self {
             let i = &c.camera.intrinsics;
-            let (model, distortion) = match &c.camera.lens {
-                LensModel::Pinhole => ("pinhole", Vec::new()),
-                LensModel::BrownConrady(b) => ("brown-conrady", vec![b.k[0], b.k[1], b.p[0], b.p[1], b.k[2], b.k[3], b.k[4], b.k[5]]),
-                LensModel::KannalaBrandt(k) => ("kannala-brandt", k.k.to_vec()),
-            };
             Camera {
-                model,
+                model: c.camera.lens.name(),
                 width: i.width,
                 height: i.height,
                 fx: i.fx,
                 fy: i.fy,
                 cx: i.cx,
                 cy: i.cy,
-                distortion,
+                distortion: c.camera.lens.coefficients(),
                 camera_from_lidar: c.camera_from_lidar.to_row_major(),
             }
         }

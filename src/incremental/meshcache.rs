@@ -90,7 +90,8 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
     }
     let method = take(&mut rest, 1)?[0];
     let n = take_u64(&mut rest)? as usize;
-    let triangulation = match method {
+    // A scan-line triangulation is made again only once the entry has proved whole.
+    let stored = match method {
         0 => {
             let raw = unpack(&mut rest, n.checked_mul(4)?)?;
             let mut prev = 0i64;
@@ -102,9 +103,9 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
                     prev as usize
                 })
                 .collect();
-            Triangulation { indices, method: Method::Delaunay }
+            Some(Triangulation { indices, method: Method::Delaunay })
         }
-        1 => Some(triangulate(xyz)).filter(|t| t.method == Method::ScanLines && t.indices.len() == n)?,
+        1 => None,
         _ => return None,
     };
     let edge = f64::from_bits(take_u64(&mut rest)?);
@@ -113,7 +114,14 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
     let tris = n / 3;
     let bits = tris.div_ceil(8);
     let raw = unpack(&mut rest, (2 * bits).checked_add(points.checked_mul(12)?)?)?;
-    if points != xyz.len() || triangulation.indices.iter().any(|&i| i >= points) {
+    if points != xyz.len() {
+        return None;
+    }
+    let triangulation = match stored {
+        Some(t) => t,
+        None => Some(triangulate(xyz)).filter(|t| t.method == Method::ScanLines && t.indices.len() == n)?,
+    };
+    if triangulation.indices.iter().any(|&i| i >= points) {
         return None;
     }
     let bit = |b: &[u8], i: usize| b[i / 8] >> (i % 8) & 1 == 1;

@@ -95,6 +95,25 @@ impl LensModel {
             m => Err(CameraError::Distortion(format!("unknown model \"{m}\" (pinhole, brown-conrady, kannala-brandt)"))),
         }
     }
+
+    /// The model's name as [`LensModel::from_name`] reads it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            LensModel::Pinhole => "pinhole",
+            LensModel::BrownConrady(_) => "brown-conrady",
+            LensModel::KannalaBrandt(_) => "kannala-brandt",
+        }
+    }
+
+    /// The coefficients in OpenCV order (Brown–Conrady all eight), as
+    /// [`LensModel::from_name`] reads them: `from_name(m.name(), &m.coefficients())` is `m`.
+    pub fn coefficients(&self) -> Vec<f64> {
+        match self {
+            LensModel::Pinhole => Vec::new(),
+            LensModel::BrownConrady(b) => vec![b.k[0], b.k[1], b.p[0], b.p[1], b.k[2], b.k[3], b.k[4], b.k[5]],
+            LensModel::KannalaBrandt(k) => k.k.to_vec(),
+        }
+    }
 }
 
 /// The inverse model did not converge.
@@ -295,6 +314,17 @@ mod tests {
             LensModel::BrownConrady(BrownConrady::from_slice(&[-0.21, 0.11, 0.0011, 0.0008, -0.02]).unwrap()),
         )
         .unwrap()
+    }
+
+    #[test]
+    fn name_and_coefficients_read_back_as_the_model() {
+        for m in [
+            LensModel::Pinhole,
+            LensModel::BrownConrady(BrownConrady::from_slice(&[-0.21, 0.11, 0.0011, 0.0008, -0.02, 0.01, -0.003, 0.002]).unwrap()),
+            LensModel::KannalaBrandt(KannalaBrandt { k: [0.1, -0.02, 0.003, -0.0004] }),
+        ] {
+            assert_eq!(LensModel::from_name(m.name(), &m.coefficients()), Ok(m));
+        }
     }
 
     #[test]
