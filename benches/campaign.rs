@@ -1,5 +1,5 @@
 //! Whole-campaign bench: `thermoflow run` end to end (decode, register, project, Planck,
-//! elements, zstd Parquet) on a generated campaign, in points/s, with 1 and 2 workers; the
+//! elements, LZ4 Parquet) on a generated campaign, in points/s, with 1 and 2 workers; the
 //! first run of each prints scans/s and the per-stage breakdown.
 //!
 //! Default: 1 room × 6 scans × 50 k points, 640×360 PNG RGB (quick). The realistic shape of
@@ -104,7 +104,7 @@ fn bench_campaign(c: &mut Criterion) {
         eprintln!(
             "{workers} worker(s): {} scans, {} points in {:.2} s: {:.0} points/s, {:.2} scans/s; stage seconds summed over scans: \
              load {:.2} (decode PLY/PNG/JPEG), register {:.2}, surface {:.2}, project rgb {:.2}, project tir {:.2}, planck {:.2}, \
-             select {:.2}, write {:.2} (zstd Parquet), elements {:.2}",
+             select {:.2}, write {:.2} (LZ4 Parquet), elements {:.2}",
             n_scans,
             total,
             first.wall_seconds,

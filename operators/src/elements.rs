@@ -26,6 +26,7 @@
 //! assert!((plain - 0.295).abs() > 0.08); // the plain mean is pulled to the twice-sampled half
 //! ```
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
 use std::num::NonZeroUsize;
 
 /// Summary of one element.
@@ -81,8 +82,9 @@ pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
     }
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&points).expect("non-empty");
     let k = NonZeroUsize::new(NORMAL_NEIGHBOURS).expect("non-zero");
+    // Each sample on its own: in parallel (a room's last step, often with cores idle).
     samples
-        .iter()
+        .par_iter()
         .map(|s| {
             let p = s.position;
             let (v, range, side) = footprint(s);

@@ -27,6 +27,7 @@ pub mod rig;
 pub mod rng;
 pub mod sampling;
 pub mod selection;
+pub mod station;
 pub mod targets;
 pub mod triangulation;
 pub mod visibility;
@@ -44,6 +45,18 @@ pub fn floor_i64(x: f64) -> i64 {
     }
 }
 
+/// ⌊x⌋, exactly `x.floor()` (signs of zero, NaN and infinities included), without libm's call
+/// (five per point and camera in the occlusion test).
+#[inline]
+pub fn floor_f64(x: f64) -> f64 {
+    // From 2⁵² on every f64 is a whole number.
+    if x.abs() < 4_503_599_627_370_496.0 && x != 0.0 {
+        floor_i64(x) as f64
+    } else {
+        x
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -54,6 +67,7 @@ mod tests {
         v.extend((0..100_000).map(|_| (rng.unit() - 0.5) * 1e3));
         for x in v {
             assert_eq!(super::floor_i64(x), x.floor() as i64, "{x}");
+            assert_eq!(super::floor_f64(x).to_bits(), x.floor().to_bits(), "{x}");
         }
     }
 }

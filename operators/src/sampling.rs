@@ -11,8 +11,8 @@ use crate::camera::Pixel;
 /// Row-major index of the pixel nearest to `px`, `None` outside the image.
 #[inline]
 pub fn nearest_index(px: Pixel, width: u32, height: u32) -> Option<usize> {
-    let c = (px.u + 0.5).floor();
-    let r = (px.v + 0.5).floor();
+    let c = crate::floor_f64(px.u + 0.5);
+    let r = crate::floor_f64(px.v + 0.5);
     if c < 0.0 || r < 0.0 || c >= width as f64 || r >= height as f64 {
         return None;
     }
@@ -55,7 +55,7 @@ pub struct RawImage {
 /// assert_eq!(taps[1].1, 0.0);
 /// ```
 pub fn bilinear_taps(px: Pixel, width: u32, height: u32, mask: u8) -> Option<[(usize, f64); 4]> {
-    let (c0, r0) = (px.u.floor(), px.v.floor());
+    let (c0, r0) = (crate::floor_f64(px.u), crate::floor_f64(px.v));
     let (fu, fv) = (px.u - c0, px.v - r0);
     let weights = [(1.0 - fu) * (1.0 - fv), fu * (1.0 - fv), (1.0 - fu) * fv, fu * fv];
     let mut taps = [(0usize, 0.0f64); 4];

@@ -161,38 +161,101 @@ pub struct Projected {
 /// Mean angular spacing (radians) of points seen from the origin of their frame, from the
 /// solid angle the directions cover (occupied cells of a polar grid) and the point count.
 pub fn angular_spacing(points: &[[f64; 3]]) -> f64 {
+    spacing_of(points, EXACT_BAND)
+}
+
+/// Where a polynomial angle lies within this share of a cell of a cell's border,
+/// [`angular_spacing`] places the point by `acos`/`atan2` instead: the polynomial is within
+/// 1e-11 rad of the true angle and `acos` within 2e-14 rad of it away from the pole (whose
+/// cell border, 0, is inside the band), both far inside the band at cells of 1° or more.
+const EXACT_BAND: f64 = 1e-5;
+
+/// [`angular_spacing`], each point's polar and azimuth angles from [`atan2_poly`], except
+/// within `band` of a cell border (share of a cell), where the library's `acos` and `atan2`
+/// decide: the cells are those of the exact angles, for a tenth of their cost (the two calls
+/// were 3 % of a run). `band` ≥ 0.5 takes the exact angles everywhere.
+fn spacing_of(points: &[[f64; 3]], band: f64) -> f64 {
+    use std::f64::consts::PI;
     let n = points.len();
     if n < 2 {
         return 0.01;
     }
-    let dirs: Vec<(f64, f64)> = points
+    let exact = |p: &[f64; 3]| {
+        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        ((p[2] / r).clamp(-1.0, 1.0).acos(), p[1].atan2(p[0]))
+    };
+    // (polar, azimuth, point) of each point off the origin.
+    let dirs: Vec<(f64, f64, u32)> = points
         .iter()
-        .filter_map(|p| {
-            let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            (r > 1e-9).then(|| ((p[2] / r).clamp(-1.0, 1.0).acos(), p[1].atan2(p[0])))
-        })
+        .enumerate()
+        .filter(|(_, p)| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() > 1e-9)
+        .map(|(i, p)| (atan2_poly((p[0] * p[0] + p[1] * p[1]).sqrt(), p[2]), atan2_poly(p[1], p[0]), i as u32))
         .collect();
+    // Non-negative cell coordinate q near an integer (q may be a hair below 0).
+    let near_border = |q: f64| {
+        let f = q - (q as usize) as f64;
+        f < band || f > 1.0 - band
+    };
     let mut cell = 1.0_f64.to_radians();
     loop {
-        let rows = (std::f64::consts::PI / cell).ceil() as usize;
-        let cols = (2.0 * std::f64::consts::PI / cell).ceil() as usize;
+        let rows = (PI / cell).ceil() as usize;
+        let cols = (2.0 * PI / cell).ceil() as usize;
         let mut occupied = vec![false; rows * cols];
-        for &(theta, phi) in &dirs {
-            let r = ((theta / cell) as usize).min(rows - 1);
-            let c = (((phi + std::f64::consts::PI) / cell) as usize).min(cols - 1);
+        for &(theta, phi, i) in &dirs {
+            let (mut qr, mut qc) = (theta / cell, (phi + PI) / cell);
+            if near_border(qr) || near_border(qc) {
+                let (theta, phi) = exact(&points[i as usize]);
+                (qr, qc) = (theta / cell, (phi + PI) / cell);
+            }
+            let r = (qr as usize).min(rows - 1);
+            let c = (qc as usize).min(cols - 1);
             occupied[r * cols + c] = true;
         }
         let count = occupied.iter().filter(|o| **o).count().max(1);
         if (dirs.len() as f64 / count as f64) >= 8.0 || cell > 0.5 {
             let mut omega = 0.0;
             for r in 0..rows {
-                let (t0, t1) = (r as f64 * cell, ((r + 1) as f64 * cell).min(std::f64::consts::PI));
+                let (t0, t1) = (r as f64 * cell, ((r + 1) as f64 * cell).min(PI));
                 let cell_omega = cell * (t0.cos() - t1.cos());
                 omega += cell_omega * occupied[r * cols..(r + 1) * cols].iter().filter(|o| **o).count() as f64;
             }
             return (omega / dirs.len().max(1) as f64).sqrt();
         }
         cell *= 2.0;
+    }
+}
+
+/// `y.atan2(x)` to within 1e-11 rad, by a polynomial (least squares fit of degree 13 of
+/// `atan` on [0, tan π/8], after the octant reduction); signs of zero as `atan2`.
+pub fn atan2_poly(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
+    const C: [f64; 7] = [
+        0.999_999_999_885_366_4,
+        -0.333_333_304_857_839_7,
+        0.199_998_067_596_308_86,
+        -0.142_800_265_560_858_84,
+        0.110_251_824_039_933_74,
+        -0.083_844_063_875_456_29,
+        0.045_780_772_867_435_69,
+    ];
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    let t = if hi > 0.0 { lo / hi } else { 0.0 };
+    let (base, t) = if t > TAN_PI_8 { (FRAC_PI_4, (t - 1.0) / (t + 1.0)) } else { (0.0, t) };
+    let u = t * t;
+    let poly = C[0] + u * (C[1] + u * (C[2] + u * (C[3] + u * (C[4] + u * (C[5] + u * C[6])))));
+    let mut a = base + t * poly;
+    if ay > ax {
+        a = FRAC_PI_2 - a;
+    }
+    if x.is_sign_negative() {
+        a = PI - a;
+    }
+    if y.is_sign_negative() {
+        -a
+    } else {
+        a
     }
 }
 
@@ -307,6 +370,47 @@ struct Texel {
     gradient: [f32; 2],
 }
 
+/// A mesh vertex in depth-buffer coordinates with what it alone sets up of the triangles
+/// that share it (about two each): its inverse depth, the pixel centres it bounds, and the
+/// sides of the buffer it lies beyond.
+#[derive(Debug, Clone, Copy)]
+struct Corner {
+    x: f64,
+    y: f64,
+    z: f64,
+    inv_z: f64,
+    /// Of the pixel centres (`i + 0.5`) within the inside test's margin of the vertex: the
+    /// first and last column, the first and last row (saturated to i32: only their order
+    /// and the buffer's own range matter).
+    bounds: [i32; 4],
+    /// Bit 0..3: beyond the buffer's left, right, top, bottom; [`Corner::UNPROJECTED`].
+    outside: u8,
+}
+
+impl Corner {
+    /// The vertex did not project (a triangle with it is not drawn).
+    const UNPROJECTED: u8 = 0x80;
+
+    /// `at`: buffer coordinates (None: not projected); `z`: camera depth; `width`, `height`:
+    /// the buffer's size.
+    fn new(at: Option<(f64, f64)>, z: f64, width: i64, height: i64) -> Self {
+        let Some((x, y)) = at else {
+            return Corner { x: f64::NAN, y: f64::NAN, z: f64::NAN, inv_z: f64::NAN, bounds: [0; 4], outside: Self::UNPROJECTED };
+        };
+        const MARGIN: f64 = TRIANGLE_MARGIN;
+        let ceil = |c: f64| -crate::floor_i64(-c);
+        let (w, h) = (width as f64, height as f64);
+        let outside = u8::from(x < 0.5 - MARGIN)
+            | u8::from(x > w - 0.5 + MARGIN) << 1
+            | u8::from(y < 0.5 - MARGIN) << 2
+            | u8::from(y > h - 0.5 + MARGIN) << 3;
+        let bounds =
+            [ceil(x - 0.5 - MARGIN), crate::floor_i64(x - 0.5 + MARGIN), ceil(y - 0.5 - MARGIN), crate::floor_i64(y - 0.5 + MARGIN)]
+                .map(|b| b.clamp(i32::MIN as i64, i32::MAX as i64) as i32);
+        Corner { x, y, z, inv_z: 1.0 / z, bounds, outside }
+    }
+}
+
 /// Nearest surface depth per depth-buffer pixel, with the depth change per pixel of the
 /// surface that wrote it.
 struct DepthBuffer {
@@ -365,28 +469,29 @@ impl DepthBuffer {
         }
     }
 
-    /// Rasterises a triangle (buffer coordinates, camera depths); depth interpolated in 1/z;
-    /// slack = `gradient_tolerance` × the plane's depth change per buffer pixel.
+    /// Rasterises a triangle (its corners in buffer coordinates with camera depths); depth
+    /// interpolated in 1/z; slack = `gradient_tolerance` × the plane's depth change per
+    /// buffer pixel.
     ///
     /// The barycentric weights and the inverse depth are affine in the pixel centre, so each
     /// is set up once per triangle as `a·x + b·y + c` and the pixel loop has no division but
-    /// the depth's own.
-    fn triangle(&mut self, v: [(f64, f64); 3], z: [f64; 3], gradient_tolerance: f64) {
+    /// the depth's own; what depends on one vertex only (its inverse depth, the pixel rows and
+    /// columns it bounds) was set up once per vertex ([`Corner`]).
+    fn triangle(&mut self, c: [&Corner; 3], gradient_tolerance: f64) {
+        let v = [(c[0].x, c[0].y), (c[1].x, c[1].y), (c[2].x, c[2].y)];
+        let z = [c[0].z, c[1].z, c[2].z];
         let (x0, y0) = v[0];
         let area = (v[1].0 - x0) * (v[2].1 - y0) - (v[2].0 - x0) * (v[1].1 - y0);
         if area.abs() < 1e-12 {
             return;
         }
-        // Pixels whose centre (x + 0.5) lies in the triangle's bounding box (with a margin for
-        // the inside test's tolerance).
-        const MARGIN: f64 = TRIANGLE_MARGIN;
-        let ceil = |c: f64| -crate::floor_i64(-c);
-        let (lo_x, hi_x) = (v[0].0.min(v[1].0).min(v[2].0), v[0].0.max(v[1].0).max(v[2].0));
-        let (lo_y, hi_y) = (v[0].1.min(v[1].1).min(v[2].1), v[0].1.max(v[1].1).max(v[2].1));
-        let min_x = ceil(lo_x - 0.5 - MARGIN).max(0);
-        let max_x = crate::floor_i64(hi_x - 0.5 + MARGIN).min(self.width - 1);
-        let min_y = ceil(lo_y - 0.5 - MARGIN).max(0);
-        let max_y = crate::floor_i64(hi_y - 0.5 + MARGIN).min(self.height - 1);
+        // Pixels whose centre lies in the triangle's bounding box (with a margin for the inside
+        // test's tolerance): the floor and ceiling are monotone, so those of the extreme
+        // coordinates are the extremes of the vertices' own.
+        let min_x = (c[0].bounds[0].min(c[1].bounds[0]).min(c[2].bounds[0]) as i64).max(0);
+        let max_x = (c[0].bounds[1].max(c[1].bounds[1]).max(c[2].bounds[1]) as i64).min(self.width - 1);
+        let min_y = (c[0].bounds[2].min(c[1].bounds[2]).min(c[2].bounds[2]) as i64).max(0);
+        let max_y = (c[0].bounds[3].max(c[1].bounds[3]).max(c[2].bounds[3]) as i64).min(self.height - 1);
         if min_x > max_x || min_y > max_y {
             return;
         }
@@ -398,7 +503,7 @@ impl DepthBuffer {
             [(yi - yj) * inv_area, (xj - xi) * inv_area, (xi * yj - xj * yi) * inv_area]
         };
         let (e0, e1) = (edge(1, 2), edge(2, 0));
-        let inv = [1.0 / z[0], 1.0 / z[1], 1.0 / z[2]];
+        let inv = [c[0].inv_z, c[1].inv_z, c[2].inv_z];
         // 1/z = w0/z0 + w1/z1 + (1 - w0 - w1)/z2.
         let iz = [
             e0[0] * (inv[0] - inv[2]) + e1[0] * (inv[1] - inv[2]),
@@ -438,7 +543,7 @@ impl DepthBuffer {
     #[inline]
     fn at(&self, px: Pixel) -> (f64, f64) {
         let (bu, bv) = self.to_buf(px);
-        let (x, y) = ((bu.floor() as i64).clamp(0, self.width - 1), (bv.floor() as i64).clamp(0, self.height - 1));
+        let (x, y) = (crate::floor_i64(bu).clamp(0, self.width - 1), crate::floor_i64(bv).clamp(0, self.height - 1));
         let t = self.texels[(y * self.width + x) as usize];
         let [gx, gy] = t.gradient;
         let z = t.depth as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
@@ -484,33 +589,20 @@ fn rasterize(buffer: &mut DepthBuffer, stage: &[Stage], mesh: Option<&ScanMesh>,
     let scale = buffer.scale;
     match (params.occluders, mesh) {
         (Occluders::Mesh, Some(mesh)) => {
-            // Each vertex in buffer coordinates once, with the sides of the buffer it lies
-            // beyond: a triangle whose three vertices lie beyond one side covers no pixel.
-            let (w, h) = (buffer.width as f64, buffer.height as f64);
-            let corners: Vec<((f64, f64), f64, u8)> = stage
-                .iter()
-                .map(|(px, pc, _)| match px {
-                    Ok(p) => {
-                        let (x, y) = buffer.to_buf(*p);
-                        let code = u8::from(x < 0.5 - TRIANGLE_MARGIN)
-                            | u8::from(x > w - 0.5 + TRIANGLE_MARGIN) << 1
-                            | u8::from(y < 0.5 - TRIANGLE_MARGIN) << 2
-                            | u8::from(y > h - 0.5 + TRIANGLE_MARGIN) << 3;
-                        ((x, y), pc[2], code)
-                    }
-                    Err(_) => ((f64::NAN, f64::NAN), f64::NAN, 0x80),
-                })
-                .collect();
+            // Each vertex in buffer coordinates once, with what it alone sets up of a triangle.
+            let (w, h) = (buffer.width, buffer.height);
+            let corners: Vec<Corner> =
+                stage.iter().map(|(px, pc, _)| Corner::new(px.as_ref().ok().map(|p| buffer.to_buf(*p)), pc[2], w, h)).collect();
             let mut draw = |triangles: &[[u32; 3]]| {
                 for t in triangles {
                     let (Some(a), Some(b), Some(c)) = (corners.get(t[0] as usize), corners.get(t[1] as usize), corners.get(t[2] as usize))
                     else {
                         continue;
                     };
-                    if (a.2 | b.2 | c.2) & 0x80 != 0 || a.2 & b.2 & c.2 != 0 {
+                    if (a.outside | b.outside | c.outside) & Corner::UNPROJECTED != 0 || a.outside & b.outside & c.outside != 0 {
                         continue;
                     }
-                    buffer.triangle([a.0, b.0, c.0], [a.1, b.1, c.1], params.gradient_tolerance);
+                    buffer.triangle([a, b, c], params.gradient_tolerance);
                 }
             };
             draw(&mesh.triangles);
@@ -633,9 +725,10 @@ fn project_checked(
     };
     let back_facing = |c: Option<f64>| matches!((c, params.backface_sin), (Some(c), Some(m)) if c < -m);
     // The point's own depth change per buffer pixel: depth · pixel size · tan(view angle).
+    let min_cos = 1.0 / MAX_GRAZING_TAN.hypot(1.0);
     let own_slack = |c: Option<f64>, z: f64| {
         c.map_or(0.0, |c| {
-            let c = c.abs().max(1.0 / MAX_GRAZING_TAN.hypot(1.0));
+            let c = c.abs().max(min_cos);
             params.normal_tolerance * z * scale / fx * (1.0 - c * c).sqrt() / c
         })
     };
@@ -663,7 +756,7 @@ fn project_checked(
             };
             let mut same_surface = 0u8;
             if let (Some(p), Visibility::Visible, true) = (pixel, visibility, params.surface_taps) {
-                let (c0, r0) = (p.u.floor(), p.v.floor());
+                let (c0, r0) = (crate::floor_f64(p.u), crate::floor_f64(p.v));
                 for (bit, (dc, dr)) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].into_iter().enumerate() {
                     let q = Pixel { u: c0 + dc, v: r0 + dr };
                     let ok = !params.occlusion || {
@@ -684,6 +777,57 @@ fn project_checked(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn polynomial_atan2_is_atan2_to_1e_11() {
+        let mut rng = crate::rng::XorShift::new(7);
+        let mut worst = 0.0f64;
+        for _ in 0..200_000 {
+            let (y, x) = (rng.unit() * 2.0 - 1.0, rng.unit() * 2.0 - 1.0);
+            let scale = 10f64.powi(rng.below(12) as i32 - 6);
+            worst = worst.max((atan2_poly(y * scale, x * scale) - (y * scale).atan2(x * scale)).abs());
+        }
+        assert!(worst < 1e-11, "worst {worst:e}");
+        for (y, x) in [
+            (0.0, 0.0),
+            (-0.0, 0.0),
+            (0.0, -0.0),
+            (-0.0, -0.0),
+            (0.0, -1.0),
+            (-0.0, -1.0),
+            (1.0, 0.0),
+            (-1.0, 0.0),
+            (1.0, 1.0),
+            (-1.0, -1.0),
+        ] {
+            let (a, b) = (atan2_poly(y, x), f64::atan2(y, x));
+            assert!((a - b).abs() < 1e-15 && a.is_sign_negative() == b.is_sign_negative(), "atan2({y}, {x}): {a} against {b}");
+        }
+    }
+
+    #[test]
+    fn spacing_takes_the_cells_of_the_exact_angles() {
+        // Scans of random directions and ranges, and directions placed on the cell borders of
+        // 1°, 2°, 4° … (polar and azimuth on whole degrees, the poles, signed zeros): the
+        // spacing is bit for bit that of acos/atan2 everywhere.
+        let mut rng = crate::rng::XorShift::new(11);
+        for scan in 0..6 {
+            let n = 500 + 4000 * scan;
+            let mut pts: Vec<[f64; 3]> = (0..n)
+                .map(|_| {
+                    let (z, phi, r) = (rng.unit() * 2.0 - 1.0, (rng.unit() * 2.0 - 1.0) * std::f64::consts::PI, 0.5 + 10.0 * rng.unit());
+                    let s = (1.0 - z * z).sqrt();
+                    [r * s * phi.cos(), r * s * phi.sin(), r * z]
+                })
+                .collect();
+            for k in 0..360 {
+                let (theta, phi) = (((k % 180) as f64).to_radians(), ((k as f64) - 180.0).to_radians());
+                pts.push([theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos()]);
+            }
+            pts.extend([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [-1.0, -0.0, 0.0], [-1.0, 0.0, 0.0], [-0.0, -0.0, 2.0]]);
+            assert_eq!(angular_spacing(&pts).to_bits(), spacing_of(&pts, 0.5).to_bits(), "scan {scan}");
+        }
+    }
 
     #[test]
     fn spacing_of_a_regular_grid() {

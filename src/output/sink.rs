@@ -4,7 +4,7 @@ use crate::error::{Error, Result};
 use arrow_array::RecordBatch;
 use arrow_schema::{DataType, SchemaRef};
 use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, Encoding, ZstdLevel};
+use parquet::basic::{Compression, Encoding};
 use parquet::file::properties::WriterProperties;
 use parquet::schema::types::ColumnPath;
 use std::io::Write;
@@ -15,7 +15,9 @@ pub const ROW_GROUP_ROWS: usize = 1 << 20;
 
 fn properties(schema: &SchemaRef) -> WriterProperties {
     let mut b = WriterProperties::builder()
-        .set_compression(Compression::ZSTD(ZstdLevel::try_new(1).expect("level 1 is valid")))
+        // LZ4 (raw blocks): a third faster to write than zstd level 1 for files an eighth
+        // larger, and faster to read (docs/engine.md, "Parquet codecs").
+        .set_compression(Compression::LZ4_RAW)
         .set_dictionary_enabled(false)
         .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
         .set_created_by(format!("thermoflow {}", env!("CARGO_PKG_VERSION")));
