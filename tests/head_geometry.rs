@@ -141,3 +141,53 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
     assert!(ev.mrre_deg <= 0.2 && ev.mrte_m <= 0.01, "{} {}", ev.mrre_deg, ev.mrte_m);
     assert!(ev.mrre_deg < 0.7 * e_head.0, "ICP does not improve on the head: {e_head:?} → {}", ev.mrre_deg);
 }
+
+/// Encoder errors of a degree on a head built 4 cm / 2° off (25 scans of 15 k points): pipeline
+/// trimodal-360-encoders estimates the head and each scan's yaw and pitch correction together,
+/// pinned by the scan at yaw 0 / pitch 0, and reports them per scan in run.json. The head's
+/// design poses are degrees off; the registered ones within 0.45° and 5 mm (0.35° and 0.8 mm
+/// measured: what is left is the station's rotation about the yaw axis, which only the
+/// reference scan's overlaps pin), every scan held by its pairs at the LiDAR's noise.
+#[test]
+fn encoder_registration_recovers_degree_errors() {
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("campaign");
+    let cfg = SynthConfig {
+        rooms: 1,
+        seed: 7,
+        poses: 25,
+        points_per_scan: 15_000,
+        head_offset_m: 0.04,
+        head_tilt_deg: 2.0,
+        angle_noise_deg: 1.0,
+        ..SynthConfig::default()
+    };
+    write_campaign(&c, &cfg).unwrap();
+    let design = t.path().join("design");
+    let o = common::run(&c, &design, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let before = thermoflow::tools::eval::evaluate(&design, &c).unwrap();
+    let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-encoders.toml");
+    let out = t.path().join("out");
+    let o = common::run(&c, &out, &["--pipeline", spec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ev = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
+    eprintln!(
+        "encoder errors 1°, head 4 cm / 2°: design poses mRRE {:.3}°, mRTE {:.4} m; trimodal-360-encoders {:.4}°, {:.4} m, OR(0.05) {:.3}",
+        before.mrre_deg, before.mrte_m, ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]
+    );
+    assert!(before.mrre_deg > 1.0, "the campaign's errors are too small to test: {}", before.mrre_deg);
+    assert!(ev.mrre_deg <= 0.45 && ev.mrte_m <= 0.005, "{}° {} m", ev.mrre_deg, ev.mrte_m);
+    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let reg = &run["registration"][0];
+    let scans = reg["scans"].as_array().unwrap();
+    assert_eq!(scans.len(), 25);
+    assert_eq!(scans.iter().filter(|s| s["reference"] == true).count(), 1);
+    assert!(
+        scans.iter().all(|s| s["held"] == false && s["rms_m"].as_f64().unwrap() < 0.01 && s["pairs"].as_u64().unwrap() > 100),
+        "{scans:?}"
+    );
+    assert!(reg["rms_after_m"].as_f64().unwrap() < 0.5 * reg["rms_before_m"].as_f64().unwrap());
+    // Corrections of the encoders' size were applied.
+    assert!(scans.iter().any(|s| s["yaw_correction_deg"].as_f64().unwrap().abs() > 0.3));
+}

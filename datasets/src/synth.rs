@@ -135,7 +135,8 @@ impl SynthConfig {
         } else {
             h
         };
-        let h = if self.angle_noise_deg != 0.0 { mix(h ^ mix(self.angle_noise_deg.to_bits() ^ 0x0065_6e63)) } else { h };
+        // (0x0065_6e64: the reference pose without encoder error; 0x…63 had it.)
+        let h = if self.angle_noise_deg != 0.0 { mix(h ^ mix(self.angle_noise_deg.to_bits() ^ 0x0065_6e64)) } else { h };
         if self.rgb_jpeg {
             mix(h ^ 0x6a70_6567)
         } else {
@@ -610,8 +611,16 @@ pub fn write_campaign(dir: &Path, cfg: &SynthConfig) -> io::Result<()> {
         for (k, (yaw, pitch)) in poses(cfg.poses).into_iter().enumerate() {
             let scan = format!("s{k:03}");
             // The head turns to the true angles; pose.toml records them with the encoder's error.
+            // The encoders are zeroed at the reference pose (yaw 0, pitch 0), whose scan defines
+            // the station frame: no error there (the draws are made all the same, so the other
+            // scans' errors do not depend on it).
             let (true_yaw, true_pitch) = if cfg.angle_noise_deg != 0.0 {
-                (yaw + cfg.angle_noise_deg * encoder.normal(), pitch + cfg.angle_noise_deg * encoder.normal())
+                let (dy, dp) = (cfg.angle_noise_deg * encoder.normal(), cfg.angle_noise_deg * encoder.normal());
+                if yaw == 0.0 && pitch == 0.0 {
+                    (yaw, pitch)
+                } else {
+                    (yaw + dy, pitch + dp)
+                }
             } else {
                 (yaw, pitch)
             };

@@ -186,7 +186,7 @@ pub fn distance_to_axis_m(axis: [f64; 3], q: [f64; 3], p: [f64; 3]) -> f64 {
     (d - a * a.dot(&d)).norm()
 }
 
-fn orthonormal_pair(a: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+pub(crate) fn orthonormal_pair(a: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let h = if a.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
     let e1 = a.cross(&h).normalize();
     (e1, a.cross(&e1).normalize())
@@ -194,7 +194,7 @@ fn orthonormal_pair(a: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
 
 /// The 8 observable head parameters (each axis: 2 tilts, 2 shifts across it; a shift along an
 /// axis changes nothing) applied to `design`.
-fn head_from(design: &HeadAxes, x: &[f64; 8]) -> HeadAxes {
+pub(crate) fn head_from(design: &HeadAxes, x: &[f64; 8]) -> HeadAxes {
     let mut out = *design;
     for (k, (ai, pi)) in [(0usize, 1usize), (2, 3)].into_iter().enumerate() {
         let a = Vector3::from(design[ai]).normalize();
@@ -207,7 +207,19 @@ fn head_from(design: &HeadAxes, x: &[f64; 8]) -> HeadAxes {
     out
 }
 
-fn poses_of(axes: &HeadAxes, angles: &[(f64, f64)]) -> Vec<RigidPose> {
+/// `axes` with each axis point moved along its axis to the foot of the perpendicular from the
+/// design's point, so that the points compare with the design values.
+pub(crate) fn feet_from_design(mut axes: HeadAxes, design: &HeadAxes) -> HeadAxes {
+    for (ai, pi) in [(0usize, 1usize), (2, 3)] {
+        let a = Vector3::from(axes[ai]);
+        let (pt, d0) = (Vector3::from(axes[pi]), Vector3::from(design[pi]));
+        let foot = pt + a * a.dot(&(d0 - pt));
+        axes[pi] = [foot[0], foot[1], foot[2]];
+    }
+    axes
+}
+
+pub(crate) fn poses_of(axes: &HeadAxes, angles: &[(f64, f64)]) -> Vec<RigidPose> {
     let rig = crate::rig::RigAxes::new(axes[0], axes[1], axes[2], axes[3]).expect("finite, non-zero axes");
     angles.iter().map(|(y, p)| rig.world_from_lidar(*y, *p).matrix_parts()).collect()
 }
@@ -215,12 +227,12 @@ fn poses_of(axes: &HeadAxes, angles: &[(f64, f64)]) -> Vec<RigidPose> {
 /// A rigid pose `x ↦ R·x + t` (row-major rotation).
 pub type RigidPose = ([[f64; 3]; 3], [f64; 3]);
 
-fn apply_pose(pose: &RigidPose, p: [f64; 3]) -> Vector3<f64> {
+pub(crate) fn apply_pose(pose: &RigidPose, p: [f64; 3]) -> Vector3<f64> {
     let (r, t) = pose;
     Vector3::from([0, 1, 2].map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + t[i]))
 }
 
-fn rotate(pose: &RigidPose, n: [f64; 3]) -> Vector3<f64> {
+pub(crate) fn rotate(pose: &RigidPose, n: [f64; 3]) -> Vector3<f64> {
     let r = &pose.0;
     Vector3::from([0, 1, 2].map(|i| r[i][0] * n[0] + r[i][1] * n[1] + r[i][2] * n[2]))
 }
@@ -231,41 +243,46 @@ fn pose_from(r: &Matrix3<f64>, t: &Vector3<f64>) -> RigidPose {
 }
 
 /// The pairing distance of round `round` of `rounds`: from `max` down to `min`, geometrically.
-fn round_distance(max: f64, min: f64, round: usize, rounds: usize) -> f64 {
+pub(crate) fn round_distance(max: f64, min: f64, round: usize, rounds: usize) -> f64 {
     let f = if rounds > 1 { round as f64 / (rounds - 1) as f64 } else { 1.0 };
     max * (min / max).powf(f)
 }
 
 /// A point of scan i paired with a point of scan j and j's normal there: (i, point, j, point,
 /// normal), each in its own scan's LiDAR frame.
-type Pair = (usize, [f64; 3], usize, [f64; 3], [f64; 3]);
+pub(crate) type Pair = (usize, [f64; 3], usize, [f64; 3], [f64; 3]);
 
-fn scan_trees(scans: &[ScanSurface]) -> Vec<kiddo::ImmutableKdTree<f64, 3>> {
+pub(crate) fn scan_trees(scans: &[ScanSurface]) -> Vec<kiddo::ImmutableKdTree<f64, 3>> {
     scans.iter().map(|s| kiddo::ImmutableKdTree::new_from_slice(&s.0).expect("scans have points")).collect()
 }
 
-/// Pairs about `samples` points of every scan (those with a normal) with the nearest point of
-/// any other scan at the current poses, within `dmax`, where the two normals agree within 30°
-/// (a wall point never pairs with the ceiling).
-fn pair_scans(
+/// Pairs about `samples(i)` points of every scan i (those with a normal) with the nearest point of
+/// any other scan (of `among[i]` for scan i when given) at the current poses, within `dmax`,
+/// where the two normals agree within 30° (a wall point never pairs with the ceiling).
+pub(crate) fn pair_scans(
     scans: &[ScanSurface],
     trees: &[kiddo::ImmutableKdTree<f64, 3>],
     poses: &[RigidPose],
-    samples: usize,
+    samples: &(dyn Fn(usize) -> usize + Sync),
     dmax: f64,
+    among: Option<&[Vec<usize>]>,
 ) -> Vec<Pair> {
     use kiddo::SquaredEuclidean;
     use rayon::prelude::*;
     (0..scans.len())
         .into_par_iter()
         .flat_map_iter(|i| {
-            let step = scans[i].0.len().div_ceil(samples.max(1)).max(1);
+            let step = scans[i].0.len().div_ceil(samples(i).max(1)).max(1);
+            let others: Vec<usize> = match among {
+                Some(a) => a[i].clone(),
+                None => (0..scans.len()).filter(|&j| j != i).collect(),
+            };
             scans[i].0.iter().zip(&scans[i].1).step_by(step).filter_map(move |(m, mn)| {
                 let mn = (*mn)?;
                 let w = apply_pose(&poses[i], *m);
                 let wn = rotate(&poses[i], mn);
                 let mut best: Option<(f64, usize, u32)> = None;
-                for j in (0..scans.len()).filter(|&j| j != i) {
+                for &j in &others {
                     // The world point in scan j's frame.
                     let (r, t) = &poses[j];
                     let d = w - Vector3::from(*t);
@@ -317,7 +334,7 @@ pub fn calibrate_head(
     for round in 0..rounds {
         let dmax = round_distance(p.max_distance_m, p.min_distance_m, round, rounds);
         let poses = poses_of(&head_from(design, &x), angles);
-        let pairs = pair_scans(scans, &trees, &poses, p.samples, dmax);
+        let pairs = pair_scans(scans, &trees, &poses, &|_| p.samples, dmax, None);
         if pairs.len() < 50 {
             return None;
         }
@@ -364,14 +381,7 @@ pub fn calibrate_head(
         }
         last = (rms(&residuals(&x, &pairs)), pairs.len());
     }
-    let mut axes = head_from(design, &x);
-    // Report each axis point as the foot of the perpendicular from its design point.
-    for (ai, pi) in [(0usize, 1usize), (2, 3)] {
-        let a = Vector3::from(axes[ai]);
-        let (pt, d0) = (Vector3::from(axes[pi]), Vector3::from(design[pi]));
-        let foot = pt + a * a.dot(&(d0 - pt));
-        axes[pi] = [foot[0], foot[1], foot[2]];
-    }
+    let axes = feet_from_design(head_from(design, &x), design);
     Some(HeadCalibration { axes, rms_before_m: rms_before.unwrap_or(0.0), rms_after_m: last.0, pairs: last.1 })
 }
 
@@ -466,7 +476,7 @@ pub fn refine_poses(scans: &[ScanSurface], init: &[RigidPose], p: &PoseRefinemen
     let (mut rms_before, mut last) = (None, (0.0, 0usize));
     for round in 0..rounds {
         let dmax = round_distance(p.max_distance_m, p.min_distance_m, round, rounds);
-        let pairs = pair_scans(scans, &trees, &poses, p.samples, dmax);
+        let pairs = pair_scans(scans, &trees, &poses, &|_| p.samples, dmax, None);
         if pairs.len() < 50 {
             return None;
         }

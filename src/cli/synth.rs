@@ -45,7 +45,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0)]
     head_tilt: f64,
     /// Angle encoder error, degrees (standard deviation): the head turns to angles that
-    /// differ from the recorded pose.toml by Gaussian noise of this size.
+    /// differ from the recorded pose.toml by Gaussian noise of this size (none at yaw 0,
+    /// pitch 0, where the encoders are zeroed: that scan defines the station frame).
     #[arg(long, default_value_t = 0.0)]
     angle_noise: f64,
     /// Write RGB images as rgb.jpg (quality 90) instead of rgb.png.

@@ -144,6 +144,10 @@ pub struct StageParams {
     /// Stage "ICP": each room's scan poses refined from the head's by multi-view
     /// point-to-plane ICP over the room's scans.
     pub register_icp: bool,
+    /// Stage "Encoders": each room's scans registered by their encoder errors (a yaw and a
+    /// pitch correction per scan) and, with `register_head`, the head's axes, estimated
+    /// together from the room's scans.
+    pub register_encoders: bool,
 }
 
 impl Default for StageParams {
@@ -158,6 +162,7 @@ impl Default for StageParams {
             merge: MergeParams::default(),
             register_head: false,
             register_icp: false,
+            register_encoders: false,
         }
     }
 }
@@ -178,7 +183,7 @@ impl StageParams {
 
     /// True when the scans' poses are estimated from the room's scans (stages "Head", "ICP").
     pub fn registers_from_room(&self) -> bool {
-        self.register_head || self.register_icp
+        self.register_head || self.register_icp || self.register_encoders
     }
 
     /// True when a scan's result depends on the room's other scans: a change to any of them

@@ -150,11 +150,14 @@ pub enum Refine {
     None,
     /// Multi-view point-to-plane ICP per room.
     Icp,
+    /// Each scan's encoder errors (a yaw and a pitch correction) estimated per room, with the
+    /// head's axes when `head = "self-calibrate"`.
+    Encoders,
 }
 
 impl Word for Refine {
-    const NAMES: &'static [&'static str] = &["none", "icp"];
-    const VALUES: &'static [Self] = &[Self::None, Self::Icp];
+    const NAMES: &'static [&'static str] = &["none", "icp", "encoders"];
+    const VALUES: &'static [Self] = &[Self::None, Self::Icp, Self::Encoders];
 }
 
 impl Word for Occluders {
@@ -192,7 +195,7 @@ pub fn params_of(kind: OperatorKind) -> Vec<Param> {
                 "refine",
                 words(Refine::NAMES),
                 Word(Refine::None.word().into()),
-                "per-scan poses: the head's, or refined per room by multi-view point-to-plane ICP from them (for angle encoder errors)",
+                "per-scan poses: the head's (none), refined per room by free multi-view point-to-plane ICP (icp), or the head's at each scan's angles corrected for its encoder errors, estimated per room together with the head when self-calibrated (encoders)",
             ),
         ],
         OperatorKind::Project => {
@@ -586,6 +589,7 @@ fn stage_params(nodes: &[Node]) -> StageParams {
             OperatorKind::Register => {
                 sp.register_head = word::<Head>(n, "head") == Head::SelfCalibrate;
                 sp.register_icp = word::<Refine>(n, "refine") == Refine::Icp;
+                sp.register_encoders = word::<Refine>(n, "refine") == Refine::Encoders;
             }
             OperatorKind::Project => {
                 let vis = VisibilityParams {

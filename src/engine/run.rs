@@ -65,6 +65,9 @@ pub struct RunReport {
     pub counts: Counts,
     /// Scans not processed, each with its error.
     pub skipped: Vec<Skipped>,
+    /// Per room registered from its scans by encoder errors: what the registration found
+    /// (docs/registration.md).
+    pub registration: Vec<crate::stages::head::RegistrationReport>,
 }
 
 /// Run-level counts.
@@ -285,6 +288,7 @@ pub(crate) fn progress_printer(
 pub(crate) type Registered = (
     std::collections::HashMap<String, thermoflow_operators::rig::RigAxes>,
     std::collections::HashMap<String, std::collections::HashMap<String, Transform<World, Lidar>>>,
+    Vec<crate::stages::head::RegistrationReport>,
 );
 
 /// Per room, when the pipeline asks for them: the head's axes self-calibrated from its scans
@@ -292,9 +296,9 @@ pub(crate) type Registered = (
 /// "ICP"). A room where either finds too few overlaps keeps what it had (the calibration's
 /// head, the head's poses).
 pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Unit]) -> Registered {
-    let (mut heads, mut poses) = (std::collections::HashMap::new(), std::collections::HashMap::new());
+    let (mut heads, mut poses, mut reports) = (std::collections::HashMap::new(), std::collections::HashMap::new(), Vec::new());
     if !opts.params.registers_from_room() {
-        return (heads, poses);
+        return (heads, poses, reports);
     }
     // Only rooms with scans to compute (a room whose scans are all current keeps its own).
     let computes = |room: &str| units.iter().any(|u| u.scan.room == room && matches!(u.task, Task::Compute(_)));
@@ -309,7 +313,11 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
             for line in r.notes.iter().filter(|_| opts.progress) {
                 eprintln!("{line}");
             }
+            for line in &r.warnings {
+                eprintln!("warning: {line}");
+            }
         }
+        reports.extend(r.report);
         if let Some(h) = r.head {
             heads.insert(room.name.clone(), h);
         }
@@ -317,7 +325,26 @@ pub(crate) fn register_rooms(opts: &RunOptions, campaign: &Campaign, units: &[Un
             poses.insert(room.name.clone(), p);
         }
     }
-    (heads, poses)
+    (heads, poses, reports)
+}
+
+/// The run's context: the campaign, the options' parameters and output, what the room
+/// registration found, the lineage keys.
+pub(crate) fn context(
+    opts: &RunOptions,
+    campaign: &Campaign,
+    (heads, poses, registration): Registered,
+    keys: crate::incremental::lineage::CampaignKeys,
+) -> Arc<RunContext> {
+    Arc::new(RunContext {
+        campaign: campaign.clone(),
+        params: opts.params,
+        out: opts.out.clone(),
+        heads,
+        poses,
+        registration,
+        keys: Arc::new(keys),
+    })
 }
 
 /// Before anything runs: a pipeline that computes a camera's columns needs that camera's
@@ -433,9 +460,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     }
     let (tx, rx) = crossbeam::channel::bounded(1024);
     let printer = progress_printer(rx, Some(&campaign), opts.progress);
-    let (heads, poses) = register_rooms(opts, &campaign, &units);
-    let ctx =
-        Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, poses, keys: Arc::new(keys) });
+    let ctx = context(opts, &campaign, register_rooms(opts, &campaign, &units), keys);
     let output = engine::run_scans(ctx.clone(), units, &opts.layout, true, tx);
     let _ = printer.join();
     finish(opts, &ctx, output?, kept, start, t0)
@@ -485,6 +510,7 @@ pub(crate) fn finish(
         stage_seconds: StageTimes::default(),
         counts: Counts { rooms: campaign.rooms.len() as u64, scans: n_scans, ..Default::default() },
         skipped: Vec::new(),
+        registration: ctx.registration.clone(),
     };
     if !opts.layout.is_leader() {
         report.end_time = rfc3339(SystemTime::now());

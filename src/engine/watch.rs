@@ -174,6 +174,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
                             out: opts.out.clone(),
                             heads: HashMap::new(),
                             poses: HashMap::new(),
+                            registration: Vec::new(),
                             keys: Arc::new(keys),
                         });
                         // A skipped scan is tried again (and reported) at the end.
@@ -206,9 +207,7 @@ pub fn watch(opts: &RunOptions, w: &WatchOptions) -> Result<RunReport> {
     crate::engine::run::check_inputs(opts, &campaign)?;
     let plan = crate::incremental::lineage::plan(&campaign, &opts.params, &opts.out, None);
     let (units, kept, keys) = crate::engine::run::units_of(plan);
-    let (heads, poses) = crate::engine::run::register_rooms(opts, &campaign, &units);
-    let ctx =
-        Arc::new(RunContext { campaign: campaign.clone(), params: opts.params, out: opts.out.clone(), heads, poses, keys: Arc::new(keys) });
+    let ctx = crate::engine::run::context(opts, &campaign, crate::engine::run::register_rooms(opts, &campaign, &units), keys);
     let output = engine::run_scans(ctx.clone(), units, &opts.layout, true, tx);
     let _ = printer.join();
     crate::engine::run::finish(opts, &ctx, output?, kept, start, t0)

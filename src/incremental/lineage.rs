@@ -224,6 +224,7 @@ mod keys {
         pub design: Rig,
         pub head_self_calibrated: bool,
         pub refined_by_icp: bool,
+        pub encoder_corrections: bool,
         /// Hash of every scan's LiDAR file and pose, in scan order.
         pub scans: &'a str,
     }
@@ -362,6 +363,7 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
                 design: keys::Rig::of(&cal.rig),
                 head_self_calibrated: params.register_head,
                 refined_by_icp: params.register_icp,
+                encoder_corrections: params.register_encoders,
                 scans: &all(&|i| format!("{} {}", i.lidar, i.pose)),
             })
         } else {
@@ -375,10 +377,11 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
             geometry.insert(lidar_part(&s.scan), i.lidar.clone());
             geometry.insert(format!("{}/pose.toml", s.scan), i.pose.clone());
             geometry.insert(
-                match (params.register_head, params.register_icp) {
-                    (true, false) => "[rig] and the room's scans (head self-calibration)",
-                    (_, true) => "[rig] and the room's scans (head and ICP)",
-                    (false, false) => "calibration.toml [rig]",
+                match (params.register_head, params.register_icp, params.register_encoders) {
+                    (_, _, true) => "[rig] and the room's scans (encoder corrections)",
+                    (true, false, false) => "[rig] and the room's scans (head self-calibration)",
+                    (_, true, false) => "[rig] and the room's scans (head and ICP)",
+                    (false, false, false) => "calibration.toml [rig]",
                 }
                 .into(),
                 rig.clone(),

@@ -170,6 +170,57 @@ pub struct RoomRegistration {
     /// Scans that could not be read and were left out of the estimates (they are skipped
     /// with their error by the per-scan stages).
     pub left_out: Vec<Error>,
+    /// Warnings: scans that keep the head's pose, a solve that did not converge.
+    pub warnings: Vec<String>,
+    /// What the encoder registration found, for run.json (stage "Encoders").
+    pub report: Option<RegistrationReport>,
+}
+
+/// A room's encoder registration in run.json (`registration`).
+#[derive(Debug, Clone, Serialize)]
+pub struct RegistrationReport {
+    /// Room.
+    pub room: String,
+    /// Seconds the stage took (loading the station included).
+    pub seconds: f64,
+    /// The head's axes were estimated with the encoder errors.
+    pub head_estimated: bool,
+    /// Tilt of the estimated yaw and pitch axes from the design, degrees.
+    pub head_tilt_deg: [f64; 2],
+    /// Shift of the estimated yaw and pitch axes from the design, metres.
+    pub head_shift_m: [f64; 2],
+    /// RMS point-to-plane distance between overlapping scans at the head's design poses and at
+    /// the registered ones, metres.
+    pub rms_before_m: f64,
+    /// See rms_before_m.
+    pub rms_after_m: f64,
+    /// Point pairs of the last round.
+    pub pairs: usize,
+    /// Gauss-Newton steps.
+    pub iterations: usize,
+    /// The last step moved no parameter by more than 1e-5 (radians or metres).
+    pub converged: bool,
+    /// Per scan.
+    pub scans: Vec<ScanRegistration>,
+}
+
+/// One scan of a [`RegistrationReport`].
+#[derive(Debug, Clone, Serialize)]
+pub struct ScanRegistration {
+    /// Scan.
+    pub scan: String,
+    /// Correction added to the recorded yaw, degrees.
+    pub yaw_correction_deg: f64,
+    /// Correction added to the recorded pitch, degrees.
+    pub pitch_correction_deg: f64,
+    /// RMS point-to-plane distance of the scan's pairs, metres.
+    pub rms_m: f64,
+    /// Point pairs of the last round that involve the scan.
+    pub pairs: usize,
+    /// The scan keeps the head's pose (its correction beyond the limit, or too few pairs).
+    pub held: bool,
+    /// The station's reference scan (yaw 0, pitch 0): its angles define the frame.
+    pub reference: bool,
 }
 
 /// Registers a room from its scans as `params` asks: the head's axes self-calibrated against
@@ -188,6 +239,10 @@ pub fn register_room(
     let (st, left_out) = load_station(room);
     let mut out = RoomRegistration { left_out, ..Default::default() };
     if st.scans.len() < 2 {
+        return out;
+    }
+    if params.register_encoders {
+        register_encoders(room, &st, design, design_axes, params.register_head, t, &mut out);
         return out;
     }
     let mut rig = *design;
@@ -234,4 +289,108 @@ pub fn register_room(
         ));
     }
     out
+}
+
+/// Stage "Encoders": the room's scans registered by their encoder errors, with the head's axes
+/// when `with_head` (thermoflow_operators::station). A scan the surfaces do not hold keeps the
+/// head's pose with a warning; a solve that leaves the scans farther apart than the head's
+/// poses is not used.
+fn register_encoders(
+    room: &crate::config::campaign::RoomInfo,
+    st: &Station,
+    design: &thermoflow_operators::rig::RigAxes,
+    design_axes: Option<[[f64; 3]; 4]>,
+    with_head: bool,
+    t: std::time::Instant,
+    out: &mut RoomRegistration,
+) {
+    use thermoflow_operators::frames::Transform;
+    use thermoflow_operators::station::{register_station, StationParams};
+    let axes = design_axes.unwrap_or_else(|| design.to_arrays());
+    let params = StationParams { estimate_head: with_head, ..Default::default() };
+    let Some(fit) = register_station(&st.surfaces, &st.angles, &axes, &params) else {
+        out.warnings.push(format!("{}: too few overlaps between its scans to register them; the head's poses are used", room.name));
+        return;
+    };
+    if !(fit.rms_after_m <= fit.rms_before_m) {
+        out.warnings.push(format!(
+            "{}: registration left the scans farther apart ({:.4} → {:.4} m); the head's poses are used",
+            room.name, fit.rms_before_m, fit.rms_after_m
+        ));
+        return;
+    }
+    if !fit.converged {
+        out.warnings.push(format!("{}: registration still moving after {} steps; its last poses are used", room.name, fit.iterations));
+    }
+    let mut scans = Vec::new();
+    for (name, s) in st.scans.iter().zip(&fit.scans) {
+        if s.held {
+            out.warnings.push(format!(
+                "{}/{name}: registration {} — the scan keeps the head's pose",
+                room.name,
+                if s.pairs < params.min_pairs {
+                    format!("found {} point pairs (< {})", s.pairs, params.min_pairs)
+                } else {
+                    format!("would turn it by more than {:.1}°", params.max_correction_rad.to_degrees())
+                }
+            ));
+        }
+        scans.push(ScanRegistration {
+            scan: name.clone(),
+            yaw_correction_deg: s.correction_rad.0.to_degrees(),
+            pitch_correction_deg: s.correction_rad.1.to_degrees(),
+            rms_m: s.rms_m,
+            pairs: s.pairs,
+            held: s.held,
+            reference: s.reference,
+        });
+    }
+    let e = &fit.axes;
+    if with_head {
+        if let Some(h) = thermoflow_operators::rig::RigAxes::new(e[0], e[1], e[2], e[3]) {
+            out.head = Some(h);
+        }
+    }
+    let poses = st
+        .scans
+        .iter()
+        .zip(&fit.poses)
+        .filter_map(|(scan, (rot, tr))| Some((scan.clone(), Transform::<World, Lidar>::from_rotation_translation(*rot, *tr)?)));
+    out.poses = Some(poses.collect());
+    let h = HeadReport::new(
+        vec![room.name.clone()],
+        axes,
+        &thermoflow_operators::registration::HeadCalibration {
+            axes: fit.axes,
+            rms_before_m: fit.rms_before_m,
+            rms_after_m: fit.rms_after_m,
+            pairs: fit.pairs,
+        },
+    );
+    let worst = scans.iter().map(|s| s.yaw_correction_deg.hypot(s.pitch_correction_deg)).fold(0.0, f64::max);
+    let seconds = t.elapsed().as_secs_f64();
+    out.notes.push(format!(
+        "{} registered by its encoder errors{}: scan-to-scan RMS {:.4} → {:.4} m over {} pairs, {} steps, corrections up to {:.3}° ({:.1} s)",
+        room.name,
+        if with_head { format!(" and head (yaw axis {:.3}° / {:.4} m, pitch axis {:.3}° / {:.4} m)", h.tilt_deg[0], h.shift_m[0], h.tilt_deg[1], h.shift_m[1]) } else { String::new() },
+        fit.rms_before_m,
+        fit.rms_after_m,
+        fit.pairs,
+        fit.iterations,
+        worst,
+        seconds
+    ));
+    out.report = Some(RegistrationReport {
+        room: room.name.clone(),
+        seconds,
+        head_estimated: with_head,
+        head_tilt_deg: h.tilt_deg,
+        head_shift_m: h.shift_m,
+        rms_before_m: fit.rms_before_m,
+        rms_after_m: fit.rms_after_m,
+        pairs: fit.pairs,
+        iterations: fit.iterations,
+        converged: fit.converged,
+        scans,
+    });
 }

@@ -87,6 +87,8 @@ pub struct RunContext {
     pub heads: std::collections::HashMap<String, thermoflow_operators::rig::RigAxes>,
     /// Per room and scan, the pose refined by ICP (stage "ICP"); others follow the head.
     pub poses: std::collections::HashMap<String, std::collections::HashMap<String, Transform<World, Lidar>>>,
+    /// Per room registered by its encoder errors, what the registration found (run.json).
+    pub registration: Vec<crate::stages::head::RegistrationReport>,
     /// The lineage keys written with every partition.
     pub keys: Arc<crate::incremental::lineage::CampaignKeys>,
 }
