@@ -190,4 +190,22 @@ fn encoder_registration_recovers_degree_errors() {
     assert!(reg["rms_after_m"].as_f64().unwrap() < 0.5 * reg["rms_before_m"].as_f64().unwrap());
     // Corrections of the encoders' size were applied.
     assert!(scans.iter().any(|s| s["yaw_correction_deg"].as_f64().unwrap().abs() > 0.3));
+    // The registration table holds the same, one row per scan.
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::Float64Type;
+    let batches = thermoflow::output::read::read_batches(&out.join("registration/part-0.parquet")).unwrap();
+    let rows: Vec<(String, f64, bool)> = batches
+        .iter()
+        .flat_map(|b| {
+            let scan = b.column_by_name("scan").unwrap().as_string::<i32>().clone();
+            let yaw = b.column_by_name("yaw_correction_deg").unwrap().as_primitive::<Float64Type>().clone();
+            let reference = b.column_by_name("reference").unwrap().as_boolean().clone();
+            (0..b.num_rows()).map(move |i| (scan.value(i).to_string(), yaw.value(i), reference.value(i)))
+        })
+        .collect();
+    assert_eq!(rows.len(), 25);
+    for s in scans {
+        let row = rows.iter().find(|r| r.0 == s["scan"].as_str().unwrap()).unwrap();
+        assert_eq!((row.1, row.2), (s["yaw_correction_deg"].as_f64().unwrap(), s["reference"] == true), "{row:?}");
+    }
 }

@@ -15,10 +15,10 @@
 //! what a degree makes at the scans' ranges, plus the head's error), each later round within
 //! less, down to `min_distance_m`; the Huber threshold follows the pairing distance, so wrong
 //! pairs of the first rounds weigh little. Each round takes Gauss-Newton steps on all
-//! parameters at once (numeric derivatives, each pair depending on the head and its two scans).
+//! parameters at once. A pair's derivatives follow from its two scans' world twists per
+//! parameter (each pose differentiated numerically once per step, not each pair's residual).
 use crate::registration::{
-    apply_pose, feet_from_design, head_from, pair_scans, poses_of, rotate, round_distance, scan_trees, HeadAxes, Pair, RigidPose,
-    ScanSurface,
+    apply_pose, feet_from_design, head_from, poses_of, rotate, round_distance, scan_trees, HeadAxes, Pair, RigidPose, ScanSurface,
 };
 use nalgebra::{DMatrix, DVector, Vector3};
 use rayon::prelude::*;
@@ -155,12 +155,104 @@ fn overlaps(
         .collect()
 }
 
+/// A sampled point of a scan with a normal, and the scans it may pair with: all the scan's
+/// partners at first, then those that held a point within the last round's distance (the
+/// distance only shrinks, so a partner once out of reach is not asked again).
+struct Probe {
+    scan: usize,
+    point: [f64; 3],
+    normal: [f64; 3],
+    partners: Vec<u16>,
+}
+
+/// The probes of every scan: about `samples(i)` of scan i's points with a normal.
+fn probes(scans: &[ScanSurface], samples: &dyn Fn(usize) -> usize, among: &[Vec<usize>]) -> Vec<Probe> {
+    let mut out = Vec::new();
+    for (i, (points, normals)) in scans.iter().enumerate() {
+        let step = points.len().div_ceil(samples(i).max(1)).max(1);
+        let partners: Vec<u16> = among[i].iter().map(|&j| j as u16).collect();
+        for (m, n) in points.iter().zip(normals).step_by(step) {
+            if let Some(n) = n {
+                out.push(Probe { scan: i, point: *m, normal: *n, partners: partners.clone() });
+            }
+        }
+    }
+    out
+}
+
+/// Pairs every probe with the nearest point of its partner scans within `dmax`, where the two
+/// normals agree within 30°; partners with no point within `dmax` are dropped from the probe
+/// (a probe asks about 1.5 scans a round instead of 7: the nearest-point queries are the
+/// registration's cost).
+fn pair_probes(
+    scans: &[ScanSurface],
+    trees: &[kiddo::ImmutableKdTree<f64, 3>],
+    poses: &[RigidPose],
+    probes: &mut [Probe],
+    dmax: f64,
+) -> Vec<Pair> {
+    use kiddo::SquaredEuclidean;
+    let chunks: Vec<Vec<Pair>> = probes
+        .par_chunks_mut(1024)
+        .map(|chunk| {
+            let mut pairs = Vec::new();
+            for pr in chunk {
+                let i = pr.scan;
+                let w = apply_pose(&poses[i], pr.point);
+                let wn = rotate(&poses[i], pr.normal);
+                let mut best: Option<(f64, usize, u32)> = None;
+                pr.partners.retain(|&j| {
+                    let j = j as usize;
+                    // The world point in scan j's frame.
+                    let (r, t) = &poses[j];
+                    let d = w - Vector3::from(*t);
+                    let local = [0, 1, 2].map(|c| r[0][c] * d[0] + r[1][c] * d[1] + r[2][c] * d[2]);
+                    let nn = trees[j].query(&local).nearest_one::<SquaredEuclidean<f64>>().execute();
+                    if nn.distance > dmax * dmax {
+                        return false;
+                    }
+                    if best.is_none_or(|b| nn.distance < b.0) {
+                        best = Some((nn.distance, j, nn.item));
+                    }
+                    true
+                });
+                let Some((_, j, item)) = best else { continue };
+                if let Some(n) = scans[j].1[item as usize] {
+                    if rotate(&poses[j], n).dot(&wn) > 0.866 {
+                        pairs.push((i, pr.point, j, scans[j].0[item as usize], n));
+                    }
+                }
+            }
+            pairs
+        })
+        .collect();
+    chunks.concat()
+}
+
+/// The world-frame twist (ω, v) that moves pose `base` as the pair (`plus`, `minus`) does per
+/// unit of a parameter changed by ±`h`: a point w moves by ω × w + v, a normal by ω × n.
+fn twist(plus: &RigidPose, minus: &RigidPose, base: &RigidPose, h: f64) -> [f64; 6] {
+    let dr = |a: usize, b: usize| (plus.0[a][b] - minus.0[a][b]) / (2.0 * h);
+    // [ω]× = dR · Rᵀ (skew to first order; its antisymmetric part taken).
+    let r = &base.0;
+    let s = |a: usize, b: usize| (0..3).map(|k| dr(a, k) * r[b][k]).sum::<f64>();
+    let w = [(s(2, 1) - s(1, 2)) / 2.0, (s(0, 2) - s(2, 0)) / 2.0, (s(1, 0) - s(0, 1)) / 2.0];
+    let dt = [0, 1, 2].map(|k| (plus.1[k] - minus.1[k]) / (2.0 * h));
+    let t = base.1;
+    let wxt = [w[1] * t[2] - w[2] * t[1], w[2] * t[0] - w[0] * t[2], w[0] * t[1] - w[1] * t[0]];
+    [w[0], w[1], w[2], dt[0] - wxt[0], dt[1] - wxt[1], dt[2] - wxt[2]]
+}
+
+fn dot6(a: &[f64; 6], b: &[f64; 6]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 /// Registers one station: the head's axes (when `p.estimate_head`) and every scan's yaw and
 /// pitch corrections, from the scans' points and normals (LiDAR frame), their recorded angles
 /// (radians) and the design axes. None with fewer than 2 scans or too few pairs.
 pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &HeadAxes, p: &StationParams) -> Option<StationFit> {
     let n = scans.len();
-    if n < 2 || angles.len() != n {
+    if n < 2 || angles.len() != n || n > usize::from(u16::MAX) {
         return None;
     }
     let reference = angles.iter().position(|(y, q)| y.abs() < 1e-9 && q.abs() < 1e-9);
@@ -189,11 +281,6 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
         let (head, corrected) = split(x);
         poses_of(&head_from(design, &head), &corrected)
     };
-    // Scan k's pose alone.
-    let pose_at = |x: &DVector<f64>, k: usize| {
-        let (head, corrected) = split(x);
-        poses_of(&head_from(design, &head), &corrected[k..=k])[0]
-    };
     // nⱼᵀ(Tᵢ·m − Tⱼ·q) of a pair, at scan i's pose `pi` and scan j's `pj`.
     let residual = |pi: &RigidPose, pj: &RigidPose, pr: &Pair| rotate(pj, pr.4).dot(&(apply_pose(pi, pr.1) - apply_pose(pj, pr.3)));
     let rms = |poses: &[RigidPose], pairs: &[Pair]| {
@@ -202,14 +289,15 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
     let trees = scan_trees(scans);
     let mut x = DVector::<f64>::zeros(m);
     let rounds = p.rounds.max(1);
-    let (mut rms_before, mut pairs, mut among) = (None, Vec::new(), Vec::new());
+    let (mut rms_before, mut pairs) = (None, Vec::new());
     let (mut iterations, mut converged) = (0, false);
+    let mut probes_of_station: Vec<Probe> = Vec::new();
     const H: f64 = 1e-6;
     for round in 0..rounds {
         let dmax = round_distance(p.max_distance_m, p.min_distance_m, round, rounds);
         let poses = poses_at(&x);
         if round == 0 {
-            among = overlaps(scans, &trees, &poses, dmax, p.partners, &(0..n).collect::<Vec<_>>());
+            let mut among = overlaps(scans, &trees, &poses, dmax, p.partners, &(0..n).collect::<Vec<_>>());
             // The reference scan alone pins the station's turn about the yaw axis: it pairs
             // with every scan it overlaps, and they with it.
             if let Some(r) = reference {
@@ -220,9 +308,10 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
                     }
                 }
             }
+            let samples = |i: usize| if Some(i) == reference { p.reference_samples } else { p.samples };
+            probes_of_station = probes(scans, &samples, &among);
         }
-        let samples = |i: usize| if Some(i) == reference { p.reference_samples } else { p.samples };
-        pairs = pair_scans(scans, &trees, &poses, &samples, dmax, Some(&among));
+        pairs = pair_probes(scans, &trees, &poses, &mut probes_of_station, dmax);
         if pairs.len() < 50 {
             return None;
         }
@@ -230,56 +319,96 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
         let huber = (p.huber_share * dmax).max(p.min_huber_m);
         for _ in 0..p.steps.max(1) {
             let poses = poses_at(&x);
-            // Poses with one parameter moved by ±H: the head's move every pose, a scan's its own.
             let moved = |k: usize, sign: f64| {
                 let mut y = x.clone();
                 y[k] += sign * H;
                 y
             };
-            let head_moves: Vec<(Vec<RigidPose>, Vec<RigidPose>)> =
-                (0..nh).into_par_iter().map(|k| (poses_at(&moved(k, 1.0)), poses_at(&moved(k, -1.0)))).collect();
-            let scan_moves: Vec<Option<[(RigidPose, RigidPose); 2]>> =
-                (0..n).map(|k| slot[k].map(|s| [s, s + 1].map(|c| (pose_at(&moved(c, 1.0), k), pose_at(&moved(c, -1.0), k))))).collect();
-            // Sums over fixed chunks, added in order: the same sums whatever the threads did
-            // (rayon's fold splits where work is stolen, and float sums depend on the order).
-            let partial: Vec<(DMatrix<f64>, DVector<f64>)> = pairs
-                .par_chunks(2048)
-                .map(|chunk| {
-                    chunk.iter().fold((DMatrix::<f64>::zeros(m, m), DVector::<f64>::zeros(m)), |(mut h, mut g), pr| {
-                        let (i, j) = (pr.0, pr.2);
-                        let r = residual(&poses[i], &poses[j], pr);
-                        let w = if r.abs() <= huber { 1.0 } else { huber / r.abs() };
-                        // The pair's derivatives: by the head's parameters and its two scans'.
-                        let mut jac = [(0usize, 0.0f64); 12];
-                        let mut len = 0;
-                        for (k, (a, b)) in head_moves.iter().enumerate() {
-                            jac[len] = (k, (residual(&a[i], &a[j], pr) - residual(&b[i], &b[j], pr)) / (2.0 * H));
-                            len += 1;
-                        }
-                        for (scan, first) in [(i, true), (j, false)] {
-                            let (Some(s), Some(mv)) = (slot[scan], scan_moves[scan].as_ref()) else { continue };
-                            for (c, (a, b)) in mv.iter().enumerate() {
-                                let d = if first {
-                                    residual(a, &poses[j], pr) - residual(b, &poses[j], pr)
-                                } else {
-                                    residual(&poses[i], a, pr) - residual(&poses[i], b, pr)
-                                };
-                                jac[len] = (s + c, d / (2.0 * H));
-                                len += 1;
-                            }
-                        }
-                        for &(a, ja) in &jac[..len] {
-                            g[a] += w * ja * r;
-                            for &(b, jb) in &jac[..len] {
-                                h[(a, b)] += w * ja * jb;
-                            }
-                        }
-                        (h, g)
+            // Per parameter, the world twist of each pose it moves: the head's move every pose,
+            // a scan's its own.
+            let head_twists: Vec<Vec<[f64; 6]>> = (0..nh)
+                .into_par_iter()
+                .map(|k| {
+                    let (a, b) = (poses_at(&moved(k, 1.0)), poses_at(&moved(k, -1.0)));
+                    (0..n).map(|s| twist(&a[s], &b[s], &poses[s], H)).collect()
+                })
+                .collect();
+            let scan_twists: Vec<Option<[[f64; 6]; 2]>> = (0..n)
+                .map(|k| {
+                    slot[k].map(|s| {
+                        [s, s + 1].map(|c| {
+                            let (head, mut corrected) = split(&x);
+                            let rig = head_from(design, &head);
+                            corrected[k].0 += if c == s { H } else { 0.0 };
+                            corrected[k].1 += if c == s { 0.0 } else { H };
+                            let a = poses_of(&rig, &corrected[k..=k])[0];
+                            corrected[k].0 -= if c == s { 2.0 * H } else { 0.0 };
+                            corrected[k].1 -= if c == s { 0.0 } else { 2.0 * H };
+                            let b = poses_of(&rig, &corrected[k..=k])[0];
+                            twist(&a, &b, &poses[k], H)
+                        })
                     })
                 })
                 .collect();
-            let (mut h, mut g) =
-                partial.into_iter().fold((DMatrix::<f64>::zeros(m, m), DVector::<f64>::zeros(m)), |(h1, g1), (h2, g2)| (h1 + h2, g1 + g2));
+            // Sums over fixed chunks, added in order: the same sums whatever the threads did
+            // (rayon's fold splits where work is stolen, and float sums depend on the order).
+            let partial: Vec<(Vec<f64>, Vec<f64>)> = pairs
+                .par_chunks(2048)
+                .map(|chunk| {
+                    let (mut h, mut g) = (vec![0.0; m * m], vec![0.0; m]);
+                    for pr in chunk {
+                        let (i, j) = (pr.0, pr.2);
+                        let wi = apply_pose(&poses[i], pr.1);
+                        let wj = apply_pose(&poses[j], pr.3);
+                        let nw = rotate(&poses[j], pr.4);
+                        let d = wi - wj;
+                        let r = nw.dot(&d);
+                        let w = if r.abs() <= huber { 1.0 } else { huber / r.abs() };
+                        // dr = ωᵢ·(wᵢ × n) + vᵢ·n − ωⱼ·(wⱼ × n) + ωⱼ·(n × d) − vⱼ·n.
+                        let (ci, cj) = (wi.cross(&nw), nw.cross(&d) - wj.cross(&nw));
+                        let ji = [ci[0], ci[1], ci[2], nw[0], nw[1], nw[2]];
+                        let jj = [cj[0], cj[1], cj[2], -nw[0], -nw[1], -nw[2]];
+                        let mut jac = [(0usize, 0.0f64); 12];
+                        let mut len = 0;
+                        for (k, t) in head_twists.iter().enumerate() {
+                            jac[len] = (k, dot6(&ji, &t[i]) + dot6(&jj, &t[j]));
+                            len += 1;
+                        }
+                        for (scan, jrow) in [(i, &ji), (j, &jj)] {
+                            let (Some(s), Some(tw)) = (slot[scan], scan_twists[scan].as_ref()) else { continue };
+                            for (c, t) in tw.iter().enumerate() {
+                                jac[len] = (s + c, dot6(jrow, t));
+                                len += 1;
+                            }
+                        }
+                        for (ia, &(a, ja)) in jac[..len].iter().enumerate() {
+                            g[a] += w * ja * r;
+                            let row = &mut h[a * m..(a + 1) * m];
+                            for &(b, jb) in &jac[ia..len] {
+                                row[b] += w * ja * jb;
+                            }
+                        }
+                    }
+                    (h, g)
+                })
+                .collect();
+            let (mut h, mut g) = (DMatrix::<f64>::zeros(m, m), DVector::<f64>::zeros(m));
+            for (ph, pg) in &partial {
+                for a in 0..m {
+                    g[a] += pg[a];
+                    for b in 0..m {
+                        h[(a, b)] += ph[a * m + b];
+                    }
+                }
+            }
+            // Only one of (a, b) and (b, a) was summed (the pair's parameters in one order).
+            for a in 0..m {
+                for b in a + 1..m {
+                    let v = h[(a, b)] + h[(b, a)];
+                    h[(a, b)] = v;
+                    h[(b, a)] = v;
+                }
+            }
             // The prior on the corrections, as one pair of residual `huber` per σ.
             let lp = (huber / p.prior_rad).powi(2);
             for k in nh..m {
@@ -339,4 +468,46 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
         iterations,
         converged,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pair's derivative from the two scans' twists equals the numeric derivative of its
+    /// residual, for the head's parameters and a scan's own angles.
+    #[test]
+    fn twists_give_the_residuals_derivatives() {
+        let design: HeadAxes = [[0.0, 0.0, 1.0], [0.01, -0.02, -0.12], [1.0, 0.0, 0.0], [0.0, 0.003, -0.05]];
+        let x0 = [0.01, -0.02, 0.003, 0.004, -0.015, 0.02, -0.002, 0.001];
+        let angles = [(0.7, 0.9), (2.1, 1.6)];
+        let pair: Pair = (0, [0.3, -1.2, 2.0], 1, [1.1, 0.4, 1.7], [0.6, 0.0, 0.8]);
+        let residual =
+            |poses: &[RigidPose]| rotate(&poses[1], pair.4).dot(&(apply_pose(&poses[0], pair.1) - apply_pose(&poses[1], pair.3)));
+        let at = |x: &[f64; 8], a: &[(f64, f64)]| poses_of(&head_from(&design, x), a);
+        let base = at(&x0, &angles);
+        let (wi, wj, nw) = (apply_pose(&base[0], pair.1), apply_pose(&base[1], pair.3), rotate(&base[1], pair.4));
+        let d = wi - wj;
+        let (ci, cj) = (wi.cross(&nw), nw.cross(&d) - wj.cross(&nw));
+        let ji = [ci[0], ci[1], ci[2], nw[0], nw[1], nw[2]];
+        let jj = [cj[0], cj[1], cj[2], -nw[0], -nw[1], -nw[2]];
+        let h = 1e-6;
+        for k in 0..8 {
+            let (mut xp, mut xm) = (x0, x0);
+            xp[k] += h;
+            xm[k] -= h;
+            let (a, b) = (at(&xp, &angles), at(&xm, &angles));
+            let numeric = (residual(&a) - residual(&b)) / (2.0 * h);
+            let from_twists = dot6(&ji, &twist(&a[0], &b[0], &base[0], h)) + dot6(&jj, &twist(&a[1], &b[1], &base[1], h));
+            assert!((numeric - from_twists).abs() < 1e-6, "head parameter {k}: {numeric} vs {from_twists}");
+        }
+        // Scan 1's pitch moves scan 1 alone.
+        let (mut ap, mut am) = (angles, angles);
+        ap[1].1 += h;
+        am[1].1 -= h;
+        let (a, b) = (at(&x0, &ap), at(&x0, &am));
+        let numeric = (residual(&a) - residual(&b)) / (2.0 * h);
+        let from_twist = dot6(&jj, &twist(&a[1], &b[1], &base[1], h));
+        assert!(numeric.abs() > 0.1 && (numeric - from_twist).abs() < 1e-6, "{numeric} vs {from_twist}");
+    }
 }

@@ -174,6 +174,25 @@ fn scans_batch(done: &[&ScanSummary]) -> Result<RecordBatch> {
     RecordBatch::try_new(schema::scans(), cols).map_err(|e| Error::Internal(format!("scans batch: {e}")))
 }
 
+/// The registration table's rows: the scans registered by their encoder errors.
+fn registration_batch(done: &[&ScanSummary]) -> Result<RecordBatch> {
+    let rows: Vec<(&ScanSummary, &crate::output::records::ScanRegistration)> =
+        done.iter().filter_map(|s| Some((*s, s.registration.as_deref()?))).collect();
+    let cols: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from_iter_values(rows.iter().map(|(s, _)| s.room.as_str()))),
+        Arc::new(StringArray::from_iter_values(rows.iter().map(|(s, _)| s.scan.as_str()))),
+        Arc::new(Float64Array::from_iter_values(rows.iter().map(|(_, r)| r.yaw_correction_deg))),
+        Arc::new(Float64Array::from_iter_values(rows.iter().map(|(_, r)| r.pitch_correction_deg))),
+        Arc::new(Float64Array::from_iter_values(rows.iter().map(|(_, r)| r.rms_m))),
+        Arc::new(UInt64Array::from_iter_values(rows.iter().map(|(_, r)| r.pairs as u64))),
+        Arc::new(arrow_array::UInt32Array::from_iter_values(rows.iter().map(|(_, r)| r.iterations as u32))),
+        Arc::new(arrow_array::BooleanArray::from(rows.iter().map(|(_, r)| r.converged).collect::<Vec<_>>())),
+        Arc::new(arrow_array::BooleanArray::from(rows.iter().map(|(_, r)| r.held).collect::<Vec<_>>())),
+        Arc::new(arrow_array::BooleanArray::from(rows.iter().map(|(_, r)| r.reference).collect::<Vec<_>>())),
+    ];
+    RecordBatch::try_new(schema::registration(), cols).map_err(|e| Error::Internal(format!("registration batch: {e}")))
+}
+
 /// Removes `room=` partitions under `table` of rooms no longer in the campaign.
 fn remove_stale_rooms(table: &Path, rooms: &[&str]) -> Result<()> {
     let Ok(dirs) = std::fs::read_dir(table) else { return Ok(()) };
@@ -521,6 +540,15 @@ pub(crate) fn finish(
     let skipped: Vec<Skipped> =
         outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
     crate::output::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
+    // The registration table with the pipelines that register by encoder errors; none of an
+    // earlier run stays with the others.
+    let registration = opts.out.join("registration").join("part-0.parquet");
+    if opts.params.register_encoders {
+        crate::output::sink::write_parquet(&registration, &schema::registration(), &[registration_batch(&done)?])?;
+    } else if registration.exists() {
+        std::fs::remove_file(&registration).map_err(|e| Error::output(&registration, e))?;
+        let _ = std::fs::remove_dir(opts.out.join("registration"));
+    }
     remove_stale_partitions(&opts.out, &done)?;
     remove_stale_meshes(&opts.out, campaign);
     remove_stale_weights(&opts.out, campaign);

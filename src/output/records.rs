@@ -30,6 +30,30 @@ pub struct StageTimes {
     pub elements: f64,
 }
 
+/// One scan's part of a room's registration by encoder errors (run.json `registration`, and
+/// the `registration` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScanRegistration {
+    /// Scan.
+    pub scan: String,
+    /// Correction added to the recorded yaw, degrees.
+    pub yaw_correction_deg: f64,
+    /// Correction added to the recorded pitch, degrees.
+    pub pitch_correction_deg: f64,
+    /// RMS point-to-plane distance of the scan's pairs at the registered poses, metres.
+    pub rms_m: f64,
+    /// Point pairs of the last round that involve the scan.
+    pub pairs: usize,
+    /// Gauss-Newton steps of the room's joint solve.
+    pub iterations: usize,
+    /// The room's solve converged (its last step moved no parameter by more than 1e-5).
+    pub converged: bool,
+    /// The scan keeps the head's pose (its correction beyond the limit, or too few pairs).
+    pub held: bool,
+    /// The station's reference scan (yaw 0, pitch 0): its angles define the frame.
+    pub reference: bool,
+}
+
 /// A scan that could not be processed, and why.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Skipped {
@@ -72,6 +96,10 @@ pub struct ScanSummary {
     pub lidar_to_world: Vec<f64>,
     /// The scan's angular point spacing, radians (for the element recognition).
     pub spacing_rad: f64,
+    /// What the room's registration by encoder errors found for the scan, when it ran (the
+    /// `registration` table).
+    #[serde(default)]
+    pub registration: Option<Box<ScanRegistration>>,
     /// Seconds per stage.
     pub times: StageTimes,
     /// Points with a temperature, for the element recognition (not in run.json).

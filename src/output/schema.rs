@@ -55,6 +55,28 @@ pub fn scans() -> SchemaRef {
     .clone()
 }
 
+/// `registration/part-0.parquet` (pipelines with `refine = "encoders"`): one row per scan
+/// of a room registered by its encoder errors.
+pub fn registration() -> SchemaRef {
+    static S: OnceLock<SchemaRef> = OnceLock::new();
+    S.get_or_init(|| {
+        use DataType::*;
+        Arc::new(Schema::new(vec![
+            f("room", Utf8, false),
+            f("scan", Utf8, false),
+            f("yaw_correction_deg", Float64, false),
+            f("pitch_correction_deg", Float64, false),
+            f("rms_m", Float64, false),
+            f("pairs", UInt64, false),
+            f("iterations", UInt32, false),
+            f("converged", Boolean, false),
+            f("held", Boolean, false),
+            f("reference", Boolean, false),
+        ]))
+    })
+    .clone()
+}
+
 /// `elements/room=<room>/part-0.parquet`: one row per detected element.
 pub fn elements() -> SchemaRef {
     static S: OnceLock<SchemaRef> = OnceLock::new();

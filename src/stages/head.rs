@@ -70,29 +70,35 @@ pub struct Station {
 /// Reads a room's scans for registration: the station of the scans that could be read, and
 /// the errors of those that could not.
 pub fn load_station(room: &crate::config::campaign::RoomInfo) -> (Station, Vec<Error>) {
+    use rayon::prelude::*;
     use thermoflow_operators::registration::estimate_normals;
     let mut st = Station { scans: Vec::new(), surfaces: Vec::new(), angles: Vec::new() };
     let mut errors = Vec::new();
-    for scan in &room.scans {
-        let read = || -> Result<_> {
-            let pose = crate::config::campaign::read_pose(&scan.dir.join("pose.toml"))?;
-            let lidar = crate::input::lidar::read_lidar(&crate::config::campaign::find_file(
-                &scan.dir,
-                "lidar",
-                &crate::input::lidar::LIDAR_EXTENSIONS,
-            )?)?;
-            Ok((pose, lidar))
-        };
-        match read() {
-            Ok((pose, lidar)) if !lidar.xyz.is_empty() => {
-                let step = lidar.xyz.len().div_ceil(30_000).max(1);
-                let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
-                let normals = estimate_normals(&pts, 12, [0.0; 3]);
+    // Each scan read and its normals estimated on its own (in parallel), kept in room order.
+    let read = |scan: &crate::config::campaign::ScanRef| -> Result<_> {
+        let pose = crate::config::campaign::read_pose(&scan.dir.join("pose.toml"))?;
+        let lidar = crate::input::lidar::read_lidar(&crate::config::campaign::find_file(
+            &scan.dir,
+            "lidar",
+            &crate::input::lidar::LIDAR_EXTENSIONS,
+        )?)?;
+        if lidar.xyz.is_empty() {
+            return Ok(None);
+        }
+        let step = lidar.xyz.len().div_ceil(30_000).max(1);
+        let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
+        let normals = estimate_normals(&pts, 12, [0.0; 3]);
+        Ok(Some((pose, pts, normals)))
+    };
+    let loaded: Vec<Result<_>> = room.scans.par_iter().map(read).collect();
+    for (scan, r) in room.scans.iter().zip(loaded) {
+        match r {
+            Ok(Some((pose, pts, normals))) => {
                 st.scans.push(scan.scan.clone());
                 st.surfaces.push((pts, normals));
                 st.angles.push((pose.yaw_rad, pose.pitch_rad));
             }
-            Ok(_) => {}
+            Ok(None) => {}
             Err(e) => errors.push(e),
         }
     }
@@ -201,26 +207,7 @@ pub struct RegistrationReport {
     /// The last step moved no parameter by more than 1e-5 (radians or metres).
     pub converged: bool,
     /// Per scan.
-    pub scans: Vec<ScanRegistration>,
-}
-
-/// One scan of a [`RegistrationReport`].
-#[derive(Debug, Clone, Serialize)]
-pub struct ScanRegistration {
-    /// Scan.
-    pub scan: String,
-    /// Correction added to the recorded yaw, degrees.
-    pub yaw_correction_deg: f64,
-    /// Correction added to the recorded pitch, degrees.
-    pub pitch_correction_deg: f64,
-    /// RMS point-to-plane distance of the scan's pairs, metres.
-    pub rms_m: f64,
-    /// Point pairs of the last round that involve the scan.
-    pub pairs: usize,
-    /// The scan keeps the head's pose (its correction beyond the limit, or too few pairs).
-    pub held: bool,
-    /// The station's reference scan (yaw 0, pitch 0): its angles define the frame.
-    pub reference: bool,
+    pub scans: Vec<crate::output::records::ScanRegistration>,
 }
 
 /// Registers a room from its scans as `params` asks: the head's axes self-calibrated against
@@ -335,8 +322,10 @@ fn register_encoders(
                 }
             ));
         }
-        scans.push(ScanRegistration {
+        scans.push(crate::output::records::ScanRegistration {
             scan: name.clone(),
+            iterations: fit.iterations,
+            converged: fit.converged,
             yaw_correction_deg: s.correction_rad.0.to_degrees(),
             pitch_correction_deg: s.correction_rad.1.to_degrees(),
             rms_m: s.rms_m,

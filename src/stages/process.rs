@@ -882,6 +882,12 @@ pub fn write_points(ctx: &RunContext, mut w: ProjectedScan, committer: Option<&c
         t_max_c: t_max,
         lidar_to_world: w.room_from_lidar.to_row_major().to_vec(),
         spacing_rad: w.spacing_rad,
+        registration: ctx
+            .registration
+            .iter()
+            .filter(|r| r.room == w.scan.room)
+            .find_map(|r| r.scans.iter().find(|s| s.scan == w.scan.scan))
+            .map(|s| Box::new(s.clone())),
         times: StageTimes::default(),
         thermal: None,
     };
