@@ -126,7 +126,7 @@ fn pipeline_show_lists_every_parameter() {
     ] {
         assert!(s.contains(key), "{key} missing:\n{s}");
     }
-    let n_params: usize = [OperatorKind::Register, OperatorKind::Project, OperatorKind::Elements]
+    let n_params: usize = [OperatorKind::Register, OperatorKind::Project, OperatorKind::Planck, OperatorKind::Elements]
         .iter()
         .map(|k| thermoflow::config::pipeline::params_of(*k).len())
         .sum::<usize>()

@@ -95,3 +95,59 @@ fn median_fusion_outvotes_a_wrong_image() {
     assert!(changed > 500, "{changed}");
     assert!(right as f64 >= 0.99 * changed as f64, "{right} of {changed}");
 }
+
+/// Per point of the campaign (room, scan, point order): (temperature_c, tir_visible) of a
+/// points table under `dir` (a run's `points`, or the truth's `ground_truth/points`).
+fn thermal_columns(dir: &std::path::Path, scans: &[(String, String)]) -> Vec<(Option<f32>, bool)> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::Float32Type;
+    let mut out = Vec::new();
+    for (room, scan) in scans {
+        let path = dir.join(format!("room={room}/scan={scan}/part-0.parquet"));
+        for b in thermoflow::output::read::read_batches(&path).unwrap() {
+            let t = b.column_by_name("temperature_c").unwrap().as_primitive::<Float32Type>();
+            let v = b.column_by_name("tir_visible").unwrap().as_boolean();
+            out.extend(t.iter().zip(v.iter()).map(|(t, v)| (t, v.unwrap())));
+        }
+    }
+    out
+}
+
+/// A point whose TIR pixel sees the surface across an edge (a light's rim, a pipe on a wall)
+/// gets no temperature rather than one kelvins off: with the edge test off, dozens of truly
+/// visible points are more than 1 K off; with the default `edge_k` almost none, for under 1 %
+/// of the visible points flagged (counted in run.json), and a lower MAE.
+#[test]
+fn thermal_edges_get_no_temperature() {
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("campaign");
+    let cfg = SynthConfig { rooms: 1, seed: 5, poses: 8, points_per_scan: 30_000, camera_offset_m: 0.25, ..SynthConfig::default() };
+    write_campaign(&c, &cfg).unwrap();
+    let scans: Vec<(String, String)> = (0..cfg.poses).map(|k| ("room00".to_string(), format!("s{k:03}"))).collect();
+    let truth = thermal_columns(&c.join("ground_truth/points"), &scans);
+    let off_spec = spec_with(t.path(), "off", &[("temperature.edge_k", "\"off\"")]);
+    let mut figures = Vec::new();
+    for (name, spec) in [("off", Some(off_spec.as_path())), ("on", None)] {
+        let out = t.path().join(name);
+        let ev = eval(&c, &out, spec);
+        let ours = thermal_columns(&out.join("points"), &scans);
+        assert_eq!(ours.len(), truth.len());
+        let both: Vec<_> = ours.iter().zip(&truth).filter(|(o, t)| o.1 && t.1).collect();
+        let off_by_1k = both.iter().filter(|(o, t)| o.0.is_some_and(|x| (x - t.0.unwrap()).abs() > 1.0)).count();
+        let flagged = ours.iter().filter(|o| o.1 && o.0.is_none()).count();
+        let run: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+        let null = &run["counts"]["null_temperature"];
+        assert_eq!(flagged as u64, null["thermal_edge"].as_u64().unwrap() + null["formula_undefined"].as_u64().unwrap());
+        eprintln!(
+            "edge test {name}: {off_by_1k} of {} truly visible points > 1 K off, {flagged} flagged, MAE {:.4} K",
+            both.len(),
+            ev.temperature_mae_k
+        );
+        figures.push((off_by_1k, flagged, both.len(), ev.temperature_mae_k));
+    }
+    let ((off_bad, off_flagged, _, off_mae), (on_bad, on_flagged, n, on_mae)) = (figures[0], figures[1]);
+    assert!(off_bad >= 20 && off_flagged == 0, "the campaign has too few edge points to test: {off_bad}");
+    assert!((on_bad as f64) <= (1e-4 * n as f64).max(2.0), "{on_bad} of {n} still more than 1 K off");
+    assert!(on_flagged > 0 && (on_flagged as f64) < 0.01 * n as f64, "{on_flagged} of {n} flagged");
+    assert!(on_mae < off_mae, "{on_mae} vs {off_mae}");
+}

@@ -107,6 +107,42 @@ impl RawImage {
     pub fn nearest(&self, px: Pixel) -> Option<u16> {
         nearest_index(px, self.width, self.height).map(|i| self.data[i])
     }
+
+    /// The lowest and highest raw count of the four pixels around `px` (those a bilinear
+    /// sample blends, each inside the image): the nearest pixel is one of them, and where
+    /// they differ by more than the noise the point's thermal footprint straddles an edge
+    /// (its own surface may be the other side's). `None` when none is inside.
+    ///
+    /// ```
+    /// use thermoflow_operators::{camera::Pixel, sampling::RawImage};
+    /// let img = RawImage { width: 3, height: 2, data: vec![10, 10, 90, 10, 12, 90] };
+    /// assert_eq!(img.block_range(Pixel { u: 0.4, v: 0.5 }), Some((10, 12)));
+    /// assert_eq!(img.block_range(Pixel { u: 1.2, v: 0.1 }), Some((10, 90))); // the edge
+    /// assert_eq!(img.block_range(Pixel { u: 2.3, v: 1.2 }), Some((90, 90))); // border: one pixel
+    /// assert_eq!(img.block_range(Pixel { u: 3.6, v: 0.0 }), None);
+    /// ```
+    #[inline]
+    pub fn block_range(&self, px: Pixel) -> Option<(u16, u16)> {
+        let (c0, r0) = (crate::floor_f64(px.u), crate::floor_f64(px.v));
+        let (w, h) = (self.width as f64, self.height as f64);
+        if c0 >= 0.0 && r0 >= 0.0 && c0 + 1.0 < w && r0 + 1.0 < h {
+            // The usual case: all four inside.
+            let i = r0 as usize * self.width as usize + c0 as usize;
+            let j = i + self.width as usize;
+            let (a, b, c, d) = (self.data[i], self.data[i + 1], self.data[j], self.data[j + 1]);
+            return Some((a.min(b).min(c.min(d)), a.max(b).max(c.max(d))));
+        }
+        let mut range: Option<(u16, u16)> = None;
+        for (dc, dr) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+            let (c, r) = (c0 + dc, r0 + dr);
+            if c < 0.0 || r < 0.0 || c >= w || r >= h {
+                continue;
+            }
+            let v = self.data[r as usize * self.width as usize + c as usize];
+            range = Some(range.map_or((v, v), |(lo, hi)| (lo.min(v), hi.max(v))));
+        }
+        range
+    }
 }
 
 /// Resamples an interleaved image with `channels` channels through a map of source pixels

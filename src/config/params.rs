@@ -123,6 +123,11 @@ impl CameraParams {
     }
 }
 
+/// The default of [`StageParams::thermal_edge_k`]: about 30 times the NETD of a
+/// radiometric microbolometer (35 mK), so noise never reaches it, and the step that puts a
+/// point more than 1 K off when its pixel sees the other side.
+pub const DEFAULT_THERMAL_EDGE_K: f64 = 1.0;
+
 /// Pipeline parameters the stages read.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StageParams {
@@ -130,6 +135,12 @@ pub struct StageParams {
     pub rgb: CameraParams,
     /// The TIR camera (and the temperatures).
     pub tir: CameraParams,
+    /// Stage "Planck": a point whose four nearest TIR pixels (those a bilinear sample blends)
+    /// span more than this many kelvin, at the point's own emissivity and distance, gets no
+    /// temperature (its thermal footprint straddles an edge, so its pixel may see another
+    /// surface; counted in run.json as `thermal_edge`). None: every visible point keeps the
+    /// temperature of its pixel.
+    pub thermal_edge_k: Option<f64>,
     /// Find elements (the elements and element_points tables).
     pub elements: bool,
     /// Hot/cold selection of the element recognition.
@@ -156,6 +167,7 @@ impl Default for StageParams {
         Self {
             rgb: CameraParams::enabled(),
             tir: CameraParams::enabled(),
+            thermal_edge_k: Some(DEFAULT_THERMAL_EDGE_K),
             elements: true,
             selection: SelectionParams::default(),
             clustering: ClusterParams::default(),

@@ -262,7 +262,13 @@ pub fn params_of(kind: OperatorKind) -> Vec<Param> {
                 ),
             ]
         }
-        OperatorKind::ReadScans | OperatorKind::Surface | OperatorKind::Planck | OperatorKind::WritePoints => Vec::new(),
+        OperatorKind::Planck => vec![p(
+            "edge_k",
+            Threshold(0.01, 1000.0),
+            threshold(Some(crate::config::params::DEFAULT_THERMAL_EDGE_K)),
+            "no temperature (null, counted as thermal_edge) where the point's four nearest TIR pixels span more than this (K): its pixel may see the surface across an edge",
+        )],
+        OperatorKind::ReadScans | OperatorKind::Surface | OperatorKind::WritePoints => Vec::new(),
     }
 }
 
@@ -640,7 +646,8 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                     small_points: sp.clustering.min_points,
                 };
             }
-            OperatorKind::ReadScans | OperatorKind::Surface | OperatorKind::Planck | OperatorKind::WritePoints => {}
+            OperatorKind::Planck => sp.thermal_edge_k = opt(n, "edge_k"),
+            OperatorKind::ReadScans | OperatorKind::Surface | OperatorKind::WritePoints => {}
         }
     }
     sp

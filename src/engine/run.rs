@@ -123,6 +123,9 @@ pub struct NullTemperature {
     pub not_tir_visible: u64,
     /// Visible, but the raw count has no finite positive temperature.
     pub formula_undefined: u64,
+    /// Visible, but the four nearest TIR pixels span more than the pipeline's `edge_k`: the
+    /// point's pixel may see the surface across a temperature or occlusion edge.
+    pub thermal_edge: u64,
 }
 
 fn add_times(a: &mut StageTimes, b: &StageTimes) {
@@ -595,6 +598,7 @@ pub(crate) fn finish(
         counts.tir_occluded += s.n_tir_occluded;
         counts.null_temperature.not_tir_visible += s.n_points - s.n_tir_visible;
         counts.null_temperature.formula_undefined += s.n_temperature_undefined;
+        counts.null_temperature.thermal_edge += s.n_temperature_edge;
         counts.temperature_min_c = [counts.temperature_min_c, s.t_min_c].into_iter().flatten().reduce(f32::min);
         counts.temperature_max_c = [counts.temperature_max_c, s.t_max_c].into_iter().flatten().reduce(f32::max);
         add_times(&mut stage, &s.times);
@@ -632,8 +636,8 @@ impl RunReport {
         );
         s += &format!("  points       {} (rgb visible {:.1}%, tir visible {:.1}%)\n", c.points, pct(c.rgb_visible), pct(c.tir_visible));
         s += &format!(
-            "  temperature  {temp} (null: {} not tir-visible, {} undefined)\n",
-            c.null_temperature.not_tir_visible, c.null_temperature.formula_undefined
+            "  temperature  {temp} (null: {} not tir-visible, {} undefined, {} on thermal edges)\n",
+            c.null_temperature.not_tir_visible, c.null_temperature.formula_undefined, c.null_temperature.thermal_edge
         );
         s += &format!(
             "  elements     {} hot, {} cold (selected points: {} hot, {} cold)\n",

@@ -417,6 +417,7 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
                     key_hash(&(&cal.radiometry.planck, &cal.radiometry.atmosphere)),
                 );
                 thermal.insert("[thermal] (campaign.toml, room.toml)".into(), key_hash(&room.thermal));
+                thermal.insert("pipeline (planck operator: edge_k)".into(), key_hash(&p.thermal_edge_k));
             }
             let keys = ScanKeys { geometry, rgb, tir, thermal: Group::new(thermal) };
             out.scans.insert((s.room.clone(), s.scan.clone()), keys);

@@ -88,6 +88,10 @@ pub struct ScanSummary {
     pub n_tir_occluded: u64,
     /// TIR-visible points whose raw count has no finite temperature.
     pub n_temperature_undefined: u64,
+    /// TIR-visible points without a temperature because their four nearest TIR pixels span
+    /// more than the pipeline's `edge_k` (stage "Planck").
+    #[serde(default)]
+    pub n_temperature_edge: u64,
     /// Lowest temperature, °C (None without any).
     pub t_min_c: Option<f32>,
     /// Highest temperature, °C.

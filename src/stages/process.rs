@@ -18,6 +18,7 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
+use thermoflow_operators::camera::Pixel;
 use thermoflow_operators::frames::{Lidar, Room, Transform, World};
 use thermoflow_operators::fusion::{choose, Fusion, View};
 use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Scene};
@@ -127,6 +128,8 @@ pub struct ScanWork {
     emissivity: Vec<f32>,
     temperature_c: Vec<Option<f32>>,
     n_undefined: u64,
+    /// TIR-visible points whose temperature the edge test dropped (stage "Planck").
+    n_edge: u64,
     thermal: Option<Arc<ScanThermal>>,
     times: StageTimes,
     /// A rerun that recomputes only some column groups: which, the scan's stored summary,
@@ -189,6 +192,9 @@ pub struct RgbScan {
 pub struct ProjectedScan {
     rgb: RgbScan,
     tir_cols: CameraColumns<f64>,
+    /// Per point sampled from its own TIR image, with stage "Planck"'s edge test on: the
+    /// lowest and highest raw count of the four pixels around its pixel.
+    tir_range: Vec<Option<(u16, u16)>>,
 }
 
 /// Each stage's record reads (and writes) through to the record it extends.
@@ -223,6 +229,9 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
     let what = redo.as_ref().map(|r| r.0);
     let rgb_on = ctx.params.rgb.on && what.is_none_or(|r| r.rgb);
     let tir_on = ctx.params.tir.on && what.is_none_or(|r| r.tir || r.thermal);
+    // New temperatures from kept raw counts still test their pixels' neighbours (the edge
+    // test of stage "Planck") in the image.
+    let edges = ctx.params.thermal_edge_k.is_some();
     type Tir = (Arc<RawImage>, Option<crate::input::flir::FlirConstants>);
     let read = || -> Result<(Pose, LidarPoints, Arc<RgbImage>, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
@@ -236,7 +245,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         // Temperatures alone from stored raw counts: only a radiometric JPEG is read again,
         // for its embedded constants.
         let is_jpg = |p: &PathBuf| p.extension().is_some_and(|e| e == "jpg");
-        let tir_on = tir_on && (what.is_none_or(|r| r.tir) || tir_path.as_ref().is_ok_and(is_jpg));
+        let tir_on = tir_on && (what.is_none_or(|r| r.tir) || edges || tir_path.as_ref().is_ok_and(is_jpg));
         let tir = if !tir_on {
             (Arc::new(RawImage { width: 0, height: 0, data: Vec::new() }), None)
         } else if let Some(tir_path) = tir_path.as_ref().ok().filter(|p| is_jpg(p)) {
@@ -262,7 +271,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         Some((what, old)) => {
             let path = points_path(&ctx.out, &scan.room, &scan.scan);
             let file = std::fs::read(&path).map(bytes::Bytes::from).map_err(|e| skip(Error::input(&path, e)))?;
-            let columns = read_kept(&path, file.clone(), what, n).map_err(skip)?;
+            let columns = read_kept(&path, file.clone(), what, edges, n).map_err(skip)?;
             Some(Redo { what, old, columns, file })
         }
     };
@@ -288,6 +297,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         emissivity: Vec::new(),
         temperature_c: Vec::new(),
         n_undefined: 0,
+        n_edge: 0,
         thermal: None,
         times: StageTimes { load: t0.elapsed().as_secs_f64(), ..Default::default() },
         redo,
@@ -312,13 +322,18 @@ pub const TIR_COLUMNS: [&str; 4] = ["tir_u", "tir_v", "tir_visible", "tir_raw"];
 pub const THERMAL_COLUMNS: [&str; 2] = ["emissivity", "temperature_c"];
 
 /// What the stages of a partial recomputation read from the scan's partition (`file`, the
-/// bytes of `path`), in one batch of `n` rows.
-fn read_kept(path: &Path, file: bytes::Bytes, what: Recompute, n: usize) -> Result<RecordBatch> {
+/// bytes of `path`), in one batch of `n` rows; with `edges` (stage "Planck"'s edge test), the
+/// kept TIR pixels too.
+fn read_kept(path: &Path, file: bytes::Bytes, what: Recompute, edges: bool, n: usize) -> Result<RecordBatch> {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     use parquet::arrow::ProjectionMask;
     // Kept columns are copied into the new partition undecoded; the stages need only the raw
     // counts (for new temperatures) and the temperatures (for the element recognition).
+    // In the table's column order.
     let mut names: Vec<&str> = Vec::new();
+    if !what.tir && what.thermal && edges {
+        names.extend(["tir_u", "tir_v"]);
+    }
     if !what.tir {
         names.push("tir_raw");
     }
@@ -484,16 +499,31 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
     let t0 = Instant::now();
     if !ctx.params.tir.on {
         let tir_cols = CameraColumns::absent(w.lidar.len());
-        return ProjectedScan { rgb: w, tir_cols };
+        return ProjectedScan { rgb: w, tir_cols, tir_range: Vec::new() };
     }
+    let edges = ctx.params.thermal_edge_k.is_some();
     let kept = w.redo.as_ref().filter(|r| !r.what.tir).map(|r| {
-        use arrow_array::{cast::AsArray, types::UInt16Type};
+        use arrow_array::{cast::AsArray, types::Float32Type, types::UInt16Type, Array};
         // Kept: the stored columns are copied; the raw counts feed new temperatures.
         let raw = r.columns.column_by_name("tir_raw").expect("read_kept reads tir_raw").as_primitive::<UInt16Type>();
-        let sample = raw.iter().map(|v| v.map(f64::from)).collect();
-        CameraColumns { sample, n_occluded: r.old.n_tir_occluded, ..Default::default() }
+        let sample: Vec<Option<f64>> = raw.iter().map(|v| v.map(f64::from)).collect();
+        // The stored pixels (f32, as the projection rounds them) of the sampled points.
+        let range = match (r.columns.column_by_name("tir_u"), r.columns.column_by_name("tir_v")) {
+            (Some(u), Some(v)) if edges && r.what.thermal => {
+                let (u, v) = (u.as_primitive::<Float32Type>(), v.as_primitive::<Float32Type>());
+                (0..sample.len())
+                    .into_par_iter()
+                    .map(|i| {
+                        let px = Pixel { u: u.is_valid(i).then(|| u.value(i))? as f64, v: v.is_valid(i).then(|| v.value(i))? as f64 };
+                        sample[i].and_then(|_| w.tir.block_range(px))
+                    })
+                    .collect()
+            }
+            _ => Vec::new(),
+        };
+        (CameraColumns { sample, n_occluded: r.old.n_tir_occluded, ..Default::default() }, range)
     });
-    if let Some(tir_cols) = kept {
+    if let Some((tir_cols, tir_range)) = kept {
         // The radiometric distance exactly as the projection computes it.
         let (rot, trans) = ctx.campaign.calibration.tir.camera_from_lidar.matrix_parts();
         w.tir_distance = w
@@ -505,8 +535,9 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
                 (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
             })
             .collect();
+        w.tir = Arc::new(RawImage { width: 0, height: 0, data: Vec::new() });
         w.times.project_tir = t0.elapsed().as_secs_f64();
-        return ProjectedScan { rgb: w, tir_cols };
+        return ProjectedScan { rgb: w, tir_cols, tir_range };
     }
     let (cols, proj) = project(
         &ctx.campaign.calibration.tir,
@@ -523,9 +554,22 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
             (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
         })
         .collect();
+    // The edge test's pixels as the table stores them (f32), so that a rerun reading them
+    // back tests the same four pixels.
+    let tir_range = if edges {
+        proj.par_iter()
+            .zip(&cols.sample)
+            .map(|(p, s)| {
+                let px = p.pixel?;
+                s.and_then(|_| w.tir.block_range(Pixel { u: px.u as f32 as f64, v: px.v as f32 as f64 }))
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     w.tir = Arc::new(RawImage { width: 0, height: 0, data: Vec::new() });
     w.times.project_tir = t0.elapsed().as_secs_f64();
-    ProjectedScan { rgb: w, tir_cols: cols }
+    ProjectedScan { rgb: w, tir_cols: cols, tir_range }
 }
 
 /// The views of a scan's points that other scans' cameras of the room add: per point, the
@@ -633,6 +677,10 @@ pub fn fuse(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
         let replaced = fuse_camera(&cal.tir, &p.tir.visibility, p.tir.fusion, &w, &mut cols, |r| *r, |m, pr| m.tir.at(p.tir.sampling, pr));
         for (i, d) in replaced {
             w.tir_distance[i] = d;
+            // Another camera's sample: its neighbours are not this image's.
+            if let Some(r) = w.tir_range.get_mut(i) {
+                *r = None;
+            }
         }
         w.tir_cols = cols;
     }
@@ -648,10 +696,10 @@ pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let kept = w.redo.as_ref().filter(|r| !r.what.thermal).map(|r| {
         use arrow_array::{cast::AsArray, types::Float32Type};
         let t = r.columns.column_by_name("temperature_c").expect("read_kept reads temperature_c").as_primitive::<Float32Type>();
-        (t.iter().collect(), r.old.n_temperature_undefined)
+        (t.iter().collect(), r.old.n_temperature_undefined, r.old.n_temperature_edge)
     });
-    if let Some((temperature_c, n_undefined)) = kept {
-        (w.temperature_c, w.n_undefined) = (temperature_c, n_undefined);
+    if let Some((temperature_c, n_undefined, n_edge)) = kept {
+        (w.temperature_c, w.n_undefined, w.n_edge) = (temperature_c, n_undefined, n_edge);
         w.times.planck = t0.elapsed().as_secs_f64();
         return w;
     }
@@ -694,29 +742,53 @@ pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     // Seen through an IR window (two-path only): Thermimage's full form.
     let window = th.ir_window.filter(|_| th.model == AtmosphereModel::TwoPath);
     let terms = model.scene_terms(&scene_for(th.emissivity));
-    let convert = |raw: f64, d: f64, scene: &Scene| match window {
-        Some(win) => model.raw_to_temperature_windowed(raw, d, &scene.with_window(win)),
-        None => model.raw_to_temperature_with(raw, &model.transmission_with(d, &terms, scene.emissivity)),
-    };
-    let temps: Vec<(Option<f32>, bool)> = match (th.distance, uniform_e, integral, window) {
+    // The edge test: the temperatures of the lowest and highest count around the pixel, at the
+    // point's own emissivity and distance, more than `edge_k` apart.
+    let edge_k = ctx.params.thermal_edge_k;
+    let range = |i: usize| edge_k.and_then(|k| w.tir_range.get(i).copied().flatten().map(|r| (k, r)));
+    let straddles = |k: f64, lo: Option<f32>, hi: Option<f32>| matches!((lo, hi), (Some(lo), Some(hi)) if (hi - lo).abs() as f64 > k);
+    // Per point: (temperature, undefined, on an edge).
+    let temps: Vec<(Option<f32>, bool, bool)> = match (th.distance, uniform_e, integral, window) {
         // Constant distance and emissivity: one 65,536-entry table for the scan.
         (Distance::Fixed(d), Some(e), true, None) if n > 65_536 => {
             let lut = model.lookup_table(d, &scene_for(e as f64));
-            tir.sample.iter().map(|r| r.map_or((None, false), |raw| to_c(lut[raw as usize]))).collect()
+            let at = |raw: u16| to_c(lut[raw as usize]).0;
+            tir.sample
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    let Some(raw) = r else { return (None, false, false) };
+                    let (t, undefined) = to_c(lut[*raw as usize]);
+                    let edge = t.is_some() && range(i).is_some_and(|(k, (lo, hi))| straddles(k, at(lo), at(hi)));
+                    (t.filter(|_| !edge), undefined, edge)
+                })
+                .collect()
         }
         _ => (0..n)
             .into_par_iter()
             .map(|i| {
-                let Some(raw) = tir.sample[i] else { return (None, false) };
+                let Some(raw) = tir.sample[i] else { return (None, false, false) };
                 let d = match th.distance {
                     Distance::Range => w.tir_distance[i],
                     Distance::Fixed(m) => m,
                 };
-                to_c(convert(raw, d, &scene_for(w.emissivity[i] as f64)))
+                let scene = scene_for(w.emissivity[i] as f64);
+                // The transmission once for the point and its neighbours' counts.
+                let tr = model.transmission_with(d, &terms, scene.emissivity);
+                let at = |r: f64| {
+                    to_c(match window {
+                        Some(win) => model.raw_to_temperature_windowed(r, d, &scene.with_window(win)),
+                        None => model.raw_to_temperature_with(r, &tr),
+                    })
+                };
+                let (t, undefined) = at(raw);
+                let edge = t.is_some() && range(i).is_some_and(|(k, (lo, hi))| straddles(k, at(lo as f64).0, at(hi as f64).0));
+                (t.filter(|_| !edge), undefined, edge)
             })
             .collect(),
     };
     w.n_undefined = temps.iter().filter(|t| t.1).count() as u64;
+    w.n_edge = temps.iter().filter(|t| t.2).count() as u64;
     w.temperature_c = temps.into_iter().map(|t| t.0).collect();
     w.times.planck = t0.elapsed().as_secs_f64();
     w
@@ -878,6 +950,7 @@ pub fn write_points(ctx: &RunContext, mut w: ProjectedScan, committer: Option<&c
         n_rgb_occluded: rgb.n_occluded,
         n_tir_occluded: tir.n_occluded,
         n_temperature_undefined: w.n_undefined,
+        n_temperature_edge: w.n_edge,
         t_min_c: t_min,
         t_max_c: t_max,
         lidar_to_world: w.room_from_lidar.to_row_major().to_vec(),

@@ -52,8 +52,11 @@ def test_pandas_reads_the_dataset(run_out):
     df = pd.read_parquet(run_out / "points", dtype_backend="pyarrow")
     assert len(df) == 2 * 4 * 6000
     assert set(df["room"].astype(str)) == {"room00", "room01"}
-    assert df["temperature_c"].notna().sum() == df["tir_visible"].sum()
     scans = pd.read_parquet(run_out / "scans")
     assert all(len(m) == 16 for m in scans["lidar_to_world"])
     report = json.loads((run_out / "run.json").read_text())
     assert report["format_version"] == 1 and report["counts"]["points"] == len(df)
+    # Every TIR-visible point has a temperature but those run.json counts apart.
+    null = report["counts"]["null_temperature"]
+    assert df["temperature_c"].notna().sum() == df["tir_visible"].sum() - null["formula_undefined"] - null["thermal_edge"]
+    assert null["not_tir_visible"] == (~df["tir_visible"]).sum()
