@@ -724,7 +724,8 @@ atm_x = 1.9
     /// The keys of a fixed campaign under the default pipeline. A change here means every
     /// stored partition is recomputed by the next run: it must come with a raise of
     /// LINEAGE_VERSION or of the package version (both are part of every key), or be a
-    /// deliberate change of what a key covers.
+    /// deliberate change of what a key covers (the thermal key took in the planck operator's
+    /// edge_k).
     #[test]
     fn golden_keys_of_a_fixed_campaign() {
         let t = tempfile::tempdir().unwrap();
@@ -737,8 +738,8 @@ atm_x = 1.9
             "e99215c1352ebecd25e99ddfa1d66c8d",
             "772417c488a6537ef92189ac28221199",
             "1101d0734321fb57a56f3769311f0adb",
-            "6f443b31daee3ab2aa0a0401570806ff",
-            "38cb1528b1a487b9d39d5bdb38f8ee50",
+            "55efdf4ce62084a22fb50fc9592daa65",
+            "5995c902b678894a269dd84abac1efec",
         ];
         assert_eq!(got, want, "parts: {:#?}", s);
     }

@@ -242,8 +242,8 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
             Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() })
         };
         let tir_path = find_file(&scan.dir, "tir", &TIR_EXTENSIONS);
-        // Temperatures alone from stored raw counts: only a radiometric JPEG is read again,
-        // for its embedded constants.
+        // Temperatures alone from stored raw counts: the image is read again for the edge
+        // test's pixels, or a radiometric JPEG for its embedded constants.
         let is_jpg = |p: &PathBuf| p.extension().is_some_and(|e| e == "jpg");
         let tir_on = tir_on && (what.is_none_or(|r| r.tir) || edges || tir_path.as_ref().is_ok_and(is_jpg));
         let tir = if !tir_on {
