@@ -115,6 +115,15 @@ pub struct StationFit {
     pub converged: bool,
 }
 
+/// The nearest point of `tree` to `p` within `dmax`: (squared distance, index). A bounded
+/// query: a point far from a scan (outside its field of view) costs a few cells, where the
+/// unbounded nearest point made the tree search far and wide.
+fn nearest_within(tree: &kiddo::ImmutableKdTree<f64, 3>, p: &[f64; 3], dmax: f64) -> Option<(f64, u32)> {
+    use kiddo::SquaredEuclidean;
+    let one = std::num::NonZeroUsize::MIN;
+    tree.query(p).nearest_n::<SquaredEuclidean<f64>>(one).within(dmax * dmax).execute().first().map(|n| (n.distance, n.item))
+}
+
 /// Which scans overlap: for each scan of `of`, the `partners` others that hold a point within `dmax`
 /// of the most of about 200 of its points (of at least 2 % of them, and 3), at `poses`. A
 /// point is paired with the nearest point of these only: the nearest-point queries are the
@@ -127,7 +136,6 @@ fn overlaps(
     partners: usize,
     of: &[usize],
 ) -> Vec<Vec<usize>> {
-    use kiddo::SquaredEuclidean;
     of.par_iter()
         .map(|&i| {
             let step = scans[i].0.len().div_ceil(200).max(1);
@@ -142,7 +150,7 @@ fn overlaps(
                         .filter(|w| {
                             let d = *w - Vector3::from(*t);
                             let local = [0, 1, 2].map(|c| r[0][c] * d[0] + r[1][c] * d[1] + r[2][c] * d[2]);
-                            trees[j].query(&local).nearest_one::<SquaredEuclidean<f64>>().execute().distance <= dmax * dmax
+                            nearest_within(&trees[j], &local, dmax).is_some()
                         })
                         .count();
                     (hits, j)
@@ -191,7 +199,6 @@ fn pair_probes(
     probes: &mut [Probe],
     dmax: f64,
 ) -> Vec<Pair> {
-    use kiddo::SquaredEuclidean;
     let chunks: Vec<Vec<Pair>> = probes
         .par_chunks_mut(1024)
         .map(|chunk| {
@@ -207,12 +214,9 @@ fn pair_probes(
                     let (r, t) = &poses[j];
                     let d = w - Vector3::from(*t);
                     let local = [0, 1, 2].map(|c| r[0][c] * d[0] + r[1][c] * d[1] + r[2][c] * d[2]);
-                    let nn = trees[j].query(&local).nearest_one::<SquaredEuclidean<f64>>().execute();
-                    if nn.distance > dmax * dmax {
-                        return false;
-                    }
-                    if best.is_none_or(|b| nn.distance < b.0) {
-                        best = Some((nn.distance, j, nn.item));
+                    let Some((distance, item)) = nearest_within(&trees[j], &local, dmax) else { return false };
+                    if best.is_none_or(|b| distance < b.0) {
+                        best = Some((distance, j, item));
                     }
                     true
                 });
