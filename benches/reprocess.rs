@@ -54,14 +54,14 @@ fn sub<'a>(t: &'a mut toml::Table, key: &str) -> &'a mut toml::Table {
 
 /// The edit of a case, to state `k % 2`.
 fn apply(case: &str, campaign: &Path, k: u64) {
-    let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+    let sign = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
     match case {
         "tir extrinsics" => edit(&campaign.join("calibration.toml"), |d| {
             let t = sub(sub(d, "cameras"), "tir")["translation"].as_array_mut().unwrap();
             t[0] = toml::Value::Float(t[0].as_float().unwrap() + sign * 0.001);
         }),
         "emissivity" => edit(&campaign.join("campaign.toml"), |d| {
-            sub(d, "thermal").insert("emissivity".into(), toml::Value::Float(if k % 2 == 0 { 0.94 } else { 0.93 }));
+            sub(d, "thermal").insert("emissivity".into(), toml::Value::Float(if k.is_multiple_of(2) { 0.94 } else { 0.93 }));
         }),
         "reflected temperature" => {
             for room in std::fs::read_dir(campaign.join("rooms")).unwrap() {

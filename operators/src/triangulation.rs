@@ -262,7 +262,7 @@ pub fn order_by_first_vertex(triangles: &[usize], n: usize) -> Vec<usize> {
     let first = |t: &[usize]| t[0].min(t[1]).min(t[2]);
     // Lines that all run the same way are zipped in this order already.
     let tris = || triangles.chunks_exact(3);
-    if triangles.len() % 3 == 0 && tris().zip(tris().skip(1)).all(|(a, b)| first(a) <= first(b)) {
+    if triangles.len().is_multiple_of(3) && tris().zip(tris().skip(1)).all(|(a, b)| first(a) <= first(b)) {
         return triangles.to_vec();
     }
     let mut start = vec![0usize; n + 1];

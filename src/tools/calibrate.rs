@@ -321,7 +321,7 @@ pub fn detect_corners(
         .map(|f| {
             let r = detect_partial(f, board, max_half, min_corners, half_outer);
             let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            if n % 10 == 0 || n == files.len() {
+            if n.is_multiple_of(10) || n == files.len() {
                 eprintln!("detecting corners: {n}/{} images", files.len());
             }
             r
