@@ -18,10 +18,10 @@ fn assert_fatal(o: &std::process::Output, file: &Path) {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-/// Asserts the run succeeded, skipped exactly `room/scan` naming `file`, and wrote no partition
-/// for it and no temporary files.
+/// Asserts the run finished with exit code 3 (some scans skipped), skipped exactly `room/scan`
+/// naming `file`, and wrote no partition for it and no temporary files.
 fn assert_skipped(o: &std::process::Output, out: &Path, room: &str, scan: &str, file: &Path, cause: &str) {
-    assert!(o.status.success(), "run failed: {}", stderr(o));
+    assert_eq!(o.status.code(), Some(3), "run failed or did not say it skipped: {}", stderr(o));
     assert!(!stderr(o).contains("panicked"));
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     let skipped = report["skipped"].as_array().unwrap();
@@ -179,8 +179,64 @@ fn previous_output_survives_a_failed_run() {
     assert!(run(&c, &out, &[]).status.success());
     let before = std::fs::read(out.join("scans/part-0.parquet")).unwrap();
     std::fs::write(c.join("calibration.toml"), "format_version = 1\n[rig\n").unwrap();
-    assert!(!run(&c, &out, &[]).status.success());
+    // Exit code 2: a bad campaign.
+    assert_eq!(run(&c, &out, &[]).status.code(), Some(2));
     assert_eq!(std::fs::read(out.join("scans/part-0.parquet")).unwrap(), before);
+}
+
+/// A run in which every scan was skipped says so in its exit code (4), not as a success.
+#[test]
+fn a_run_with_every_scan_skipped_exits_4() {
+    let t = tempfile::tempdir().unwrap();
+    let c = copy_campaign(t.path());
+    for room in ["room00", "room01"] {
+        for e in std::fs::read_dir(c.join("rooms").join(room).join("scans")).unwrap() {
+            std::fs::remove_file(e.unwrap().path().join("lidar.ply")).unwrap();
+        }
+    }
+    let out = t.path().join("out");
+    let o = run(&c, &out, &[]);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(report["counts"]["scans_processed"], 0);
+    assert_eq!(report["skipped"].as_array().unwrap().len() as u64, report["counts"]["scans"].as_u64().unwrap());
+}
+
+/// One run per output directory: while another holds DIR's lock a run refuses with one line
+/// naming the holder (exit code 5) and changes nothing; once the holder is gone the next run
+/// takes the lock over, and `--wait` waits for it.
+#[test]
+fn a_locked_output_directory_refuses_a_second_run() {
+    use thermoflow::output::lock::{OutputLock, Wait, LOCK_FILE};
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("out");
+    assert!(run(campaign(), &out, &[]).status.success());
+    // This test process holds it, as another run would.
+    let held = OutputLock::acquire(&out, Wait::No).unwrap();
+    let before = files(&out).into_iter().map(|f| (std::fs::read(out.join(&f)).unwrap(), f)).collect::<Vec<_>>();
+    let o = run(campaign(), &out, &[]);
+    assert_eq!(o.status.code(), Some(5), "{}", stderr(&o));
+    let err = stderr(&o);
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    assert!(lines[0].contains(LOCK_FILE) && lines[0].contains(&format!("pid {}", std::process::id())), "{err}");
+    let after = files(&out).into_iter().map(|f| (std::fs::read(out.join(&f)).unwrap(), f)).collect::<Vec<_>>();
+    assert!(before == after, "a refused run changed the output");
+    // --wait: blocks until the holder lets go, then runs.
+    let waiting = std::process::Command::new(env!("CARGO_BIN_EXE_thermoflow"))
+        .args(["run", campaign().to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet", "--wait"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    drop(held);
+    let o = waiting.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The lock file stays behind, held by no one: taken over.
+    assert!(out.join(LOCK_FILE).exists());
+    assert!(run(campaign(), &out, &[]).status.success());
 }
 
 /// `calibrate pnp` and `plan` inputs: one line naming the file, calibration.toml untouched;

@@ -197,7 +197,8 @@ fn watch_equals_batch(pipeline: Option<&str>, broken: bool) {
     }
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
+    // Exit code 3: a scan was skipped (the tables are complete for the rest).
+    assert_eq!(o.status.code(), Some(if broken { 3 } else { 0 }), "{err}");
     // Scans were processed while the capture went on, and none was read half-written.
     let (first, end) = (err.find("room00/s000: 4000 points"), err.find("finishing"));
     if broken {

@@ -17,6 +17,43 @@ mod thermal;
 mod thermal_tool;
 
 use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Exit codes a script can rely on (docs/commands.md, "Exit codes").
+pub mod exit {
+    /// Done: every scan processed (or, for other commands, the command did its work).
+    pub const SUCCESS: u8 = 0;
+    /// Writing an output failed, or an internal error.
+    pub const FAILURE: u8 = 1;
+    /// Bad campaign, file or arguments (clap's own usage errors are 2 too).
+    pub const BAD_INPUT: u8 = 2;
+    /// `run`: some scans were skipped (each named on the terminal and in run.json); the tables
+    /// are complete for the rest.
+    pub const SOME_SKIPPED: u8 = 3;
+    /// `run`: no scan was processed (every one skipped, or none found).
+    pub const NOTHING_PROCESSED: u8 = 4;
+    /// `run`: the output directory is in use by another run.
+    pub const BUSY: u8 = 5;
+}
+
+/// Arguments the parser accepts but the command refuses (exit code [`exit::BAD_INPUT`]).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Usage(pub String);
+
+/// The exit code for a command's error.
+pub fn exit_code(e: &anyhow::Error) -> u8 {
+    if e.downcast_ref::<thermoflow::output::lock::Busy>().is_some() {
+        return exit::BUSY;
+    }
+    if e.downcast_ref::<Usage>().is_some() {
+        return exit::BAD_INPUT;
+    }
+    match e.downcast_ref::<thermoflow::Error>() {
+        Some(thermoflow::Error::Input { .. }) => exit::BAD_INPUT,
+        _ => exit::FAILURE,
+    }
+}
 
 #[derive(Parser)]
 #[command(name = "thermoflow", version, about = "Dataflow engine for tri-modal (LiDAR + RGB + thermal) building scans")]
@@ -86,19 +123,20 @@ enum Command {
 }
 
 /// Parses the command line and runs the command.
-pub fn main() -> anyhow::Result<()> {
+pub fn main() -> anyhow::Result<ExitCode> {
+    let done = |r: anyhow::Result<()>| r.map(|()| ExitCode::SUCCESS);
     match Cli::parse().command {
         Command::Run(a) => run::exec(a),
-        Command::Pipeline(a) => pipeline::exec(a),
-        Command::Camera(a) => camera::exec(a),
-        Command::Calibrate(a) => calibrate::exec(a),
-        Command::Thermal(a) => thermal::exec(a),
-        Command::Sensitivity(a) => sensitivity::exec(a),
-        Command::Eval(a) => eval::exec(a),
-        Command::Cluster(a) => cluster::exec(a),
-        Command::Render(a) => render::exec(a),
-        Command::Plan(a) => plan::exec(a),
-        Command::RegisterStations(a) => register_stations::exec(a),
-        Command::Synth(a) => synth::exec(a),
+        Command::Pipeline(a) => done(pipeline::exec(a)),
+        Command::Camera(a) => done(camera::exec(a)),
+        Command::Calibrate(a) => done(calibrate::exec(a)),
+        Command::Thermal(a) => done(thermal::exec(a)),
+        Command::Sensitivity(a) => done(sensitivity::exec(a)),
+        Command::Eval(a) => done(eval::exec(a)),
+        Command::Cluster(a) => done(cluster::exec(a)),
+        Command::Render(a) => done(render::exec(a)),
+        Command::Plan(a) => done(plan::exec(a)),
+        Command::RegisterStations(a) => done(register_stations::exec(a)),
+        Command::Synth(a) => done(synth::exec(a)),
     }
 }

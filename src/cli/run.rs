@@ -1,7 +1,10 @@
 //! `thermoflow run`.
 use super::parse::cores;
+use super::{exit, Usage};
 use std::path::PathBuf;
+use std::process::ExitCode;
 use thermoflow::engine::run::{run, RunOptions};
+use thermoflow::output::lock::{OutputLock, Wait};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -48,10 +51,14 @@ pub struct Args {
     /// every partition), without running; with --json as JSON.
     #[arg(long)]
     explain: bool,
+    /// When another run holds OUT, wait for it to end instead of refusing (exit code 5).
+    #[arg(long)]
+    wait: bool,
 }
 
-pub fn exec(args: Args) -> anyhow::Result<()> {
-    let Args { campaign, out, pipeline, workers, processes, process, hostfile, watch, poll, idle_exit, quiet, json, explain } = args;
+pub fn exec(args: Args) -> anyhow::Result<ExitCode> {
+    let Args { campaign, out, pipeline, workers, processes, process, hostfile, watch, poll, idle_exit, quiet, json, explain, wait } = args;
+    let usage = |m: String| anyhow::Error::new(Usage(m));
 
     let pipeline = match pipeline {
         Some(p) => thermoflow::config::pipeline::read_pipeline(&p)?,
@@ -62,21 +69,21 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
         None => thermoflow::tools::demo::ensure_demo()?,
     };
     if workers == 0 || processes == 0 {
-        anyhow::bail!("--workers and --processes must be at least 1");
+        return Err(usage("--workers and --processes must be at least 1".into()));
     }
     if process >= processes {
-        anyhow::bail!("--process {process} is not below --processes {processes}");
+        return Err(usage(format!("--process {process} is not below --processes {processes}")));
     }
     let addresses = match (processes, hostfile) {
         (1, _) => Vec::new(),
         (_, Some(h)) => thermoflow::engine::layout::read_hostfile(&h, processes)?,
-        (_, None) => anyhow::bail!("--processes {processes} needs --hostfile"),
+        (_, None) => return Err(usage(format!("--processes {processes} needs --hostfile"))),
     };
     if watch && processes > 1 {
-        anyhow::bail!("--watch runs in one process (use --workers)");
+        return Err(usage("--watch runs in one process (use --workers)".into()));
     }
     if !(poll.is_finite() && poll > 0.0) || idle_exit.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
-        anyhow::bail!("--poll must be > 0 and --idle-exit ≥ 0 seconds");
+        return Err(usage("--poll must be > 0 and --idle-exit ≥ 0 seconds".into()));
     }
     let layout = thermoflow::engine::layout::Layout { workers, process, addresses };
     let opts = RunOptions { campaign, out: out.clone(), layout, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
@@ -88,8 +95,16 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
         } else {
             println!("{}", plan.explain());
         }
-        return Ok(());
+        return Ok(ExitCode::SUCCESS);
     }
+    // One run per output directory: process 0 holds OUT's lock for the whole run (the other
+    // processes of a cluster write into it as part of the same run).
+    let _lock = if process == 0 {
+        let w = if wait { Wait::Yes } else { Wait::No };
+        Some(OutputLock::acquire(&out, w).map_err(|e| e.map_or_else(anyhow::Error::new, anyhow::Error::new))?)
+    } else {
+        None
+    };
     let report = if watch {
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let flag = stop.clone();
@@ -105,10 +120,16 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
     };
     if process > 0 {
         println!("process {process}: done; process 0 writes the run-level tables and run.json");
+        return Ok(ExitCode::SUCCESS);
     } else if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!("{}", report.summary(&out));
     }
-    Ok(())
+    let c = &report.counts;
+    Ok(ExitCode::from(match (c.scans_processed, c.scans_skipped) {
+        (0, _) => exit::NOTHING_PROCESSED,
+        (_, 0) => exit::SUCCESS,
+        _ => exit::SOME_SKIPPED,
+    }))
 }

@@ -1,6 +1,7 @@
 //! Tables out: where each file lives, the Arrow schemas, the records of a scan, the atomic
-//! Parquet/JSON sink, and reading our own tables back.
+//! Parquet/JSON sink, reading our own tables back, and the output directory's lock.
 pub mod layout;
+pub mod lock;
 pub mod read;
 pub mod records;
 pub mod schema;
