@@ -5,7 +5,7 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::hint::black_box;
 use thermoflow_operators::camera::{BrownConrady, Camera, Intrinsics, LensModel};
 use thermoflow_operators::radiometry::*;
-use thermoflow_operators::visibility::{angular_spacing, project_visible, scan_mesh, VisibilityParams};
+use thermoflow_operators::visibility::{angular_spacing, mesh_from_triangulation, project_visible, scan_mesh, VisibilityParams};
 
 const N: usize = 1_000_000;
 
@@ -83,5 +83,46 @@ fn bench_planck(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_projection, bench_planck);
+/// One scan of the held-out campaign's shape (a synthetic room's scan at pose s002, 120 k
+/// points in scan order, 1920×1080 RGB, 464×348 TIR, cameras 8 cm from the LiDAR): its
+/// surface (triangulation and mesh) and its occlusion test in each camera, as a run does them.
+fn bench_scan_visibility(c: &mut Criterion) {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = thermoflow_datasets::synth::SynthConfig {
+        rooms: 1,
+        poses: 3,
+        points_per_scan: 120_000,
+        rgb_size: (1920, 1080),
+        ..Default::default()
+    };
+    thermoflow_datasets::synth::write_campaign(dir.path(), &cfg).unwrap();
+    let calib = thermoflow::config::campaign::read_calibration(&dir.path().join("calibration.toml")).unwrap();
+    let scan = dir.path().join("rooms/room00/scans/s002");
+    let lidar = thermoflow::input::lidar::read_lidar(&thermoflow::config::campaign::find_file(&scan, "lidar", &["ply"]).unwrap()).unwrap();
+    let pts = lidar.xyz;
+    let spacing = angular_spacing(&pts);
+    let params = VisibilityParams::default();
+    let mut g = c.benchmark_group("scan (120k points, scan order)");
+    g.sample_size(20);
+    g.throughput(Throughput::Elements(pts.len() as u64));
+    g.bench_function("surface: triangulation + mesh", |b| {
+        b.iter(|| {
+            let tri = thermoflow_operators::triangulation::triangulate(black_box(&pts));
+            mesh_from_triangulation(&pts, spacing, params.max_edge_spacings, &tri.indices).triangles.len()
+        })
+    });
+    let mesh = scan_mesh(&pts, spacing, params.max_edge_spacings);
+    for (name, setup) in [("occlusion test, RGB 1920x1080", &calib.rgb), ("occlusion test, TIR 464x348", &calib.tir)] {
+        let pose = setup.camera_from_lidar.matrix_parts();
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let out = project_visible(&setup.camera, pose, black_box(&pts), spacing, Some(&mesh), &[], &params);
+                out.iter().filter(|o| o.visibility == thermoflow_operators::visibility::Visibility::Visible).count()
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_projection, bench_planck, bench_scan_visibility);
 criterion_main!(benches);
