@@ -72,3 +72,27 @@ fn flir_files_match_exiftool_and_thermimage() {
     }
     eprintln!("max |ΔT| vs Thermimage (full precision) over the recorded pixels: {worst_t:.2e} K");
 }
+
+/// A FLIR ThermaCAM EX320 JPEG (Wikimedia Commons; PROVENANCE.md beside it) whose PNG raw holds
+/// big-endian words, as the PNG standard says, where most FLIR cameras write little-endian ones:
+/// the byte order is decided from the data. Its counts are OpenCV's reading of the PNG that
+/// exiftool extracts (6525 … 7302); with the file's own constants a person's skin and the room,
+/// 19–38 °C, no pixel undefined. Read swapped they gave −152 … 484 °C with 3702 undefined.
+#[test]
+fn a_big_endian_png_raw_is_read_as_such() {
+    let p = base().join("flir_wikimedia_ex320/BillHotFlashThermography.jpg");
+    if !p.is_file() {
+        eprintln!("shared reference data not present; skipped");
+        return;
+    }
+    let img = read_flir_jpeg(&p).unwrap();
+    assert_eq!((img.width, img.height, img.container), (320, 240, "PNG"));
+    let (lo, hi) = (img.raw.iter().min().copied().unwrap(), img.raw.iter().max().copied().unwrap());
+    assert_eq!((lo, hi), (6525, 7302), "raw counts");
+    let mean = img.raw.iter().map(|v| *v as f64).sum::<f64>() / img.raw.len() as f64;
+    assert!((mean - 6869.2).abs() < 0.05, "mean raw {mean}");
+    let t: Vec<Option<f64>> = img.raw.iter().map(|r| img.constants.temperature_c(*r as f64)).collect();
+    assert!(t.iter().all(|t| t.is_some()), "{} undefined pixels", t.iter().filter(|t| t.is_none()).count());
+    let (tmin, tmax) = t.iter().flatten().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| (a.min(*t), b.max(*t)));
+    assert!(tmin >= 19.0 && tmax <= 38.0, "{tmin} … {tmax} °C");
+}

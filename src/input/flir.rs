@@ -1,5 +1,5 @@
 //! FLIR radiometric JPEG input: the APP1 "FLIR" segments hold an FFF file whose records carry
-//! the raw thermal image (TIFF, byte-swapped PNG or plain 16-bit) and the camera's Planck,
+//! the raw thermal image (TIFF, PNG in either byte order, or plain 16-bit) and the camera's Planck,
 //! atmospheric and scene constants (record layout as documented by exiftool's FLIR tags).
 use crate::config::campaign::RadiometricConstants;
 use crate::error::{Error, Result};
@@ -115,6 +115,30 @@ fn record_reader(data: &[u8]) -> Reader<'_> {
 
 const RECORD_RAW: u16 = 0x01;
 const RECORD_CAMERA_INFO: u16 = 0x20;
+/// The camera info record's RawValueRangeMin and RawValueRangeMax (u16, as exiftool names them).
+const CAMERA_INFO_RAW_RANGE_MIN: usize = 0x310;
+const CAMERA_INFO_RAW_RANGE_MAX: usize = 0x312;
+
+/// Whether a PNG raw's words are to be byte-swapped (`swapped`) rather than read as stored:
+/// the reading whose counts lie within the file's own raw range (at least 90 % of them, the
+/// other reading under half), when the file has a range that tells them apart; else the
+/// smoother of the two (mean step between horizontal neighbours): in the wrong order the low
+/// byte, the image's fine detail, becomes the high one.
+fn png_words_are_swapped(stored: &[u16], swapped: &[u16], width: usize, range: Option<(u16, u16)>) -> bool {
+    if let Some((lo, hi)) = range.filter(|(lo, hi)| lo < hi) {
+        let inside = |d: &[u16]| d.iter().filter(|v| (lo..=hi).contains(*v)).count() as f64 / d.len().max(1) as f64;
+        match (inside(stored), inside(swapped)) {
+            (a, b) if a >= 0.9 && b < 0.5 => return false,
+            (a, b) if b >= 0.9 && a < 0.5 => return true,
+            _ => {}
+        }
+    }
+    let roughness = |d: &[u16]| -> f64 {
+        let steps = d.chunks(width.max(1)).flat_map(|row| row.windows(2).map(|w| (w[0] as f64 - w[1] as f64).abs()));
+        steps.sum::<f64>() / d.len().max(1) as f64
+    };
+    roughness(swapped) < roughness(stored)
+}
 
 /// Reads a FLIR radiometric JPEG: raw counts and embedded constants.
 pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
@@ -157,8 +181,15 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
         };
         let mut data = luma.into_raw();
         if png {
-            // FLIR writes little-endian words into the (big-endian) PNG.
-            data.iter_mut().for_each(|v| *v = v.swap_bytes());
+            // The PNG standard's samples are big-endian; most FLIR cameras write little-endian
+            // words into it, some (the ThermaCAM EX320) as the standard says: decided from
+            // the data, not assumed from the container.
+            let cam = record_reader(cam_rec);
+            let range = cam.u16(CAMERA_INFO_RAW_RANGE_MIN).zip(cam.u16(CAMERA_INFO_RAW_RANGE_MAX));
+            let swapped: Vec<u16> = data.iter().map(|v| v.swap_bytes()).collect();
+            if png_words_are_swapped(&data, &swapped, width as usize, range) {
+                data = swapped;
+            }
         }
         (data, if png { "PNG" } else { "TIFF" })
     } else {
@@ -315,4 +346,43 @@ pub fn inspect(path: &Path, pixels: &[(u32, u32)]) -> Result<(Inspection, Temper
         constants: img.constants,
     };
     Ok((inspection, TemperatureImage { width: img.width, height: img.height, temperature_c: all }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::png_words_are_swapped;
+
+    /// A smooth scene of counts (a warm blob on a 7000-count background) and its words with
+    /// the bytes swapped.
+    fn scene() -> (Vec<u16>, Vec<u16>) {
+        let (w, h) = (64usize, 48usize);
+        let counts: Vec<u16> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64 - 30.0, (i / w) as f64 - 20.0);
+                (7000.0 + 900.0 * (-(x * x + y * y) / 200.0).exp()) as u16
+            })
+            .collect();
+        let swapped = counts.iter().map(|v| v.swap_bytes()).collect();
+        (counts, swapped)
+    }
+
+    #[test]
+    fn the_smoother_reading_wins_without_a_range() {
+        let (counts, swapped) = scene();
+        // Stored as the counts (big-endian, the PNG standard's order): keep them.
+        assert!(!png_words_are_swapped(&counts, &swapped, 64, None));
+        // Stored swapped (little-endian words, most FLIR cameras): swap them back.
+        assert!(png_words_are_swapped(&swapped, &counts, 64, None));
+        // A range of zeros (some cameras write none) decides nothing.
+        assert!(png_words_are_swapped(&swapped, &counts, 64, Some((0, 0))));
+    }
+
+    #[test]
+    fn the_files_own_range_decides_when_it_tells_the_readings_apart() {
+        let (counts, swapped) = scene();
+        assert!(!png_words_are_swapped(&counts, &swapped, 64, Some((4, 30588))));
+        assert!(png_words_are_swapped(&swapped, &counts, 64, Some((4, 30588))));
+        // A range that brackets both readings falls back on smoothness.
+        assert!(png_words_are_swapped(&swapped, &counts, 64, Some((0, 65535))));
+    }
 }
