@@ -3,7 +3,7 @@ use super::parse::cores;
 use super::{exit, Usage};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use thermoflow::engine::run::{run, RunOptions};
+use thermoflow::engine::run::{run, RunOptions, RunReport};
 use thermoflow::output::lock::{OutputLock, Wait};
 
 #[derive(clap::Args)]
@@ -99,25 +99,21 @@ pub fn exec(args: Args) -> anyhow::Result<ExitCode> {
     }
     // One run per output directory: process 0 holds OUT's lock for the whole run (the other
     // processes of a cluster write into it as part of the same run).
-    let _lock = if process == 0 {
+    let out_existed = out.exists();
+    let lock = if process == 0 {
         let w = if wait { Wait::Yes } else { Wait::No };
         Some(OutputLock::acquire(&out, w).map_err(|e| e.map_or_else(anyhow::Error::new, anyhow::Error::new))?)
     } else {
         None
     };
-    let report = if watch {
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let flag = stop.clone();
-        ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))?;
-        let w = thermoflow::engine::watch::WatchOptions {
-            poll: std::time::Duration::from_secs_f64(poll),
-            idle_exit: idle_exit.map(std::time::Duration::from_secs_f64),
-            stop,
-        };
-        thermoflow::engine::watch::watch(&opts, &w)?
-    } else {
-        run(&opts)?
-    };
+    let report = run_or_watch(&opts, watch, poll, idle_exit);
+    if report.is_err() && !out_existed && lock.is_some() {
+        // A run refused before it wrote anything leaves no directory behind for its lock.
+        drop(lock);
+        let _ = std::fs::remove_file(out.join(thermoflow::output::lock::LOCK_FILE));
+        let _ = std::fs::remove_dir(&out);
+    }
+    let report = report?;
     if process > 0 {
         println!("process {process}: done; process 0 writes the run-level tables and run.json");
         return Ok(ExitCode::SUCCESS);
@@ -132,4 +128,20 @@ pub fn exec(args: Args) -> anyhow::Result<ExitCode> {
         (_, 0) => exit::SUCCESS,
         _ => exit::SOME_SKIPPED,
     }))
+}
+
+/// The batch run, or the watch of a campaign still being captured.
+fn run_or_watch(opts: &RunOptions, watch: bool, poll: f64, idle_exit: Option<f64>) -> anyhow::Result<RunReport> {
+    if !watch {
+        return Ok(run(opts)?);
+    }
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))?;
+    let w = thermoflow::engine::watch::WatchOptions {
+        poll: std::time::Duration::from_secs_f64(poll),
+        idle_exit: idle_exit.map(std::time::Duration::from_secs_f64),
+        stop,
+    };
+    Ok(thermoflow::engine::watch::watch(opts, &w)?)
 }
