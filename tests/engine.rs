@@ -211,7 +211,7 @@ fn watch_equals_batch(pipeline: Option<&str>, broken: bool) {
     }
     assert_eq!(err.matches("skipped").count(), if broken { 2 } else { 0 }, "{err}");
     let batch = t.path().join("batch");
-    assert!(run(&full, &batch, &spec_args).status.success());
+    assert_eq!(run(&full, &batch, &spec_args).status.code(), Some(if broken { 3 } else { 0 }));
     assert_same_tables(&batch, &out);
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(report["counts"]["scans_processed"], if broken { 5 } else { 6 });
