@@ -21,6 +21,14 @@ pub enum Error {
         /// The cause.
         cause: String,
     },
+    /// Another run holds the output directory's lock.
+    #[error("{}: in use by another thermoflow run ({holder}); wait for it, or pass --wait", path.display())]
+    Busy {
+        /// The lock file.
+        path: PathBuf,
+        /// Who holds it, as the holder wrote it ("pid 123 on host, since …"), or "holder unknown".
+        holder: String,
+    },
     /// A bug in thermoflow, not a problem with the input.
     #[error("internal error (likely a bug): {0}")]
     Internal(String),

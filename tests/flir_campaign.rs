@@ -5,15 +5,10 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::Float32Type;
 use common::*;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use std::path::PathBuf;
 
 #[test]
 fn radiometric_jpeg_as_tir_image() {
-    let flir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/flir_thermimage/IR_2412.jpg");
-    if !flir.is_file() {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    }
+    let Some(flir) = shared("reference/flir_thermimage/IR_2412.jpg") else { return };
     let t = tempfile::tempdir().unwrap();
     let c = copy_campaign(t.path());
     // The FLIR SC660 image is 640×480: give the rig's TIR camera that size.

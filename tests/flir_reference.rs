@@ -2,14 +2,11 @@
 //! each PROVENANCE.md): embedded constants equal exiftool's `-n` values, raw counts equal the
 //! recorded raw images, temperatures match Thermimage fed full-precision constants.
 use serde_json::Value;
-use std::path::PathBuf;
+mod common;
+use common::shared;
 use thermoflow::input::flir::read_flir_jpeg;
 
 const FILES: [&str; 4] = ["flir_thermimage/IR_2412", "flir_read_thermal/ax8", "flir_read_thermal/flir_example", "flir_thermstats/FLIR8565"];
-
-fn base() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference")
-}
 
 fn num(v: &Value) -> f64 {
     match v {
@@ -20,15 +17,12 @@ fn num(v: &Value) -> f64 {
 
 #[test]
 fn flir_files_match_exiftool_and_thermimage() {
-    if !base().is_dir() {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    }
+    let Some(base) = shared("reference") else { return };
     let mut worst_t = 0.0f64;
     for stem in FILES {
-        let p = base().join(format!("{stem}.jpg"));
+        let p = base.join(format!("{stem}.jpg"));
         let img = read_flir_jpeg(&p).unwrap();
-        let consts: Value = serde_json::from_str(&std::fs::read_to_string(base().join(format!("{stem}.constants.json"))).unwrap()).unwrap();
+        let consts: Value = serde_json::from_str(&std::fs::read_to_string(base.join(format!("{stem}.constants.json"))).unwrap()).unwrap();
         let ex = &consts["exiftool_numeric(-n)"];
         let c = &img.constants;
         for (key, ours) in [
@@ -56,10 +50,10 @@ fn flir_files_match_exiftool_and_thermimage() {
         }
         assert_eq!((img.width, img.height), (num(&ex["RawThermalImageWidth"]) as u32, num(&ex["RawThermalImageHeight"]) as u32));
         assert_eq!(Some(img.container), ex["RawThermalImageType"].as_str(), "{stem}: raw container named otherwise than exiftool");
-        let png = image::open(base().join(format!("{stem}.raw16.png"))).unwrap().into_luma16();
+        let png = image::open(base.join(format!("{stem}.raw16.png"))).unwrap().into_luma16();
         assert_eq!(img.raw, png.into_raw(), "{stem}: raw counts differ from the recorded raw image");
         let reference: Value =
-            serde_json::from_str(&std::fs::read_to_string(base().join(format!("{stem}.reference.json"))).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(base.join(format!("{stem}.reference.json"))).unwrap()).unwrap();
         let tm = &reference["tools"]["Thermimage_R_fullprecision"]["pixels_C"];
         for (key, t) in tm.as_object().unwrap() {
             let (r, col) = key.split_once(',').unwrap();
@@ -80,11 +74,7 @@ fn flir_files_match_exiftool_and_thermimage() {
 /// 19–38 °C, no pixel undefined. Read swapped they gave −152 … 484 °C with 3702 undefined.
 #[test]
 fn a_big_endian_png_raw_is_read_as_such() {
-    let p = base().join("flir_wikimedia_ex320/BillHotFlashThermography.jpg");
-    if !p.is_file() {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    }
+    let Some(p) = shared("reference/flir_wikimedia_ex320/BillHotFlashThermography.jpg") else { return };
     let img = read_flir_jpeg(&p).unwrap();
     assert_eq!((img.width, img.height, img.container), (320, 240, "PNG"));
     let (lo, hi) = (img.raw.iter().min().copied().unwrap(), img.raw.iter().max().copied().unwrap());

@@ -5,14 +5,11 @@
 //! the procedure is slam6D's default one: scans matched in order, each against the one before
 //! it, its start pose extrapolated by the correction the one before it received,
 //! point-to-point ICP with pairs within 25 cm and at most 50 iterations.
-use std::path::{Path, PathBuf};
+mod common;
+use std::path::Path;
 use thermoflow_operators::frames::{Lidar, Transform, World};
 use thermoflow_operators::metrics::pose_error;
 use thermoflow_operators::registration::{icp_point_to_point, PointIcpParams, PointIcpResult, PointMap};
-
-fn dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/registration_3dtk_dat")
-}
 
 fn numbers(path: &Path) -> Vec<f64> {
     std::fs::read_to_string(path).unwrap().split_whitespace().map(|x| x.parse().unwrap()).collect()
@@ -69,11 +66,8 @@ fn map_of(p: &Pose, pts: &[[f64; 3]]) -> PointMap {
 
 #[test]
 fn icp_from_odometry_against_slam6d() {
-    if !dir().exists() {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    }
-    let f = |name: &str| dir().join(name);
+    let Some(dir) = common::shared("reference/registration_3dtk_dat") else { return };
+    let f = |name: &str| dir.join(name);
     let scans: Vec<Vec<[f64; 3]>> = (0..3).map(|k| read_scan(&f(&format!("scan{k:03}.3d")))).collect();
     let odo: Vec<Pose> = (0..3).map(|k| odometry(&f(&format!("scan{k:03}.pose")))).collect();
     let theirs: Vec<Pose> = (0..3).map(|k| slam6d(&f(&format!("scan{k:03}.frames")))).collect();

@@ -1,17 +1,16 @@
 //! OpenCV's own numbers for its chessboard samples (`../shared/reference/calib_opencv_chessboard`,
 //! computed with OpenCV 4.10 / 5.1, see its PROVENANCE.md): projectPoints of board corners
 //! through R|t and the radial-tangential model, and undistortPoints of pixels.
+mod common;
+use common::shared;
 use serde_json::Value;
-use std::path::PathBuf;
 use thermoflow_operators::camera::{Camera, Intrinsics, LensModel, Pixel};
 use thermoflow_operators::chessboard::{corner_subpix, GrayImage};
 use thermoflow_operators::frames::{Camera as CameraFrame, Transform};
 
 fn reference() -> Option<Value> {
-    let p =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard/reference_opencv4_calibration.json");
-    let text = std::fs::read_to_string(&p).ok()?;
-    Some(serde_json::from_str(&text).unwrap())
+    let p = shared("reference/calib_opencv_chessboard/reference_opencv4_calibration.json")?;
+    Some(serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap())
 }
 
 fn f(v: &Value) -> f64 {
@@ -20,10 +19,7 @@ fn f(v: &Value) -> f64 {
 
 #[test]
 fn opencv_chessboard_test_vectors() {
-    let Some(r) = reference() else {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    };
+    let Some(r) = reference() else { return };
     let run = &r["runs"]["default_flags_0"];
     let k = &run["K"];
     let dist: Vec<f64> = run["dist_k1k2p1p2k3"].as_array().unwrap().iter().map(f).collect();
@@ -70,12 +66,8 @@ fn opencv_chessboard_test_vectors() {
 /// RMS within 5 % (~1e-6).
 #[test]
 fn intrinsics_from_opencv_corners() {
-    let Some(r) = reference() else {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    };
-    let corners =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard/detected_corners_subpix_opencv4.json");
+    let Some(r) = reference() else { return };
+    let corners = shared("reference/calib_opencv_chessboard/detected_corners_subpix_opencv4.json").unwrap();
     let ours = thermoflow::tools::calibrate::intrinsics(&corners, (9, 6), 0.025, (640, 480)).unwrap();
     let run = &r["runs"]["default_flags_0"];
     let k = &run["K"];
@@ -100,11 +92,7 @@ fn intrinsics_from_opencv_corners() {
 #[test]
 #[allow(clippy::excessive_precision)] // the digits as the YAML file writes them
 fn import_opencv_yaml() {
-    let yml = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard/left_intrinsics.yml");
-    if !yml.exists() {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    }
+    let Some(yml) = shared("reference/calib_opencv_chessboard/left_intrinsics.yml") else { return };
     let c = thermoflow::tools::calibrate::read_opencv(&yml, false).unwrap();
     assert_eq!((c.model.as_str(), c.width, c.height), ("brown-conrady", 640, 480));
     assert_eq!((c.fx, c.fy, c.cx, c.cy), (535.91573396163199, 535.91573396163199, 342.28315473308373, 235.57082909788173));
@@ -114,7 +102,7 @@ fn import_opencv_yaml() {
     );
     let d = tempfile::tempdir().unwrap();
     let cal = d.path().join("calibration.toml");
-    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/sample-campaign/calibration.toml");
+    let Some(src) = shared("sample-campaign/calibration.toml") else { return };
     std::fs::copy(src, &cal).unwrap();
     c.write(&cal, thermoflow::config::params::CameraName::Rgb).unwrap();
     let rgb = thermoflow::config::campaign::read_calibration(&cal).unwrap().rgb;
@@ -132,11 +120,8 @@ fn gray(path: &std::path::Path) -> GrayImage {
 
 #[test]
 fn chessboard_detection_on_opencv_samples() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_opencv_chessboard");
-    let Some(r) = reference() else {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    };
+    let Some(r) = reference() else { return };
+    let dir = shared("reference/calib_opencv_chessboard").unwrap();
     let theirs: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("detected_corners_subpix_opencv4.json")).unwrap()).unwrap();
     let mut worst: f64 = 0.0;
     let mut sum = 0.0;
@@ -202,11 +187,7 @@ fn chessboard_detection_on_opencv_samples() {
 /// and bounded (0.53 px over 46 views).
 #[test]
 fn lwir_coded_target_calibrates() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/calib_thermal_mrt_coded_target/imageDataset");
-    if !dir.exists() {
-        eprintln!("shared reference data not present; skipped");
-        return;
-    }
+    let Some(dir) = shared("reference/calib_thermal_mrt_coded_target/imageDataset") else { return };
     let d = thermoflow::tools::calibrate::detect_corners(&[dir], (11, 9), 11, 40, true).unwrap();
     let n: usize = d.views.iter().map(|(_, c)| c.iter().flatten().count()).sum();
     eprintln!("{} of {} images with a board, {n} corners", d.views.len(), d.views.len() + d.missed.len());

@@ -43,14 +43,12 @@ pub struct Usage(pub String);
 
 /// The exit code for a command's error.
 pub fn exit_code(e: &anyhow::Error) -> u8 {
-    if e.downcast_ref::<thermoflow::output::lock::Busy>().is_some() {
-        return exit::BUSY;
-    }
     if e.downcast_ref::<Usage>().is_some() {
         return exit::BAD_INPUT;
     }
     match e.downcast_ref::<thermoflow::Error>() {
         Some(thermoflow::Error::Input { .. }) => exit::BAD_INPUT,
+        Some(thermoflow::Error::Busy { .. }) => exit::BUSY,
         _ => exit::FAILURE,
     }
 }

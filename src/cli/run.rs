@@ -102,7 +102,7 @@ pub fn exec(args: Args) -> anyhow::Result<ExitCode> {
     let out_existed = out.exists();
     let lock = if process == 0 {
         let w = if wait { Wait::Yes } else { Wait::No };
-        Some(OutputLock::acquire(&out, w).map_err(|e| e.map_or_else(anyhow::Error::new, anyhow::Error::new))?)
+        Some(OutputLock::acquire(&out, w)?)
     } else {
         None
     };

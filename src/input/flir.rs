@@ -169,6 +169,7 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
     let raw_rec = raw_rec.ok_or_else(|| bad("no raw data record"))?;
     let cam_rec = cam_rec.ok_or_else(|| bad("no camera info record"))?;
     let r = record_reader(raw_rec);
+    let c = record_reader(cam_rec);
     let (width, height) = (r.u16(0x02).ok_or_else(|| bad("raw header"))? as u32, r.u16(0x04).ok_or_else(|| bad("raw header"))? as u32);
     let img = raw_rec.get(0x20..).ok_or_else(|| bad("raw data"))?;
     let n = width as usize * height as usize;
@@ -184,8 +185,7 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
             // The PNG standard's samples are big-endian; most FLIR cameras write little-endian
             // words into it, some (the ThermaCAM EX320) as the standard says: decided from
             // the data, not assumed from the container.
-            let cam = record_reader(cam_rec);
-            let range = cam.u16(CAMERA_INFO_RAW_RANGE_MIN).zip(cam.u16(CAMERA_INFO_RAW_RANGE_MAX));
+            let range = c.u16(CAMERA_INFO_RAW_RANGE_MIN).zip(c.u16(CAMERA_INFO_RAW_RANGE_MAX));
             let swapped: Vec<u16> = data.iter().map(|v| v.swap_bytes()).collect();
             if png_words_are_swapped(&data, &swapped, width as usize, range) {
                 data = swapped;
@@ -199,7 +199,6 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
     if raw.len() != n {
         return Err(Error::input(path, format!("raw image holds {} values, header says {width}×{height}", raw.len())));
     }
-    let c = record_reader(cam_rec);
     let f = |at: usize| c.f32(at).ok_or_else(|| bad("camera info"));
     let k_to_c = |k: f64| Celsius::from(Kelvin(k)).0;
     let rh = f(0x3c)?;
@@ -227,7 +226,31 @@ pub fn read_flir_jpeg(path: &Path) -> Result<FlirImage> {
         ir_window_transmission: f(0x34)?,
         relative_humidity: if rh > 2.0 { rh / 100.0 } else { rh },
     };
+    let undefined = undefined_pixels(&raw, &constants);
+    if undefined * 2 > raw.len() {
+        return Err(Error::input(
+            path,
+            format!(
+                "{undefined} of {} pixels ({:.0} %) have no temperature with the camera's embedded constants (raw {}..{}); \
+                 the raw image or its constants are not what this reader understands",
+                raw.len(),
+                100.0 * undefined as f64 / raw.len().max(1) as f64,
+                raw.iter().min().copied().unwrap_or(0),
+                raw.iter().max().copied().unwrap_or(0),
+            ),
+        ));
+    }
     Ok(FlirImage { width, height, raw, container, constants })
+}
+
+/// How many of the raw counts have no finite temperature with the embedded constants
+/// (each distinct count converted once).
+fn undefined_pixels(raw: &[u16], constants: &FlirConstants) -> usize {
+    let mut seen = vec![0u32; 1 << 16];
+    for &r in raw {
+        seen[r as usize] += 1;
+    }
+    seen.iter().enumerate().filter(|(r, n)| **n > 0 && constants.temperature_c(*r as f64).is_none()).map(|(_, n)| *n as usize).sum()
 }
 
 impl FlirConstants {
@@ -350,7 +373,44 @@ pub fn inspect(path: &Path, pixels: &[(u32, u32)]) -> Result<(Inspection, Temper
 
 #[cfg(test)]
 mod tests {
-    use super::png_words_are_swapped;
+    use super::{png_words_are_swapped, undefined_pixels, FlirConstants, RadiometricConstants};
+
+    /// The FLIR SC660 constants of the Thermimage reference image.
+    fn sc660() -> FlirConstants {
+        FlirConstants {
+            model: "test".into(),
+            radiometric: RadiometricConstants {
+                planck_r1: 21106.77,
+                planck_b: 1501.0,
+                planck_f: 1.0,
+                planck_o: -7340.0,
+                planck_r2: 0.012545258,
+                atm_alpha1: 0.006569,
+                atm_alpha2: 0.01262,
+                atm_beta1: -0.002276,
+                atm_beta2: -0.00667,
+                atm_x: 1.9,
+            },
+            emissivity: 0.95,
+            object_distance_m: 1.0,
+            reflected_temp_c: 20.0,
+            atmosphere_temp_c: 20.0,
+            ir_window_temp_c: 20.0,
+            ir_window_transmission: 1.0,
+            relative_humidity: 0.5,
+        }
+    }
+
+    #[test]
+    fn counts_below_the_planck_offset_have_no_temperature() {
+        let c = sc660();
+        // Room-temperature counts of this camera are about 18 000; under the offset (7340)
+        // the radiance is negative.
+        let raw: Vec<u16> = (0..1000).map(|i| if i < 600 { 18000 + i as u16 } else { 100 }).collect();
+        assert_eq!(undefined_pixels(&raw, &c), 400);
+        let all_low = vec![100u16; 10];
+        assert_eq!(undefined_pixels(&all_low, &c), 10);
+    }
 
     /// A smooth scene of counts (a warm blob on a 7000-count background) and its words with
     /// the bytes swapped.

@@ -9,20 +9,10 @@
 use crate::Error;
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io::{Read, Seek, SeekFrom, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The lock file's name inside the output directory.
 pub const LOCK_FILE: &str = ".thermoflow.lock";
-
-/// Another run holds the output directory.
-#[derive(Debug, Clone, thiserror::Error)]
-#[error("{}: in use by another thermoflow run ({holder}); wait for it, or pass --wait", path.display())]
-pub struct Busy {
-    /// The lock file.
-    pub path: PathBuf,
-    /// Who holds it, as the holder wrote it ("pid 123 on host, since …"), or "holder unknown".
-    pub holder: String,
-}
 
 /// A held output lock; released when dropped (or when the process ends).
 #[derive(Debug)]
@@ -40,32 +30,32 @@ pub enum Wait {
 }
 
 impl OutputLock {
-    /// Takes the lock of output directory `out` (created if missing). `Err(Ok(busy))`: another
-    /// run holds it (only with [`Wait::No`]); `Err(Err(e))`: the directory or file cannot be
-    /// made.
-    pub fn acquire(out: &Path, wait: Wait) -> std::result::Result<Self, std::result::Result<Busy, Error>> {
+    /// Takes the lock of output directory `out` (created if missing). [`Error::Busy`]: another
+    /// run holds it (only with [`Wait::No`]); [`Error::Output`]: the directory or file cannot
+    /// be made.
+    pub fn acquire(out: &Path, wait: Wait) -> crate::Result<Self> {
         let path = out.join(LOCK_FILE);
-        std::fs::create_dir_all(out).map_err(|e| Err(Error::output(out, e)))?;
+        std::fs::create_dir_all(out).map_err(|e| Error::output(out, e))?;
         let mut file =
-            OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(|e| Err(Error::output(&path, e)))?;
+            OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(|e| Error::output(&path, e))?;
         match wait {
-            Wait::Yes => file.lock().map_err(|e| Err(Error::output(&path, e)))?,
+            Wait::Yes => file.lock().map_err(|e| Error::output(&path, e))?,
             Wait::No => match file.try_lock() {
                 Ok(()) => {}
                 Err(TryLockError::WouldBlock) => {
                     let mut text = String::new();
                     let _ = file.read_to_string(&mut text);
                     let holder = text.lines().next().map(str::trim).filter(|l| !l.is_empty()).unwrap_or("holder unknown").to_string();
-                    return Err(Ok(Busy { path, holder }));
+                    return Err(Error::Busy { path, holder });
                 }
-                Err(TryLockError::Error(e)) => return Err(Err(Error::output(&path, e))),
+                Err(TryLockError::Error(e)) => return Err(Error::output(&path, e)),
             },
         }
         // Ours now (any earlier holder is gone): say who holds it.
         let since = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
         let line = format!("pid {} on {}, since unix time {since}\n", std::process::id(), host());
         let written = file.set_len(0).and_then(|_| file.seek(SeekFrom::Start(0))).and_then(|_| file.write_all(line.as_bytes()));
-        written.map_err(|e| Err(Error::output(&path, e)))?;
+        written.map_err(|e| Error::output(&path, e))?;
         Ok(OutputLock { _file: file })
     }
 }
@@ -90,8 +80,9 @@ mod tests {
         let first = OutputLock::acquire(dir.path(), Wait::No).unwrap();
         // flock locks are per open file: a second open in this process conflicts as another
         // process's would.
-        let busy = OutputLock::acquire(dir.path(), Wait::No).unwrap_err().unwrap();
-        assert!(busy.holder.starts_with(&format!("pid {} on ", std::process::id())), "{}", busy.holder);
+        let busy = OutputLock::acquire(dir.path(), Wait::No).unwrap_err();
+        let Error::Busy { holder, .. } = &busy else { panic!("{busy}") };
+        assert!(holder.starts_with(&format!("pid {} on ", std::process::id())), "{holder}");
         assert!(busy.to_string().contains("in use by another thermoflow run"), "{busy}");
         drop(first);
         let _again = OutputLock::acquire(dir.path(), Wait::No).unwrap();

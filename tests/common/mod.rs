@@ -113,3 +113,17 @@ pub fn assert_same_tables(a: &Path, b: &Path) {
         assert!(std::fs::read(a.join(&f)).unwrap() == std::fs::read(b.join(&f)).unwrap(), "{} differs", f.display());
     }
 }
+
+/// A file or folder of the shared reference data laid beside the repository
+/// (`../shared/<rel>`). Missing, the test says "skipped: …" and returns `None`; under
+/// `CI=true` it fails instead, since CI always lays that data beside its clone and a skip there
+/// would hide a check.
+pub fn shared(rel: &str) -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared").join(rel);
+    if p.exists() {
+        return Some(p);
+    }
+    assert!(std::env::var("CI").as_deref() != Ok("true"), "{} not present under CI=true", p.display());
+    eprintln!("skipped: {} not present (the shared reference data lies beside the repository)", p.display());
+    None
+}

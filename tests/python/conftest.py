@@ -9,6 +9,19 @@ ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared"
 
 
+def shared(*parts):
+    """A path in the shared reference data beside the repository. Missing, the test is
+    skipped with a message saying so, or fails under CI=true (CI always lays it beside the
+    clone, so a skip there would hide a check)."""
+    p = SHARED.joinpath(*parts)
+    if not p.exists():
+        msg = f"skipped: {p} not present (the shared reference data lies beside the repository)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"{p} not present under CI=true", pytrace=False)
+        pytest.skip(msg)
+    return p
+
+
 def thermoflow(*args, check=True):
     exe = os.environ.get("THERMOFLOW_BIN", str(ROOT / "target" / "debug" / "thermoflow"))
     p = subprocess.run([exe, *map(str, args)], capture_output=True, text=True)

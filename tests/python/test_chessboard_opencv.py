@@ -9,10 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import SHARED, thermoflow
+from conftest import shared, thermoflow
 
-LWIR = SHARED / "reference" / "calib_thermal_mrt_coded_target" / "imageDataset"
-SAMPLES = SHARED / "reference" / "calib_opencv_chessboard"
 
 
 def opencv_calibrate(corners, cols, square, size):
@@ -25,10 +23,10 @@ def opencv_calibrate(corners, cols, square, size):
     return rms, K, dist.ravel()
 
 
-@pytest.mark.skipif(not LWIR.exists(), reason="shared reference data not present")
 def test_lwir_coded_target_against_opencv(tmp_path):
+    lwir = shared("reference", "calib_thermal_mrt_coded_target", "imageDataset")
     saved = tmp_path / "corners.json"
-    p = thermoflow("calibrate", "intrinsics", "--images", LWIR, "--board", "11x9", "--square", 0.0505,
+    p = thermoflow("calibrate", "intrinsics", "--images", lwir, "--board", "11x9", "--square", 0.0505,
                    "--min-corners", 40, "--half-outer-squares", "--save-corners", saved, "--json")
     ours = json.loads(p.stdout)
     corners = json.loads(saved.read_text())
@@ -48,15 +46,15 @@ def test_lwir_coded_target_against_opencv(tmp_path):
     assert abs(ours["cx"] - 191) < 40 and abs(ours["cy"] - 144) < 30
 
 
-@pytest.mark.skipif(not SAMPLES.exists(), reason="shared reference data not present")
 def test_samples_detected_and_calibrated_like_opencv(tmp_path):
+    samples = shared("reference", "calib_opencv_chessboard")
     saved = tmp_path / "corners.json"
-    p = thermoflow("calibrate", "intrinsics", "--images", SAMPLES, "--board", "9x6", "--square", 0.025,
+    p = thermoflow("calibrate", "intrinsics", "--images", samples, "--board", "9x6", "--square", 0.025,
                    "--save-corners", saved, "--json")
     ours = json.loads(p.stdout)
     corners = json.loads(saved.read_text())
     assert len(corners) == 13
-    theirs = json.loads((SAMPLES / "detected_corners_subpix_opencv4.json").read_text())
+    theirs = json.loads((samples / "detected_corners_subpix_opencv4.json").read_text())
     _, K_theirs, _ = opencv_calibrate(theirs, 9, 0.025, (640, 480))
     for a, b in [(ours["fx"], K_theirs[0, 0]), (ours["fy"], K_theirs[1, 1]),
                  (ours["cx"], K_theirs[0, 2]), (ours["cy"], K_theirs[1, 2])]:

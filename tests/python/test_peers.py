@@ -11,29 +11,26 @@ import pyarrow.parquet as pq
 import pytest
 from plyfile import PlyData, PlyElement
 
-from conftest import SHARED, thermoflow
-
-SAMPLE = SHARED / "sample-campaign"
-
+from conftest import shared, thermoflow
 
 def hive(path):
     return f"read_parquet('{path}/**/*.parquet', hive_partitioning = true, hive_types = {{'room': VARCHAR, 'scan': VARCHAR}})"
 
 
-@pytest.mark.skipif(not SAMPLE.is_dir(), reason="shared sample campaign not present")
 def test_sample_campaign_matches_its_truth(tmp_path):
+    sample = shared("sample-campaign")
     out = tmp_path / "out"
-    thermoflow("run", SAMPLE, "--out", out, "--quiet")
+    thermoflow("run", sample, "--out", out, "--quiet")
     con = duckdb.connect()
     acc_tir, acc_rgb, mae = con.execute(f"""
         select avg((p.tir_visible = t.tir_visible)::int), avg((p.rgb_visible = t.rgb_visible)::int),
                avg(abs(p.temperature_c - t.temperature_c)) filter (where p.tir_visible)
-        from {hive(out / 'points')} p join {hive(SAMPLE / 'ground_truth' / 'points')} t using (room, scan, point)""").fetchone()
+        from {hive(out / 'points')} p join {hive(sample / 'ground_truth' / 'points')} t using (room, scan, point)""").fetchone()
     # Measured 0.9994 / 0.9995 / 0.011 K (README); these bounds leave room, not slack for a convention bug.
     assert acc_tir >= 0.995 and acc_rgb >= 0.995, (acc_tir, acc_rgb)
     assert mae <= 0.05, mae
     ours = {(r["room"], r["scan"]): np.array(r["lidar_to_world"]) for r in pq.read_table(out / "scans").to_pylist()}
-    truth = np.genfromtxt(SAMPLE / "ground_truth" / "poses.csv", delimiter=",", dtype=None, names=True, encoding="utf-8")
+    truth = np.genfromtxt(sample / "ground_truth" / "poses.csv", delimiter=",", dtype=None, names=True, encoding="utf-8")
     for row in truth:
         m = np.array([row[f"m{i}{j}"] for i in range(4) for j in range(4)], dtype=float)
         assert np.abs(ours[(str(row["room"]), str(row["scan"]))] - m).max() < 1e-9
