@@ -4,6 +4,7 @@
 mod common;
 use common::shared;
 use serde_json::Value;
+use thermoflow::tools::calibrate::Views;
 use thermoflow_operators::camera::{Camera, Intrinsics, LensModel, Pixel};
 use thermoflow_operators::chessboard::{corner_subpix, GrayImage};
 use thermoflow_operators::frames::{Camera as CameraFrame, Transform};
@@ -68,7 +69,7 @@ fn opencv_chessboard_test_vectors() {
 fn intrinsics_from_opencv_corners() {
     let Some(r) = reference() else { return };
     let corners = shared("reference/calib_opencv_chessboard/detected_corners_subpix_opencv4.json").unwrap();
-    let ours = thermoflow::tools::calibrate::intrinsics(&corners, (9, 6), 0.025, (640, 480)).unwrap();
+    let ours = thermoflow::tools::calibrate::intrinsics(&corners, (9, 6), 0.025, (640, 480), Views::All).unwrap();
     let run = &r["runs"]["default_flags_0"];
     let k = &run["K"];
     let rel = |a: f64, b: f64| ((a - b) / b).abs();
@@ -128,10 +129,27 @@ fn chessboard_detection_on_opencv_samples() {
     let mut n = 0;
     let mut off = 0;
     let mut ours = serde_json::Map::new();
+    let mut same_order = 0;
     for (name, corners) in theirs.as_object().unwrap() {
         let d = thermoflow::tools::calibrate::detect_corners(&[dir.join(name)], (9, 6), 11, 54, false).unwrap();
-        assert!(d.missed.is_empty(), "{name}: no board found");
+        assert!(d.missed.is_empty() && d.sub_grids.is_empty(), "{name}: no board found, or a sub-grid");
         let found: Vec<_> = d.views[0].1.iter().map(|p| p.unwrap()).collect();
+        // OpenCV's order: corner k is OpenCV's corner k (within the 3.6 px its window pulls
+        // left02's bottom row off), or, where OpenCV starts from the other end of the
+        // diagonal (left02), its corner 53 − k; never a mirror image.
+        let list: Vec<(f64, f64)> = corners.as_array().unwrap().iter().map(|c| (f(&c[0]), f(&c[1]))).collect();
+        let off_by = |rev: bool| {
+            (0..54)
+                .map(|k| if rev { list[53 - k] } else { list[k] })
+                .zip(&found)
+                .map(|(t, o)| (t.0 - o.u).hypot(t.1 - o.v))
+                .fold(0.0, f64::max)
+        };
+        if off_by(false) < 4.0 {
+            same_order += 1;
+        } else {
+            assert!(off_by(true) < 4.0, "{name}: corners in another order than OpenCV's");
+        }
         let mut image_worst: f64 = 0.0;
         for c in corners.as_array().unwrap() {
             let (u, v) = (f(&c[0]), f(&c[1]));
@@ -162,10 +180,17 @@ fn chessboard_detection_on_opencv_samples() {
     // 23×23 window (left02's bottom row), OpenCV's corner is pulled off by up to 3.6 px; our
     // window follows the spacing, and smaller windows agree with us (checked above).
     assert!(worst < 4.0 && off * 100 <= n, "{worst} {off}");
+    assert!(same_order >= 12, "{same_order} of 13 in OpenCV's order");
+    // A board asked for smaller than the printed one is found as a sub-grid of it.
+    for board in [(8, 6), (9, 5), (7, 4)] {
+        let d = thermoflow::tools::calibrate::detect_corners(std::slice::from_ref(&dir), board, 11, board.0 * board.1, false).unwrap();
+        assert_eq!(d.sub_grids.len(), 13, "{board:?}");
+        assert!(d.sub_grids.iter().all(|(_, e)| e.0 >= 9 && e.1 >= 6), "{board:?}: {:?}", d.sub_grids);
+    }
     let t = tempfile::tempdir().unwrap();
     let file = t.path().join("ours.json");
     std::fs::write(&file, Value::Object(ours).to_string()).unwrap();
-    let cal = thermoflow::tools::calibrate::intrinsics(&file, (9, 6), 0.025, (640, 480)).unwrap();
+    let cal = thermoflow::tools::calibrate::intrinsics(&file, (9, 6), 0.025, (640, 480), Views::All).unwrap();
     let run = &r["runs"]["default_flags_0"];
     let k = &run["K"];
     let rel = |a: f64, b: f64| ((a - b) / b).abs();
@@ -194,7 +219,7 @@ fn lwir_coded_target_calibrates() {
     // The marker hides 21 of the 99 corners; a corner found there would be a false one.
     assert!(d.views.iter().all(|(_, c)| c.iter().flatten().count() <= 78));
     assert!(d.views.len() >= 40 && n >= 40 * 50, "{} views, {n} corners", d.views.len());
-    let cal = thermoflow::tools::calibrate::intrinsics_from_views(&d.views, (11, 9), 0.0505, d.size).unwrap();
+    let cal = thermoflow::tools::calibrate::intrinsics_from_views(&d.views, (11, 9), 0.0505, d.size, Views::RefuseOutliers).unwrap();
     eprint!("{}", cal.text());
     // OpenCV's calibrateCamera on these corners gives the same (tests/python).
     assert!(cal.rms_px < 0.6 && (cal.fx / cal.fy - 1.0).abs() < 0.02, "{}", cal.text());

@@ -158,6 +158,92 @@ pub fn corner_subpix(img: &GrayImage, corners: &mut [(f64, f64)], half: i64, max
 /// A board's corners row by row, None where not found.
 pub type Corners = Vec<Option<(f64, f64)>>;
 
+/// A board found in an image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoundBoard {
+    /// The `cols`×`rows` corners row by row (rows of `cols`), None where not found.
+    pub corners: Corners,
+    /// Corners of the grown lattice outside the `cols`×`rows` window: a whole row or column
+    /// of them means the printed board is larger than the one asked for (a sub-grid).
+    pub beyond: usize,
+    /// The grown lattice's extent: corners along the board's rows, and along its columns.
+    pub extent: (usize, usize),
+}
+
+impl FoundBoard {
+    /// Whether the board in the image is larger than the one asked for: at least half a row or
+    /// column (of the shorter side) of corners found beyond it.
+    pub fn is_sub_grid(&self, cols: usize, rows: usize) -> bool {
+        self.beyond * 2 >= cols.min(rows) && (self.extent.0 > cols || self.extent.1 > rows)
+    }
+}
+
+/// Puts a board's corners in a documented order: row by row (rows of `cols`), turned as
+/// OpenCV's `findChessboardCorners` turns them (the row direction, turned clockwise in the
+/// image, is the column direction: never a mirror image), and of the orders that leaves (two, or
+/// four on a square board), the one whose first corner lies highest in the image (smallest v,
+/// then u). OpenCV leaves that last choice to its quad search: on its 13 samples it agrees
+/// with this rule on 12.
+pub fn canonical_order(corners: &mut Corners, cols: usize, rows: usize) {
+    let at = |c: &Corners, r: usize, k: usize| c[r * cols + k];
+    let mean_step = |c: &Corners| {
+        let (mut du, mut dv, mut nu, mut nv) = ((0.0, 0.0), (0.0, 0.0), 0.0, 0.0);
+        for r in 0..rows {
+            for k in 0..cols {
+                let Some(p) = at(c, r, k) else { continue };
+                if let Some(q) = (k + 1 < cols).then(|| at(c, r, k + 1)).flatten() {
+                    (du.0, du.1, nu) = (du.0 + q.0 - p.0, du.1 + q.1 - p.1, nu + 1.0);
+                }
+                if let Some(q) = (r + 1 < rows).then(|| at(c, r + 1, k)).flatten() {
+                    (dv.0, dv.1, nv) = (dv.0 + q.0 - p.0, dv.1 + q.1 - p.1, nv + 1.0);
+                }
+            }
+        }
+        if nu == 0.0 || nv == 0.0 {
+            return None;
+        }
+        Some(((du.0 / nu, du.1 / nu), (dv.0 / nv, dv.1 / nv)))
+    };
+    let Some((du, dv)) = mean_step(corners) else { return };
+    if du.0 * dv.1 - du.1 * dv.0 < 0.0 {
+        for row in corners.chunks_mut(cols) {
+            row.reverse();
+        }
+    }
+    let Some((du, dv)) = mean_step(corners) else { return };
+    // Where corner (r, k) lies, from every corner found.
+    let found: Vec<(usize, usize, (f64, f64))> =
+        (0..rows).flat_map(|r| (0..cols).map(move |k| (r, k))).filter_map(|(r, k)| Some((r, k, at(corners, r, k)?))).collect();
+    let n = found.len() as f64;
+    let origin = found.iter().fold((0.0, 0.0), |o, &(r, k, p)| {
+        (o.0 + (p.0 - k as f64 * du.0 - r as f64 * dv.0) / n, o.1 + (p.1 - k as f64 * du.1 - r as f64 * dv.1) / n)
+    });
+    let place = |r: usize, k: usize| (origin.0 + k as f64 * du.0 + r as f64 * dv.0, origin.1 + k as f64 * du.1 + r as f64 * dv.1);
+    // The turns of the index grid (two, four on a square board), as the old (row, column) of
+    // the new corner (r, k).
+    let last = (rows - 1, cols - 1);
+    let turn = |t: usize, r: usize, k: usize| match t {
+        0 => (r, k),
+        1 => (last.0 - r, last.1 - k),
+        2 => (k, last.1 - r),
+        _ => (last.0 - k, r),
+    };
+    let first = |t: usize| {
+        let (r, k) = turn(t, 0, 0);
+        let p = place(r, k);
+        (p.1, p.0)
+    };
+    let turns = if cols == rows { 4 } else { 2 };
+    let best = (0..turns).min_by(|&a, &b| first(a).partial_cmp(&first(b)).unwrap_or(std::cmp::Ordering::Equal)).unwrap_or(0);
+    let old = corners.clone();
+    for r in 0..rows {
+        for k in 0..cols {
+            let (r0, k0) = turn(best, r, k);
+            corners[r * cols + k] = old[r0 * cols + k0];
+        }
+    }
+}
+
 /// Assembles a `cols`×`rows` lattice from candidate points (x, y, saddle strength): from a
 /// seed, each next corner is predicted from its known neighbours and taken if a candidate lies
 /// within 30 % of the local spacing. When the lattice grows beyond the board (junctions of
@@ -165,14 +251,9 @@ pub type Corners = Vec<Option<(f64, f64)>>;
 /// the most corners, then the strongest saddles, is the board; it must hold at least
 /// `min_corners` (all of them for a plain board; fewer where a coded target's marker hides
 /// squares). Of up to 30 seeds (the strongest candidates), the best window wins. Returns the
-/// corners row by row (rows of `cols`), None where a corner was not found.
-pub fn lattice(
-    img: &GrayImage,
-    cands: &[(f64, f64, f64)],
-    cols: usize,
-    rows: usize,
-    min_corners: usize,
-) -> Option<Vec<Option<(f64, f64)>>> {
+/// corners row by row (rows of `cols`), None where a corner was not found, in the lattice's own
+/// order (see [`canonical_order`]), with what of the lattice lies beyond the window.
+pub fn lattice(img: &GrayImage, cands: &[(f64, f64, f64)], cols: usize, rows: usize, min_corners: usize) -> Option<FoundBoard> {
     use std::collections::HashMap;
     let near = |p: (f64, f64), used: &HashMap<usize, (i64, i64)>, tol: f64| {
         cands
@@ -185,7 +266,7 @@ pub fn lattice(
             .map(|(k, _)| k)
     };
     let pts: Vec<(f64, f64)> = cands.iter().map(|c| (c.0, c.1)).collect();
-    let mut best: Option<((usize, f64), Corners)> = None;
+    let mut best: Option<((usize, f64), FoundBoard)> = None;
     for seed in 0..pts.len().min(30) {
         let s = pts[seed];
         // Two lattice directions from the nearest neighbours.
@@ -258,7 +339,13 @@ pub fn lattice(
                     }
                     let strength: f64 = found.iter().flatten().map(|&k| cands[k].2).sum();
                     if best.as_ref().is_none_or(|((c, s), _)| (count, strength) > (*c, *s)) {
-                        best = Some(((count, strength), found.iter().map(|k| k.map(|k| pts[k])).collect()));
+                        let (ei, ej) = ((i1 - i0 + 1) as usize, (j1 - j0 + 1) as usize);
+                        let board = FoundBoard {
+                            corners: found.iter().map(|k| k.map(|k| pts[k])).collect(),
+                            beyond: at.len() - count,
+                            extent: if wi == cols as i64 { (ei, ej) } else { (ej, ei) },
+                        };
+                        best = Some(((count, strength), board));
                     }
                 }
             }
@@ -268,7 +355,7 @@ pub fn lattice(
             break;
         }
     }
-    best.map(|(_, out)| out)
+    best.map(|(_, board)| board)
 }
 
 /// Finds the `cols`×`rows` inner corners of a chessboard: candidates, lattice, sub-pixel
@@ -278,13 +365,14 @@ pub fn lattice(
 /// The saddle candidates can be several pixels off where the board is steeply inclined, so the
 /// window sizes are set again from the refined corners and the corners refined once more.
 pub fn find_chessboard(img: &GrayImage, cols: usize, rows: usize, max_half: i64) -> Option<Vec<(f64, f64)>> {
-    find_partial_chessboard(img, cols, rows, max_half, cols * rows, false)?.into_iter().collect()
+    find_partial_chessboard(img, cols, rows, max_half, cols * rows, false)?.corners.into_iter().collect()
 }
 
 /// As [`find_chessboard`], for a board of which some corners may be hidden (a coded target's
 /// marker) or lost: at least `min_corners` found, None for the others. `half_outer`: the
 /// squares beyond the outer corners are cut to half their size (as on the MRT coded target),
-/// so the outer corners' windows are kept to 0.3 of the spacing.
+/// so the outer corners' windows are kept to 0.3 of the spacing. Corners in
+/// [`canonical_order`].
 pub fn find_partial_chessboard(
     img: &GrayImage,
     cols: usize,
@@ -292,19 +380,20 @@ pub fn find_partial_chessboard(
     max_half: i64,
     min_corners: usize,
     half_outer: bool,
-) -> Option<Vec<Option<(f64, f64)>>> {
+) -> Option<FoundBoard> {
     let cands = saddle_points(img, 1.5, 4, 0.02);
     let top: Vec<(f64, f64, f64)> = cands.iter().take(cols * rows * 4).copied().collect();
-    let mut corners = lattice(img, &top, cols, rows, min_corners)?;
+    let mut board = lattice(img, &top, cols, rows, min_corners)?;
     for _pass in 0..2 {
-        let halves = half_windows(&corners, cols, rows, max_half, half_outer);
-        for (c, half) in corners.iter_mut().zip(halves) {
+        let halves = half_windows(&board.corners, cols, rows, max_half, half_outer);
+        for (c, half) in board.corners.iter_mut().zip(halves) {
             if let Some(c) = c {
                 corner_subpix(img, std::slice::from_mut(c), half, 30, 1e-4);
             }
         }
     }
-    Some(corners)
+    canonical_order(&mut board.corners, cols, rows);
+    Some(board)
 }
 
 /// How much `p` looks like a chessboard corner with lattice vectors `u` and `v` (to the next
@@ -420,6 +509,48 @@ mod tests {
         for t in &truth {
             let d = found.iter().map(|f| (f.0 - t.0).hypot(f.1 - t.1)).fold(f64::INFINITY, f64::min);
             assert!(d < 0.1, "corner {t:?} off by {d}");
+        }
+    }
+
+    #[test]
+    fn corners_come_in_opencvs_turn_from_the_top() {
+        let (img, truth) = board(10, 7);
+        let found = find_chessboard(&img, 9, 6, 11).unwrap();
+        // The rendered board's corner (1, 1) is the highest of the two ends of its diagonal.
+        for (f, t) in found.iter().zip(&truth) {
+            assert!((f.0 - t.0).hypot(f.1 - t.1) < 0.1, "{f:?} vs {t:?}");
+        }
+        // Any mirror image or turn of the order is put back.
+        let good: Corners = found.iter().map(|p| Some(*p)).collect();
+        let mirrored: Corners = good.chunks(9).flat_map(|r| r.iter().rev().copied()).collect();
+        let turned: Corners = good.iter().rev().copied().collect();
+        let flipped: Corners = good.chunks(9).rev().flatten().copied().collect();
+        for mut c in [mirrored, turned, flipped, good.clone()] {
+            canonical_order(&mut c, 9, 6);
+            assert_eq!(c, good);
+        }
+        // A square board: each of its four turns, with a corner missing.
+        let sq: Corners =
+            (0..25).map(|k| if k == 7 { None } else { Some(((k % 5) as f64 * 10.0 + 3.0, (k / 5) as f64 * 9.0 + 1.0)) }).collect();
+        let turn = |c: &Corners| -> Corners { (0..25).map(|k| c[(k % 5) * 5 + 4 - k / 5]).collect() };
+        let mut c = sq.clone();
+        for _ in 0..4 {
+            c = turn(&c);
+            let mut d = c.clone();
+            canonical_order(&mut d, 5, 5);
+            assert_eq!(d, sq);
+        }
+    }
+
+    #[test]
+    fn a_sub_grid_of_a_larger_board_is_told_apart() {
+        let (img, _) = board(10, 7);
+        let full = find_partial_chessboard(&img, 9, 6, 11, 54, false).unwrap();
+        assert_eq!((full.beyond, full.extent, full.is_sub_grid(9, 6)), (0, (9, 6), false));
+        for (c, r) in [(8, 6), (9, 5), (7, 4)] {
+            let sub = find_partial_chessboard(&img, c, r, 11, c * r, false).unwrap();
+            assert_eq!((sub.beyond, sub.extent), (54 - c * r, (9, 6)), "{c}x{r}");
+            assert!(sub.is_sub_grid(c, r), "{c}x{r}");
         }
     }
 

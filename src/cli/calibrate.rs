@@ -109,6 +109,10 @@ pub struct IntrinsicsArgs {
     /// With --images: write the detected corners (the --corners format) to this file.
     #[arg(long)]
     save_corners: Option<PathBuf>,
+    /// Keep every view, also those whose RMS is an outlier (over 3× the median view's and
+    /// 0.5 px; by default they are refused and the calibration fitted without them).
+    #[arg(long)]
+    keep_all_views: bool,
     /// Write the result into this calibration.toml (with --camera), other lines kept.
     #[arg(long)]
     calibration: Option<PathBuf>,
@@ -131,10 +135,13 @@ pub fn intrinsics(args: IntrinsicsArgs) -> anyhow::Result<()> {
         window,
         half_outer_squares,
         save_corners,
+        keep_all_views,
         calibration,
         camera,
         json,
     } = args;
+    use thermoflow::tools::calibrate::Views;
+    let keep = if keep_all_views { Views::All } else { Views::RefuseOutliers };
 
     if !(square.is_finite() && square > 0.0) {
         anyhow::bail!("--square must be > 0 (metres)");
@@ -142,7 +149,7 @@ pub fn intrinsics(args: IntrinsicsArgs) -> anyhow::Result<()> {
     let report = match (corners, images.is_empty()) {
         (Some(corners), true) => {
             let size = size.ok_or_else(|| anyhow::anyhow!("--corners needs --size WxH"))?;
-            thermoflow::tools::calibrate::intrinsics(&corners, board, square, size)?
+            thermoflow::tools::calibrate::intrinsics(&corners, board, square, size, keep)?
         }
         (None, false) => {
             let all = board.0 * board.1;
@@ -156,6 +163,16 @@ pub fn intrinsics(args: IntrinsicsArgs) -> anyhow::Result<()> {
             }
             let n: usize = d.views.iter().map(|(_, c)| c.iter().flatten().count()).sum();
             eprintln!("{} of {} images with a board, {n} corners", d.views.len(), d.views.len() + d.missed.len());
+            if let Some((name, (c, r))) = d.sub_grids.first() {
+                eprintln!(
+                    "warning: in {} of {} images the board's corners go on beyond the {}x{} asked (e.g. {name}: {c}x{r} found): \
+                     a sub-grid of a larger board; give the printed board's inner corners with --board",
+                    d.sub_grids.len(),
+                    d.views.len(),
+                    board.0,
+                    board.1
+                );
+            }
             if let Some(f) = &save_corners {
                 thermoflow::output::sink::write_bytes(f, thermoflow::tools::calibrate::corners_json(&d.views).to_string().as_bytes())?;
             }
@@ -163,11 +180,14 @@ pub fn intrinsics(args: IntrinsicsArgs) -> anyhow::Result<()> {
                 anyhow::bail!("--size differs from the images' {}x{}", d.size.0, d.size.1);
             }
             let first = images[0].clone();
-            thermoflow::tools::calibrate::intrinsics_from_views(&d.views, board, square, d.size)
+            thermoflow::tools::calibrate::intrinsics_from_views(&d.views, board, square, d.size, keep)
                 .map_err(|e| thermoflow::Error::input(first, e))?
         }
         _ => anyhow::bail!("give --corners FILE or --images FILE|DIR …"),
     };
+    for (name, rms) in &report.refused {
+        eprintln!("{name}: RMS {rms:.3} px, an outlier among the views; refused (--keep-all-views keeps it)");
+    }
     match (&calibration, &camera) {
         (Some(cal), Some(cam)) => report.write(cal, *cam)?,
         (None, None) => {}

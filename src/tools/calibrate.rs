@@ -185,15 +185,35 @@ pub struct IntrinsicsReport {
     pub distortion: [f64; 5],
     /// RMS reprojection error over all corners, pixels.
     pub rms_px: f64,
-    /// Per view (file order): name and RMS.
+    /// Per view the calibration kept (file order): name and RMS.
     pub views: Vec<(String, f64)>,
+    /// Views refused as outliers (see [`Views::RefuseOutliers`]): name and RMS in the fit with
+    /// every view.
+    pub refused: Vec<(String, f64)>,
     /// LM iterations.
     pub iterations: usize,
 }
 
+/// Which views a calibration keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Views {
+    /// Every view.
+    All,
+    /// The views whose RMS, in a fit with every view, exceeds both 3× the median view's and
+    /// [`OUTLIER_FLOOR_PX`] are refused and the calibration fitted again without them (while 3
+    /// views remain): a mis-detected or blurred board, a moved camera.
+    RefuseOutliers,
+}
+
+/// A view's RMS at or under this (pixels) is never called an outlier, however small the
+/// median: sub-pixel differences between views are the lens model's, not the corners'.
+pub const OUTLIER_FLOOR_PX: f64 = 0.5;
+
 /// Reads detected corners: a JSON object `{ "<image>": [[u, v], …], … }`, each list the
-/// board's `cols`×`rows` inner corners in OpenCV's order (row by row); `null` for a corner
-/// that was not found (a coded target's marker hides some).
+/// board's `cols`×`rows` inner corners row by row (rows of `cols`), as OpenCV's
+/// `findChessboardCorners` lists them (`--save-corners` writes them in
+/// [`thermoflow_operators::chessboard::canonical_order`]); `null` for a corner that was not
+/// found (a coded target's marker hides some).
 pub fn read_corners(path: &Path, cols: usize, rows: usize) -> Result<Vec<(String, Vec<Option<Pixel>>)>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::input(path, format!("invalid JSON: {e}")))?;
@@ -231,9 +251,9 @@ pub fn corners_json(views: &[(String, Vec<Option<Pixel>>)]) -> serde_json::Value
 }
 
 /// Zhang's calibration (Brown–Conrady k1 k2 p1 p2 k3) from a corners file.
-pub fn intrinsics(corners: &Path, board: (usize, usize), square_m: f64, size: (u32, u32)) -> Result<IntrinsicsReport> {
+pub fn intrinsics(corners: &Path, board: (usize, usize), square_m: f64, size: (u32, u32), keep: Views) -> Result<IntrinsicsReport> {
     let detected = read_corners(corners, board.0, board.1)?;
-    intrinsics_from_views(&detected, board, square_m, size).map_err(|e| Error::input(corners, e))
+    intrinsics_from_views(&detected, board, square_m, size, keep).map_err(|e| Error::input(corners, e))
 }
 
 /// Zhang's calibration from detected corners per view (None where a corner was not found).
@@ -242,6 +262,7 @@ pub fn intrinsics_from_views(
     board: (usize, usize),
     square_m: f64,
     size: (u32, u32),
+    keep: Views,
 ) -> std::result::Result<IntrinsicsReport, String> {
     use thermoflow_operators::intrinsics::{calibrate, chessboard, View};
     let b = chessboard(board.0, board.1, square_m);
@@ -252,7 +273,22 @@ pub fn intrinsics_from_views(
             View { board, pixels }
         })
         .collect();
-    let c = calibrate(&views, size.0, size.1).map_err(|e| e.to_string())?;
+    let mut c = calibrate(&views, size.0, size.1).map_err(|e| e.to_string())?;
+    let mut kept: Vec<usize> = (0..views.len()).collect();
+    let mut refused = Vec::new();
+    if keep == Views::RefuseOutliers {
+        let mut sorted = c.view_rms_px.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        let bar = (3.0 * median).max(OUTLIER_FLOOR_PX);
+        let good: Vec<usize> = (0..views.len()).filter(|&k| c.view_rms_px[k] <= bar).collect();
+        if good.len() < views.len() && good.len() >= 3 {
+            refused = (0..views.len()).filter(|&k| c.view_rms_px[k] > bar).map(|k| (detected[k].0.clone(), c.view_rms_px[k])).collect();
+            let subset: Vec<View> = good.iter().map(|&k| views[k].clone()).collect();
+            c = calibrate(&subset, size.0, size.1).map_err(|e| e.to_string())?;
+            kept = good;
+        }
+    }
     Ok(IntrinsicsReport {
         width: size.0,
         height: size.1,
@@ -262,7 +298,8 @@ pub fn intrinsics_from_views(
         cy: c.intrinsics.cy,
         distortion: c.distortion,
         rms_px: c.rms_px,
-        views: detected.iter().map(|(n, _)| n.clone()).zip(c.view_rms_px).collect(),
+        views: kept.iter().map(|&k| detected[k].0.clone()).zip(c.view_rms_px).collect(),
+        refused,
         iterations: c.iterations,
     })
 }
@@ -277,6 +314,9 @@ pub struct Detections {
     pub views: Vec<(String, BoardCorners)>,
     /// Images where no board was found.
     pub missed: Vec<PathBuf>,
+    /// Images whose board continues beyond the one asked for (a sub-grid of a larger
+    /// board was found): file name and the extent of the corners found, columns × rows.
+    pub sub_grids: Vec<(String, (usize, usize))>,
     /// Width and height shared by all images.
     pub size: (u32, u32),
 }
@@ -327,7 +367,7 @@ pub fn detect_corners(
             r
         })
         .collect();
-    let mut out = Detections { views: Vec::new(), missed: Vec::new(), size: (0, 0) };
+    let mut out = Detections { views: Vec::new(), missed: Vec::new(), sub_grids: Vec::new(), size: (0, 0) };
     for (f, r) in files.iter().zip(found) {
         let (size, corners) = r?;
         if out.size == (0, 0) {
@@ -337,7 +377,12 @@ pub fn detect_corners(
         }
         let name = f.file_name().map_or_else(|| f.display().to_string(), |n| n.to_string_lossy().into_owned());
         match corners {
-            Some(c) => out.views.push((name, c)),
+            Some(b) => {
+                if b.is_sub_grid(board.0, board.1) {
+                    out.sub_grids.push((name.clone(), b.extent));
+                }
+                out.views.push((name, b.corners.into_iter().map(|p| p.map(|(u, v)| Pixel { u, v })).collect()));
+            }
             None => out.missed.push(f.clone()),
         }
     }
@@ -350,14 +395,13 @@ fn detect_partial(
     max_half: i64,
     min_corners: usize,
     half_outer: bool,
-) -> Result<((u32, u32), Option<BoardCorners>)> {
+) -> Result<((u32, u32), Option<thermoflow_operators::chessboard::FoundBoard>)> {
     use thermoflow_operators::chessboard::{find_partial_chessboard, GrayImage};
     let img = image::open(path).map_err(|e| Error::input(path, e))?;
     let g = img.to_luma32f();
     let size = (g.width(), g.height());
     let gray = GrayImage { width: g.width() as usize, height: g.height() as usize, data: g.into_raw() };
-    let found = find_partial_chessboard(&gray, board.0, board.1, max_half, min_corners, half_outer);
-    Ok((size, found.map(|c| c.into_iter().map(|p| p.map(|(u, v)| Pixel { u, v })).collect())))
+    Ok((size, find_partial_chessboard(&gray, board.0, board.1, max_half, min_corners, half_outer)))
 }
 
 impl IntrinsicsReport {
@@ -366,6 +410,9 @@ impl IntrinsicsReport {
         let mut s = String::new();
         for (n, r) in &self.views {
             s += &format!("{n:<24} RMS {r:.4} px\n");
+        }
+        for (n, r) in &self.refused {
+            s += &format!("{n:<24} RMS {r:.4} px: refused (an outlier), not in the calibration\n");
         }
         s += &format!(
             "{} views: RMS {:.6} px ({} LM iterations)\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\ndistortion = [{:?}, {:?}, {:?}, {:?}, {:?}]\n",

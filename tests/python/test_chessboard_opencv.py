@@ -34,7 +34,12 @@ def test_lwir_coded_target_against_opencv(tmp_path):
     # 60 images; the marker hides 21 of the 99 corners: at most 78 per view.
     assert len(corners) >= 40 and found >= 40 * 50
     assert all(sum(p is not None for p in v) <= 78 for v in corners.values())
-    rms, K, dist = opencv_calibrate(corners, 11, 0.0505, (ours["width"], ours["height"]))
+    # One view's fit is an outlier (1.72 px against a median of 0.45): refused, and OpenCV
+    # calibrates on the views we kept.
+    kept = [name for name, _ in ours["views"]]
+    assert [name for name, _ in ours["refused"]] == ["temp_19-01-21_10-58-12.png"]
+    assert len(kept) + 1 == len(corners)
+    rms, K, dist = opencv_calibrate({k: corners[k] for k in kept}, 11, 0.0505, (ours["width"], ours["height"]))
     print(f"LWIR: {len(corners)} views, {found} corners; ours RMS {ours['rms_px']:.4f} px fx {ours['fx']:.3f}; "
           f"OpenCV on our corners RMS {rms:.4f} px fx {K[0, 0]:.3f}")
     for a, b in [(ours["fx"], K[0, 0]), (ours["fy"], K[1, 1]), (ours["cx"], K[0, 2]), (ours["cy"], K[1, 2])]:
@@ -55,7 +60,28 @@ def test_samples_detected_and_calibrated_like_opencv(tmp_path):
     corners = json.loads(saved.read_text())
     assert len(corners) == 13
     theirs = json.loads((samples / "detected_corners_subpix_opencv4.json").read_text())
-    _, K_theirs, _ = opencv_calibrate(theirs, 9, 0.025, (640, 480))
+    # left02's steep board fits at 1.13 px against a median of 0.19: refused as an outlier.
+    # OpenCV calibrates on its own corners of the views we kept.
+    assert [name for name, _ in ours["refused"]] == ["left02.jpg"]
+    kept = [name for name, _ in ours["views"]]
+    _, K_theirs, _ = opencv_calibrate({k: theirs[k] for k in kept}, 9, 0.025, (640, 480))
     for a, b in [(ours["fx"], K_theirs[0, 0]), (ours["fy"], K_theirs[1, 1]),
                  (ours["cx"], K_theirs[0, 2]), (ours["cy"], K_theirs[1, 2])]:
         assert abs(a - b) <= 5e-3 * abs(b)
+    # The saved order is OpenCV's: the same turn (never a mirror image) in every view, and the
+    # same first corner in 12 of 13 (OpenCV's choice between the two ends of the diagonal
+    # comes from its quad search; ours is the end higher in the image).
+    def turn(c):
+        c = np.asarray(c, float)
+        u, v = c[8] - c[0], c[9] - c[0]
+        return np.sign(u[0] * v[1] - u[1] * v[0])
+    same = 0
+    for name, pts in theirs.items():
+        a, b = np.asarray(corners[name], float), np.asarray(pts, float)
+        assert turn(a) == turn(b), name
+        # Within 4 px: OpenCV's window pulls left02's bottom row off by up to 3.6 px.
+        if np.abs(a - b).max() < 4:
+            same += 1
+        else:
+            assert np.abs(a[::-1] - b).max() < 4, name
+    assert same >= 12, same
