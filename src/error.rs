@@ -29,6 +29,16 @@ pub enum Error {
         /// Who holds it, as the holder wrote it ("pid 123 on host, since …"), or "holder unknown".
         holder: String,
     },
+    /// A process of the cluster did not join, or was lost during the run.
+    #[error("process {process} ({address}) {cause}; the scans already written stay, rerun the same command to finish")]
+    Peer {
+        /// The other process's index.
+        process: usize,
+        /// Its `host:port`.
+        address: String,
+        /// What happened ("did not join within 60 s", "lost: connection reset").
+        cause: String,
+    },
     /// A bug in thermoflow, not a problem with the input.
     #[error("internal error (likely a bug): {0}")]
     Internal(String),

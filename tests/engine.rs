@@ -265,3 +265,97 @@ fn watch_mode_replaces_only_what_a_settings_edit_affects() {
     assert!(run(&live, &batch, &[]).status.success());
     assert_same_tables(&batch, &out);
 }
+
+/// Kills one process of a 2-process run at 10 moments spread over the run (seeded), either
+/// process in turn: the other ends within 10 s with one line naming the lost process (exit 6),
+/// or had finished (exit 0); never a panic's text. The same command run again then finishes
+/// the work, and its tables equal a fresh run's byte for byte, with no temporary file left.
+#[test]
+fn a_lost_process_ends_the_run_in_one_line_and_the_rerun_finishes_it() {
+    use std::time::Instant;
+    let t = tempfile::tempdir().unwrap();
+    let campaign = t.path().join("campaign");
+    let config = thermoflow_datasets::synth::SynthConfig { poses: 4, points_per_scan: 20_000, ..common::small_config() };
+    thermoflow_datasets::synth::write_campaign(&campaign, &config).unwrap();
+    let fresh = t.path().join("fresh");
+    assert!(run(&campaign, &fresh, &[]).status.success());
+    let hosts = t.path().join("hosts");
+    let spawn = |out: &Path, i: usize| {
+        Command::new(env!("CARGO_BIN_EXE_thermoflow"))
+            .args(["run", campaign.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet", "--join-timeout", "3"])
+            .args(["--processes", "2", "--process", &i.to_string(), "--hostfile", hosts.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    // How long a whole run takes here, to spread the kills over it.
+    let whole = {
+        let out = t.path().join("whole");
+        let start = Instant::now();
+        run_cluster(&campaign, &out, &hosts, &["--join-timeout", "3"]);
+        start.elapsed()
+    };
+    let mut lost = 0;
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    for k in 0..10 {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        let at = whole.mul_f64((state % 1000) as f64 / 1000.0);
+        let out = t.path().join(format!("killed{k}"));
+        std::fs::write(&hosts, format!("127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
+        let mut procs = [spawn(&out, 0), spawn(&out, 1)];
+        let victim = k % 2;
+        std::thread::sleep(at);
+        let _ = procs[victim].kill();
+        let _ = procs[victim].wait();
+        let survivor = &mut procs[1 - victim];
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = survivor.try_wait().unwrap() {
+                break s;
+            }
+            assert!(start.elapsed() < Duration::from_secs(10), "kill {k} (process {victim} at {at:?}): the other still runs after 10 s");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut err = String::new();
+        std::io::Read::read_to_string(survivor.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert!(!err.contains("panicked") && !err.contains("MergeQueue"), "kill {k}: {err}");
+        match status.code() {
+            Some(0) => {}
+            Some(6) => {
+                lost += 1;
+                let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+                assert_eq!(lines.len(), 1, "kill {k}: {err}");
+                let named = format!("process {victim} (127.0.0.1:");
+                assert!(lines[0].contains(&named) && lines[0].contains("rerun the same command"), "kill {k}: {err}");
+            }
+            other => panic!("kill {k} (process {victim} at {at:?}): exit {other:?}: {err}"),
+        }
+        // The same command again finishes the work.
+        std::fs::write(&hosts, format!("127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
+        run_cluster(&campaign, &out, &hosts, &["--join-timeout", "3"]);
+        assert_same_tables(&fresh, &out);
+        let temps: Vec<_> = common::files(&out).into_iter().filter(|f| f.to_string_lossy().ends_with(".tmp")).collect();
+        assert!(temps.is_empty(), "kill {k}: {temps:?}");
+    }
+    eprintln!("{lost} of 10 kills caught the run before it ended (a whole run takes {whole:?})");
+    assert!(lost >= 5, "{lost}");
+}
+
+/// A process that never joins ends the others after --join-timeout, naming it.
+#[test]
+fn a_process_that_never_joins_ends_the_run() {
+    let t = tempfile::tempdir().unwrap();
+    let hosts = t.path().join("hosts");
+    std::fs::write(&hosts, format!("127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
+    let out = t.path().join("out");
+    let start = std::time::Instant::now();
+    let o = run(campaign(), &out, &["--processes", "2", "--hostfile", hosts.to_str().unwrap(), "--join-timeout", "1"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(6), "{err}");
+    assert!(start.elapsed() < Duration::from_secs(10));
+    assert!(err.contains("process 1 (127.0.0.1:") && err.contains("did not join within 1 s"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+}

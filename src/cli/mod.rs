@@ -34,6 +34,8 @@ pub mod exit {
     pub const NOTHING_PROCESSED: u8 = 4;
     /// `run`: the output directory is in use by another run.
     pub const BUSY: u8 = 5;
+    /// `run` in a cluster: another process did not join, or was lost during the run.
+    pub const PEER_LOST: u8 = thermoflow::engine::cluster::PEER_LOST_EXIT;
 }
 
 /// Arguments the parser accepts but the command refuses (exit code [`exit::BAD_INPUT`]).
@@ -49,6 +51,7 @@ pub fn exit_code(e: &anyhow::Error) -> u8 {
     match e.downcast_ref::<thermoflow::Error>() {
         Some(thermoflow::Error::Input { .. }) => exit::BAD_INPUT,
         Some(thermoflow::Error::Busy { .. }) => exit::BUSY,
+        Some(thermoflow::Error::Peer { .. }) => exit::PEER_LOST,
         _ => exit::FAILURE,
     }
 }

@@ -30,6 +30,10 @@ pub struct Args {
     /// The cluster's addresses: one host:port per line, process 0 first.
     #[arg(long)]
     hostfile: Option<PathBuf>,
+    /// Seconds the processes of a cluster wait for each other to join; a process that has
+    /// not joined by then ends the run on every process (exit code 6), as a lost one does.
+    #[arg(long, default_value_t = thermoflow::engine::layout::JOIN_TIMEOUT.as_secs_f64())]
+    join_timeout: f64,
     /// Process scans as they appear while the rig is still capturing (a scan is taken
     /// when its pose.toml exists and its files stay unchanged for one poll interval);
     /// Ctrl-C or --idle-exit ends the watch and writes the final tables.
@@ -57,7 +61,23 @@ pub struct Args {
 }
 
 pub fn exec(args: Args) -> anyhow::Result<ExitCode> {
-    let Args { campaign, out, pipeline, workers, processes, process, hostfile, watch, poll, idle_exit, quiet, json, explain, wait } = args;
+    let Args {
+        campaign,
+        out,
+        pipeline,
+        workers,
+        processes,
+        process,
+        hostfile,
+        join_timeout,
+        watch,
+        poll,
+        idle_exit,
+        quiet,
+        json,
+        explain,
+        wait,
+    } = args;
     let usage = |m: String| anyhow::Error::new(Usage(m));
 
     let pipeline = match pipeline {
@@ -85,7 +105,11 @@ pub fn exec(args: Args) -> anyhow::Result<ExitCode> {
     if !(poll.is_finite() && poll > 0.0) || idle_exit.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
         return Err(usage("--poll must be > 0 and --idle-exit ≥ 0 seconds".into()));
     }
-    let layout = thermoflow::engine::layout::Layout { workers, process, addresses };
+    if !(join_timeout.is_finite() && join_timeout > 0.0 && join_timeout < 1e9) {
+        return Err(usage("--join-timeout must be > 0 seconds".into()));
+    }
+    let join_timeout = std::time::Duration::from_secs_f64(join_timeout);
+    let layout = thermoflow::engine::layout::Layout { workers, process, addresses, join_timeout };
     let opts = RunOptions { campaign, out: out.clone(), layout, pipeline: pipeline.name, params: pipeline.params, progress: !quiet };
     if explain {
         let c = thermoflow::config::campaign::Campaign::open(&opts.campaign)?;

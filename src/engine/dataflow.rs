@@ -244,7 +244,8 @@ pub fn run_scans(
     let committer = if layout.processes() == 1 { Some(Arc::new(crate::output::sink::Committer::new()?)) } else { None };
     let commits = committer.clone();
     let out = ctx.out.clone();
-    let guards = timely::execute(layout.config(), move |worker| {
+    let (allocators, others) = layout.allocators()?;
+    let guards = timely::execute::execute_from(allocators, others, layout.worker_config(), move |worker| {
         let index = worker.index();
         let rx = receivers[index % threads].clone();
         let collected: Rc<RefCell<Vec<ScanOutcome>>> = Rc::new(RefCell::new(Vec::new()));
@@ -308,6 +309,9 @@ pub fn run_scans(
             });
             let outcomes = fresh.concat(reused).inspect(move |o: &ScanOutcome| {
                 done.set(done.get() + 1);
+                if matches!(o, ScanOutcome::Done(_)) {
+                    super::cluster::scan_written();
+                }
                 let _ = progress.send(progress_of(o));
             });
             if elements_on {

@@ -10,12 +10,17 @@ pub struct Layout {
     pub process: usize,
     /// `host:port` of every process (empty: a single process).
     pub addresses: Vec<String>,
+    /// How long the processes of a cluster wait for each other to join.
+    pub join_timeout: std::time::Duration,
 }
+
+/// The default of [`Layout::join_timeout`].
+pub const JOIN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
 
 impl Layout {
     /// One process with `workers` threads.
     pub fn local(workers: usize) -> Self {
-        Self { workers: workers.max(1), process: 0, addresses: Vec::new() }
+        Self { workers: workers.max(1), process: 0, addresses: Vec::new(), join_timeout: JOIN_TIMEOUT }
     }
 
     /// Number of processes.
@@ -28,26 +33,24 @@ impl Layout {
         self.process == 0
     }
 
-    /// The timely configuration of this process.
-    pub(crate) fn config(&self) -> timely::Config {
-        let communication = if self.addresses.len() > 1 {
-            timely::CommunicationConfig::Cluster {
-                threads: self.workers,
-                process: self.process,
-                addresses: self.addresses.clone(),
-                report: false,
-                zerocopy: false,
-            }
-        } else if self.workers > 1 {
-            timely::CommunicationConfig::Process(self.workers)
-        } else {
-            timely::CommunicationConfig::Thread
-        };
+    /// Timely's allocators for this process: threads, or a cluster's sockets made within
+    /// [`Layout::join_timeout`] (see [`super::cluster`]).
+    pub(crate) fn allocators(&self) -> Result<(Vec<timely::communication::AllocatorBuilder>, Box<dyn std::any::Any + Send>)> {
+        if self.addresses.len() > 1 {
+            return super::cluster::allocators(&self.addresses, self.process, self.workers, self.join_timeout);
+        }
+        let communication =
+            if self.workers > 1 { timely::CommunicationConfig::Process(self.workers) } else { timely::CommunicationConfig::Thread };
+        communication.try_build().map_err(|e| Error::Internal(format!("timely: {e}")))
+    }
+
+    /// The workers' configuration.
+    pub(crate) fn worker_config(&self) -> timely::WorkerConfig {
         // Arrangements keep merging while idle, so the retracted records of finished rooms
         // are compacted away instead of lingering in the clustering's traces.
         let mut worker = timely::WorkerConfig::default();
         differential_dataflow::configure(&mut worker, &differential_dataflow::Config::default().idle_merge_effort(Some(10_000)));
-        timely::Config { communication, worker }
+        worker
     }
 }
 
