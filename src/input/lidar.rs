@@ -52,7 +52,12 @@ fn numeric_f64(path: &Path, name: &str, a: &ArrayRef) -> Result<Vec<f64>> {
 
 /// LAS (1.0–1.4): x y z, intensity, and the classification as `label` when any point has one.
 fn read_las(path: &Path) -> Result<LidarPoints> {
-    let mut reader = las::Reader::from_path(path).map_err(|e| Error::input(path, e))?;
+    // The public header block of LAS 1.0 is 227 bytes: anything shorter is cut off.
+    let size = std::fs::metadata(path).map_err(|e| Error::input(path, e))?.len();
+    if size < 227 {
+        return Err(Error::input(path, format!("truncated: {size} bytes, shorter than a LAS header (227)")));
+    }
+    let mut reader = las::Reader::from_path(path).map_err(|e| Error::input(path, format!("not a readable LAS file: {e}")))?;
     let data = reader.read_all().map_err(|e| Error::input(path, format!("cannot read points: {e}")))?;
     let mut out = LidarPoints::with_capacity(data.len(), true, true);
     for (k, p) in data.points().enumerate() {
@@ -73,7 +78,9 @@ fn read_las(path: &Path) -> Result<LidarPoints> {
 fn read_parquet(path: &Path) -> Result<LidarPoints> {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     let file = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file).and_then(|b| b.build()).map_err(|e| Error::input(path, e))?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+        .and_then(|b| b.build())
+        .map_err(|e| Error::input(path, format!("not a readable Parquet file: {e}")))?;
     let mut out = LidarPoints::default();
     let mut first = true;
     for batch in reader {

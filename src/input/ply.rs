@@ -72,6 +72,17 @@ enum Property {
     List { count: Scalar, item: Scalar },
 }
 
+impl Property {
+    /// What a value of this property must be, for a message.
+    fn type_name(&self) -> &'static str {
+        match self {
+            Property::Scalar { ty: Scalar::F32 | Scalar::F64, .. } => "number",
+            Property::Scalar { .. } => "whole number",
+            Property::List { .. } => "list (a whole-number count, then the items)",
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Element {
     name: String,
@@ -235,7 +246,13 @@ pub fn read_ply(path: &Path) -> Result<LidarPoints> {
                     Property::Scalar { ty, .. } => reader.scalar(*ty),
                     Property::List { count, item } => reader.list(*count, *item).map(|_| 0.0),
                 };
-                row[j] = v.ok_or_else(|| ends_in(k))?;
+                row[j] = match v {
+                    Some(v) => v,
+                    None => match reader.bad_value() {
+                        Some(t) => return Err(Error::input(path, format!("vertex {k}: '{t}' is not a {}", p.type_name()))),
+                        None => return Err(ends_in(k)),
+                    },
+                };
             }
             let p = [row[ix], row[iy], row[iz]];
             if !finite(&p) {
@@ -268,6 +285,10 @@ pub fn read_ply(path: &Path) -> Result<LidarPoints> {
 trait ValueReader {
     fn scalar(&mut self, ty: Scalar) -> Option<f64>;
     fn has_more(&mut self) -> bool;
+    /// The text of a value that was there but is not one of its type (ASCII only).
+    fn bad_value(&self) -> Option<&str> {
+        None
+    }
     /// Consumes `n` rows of `stride` bytes each: where in the body they start, or Err(rows
     /// there are) when the data ends before. Only binary readers have rows of bytes.
     fn fixed_rows(&mut self, n: usize, stride: usize) -> std::result::Result<usize, usize> {
@@ -328,6 +349,7 @@ impl ValueReader for BinaryReader<'_> {
 
 struct AsciiReader<'a> {
     tokens: std::iter::Peekable<std::str::SplitAsciiWhitespace<'a>>,
+    bad: Option<&'a str>,
 }
 
 impl<'a> AsciiReader<'a> {
@@ -337,18 +359,21 @@ impl<'a> AsciiReader<'a> {
             Ok(t) => t,
             Err(e) => std::str::from_utf8(&body[..e.valid_up_to()]).unwrap_or(""),
         };
-        Self { tokens: text.split_ascii_whitespace().peekable() }
+        Self { tokens: text.split_ascii_whitespace().peekable(), bad: None }
     }
 }
 
 impl ValueReader for AsciiReader<'_> {
     fn scalar(&mut self, ty: Scalar) -> Option<f64> {
         let t = self.tokens.next()?;
-        let v: f64 = t.parse().ok()?;
-        match ty {
-            Scalar::F32 | Scalar::F64 => Some(v),
-            _ => (v.fract() == 0.0).then_some(v),
+        let v = t.parse::<f64>().ok().filter(|v| matches!(ty, Scalar::F32 | Scalar::F64) || v.fract() == 0.0);
+        if v.is_none() {
+            self.bad = Some(t);
         }
+        v
+    }
+    fn bad_value(&self) -> Option<&str> {
+        self.bad
     }
     fn has_more(&mut self) -> bool {
         self.tokens.peek().is_some()
