@@ -372,11 +372,7 @@ pub fn run_scans(
         for o in all.outcomes.iter_mut() {
             if let ScanOutcome::Done(s) = o {
                 if crate::output::layout::points_path(&out, &s.room, &s.scan) == path {
-                    *o = ScanOutcome::Skipped(crate::output::records::Skipped {
-                        room: s.room.clone(),
-                        scan: s.scan.clone(),
-                        error: error.to_string(),
-                    });
+                    *o = ScanOutcome::Skipped(crate::output::records::Skipped::new(&s.room, &s.scan, &error));
                 }
             }
         }

@@ -542,6 +542,21 @@ pub(crate) fn finish(
     let done: Vec<&ScanSummary> = outcomes.iter().filter_map(|o| if let ScanOutcome::Done(s) = o { Some(s) } else { None }).collect();
     let skipped: Vec<Skipped> =
         outcomes.iter().filter_map(|o| if let ScanOutcome::Skipped(s) = o { Some(s.clone()) } else { None }).collect();
+    // A write that failed (a full disk, a read-only or lost directory, a file-size limit) ends
+    // the run here, before the run-level tables are written or any earlier partition removed:
+    // every earlier file stays as it was, and what this run put in place is current by its
+    // lineage, so the next run finishes the work.
+    let failed: Vec<&(std::path::PathBuf, String)> = skipped.iter().filter_map(|s| s.failed_write.as_ref()).collect();
+    if let Some((path, cause)) = failed.first() {
+        let cause = format!(
+            "{cause} ({} of {n_scans} scans not written; the earlier files are as they were, rerun the same command to finish)",
+            failed.len()
+        );
+        return Err(Error::Output { path: path.clone(), cause });
+    }
+    if let Some(e) = found.iter().find_map(|r| r.error.as_ref()) {
+        return Err(Error::Output { path: opts.out.join("elements"), cause: e.clone() });
+    }
     crate::output::sink::write_parquet(&opts.out.join("scans").join("part-0.parquet"), &schema::scans(), &[scans_batch(&done)?])?;
     // The registration table with the pipelines that register by encoder errors; none of an
     // earlier run stays with the others.
@@ -561,9 +576,6 @@ pub(crate) fn finish(
     let mut elements_found = ElementCounts::default();
     let mut element_seconds = 0.0;
     for r in &found {
-        if let Some(e) = &r.error {
-            return Err(Error::Output { path: opts.out.join("elements"), cause: e.clone() });
-        }
         elements_found.hot += r.hot;
         elements_found.cold += r.cold;
         elements_found.hot_points += r.hot_points;

@@ -63,6 +63,22 @@ pub struct Skipped {
     pub scan: String,
     /// One-line error naming the file.
     pub error: String,
+    /// The file the scan's partition could not be written to and why (an output fault, not
+    /// bad input). Not in run.json: a run with such a scan ends with that error instead,
+    /// before it writes or removes anything else.
+    #[serde(skip)]
+    pub failed_write: Option<(std::path::PathBuf, String)>,
+}
+
+impl Skipped {
+    /// Scan `room/scan` skipped for `e`; an [`crate::Error::Output`] is kept as a failed write.
+    pub fn new(room: &str, scan: &str, e: &crate::Error) -> Self {
+        let failed_write = match e {
+            crate::Error::Output { path, cause } => Some((path.clone(), cause.clone())),
+            _ => None,
+        };
+        Skipped { room: room.to_string(), scan: scan.to_string(), error: e.to_string(), failed_write }
+    }
 }
 
 /// The result of one processed scan.

@@ -223,7 +223,7 @@ extends!(ProjectedScan, rgb, RgbScan);
 /// read, and the kept groups' columns come from the scan's partition.
 pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSummary>)>) -> Result<ScanWork, Skipped> {
     let t0 = Instant::now();
-    let skip = |e: Error| Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() };
+    let skip = |e: Error| Skipped::new(&scan.room, &scan.scan, &e);
     let cal = &ctx.campaign.calibration;
     let size = |c: &CameraSetup| (c.camera.intrinsics.width, c.camera.intrinsics.height);
     let what = redo.as_ref().map(|r| r.0);
@@ -816,7 +816,7 @@ pub fn thermal_points(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
 pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> ScanOutcome {
     let t0 = Instant::now();
     let path = points_path(&ctx.out, &scan.room, &scan.scan);
-    let skip = |e: Error| ScanOutcome::Skipped(Skipped { room: scan.room.clone(), scan: scan.scan.clone(), error: e.to_string() });
+    let skip = |e: Error| ScanOutcome::Skipped(Skipped::new(&scan.room, &scan.scan, &e));
     let points = match read_thermal_points(&path)
         .and_then(|p| ThermalPoints::from_points(&p).ok_or_else(|| Error::input(&path, "column point is not increasing")))
     {
@@ -990,7 +990,7 @@ pub fn write_points(ctx: &RunContext, mut w: ProjectedScan, committer: Option<&c
         }
     };
     if let Err(e) = result {
-        return ScanOutcome::Skipped(Skipped { room: w.scan.room.clone(), scan: w.scan.scan.clone(), error: e.to_string() });
+        return ScanOutcome::Skipped(Skipped::new(&w.scan.room, &w.scan.scan, &e));
     }
     w.times.write = t0.elapsed().as_secs_f64();
     summary.times = std::mem::take(&mut w.times);
