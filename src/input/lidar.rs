@@ -58,6 +58,15 @@ fn read_las(path: &Path) -> Result<LidarPoints> {
         return Err(Error::input(path, format!("truncated: {size} bytes, shorter than a LAS header (227)")));
     }
     let mut reader = las::Reader::from_path(path).map_err(|e| Error::input(path, format!("not a readable LAS file: {e}")))?;
+    // Points are read in one batch of the header's count: a count the file cannot hold is
+    // refused before anything is allocated for it.
+    let (n, record) = (reader.header().number_of_points(), reader.header().point_format().len() as u64);
+    if !reader.header().point_format().is_compressed && n.saturating_mul(record) > size {
+        return Err(Error::input(
+            path,
+            format!("truncated: the header declares {n} points of {record} bytes, the file holds {size} bytes"),
+        ));
+    }
     let data = reader.read_all().map_err(|e| Error::input(path, format!("cannot read points: {e}")))?;
     let mut out = LidarPoints::with_capacity(data.len(), true, true);
     for (k, p) in data.points().enumerate() {

@@ -178,7 +178,9 @@ pub fn read_ply(path: &Path) -> Result<LidarPoints> {
             skip_element(reader.as_mut(), el).map_err(|_| truncated(&format!("element '{}' instance {k} of {}", el.name, el.count)))?;
         }
     }
-    let mut out = LidarPoints::with_capacity(n, iint.is_some(), ilab.is_some());
+    // Room for the vertices the file can hold (every value takes a byte at least): a header's
+    // count alone could ask for any amount of memory.
+    let mut out = LidarPoints::with_capacity(n.min(body.len() / vertex.properties.len().max(1) + 1), iint.is_some(), ilab.is_some());
     let ends_in = |k: usize| truncated(&format!("the header declares {n} vertices, the data ends in vertex {k}"));
     // Binary vertices of scalars only (what scanners write) have a fixed stride: decoded row by
     // row from the bytes, not value by value through the reader (4.3 → 2.3 ms per 200 k points).
