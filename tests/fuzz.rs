@@ -139,9 +139,10 @@ fn fuzz(reader: &str, name: &str, seeds: Vec<Vec<u8>>, text: bool, read: impl Fn
     let file = dir.path().join(name);
     let mut rng = Rng(0x5eed_0000 ^ reader.bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64)));
     let mut failures: Vec<String> = Vec::new();
-    let (mut refused, mut slowest) = (0usize, Duration::ZERO);
+    let (mut refused, mut slowest, mut done) = (0usize, Duration::ZERO, 0usize);
     let start = Instant::now();
     for k in 0..execs {
+        done = k + 1;
         // The seeds themselves first: they must read.
         let mut input = if k < seeds.len() { seeds[k].clone() } else { mutate(&mut rng, &seeds, text) };
         if name.ends_with(".png") && rng.below(4) != 0 {
@@ -173,13 +174,13 @@ fn fuzz(reader: &str, name: &str, seeds: Vec<Vec<u8>>, text: bool, read: impl Fn
     }
     let s = start.elapsed().as_secs_f64();
     eprintln!(
-        "fuzz {reader:<12} {execs} inputs in {s:.1} s ({:.0}/s), {refused} refused, slowest {:.1} ms, {} seeds",
-        execs as f64 / s,
+        "fuzz {reader:<12} {done} inputs in {s:.1} s ({:.0}/s), {refused} refused, slowest {:.1} ms, {} seeds",
+        done as f64 / s,
         slowest.as_secs_f64() * 1e3,
         seeds.len()
     );
     assert!(failures.is_empty(), "{reader}: {failures:#?}");
-    (execs, refused)
+    (done, refused)
 }
 
 /// Limits this test process's address space, so that a reader asking for memory on a lying
@@ -321,11 +322,10 @@ fn fuzz_raw16_png_and_tiff() {
     let tif = dir.path().join("seed.tif");
     raw.save(&tif).unwrap();
     let tiff_seeds = vec![read(&tif)];
-    let read16 = |p: &Path| {
-        // The size the file says (a run checks it against the calibration).
-        let size = image::image_dimensions(p).unwrap_or((1, 1));
-        thermoflow::input::images::read_raw16(p, size).is_ok()
-    };
+    // The sizes of the seeds, as a run gets them from its calibration.
+    let sizes: Vec<(u32, u32)> =
+        seeds.iter().chain(&tiff_seeds).map(|b| image::load_from_memory(b).map(|i| (i.width(), i.height())).unwrap()).collect();
+    let read16 = |p: &Path| sizes.iter().any(|s| thermoflow::input::images::read_raw16(p, *s).is_ok());
     fuzz("png16", "tir.png", seeds, false, read16);
     fuzz("tiff16", "tir.tif", tiff_seeds, false, read16);
 }
@@ -333,10 +333,8 @@ fn fuzz_raw16_png_and_tiff() {
 #[test]
 fn fuzz_rgb_png() {
     let seeds = vec![read(scan_file("rgb.png"))];
-    fuzz("rgb", "rgb.png", seeds, false, |p| {
-        let size = image::image_dimensions(p).unwrap_or((1, 1));
-        thermoflow::input::images::read_rgb(p, size).is_ok()
-    });
+    let size = image::load_from_memory(&seeds[0]).map(|i| (i.width(), i.height())).unwrap();
+    fuzz("rgb", "rgb.png", seeds, false, |p| thermoflow::input::images::read_rgb(p, size).is_ok());
 }
 
 #[test]
@@ -377,4 +375,28 @@ fn fuzz_calibration_imports() {
     fuzz("corners", "corners.json", vec![corners], true, |p| thermoflow::tools::calibrate::read_corners(p, 9, 6).is_ok());
     let targets = b"target,x,y,z,u,v\na,1.0,2.0,3.5,10.25,20\nb,-1,0.5,4,300,200.5\nc,0,0,4,5,5\nd,1,1,4,6,6\n".to_vec();
     fuzz("targets", "targets.csv", vec![targets], true, |p| thermoflow::tools::calibrate::read_targets(p).is_ok());
+}
+
+/// Every input the fuzzing found a reader failing on, kept in `tests/fuzz-regressions/`:
+/// each is now refused with an error naming the file, at once.
+#[test]
+fn inputs_the_fuzzing_found() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz-regressions");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        let start = Instant::now();
+        let result = if name.ends_with(".tir.png") {
+            thermoflow::input::images::read_raw16(&p, (232, 174)).map(|_| ())
+        } else {
+            thermoflow::input::lidar::read_lidar(&p).map(|_| ())
+        };
+        let e = result.expect_err(&name).to_string();
+        assert!(e.contains(&name) && !e.contains('\n'), "{e}");
+        assert!(start.elapsed() < Duration::from_millis(200), "{name}: {:?}", start.elapsed());
+        eprintln!("{e}");
+        n += 1;
+    }
+    assert!(n >= 7, "{n}");
 }

@@ -5,29 +5,29 @@ use image::{DynamicImage, ImageReader};
 use std::path::Path;
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 
-fn decode(path: &Path) -> Result<DynamicImage> {
-    let reader = ImageReader::open(path).map_err(|e| Error::input(path, e))?;
-    let reader = reader.with_guessed_format().map_err(|e| Error::input(path, e))?;
-    reader.decode().map_err(|e| Error::input(path, format!("cannot decode image: {e}")))
-}
-
-fn check_size(path: &Path, img: &DynamicImage, expect: (u32, u32)) -> Result<()> {
-    if (img.width(), img.height()) != expect {
-        return Err(Error::input(
-            path,
-            format!("image is {}×{} but the calibration says {}×{}", img.width(), img.height(), expect.0, expect.1),
-        ));
+/// Decodes an image whose header says `expect` (width, height): the size is checked before
+/// anything is decoded, so a file whose header lies about it costs no memory.
+fn decode(path: &Path, expect: (u32, u32)) -> Result<DynamicImage> {
+    let bytes = std::fs::read(path).map_err(|e| Error::input(path, e))?;
+    fn reader(bytes: &[u8]) -> std::io::Result<ImageReader<std::io::Cursor<&[u8]>>> {
+        ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format()
     }
-    Ok(())
+    let size = reader(&bytes)
+        .map_err(|e| Error::input(path, e))?
+        .into_dimensions()
+        .map_err(|e| Error::input(path, format!("cannot decode image: {e}")))?;
+    if size != expect {
+        return Err(Error::input(path, format!("image is {}×{} but the calibration says {}×{}", size.0, size.1, expect.0, expect.1)));
+    }
+    reader(&bytes).map_err(|e| Error::input(path, e))?.decode().map_err(|e| Error::input(path, format!("cannot decode image: {e}")))
 }
 
 /// Reads an 8-bit RGB (or RGBA, alpha dropped) image of the expected size.
 pub fn read_rgb(path: &Path, expect: (u32, u32)) -> Result<RgbImage> {
-    let img = decode(path)?;
-    check_size(path, &img, expect)?;
+    let img = decode(path, expect)?;
     let rgb = match img {
         DynamicImage::ImageRgb8(i) => i,
-        DynamicImage::ImageRgba8(_) | DynamicImage::ImageLuma8(_) | DynamicImage::ImageLumaA8(_) => img.to_rgb8(),
+        img @ (DynamicImage::ImageRgba8(_) | DynamicImage::ImageLuma8(_) | DynamicImage::ImageLumaA8(_)) => img.to_rgb8(),
         other => return Err(Error::input(path, format!("expected an 8-bit RGB image, found {:?}", other.color()))),
     };
     Ok(RgbImage { width: rgb.width(), height: rgb.height(), data: rgb.into_raw() })
@@ -35,9 +35,7 @@ pub fn read_rgb(path: &Path, expect: (u32, u32)) -> Result<RgbImage> {
 
 /// Reads a 16-bit single-channel image of raw counts of the expected size.
 pub fn read_raw16(path: &Path, expect: (u32, u32)) -> Result<RawImage> {
-    let img = decode(path)?;
-    check_size(path, &img, expect)?;
-    match img {
+    match decode(path, expect)? {
         DynamicImage::ImageLuma16(i) => Ok(RawImage { width: i.width(), height: i.height(), data: i.into_raw() }),
         other => Err(Error::input(
             path,

@@ -16,7 +16,7 @@ pub const LIDAR_EXTENSIONS: [&str; 3] = ["ply", "parquet", "las"];
 pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
     let pts = match path.extension().and_then(|e| e.to_str()) {
         Some("ply") => crate::input::ply::read_ply(path)?,
-        Some("parquet") => read_parquet(path)?,
+        Some("parquet") => crate::input::guard::guarded(path, "the Parquet reader", || read_parquet(path))?,
         Some("las") => read_las(path)?,
         _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply, .parquet or .las)")),
     };

@@ -173,7 +173,8 @@ pub fn read_ply(path: &Path) -> Result<LidarPoints> {
         Format::BinaryBe => Box::new(BinaryReader { data: body, pos: 0, be: true }),
     };
     let truncated = |what: &str| Error::input(path, format!("truncated: {what}"));
-    for el in &header.elements[..vi] {
+    // An element without properties takes no bytes, whatever its count says.
+    for el in header.elements[..vi].iter().filter(|e| !e.properties.is_empty()) {
         for k in 0..el.count {
             skip_element(reader.as_mut(), el).map_err(|_| truncated(&format!("element '{}' instance {k} of {}", el.name, el.count)))?;
         }
