@@ -5,6 +5,7 @@ mod camera;
 mod camera_tool;
 mod cluster;
 mod eval;
+mod export;
 mod parse;
 mod pipeline;
 mod plan;
@@ -98,6 +99,11 @@ enum Command {
     /// (and writes them as JSON with --json).
     Eval(eval::Args),
 
+    /// A run's points as one PLY or LAS file for CloudCompare, PDAL, QGIS or laspy: every
+    /// attribute (colour, temperature, raw count, emissivity, visibility, intensity, label) as
+    /// a named property or a described extra-bytes field.
+    Export(export::Args),
+
     /// Euclidean connected components of a CSV point set (columns x, y, z) with the engine's
     /// incremental clustering; prints `point,cluster` (cluster empty below --min-points).
     Cluster(cluster::Args),
@@ -135,6 +141,7 @@ pub fn main() -> anyhow::Result<ExitCode> {
         Command::Sensitivity(a) => done(sensitivity::exec(a)),
         Command::Eval(a) => done(eval::exec(a)),
         Command::Cluster(a) => done(cluster::exec(a)),
+        Command::Export(a) => done(export::exec(a)),
         Command::Render(a) => done(render::exec(a)),
         Command::Plan(a) => done(plan::exec(a)),
         Command::RegisterStations(a) => done(register_stations::exec(a)),

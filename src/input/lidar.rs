@@ -84,8 +84,45 @@ fn read_las(path: &Path) -> Result<LidarPoints> {
     Ok(out)
 }
 
+/// Checks that no dictionary page of a Parquet file claims more values than its bytes hold:
+/// the Parquet reader reserves memory for the claimed count before it decodes (fuzzing found
+/// a 1.7 KB file that asked for 7.8 GB).
+fn check_dictionary_pages(path: &Path) -> Result<()> {
+    use parquet::basic::Type;
+    use parquet::column::page::Page;
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    let bad = |e: parquet::errors::ParquetError| Error::input(path, format!("not a readable Parquet file: {e}"));
+    let reader = SerializedFileReader::new(std::fs::File::open(path).map_err(|e| Error::input(path, e))?).map_err(bad)?;
+    for i in 0..reader.num_row_groups() {
+        let group = reader.get_row_group(i).map_err(bad)?;
+        for j in 0..group.num_columns() {
+            let column = group.metadata().column(j);
+            // Bytes a value takes at least in a plain dictionary (a byte array: its length).
+            let width = match column.column_type() {
+                Type::BOOLEAN => 0,
+                Type::INT32 | Type::FLOAT | Type::BYTE_ARRAY => 4,
+                Type::INT64 | Type::DOUBLE => 8,
+                Type::INT96 => 12,
+                Type::FIXED_LEN_BYTE_ARRAY => column.column_descr().type_length().max(0) as usize,
+            };
+            for page in group.get_column_page_reader(j).map_err(bad)? {
+                if let Page::DictionaryPage { buf, num_values, .. } = page.map_err(bad)? {
+                    if (num_values as usize).saturating_mul(width) > buf.len() {
+                        return Err(Error::input(
+                            path,
+                            format!("column {}: a dictionary page claims {num_values} values in {} bytes", column.column_path(), buf.len()),
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 fn read_parquet(path: &Path) -> Result<LidarPoints> {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    check_dictionary_pages(path)?;
     let file = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(file)
         .and_then(|b| b.build())

@@ -4,6 +4,7 @@ pub mod calibrate;
 pub mod demo;
 pub mod draw;
 pub mod eval;
+pub mod export;
 pub mod plan;
 pub mod register;
 pub mod render;

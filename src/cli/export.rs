@@ -1,0 +1,48 @@
+//! `thermoflow export`.
+use std::path::PathBuf;
+use thermoflow::tools::export::{export, Format, Selection};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The run's output directory.
+    out: PathBuf,
+    /// ply (binary, named properties) or las (LAS 1.4, point format 7, extra bytes).
+    #[arg(long)]
+    format: Format,
+    /// The file to write.
+    #[arg(long)]
+    output: PathBuf,
+    /// Only this room (repeatable; coordinates are in each room's own frame).
+    #[arg(long = "room")]
+    rooms: Vec<String>,
+    /// Only this scan (repeatable).
+    #[arg(long = "scan")]
+    scans: Vec<String>,
+    /// Only the points the thermal camera sees.
+    #[arg(long)]
+    visible_only: bool,
+    /// Print what was written as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn exec(args: Args) -> anyhow::Result<()> {
+    let Args { out, format, output, rooms, scans, visible_only, json } = args;
+    let sel = Selection { rooms, scans, tir_visible_only: visible_only };
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("exporting {bar:30} {pos}/{len} scans")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let progress = |done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    };
+    let e = export(&out, format, &output, &sel, &progress)?;
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&e)?);
+    } else {
+        println!("wrote {}: {} points from {} scans", e.file, e.points, e.scans);
+    }
+    Ok(())
+}

@@ -1,0 +1,71 @@
+"""`thermoflow export` read by the programs people use: the PLY by plyfile, the LAS by laspy;
+each attribute equal to the points table as pyarrow reads it (nulls as the documented
+stand-ins: NaN temperatures, raw 0, colour 0, label -1)."""
+import laspy
+import numpy as np
+import pyarrow.dataset as ds
+from plyfile import PlyData
+
+from conftest import thermoflow
+
+
+def table(run_out, room=None, visible_only=False):
+    t = ds.dataset(run_out / "points", format="parquet", partitioning="hive").to_table()
+    df = t.to_pandas()
+    df = df.sort_values(["room", "scan", "point"], kind="stable")
+    if room:
+        df = df[df["room"] == room]
+    if visible_only:
+        df = df[df["tir_visible"]]
+    return df
+
+
+def test_ply_equals_the_points_table(run_out, tmp_path):
+    out = tmp_path / "cloud.ply"
+    thermoflow("export", run_out, "--format", "ply", "--output", out)
+    v = PlyData.read(str(out))["vertex"].data
+    df = table(run_out)
+    assert len(v) == len(df) > 0
+    for c in "xyz":
+        np.testing.assert_array_equal(v[c], df[c].to_numpy())
+    for ply, col in [("red", "r"), ("green", "g"), ("blue", "b")]:
+        np.testing.assert_array_equal(v[ply], df[col].fillna(0).to_numpy(np.uint8))
+    t = df["temperature_c"].to_numpy(np.float32, na_value=np.nan)
+    np.testing.assert_array_equal(np.isnan(v["temperature_c"]), np.isnan(t))
+    np.testing.assert_array_equal(v["temperature_c"][~np.isnan(t)], t[~np.isnan(t)])
+    np.testing.assert_array_equal(v["tir_raw"], df["tir_raw"].fillna(0).to_numpy(np.uint16))
+    np.testing.assert_array_equal(v["tir_visible"].astype(bool), df["tir_visible"].to_numpy())
+    np.testing.assert_array_equal(v["rgb_visible"].astype(bool), df["rgb_visible"].to_numpy())
+    np.testing.assert_array_equal(v["emissivity"], df["emissivity"].to_numpy(np.float32))
+
+
+def test_las_equals_the_points_table(run_out, tmp_path):
+    out = tmp_path / "cloud.las"
+    p = thermoflow("export", run_out, "--format", "las", "--output", out, "--room", "room01", "--visible-only")
+    las = laspy.read(str(out))
+    df = table(run_out, room="room01", visible_only=True)
+    assert las.header.version.major == 1 and las.header.version.minor == 4
+    assert las.header.point_format.id == 7
+    assert len(las.points) == len(df) > 0
+    assert f"{len(df)} points" in p.stdout
+    # Coordinates in 0.1 mm steps.
+    for c in "xyz":
+        assert np.abs(np.asarray(las[c]) - df[c].to_numpy()).max() <= 0.5e-4 + 1e-9
+    np.testing.assert_array_equal(np.asarray(las.red), df["r"].fillna(0).to_numpy(np.uint16) * 257)
+    names = set(las.point_format.extra_dimension_names)
+    assert {"temperature_c", "tir_raw", "emissivity", "rgb_visible", "tir_visible", "label"} <= names
+    t = df["temperature_c"].to_numpy(np.float32, na_value=np.nan)
+    got = np.asarray(las["temperature_c"], np.float32)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(t))
+    np.testing.assert_array_equal(got[~np.isnan(t)], t[~np.isnan(t)])
+    np.testing.assert_array_equal(np.asarray(las["tir_raw"]), df["tir_raw"].fillna(0).to_numpy(np.uint16))
+    assert np.asarray(las["tir_visible"]).all()
+    np.testing.assert_array_equal(np.asarray(las["label"]), df["label"].fillna(-1).to_numpy(np.int32))
+
+
+def test_export_refuses_what_is_not_there(run_out, tmp_path):
+    p = thermoflow("export", run_out, "--format", "ply", "--output", tmp_path / "x.ply", "--room", "nosuch", check=False)
+    assert p.returncode == 2 and "no room 'nosuch'" in p.stderr
+    assert not (tmp_path / "x.ply").exists()
+    p = thermoflow("export", tmp_path, "--format", "ply", "--output", tmp_path / "x.ply", check=False)
+    assert p.returncode == 2 and "no points table here" in p.stderr
