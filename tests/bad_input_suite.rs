@@ -195,6 +195,35 @@ fn cases() -> Vec<Case> {
             skipped: S,
             cause: "not a readable Parquet file",
         },
+        Case {
+            name: "a PCD whose compressed data is cut short",
+            damage: |c| {
+                let f = scan(c, "room00", "s001", "lidar.ply");
+                std::fs::remove_file(&f).unwrap();
+                let pcd = f.with_extension("pcd");
+                let mut b = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 100\nHEIGHT 1\nPOINTS 100\nDATA binary_compressed\n".to_vec();
+                b.extend_from_slice(&1000u32.to_le_bytes());
+                b.extend_from_slice(&1200u32.to_le_bytes());
+                b.extend_from_slice(&[31; 40]);
+                std::fs::write(&pcd, b).unwrap();
+                (pcd, none())
+            },
+            skipped: S,
+            cause: "truncated: 1000 compressed bytes announced, 40 there",
+        },
+        Case {
+            name: "a PCD without a z field",
+            damage: |c| {
+                let f = scan(c, "room00", "s001", "lidar.ply");
+                std::fs::remove_file(&f).unwrap();
+                let pcd = f.with_extension("pcd");
+                std::fs::write(&pcd, "VERSION 0.7\nFIELDS x y w\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n")
+                    .unwrap();
+                (pcd, none())
+            },
+            skipped: S,
+            cause: "no x, y and z fields",
+        },
         // Images.
         Case {
             name: "8-bit TIR image",

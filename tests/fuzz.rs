@@ -400,3 +400,43 @@ fn inputs_the_fuzzing_found() {
     }
     assert!(n >= 7, "{n}");
 }
+
+#[test]
+fn fuzz_pcd() {
+    let header = |fields: &str, size: &str, ty: &str, n: usize, data: &str| {
+        format!("# .PCD v0.7\nVERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {ty}\nCOUNT 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n")
+    };
+    let rows: Vec<[f32; 4]> =
+        (0..12).map(|k| [k as f32 * 0.1, 1.0 - k as f32, 2.5, if k % 5 == 0 { f32::NAN } else { k as f32 }]).collect();
+    let ascii = header("x y z intensity", "4 4 4 4", "F F F F", rows.len(), "ascii")
+        + &rows.iter().map(|r| format!("{} {} {} {}\n", r[0], r[1], r[2], r[3])).collect::<String>();
+    let mut binary = header("x y z label", "4 4 4 4", "F F F U", rows.len(), "binary").into_bytes();
+    for r in &rows {
+        for v in &r[..3] {
+            binary.extend_from_slice(&v.to_le_bytes());
+        }
+        binary.extend_from_slice(&(r[3] as u32).to_le_bytes());
+    }
+    let mut plain = Vec::new();
+    for f in 0..4 {
+        for r in &rows {
+            plain.extend_from_slice(&r[f].to_le_bytes());
+        }
+    }
+    // LZF: a literal run of the first 8 bytes, then literal runs, one back reference.
+    let mut packed = vec![7];
+    packed.extend_from_slice(&plain[..8]);
+    packed.extend_from_slice(&[0x20, 7]); // 3 bytes from 8 back
+    let mut at = 11;
+    while at < plain.len() {
+        let n = (plain.len() - at).min(32);
+        packed.push(n as u8 - 1);
+        packed.extend_from_slice(&plain[at..at + n]);
+        at += n;
+    }
+    let mut compressed = header("x y z intensity", "4 4 4 4", "F F F F", rows.len(), "binary_compressed").into_bytes();
+    compressed.extend_from_slice(&(packed.len() as u32).to_le_bytes());
+    compressed.extend_from_slice(&(plain.len() as u32).to_le_bytes());
+    compressed.extend_from_slice(&packed);
+    fuzz("pcd", "lidar.pcd", vec![ascii.into_bytes(), binary, compressed], true, |p| thermoflow::input::lidar::read_lidar(p).is_ok());
+}
