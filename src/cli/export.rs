@@ -21,14 +21,18 @@ pub struct Args {
     /// Only the points the thermal camera sees.
     #[arg(long)]
     visible_only: bool,
+    /// PLY: `scalar_temperature_c` etc., the names CloudCompare loads as scalar fields
+    /// without asking (it shows them without the prefix).
+    #[arg(long)]
+    cloudcompare_names: bool,
     /// Print what was written as JSON.
     #[arg(long)]
     json: bool,
 }
 
 pub fn exec(args: Args) -> anyhow::Result<()> {
-    let Args { out, format, output, rooms, scans, visible_only, json } = args;
-    let sel = Selection { rooms, scans, tir_visible_only: visible_only };
+    let Args { out, format, output, rooms, scans, visible_only, cloudcompare_names, json } = args;
+    let sel = Selection { rooms, scans, tir_visible_only: visible_only, cloudcompare_names };
     let bar = indicatif::ProgressBar::new(0).with_style(
         indicatif::ProgressStyle::with_template("exporting {bar:30} {pos}/{len} scans")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),

@@ -44,7 +44,13 @@ pub struct Selection {
     pub scans: Vec<String>,
     /// Only the points the thermal camera sees (`tir_visible`).
     pub tir_visible_only: bool,
+    /// PLY: name the attributes CloudCompare has no name of its own for `scalar_NAME`, its
+    /// convention, which it loads as scalar fields without asking (shown as NAME).
+    pub cloudcompare_names: bool,
 }
+
+/// The PLY property names CloudCompare knows by itself (position, colour, intensity).
+const PLY_STANDARD: [&str; 7] = ["x", "y", "z", "red", "green", "blue", "intensity"];
 
 /// What an export wrote.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -224,7 +230,8 @@ fn write_ply(
         parts.len()
     );
     for (name, ty) in PLY_PROPERTIES {
-        header += &format!("property {ty} {name}\n");
+        let prefix = if sel.cloudcompare_names && !PLY_STANDARD.contains(&name) { "scalar_" } else { "" };
+        header += &format!("property {ty} {prefix}{name}\n");
     }
     header += "end_header\n";
     w.write_all(header.as_bytes()).map_err(&e)?;

@@ -69,3 +69,12 @@ def test_export_refuses_what_is_not_there(run_out, tmp_path):
     assert not (tmp_path / "x.ply").exists()
     p = thermoflow("export", tmp_path, "--format", "ply", "--output", tmp_path / "x.ply", check=False)
     assert p.returncode == 2 and "no points table here" in p.stderr
+
+
+def test_ply_with_cloudcompare_names(run_out, tmp_path):
+    out = tmp_path / "cc.ply"
+    thermoflow("export", run_out, "--format", "ply", "--output", out, "--cloudcompare-names", "--scan", "s000")
+    names = [p.name for p in PlyData.read(str(out))["vertex"].properties]
+    assert names[:6] == ["x", "y", "z", "red", "green", "blue"]
+    assert "scalar_temperature_c" in names and "scalar_tir_visible" in names and "intensity" in names
+    assert len(PlyData.read(str(out))["vertex"].data) == len(table(run_out).query("scan == 's000'"))
