@@ -224,6 +224,34 @@ fn cases() -> Vec<Case> {
             skipped: S,
             cause: "no x, y and z fields",
         },
+        Case {
+            name: "an E57 file cut short",
+            damage: |c| {
+                let f = scan(c, "room00", "s001", "lidar.ply");
+                std::fs::remove_file(&f).unwrap();
+                let e57 = f.with_extension("e57");
+                let real = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/e57_cry_inc/tinyCartesianFloatRgb.e57");
+                let bytes = std::fs::read(&real).unwrap_or_else(|_| b"ASTM-E57".to_vec());
+                std::fs::write(&e57, &bytes[..bytes.len() / 2]).unwrap();
+                (e57, none())
+            },
+            skipped: S,
+            cause: "not a readable E57 file",
+        },
+        Case {
+            name: "an E57 file of images only",
+            damage: |c| {
+                let f = scan(c, "room00", "s001", "lidar.ply");
+                std::fs::remove_file(&f).unwrap();
+                let e57 = f.with_extension("e57");
+                let real = Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("../shared/reference/e57_libe57format_testdata/PinholeImageWithDistortionParameters.e57");
+                std::fs::copy(real, &e57).unwrap();
+                (e57, none())
+            },
+            skipped: S,
+            cause: "holds no point cloud",
+        },
         // Images.
         Case {
             name: "8-bit TIR image",

@@ -440,3 +440,11 @@ fn fuzz_pcd() {
     compressed.extend_from_slice(&packed);
     fuzz("pcd", "lidar.pcd", vec![ascii.into_bytes(), binary, compressed], true, |p| thermoflow::input::lidar::read_lidar(p).is_ok());
 }
+
+#[test]
+fn fuzz_e57() {
+    let Some(dir) = common::shared("reference/e57_cry_inc") else { return };
+    let seeds: Vec<Vec<u8>> =
+        ["tinyCartesianFloatRgb.e57", "tiny_spherical.e57", "tiny_pc_and_images.e57"].iter().map(|f| read(dir.join(f))).collect();
+    fuzz("e57", "lidar.e57", seeds, false, |p| thermoflow::input::lidar::read_lidar(p).is_ok());
+}

@@ -1,4 +1,4 @@
-//! LiDAR scan input: `lidar.ply`, `lidar.pcd`, `lidar.parquet` (columns x, y, z, optional intensity, label)
+//! LiDAR scan input: `lidar.ply`, `lidar.pcd`, `lidar.e57`, `lidar.parquet` (columns x, y, z, optional intensity, label)
 //! or `lidar.las` (classification as label).
 use crate::error::{Error, Result};
 use crate::input::points::LidarPoints;
@@ -10,16 +10,17 @@ use std::path::Path;
 pub const MAX_POINTS_PER_SCAN: usize = u32::MAX as usize;
 
 /// Extensions of the LiDAR file, in the order looked for.
-pub const LIDAR_EXTENSIONS: [&str; 4] = ["ply", "pcd", "parquet", "las"];
+pub const LIDAR_EXTENSIONS: [&str; 5] = ["ply", "pcd", "e57", "parquet", "las"];
 
 /// Reads a scan file, by extension.
 pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
     let pts = match path.extension().and_then(|e| e.to_str()) {
         Some("ply") => crate::input::ply::read_ply(path)?,
         Some("pcd") => crate::input::pcd::read_pcd(path)?,
+        Some("e57") => crate::input::guard::guarded(path, "the E57 reader", || crate::input::e57::read_e57(path))?,
         Some("parquet") => crate::input::guard::guarded(path, "the Parquet reader", || read_parquet(path))?,
         Some("las") => read_las(path)?,
-        _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply, .pcd, .parquet or .las)")),
+        _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply, .pcd, .e57, .parquet or .las)")),
     };
     if pts.len() > MAX_POINTS_PER_SCAN {
         return Err(Error::input(path, format!("{} points exceed the uint32 row limit", pts.len())));
