@@ -297,12 +297,9 @@ fn a_lost_process_ends_the_run_in_one_line_and_the_rerun_finishes_it() {
         start.elapsed()
     };
     let mut lost = 0;
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut rng = common::Rng(0x9e37_79b9_7f4a_7c15);
     for k in 0..10 {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        let at = whole.mul_f64((state % 1000) as f64 / 1000.0);
+        let at = whole.mul_f64(rng.unit());
         let out = t.path().join(format!("killed{k}"));
         std::fs::write(&hosts, format!("127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
         let mut procs = [spawn(&out, 0), spawn(&out, 1)];

@@ -11,23 +11,9 @@
 //! `THERMOFLOW_FUZZ_EXECS=1000000 cargo test --release --test fuzz -- --nocapture --test-threads 1`.
 //! A failing input is kept under `target/fuzz/` and becomes a regression case below.
 mod common;
+use common::Rng;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-
-/// xorshift64*: reproducible inputs from a seed per reader.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
 
 const WORDS: [u64; 12] = [0, 1, 2, 0x7f, 0x80, 0xff, 0x7fff, 0xffff, 0x7fff_ffff, 0xffff_ffff, 0x8000_0000, u64::MAX];
 const NUMBERS: [&str; 12] = ["0", "-1", "1", "-0", "nan", "inf", "-inf", "1e309", "4294967296", "99999999999999999999", "0.5", "1e-320"];

@@ -3,25 +3,8 @@
 //! the edit affects (checked against `--explain`) and gives the tables of a from-scratch run,
 //! byte for byte.
 mod common;
-use common::{assert_same_tables, copy_campaign, run, spec_with, thermoflow};
+use common::{assert_same_tables, copy_campaign, run, spec_with, thermoflow, Rng};
 use std::path::{Path, PathBuf};
-
-/// A small deterministic generator (xorshift64*).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 fn edit_toml(path: &Path, f: impl FnOnce(&mut toml::Table)) {
     let mut doc: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
