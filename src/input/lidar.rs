@@ -22,6 +22,9 @@ pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
         Some("las") => read_las(path)?,
         _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply, .pcd, .e57, .parquet or .las)")),
     };
+    if pts.is_empty() {
+        return Err(Error::input(path, "holds no valid point"));
+    }
     if pts.len() > MAX_POINTS_PER_SCAN {
         return Err(Error::input(path, format!("{} points exceed the uint32 row limit", pts.len())));
     }

@@ -128,7 +128,8 @@ pub fn read_pcd(path: &Path) -> Result<LidarPoints> {
                 .map(|f| {
                     let at = off;
                     off += f.bytes();
-                    (&body[at..need], row)
+                    // No points: no bytes (the field offsets are past the empty data).
+                    (body.get(at..need).unwrap_or(&[]), row)
                 })
                 .collect()
         }
