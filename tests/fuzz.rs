@@ -230,19 +230,22 @@ fn fuzz_ply() {
 }
 
 #[test]
-fn fuzz_las() {
+fn fuzz_las_and_laz() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("seed.las");
-    let mut header = las::Builder::default();
-    header.point_format = las::point::Format::new(1).unwrap();
-    let mut w = las::Writer::from_path(&path, header.into_header().unwrap()).unwrap();
-    for k in 0..20 {
-        let p = las::Point { x: k as f64 * 0.5, y: 1.0, z: -2.0, intensity: k, gps_time: Some(k as f64), ..Default::default() };
-        w.write_point(p).unwrap();
+    for name in ["lidar.las", "lidar.laz"] {
+        let path = dir.path().join(format!("seed-{name}"));
+        let mut header = las::Builder::default();
+        header.point_format = las::point::Format::new(1).unwrap();
+        header.point_format.is_compressed = name.ends_with(".laz");
+        let mut w = las::Writer::from_path(&path, header.into_header().unwrap()).unwrap();
+        for k in 0..20 {
+            let p = las::Point { x: k as f64 * 0.5, y: 1.0, z: -2.0, intensity: k, gps_time: Some(k as f64), ..Default::default() };
+            w.write_point(p).unwrap();
+        }
+        w.close().unwrap();
+        drop(w);
+        fuzz(&name[6..], name, vec![read(&path)], false, |p| thermoflow::input::lidar::read_lidar(p).is_ok());
     }
-    w.close().unwrap();
-    drop(w);
-    fuzz("las", "lidar.las", vec![read(&path)], false, |p| thermoflow::input::lidar::read_lidar(p).is_ok());
 }
 
 #[test]

@@ -6,7 +6,8 @@ use thermoflow::tools::export::{export, Format, Selection};
 pub struct Args {
     /// The run's output directory.
     out: PathBuf,
-    /// ply (binary, named properties) or las (LAS 1.4, point format 7, extra bytes).
+    /// ply (binary, named properties), las (LAS 1.4, point format 7, extra bytes) or laz
+    /// (the same, compressed).
     #[arg(long)]
     format: Format,
     /// The file to write.

@@ -1,5 +1,5 @@
 //! LiDAR scan input: `lidar.ply`, `lidar.pcd`, `lidar.e57`, `lidar.parquet` (columns x, y, z, optional intensity, label)
-//! or `lidar.las` (classification as label).
+//! or `lidar.las` / `lidar.laz` (classification as label).
 use crate::error::{Error, Result};
 use crate::input::points::LidarPoints;
 use arrow_array::{cast::AsArray, types::*, Array, ArrayRef};
@@ -10,7 +10,7 @@ use std::path::Path;
 pub const MAX_POINTS_PER_SCAN: usize = u32::MAX as usize;
 
 /// Extensions of the LiDAR file, in the order looked for.
-pub const LIDAR_EXTENSIONS: [&str; 5] = ["ply", "pcd", "e57", "parquet", "las"];
+pub const LIDAR_EXTENSIONS: [&str; 6] = ["ply", "pcd", "e57", "parquet", "las", "laz"];
 
 /// Reads a scan file, by extension.
 pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
@@ -19,8 +19,8 @@ pub fn read_lidar(path: &Path) -> Result<LidarPoints> {
         Some("pcd") => crate::input::pcd::read_pcd(path)?,
         Some("e57") => crate::input::guard::guarded(path, "the E57 reader", || crate::input::e57::read_e57(path))?,
         Some("parquet") => crate::input::guard::guarded(path, "the Parquet reader", || read_parquet(path))?,
-        Some("las") => read_las(path)?,
-        _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply, .pcd, .e57, .parquet or .las)")),
+        Some("las" | "laz") => crate::input::guard::guarded(path, "the LAS reader", || read_las(path))?,
+        _ => return Err(Error::input(path, "unsupported LiDAR format (expected .ply, .pcd, .e57, .parquet, .las or .laz)")),
     };
     if pts.is_empty() {
         return Err(Error::input(path, "holds no valid point"));
@@ -55,12 +55,15 @@ fn numeric_f64(path: &Path, name: &str, a: &ArrayRef) -> Result<Vec<f64>> {
     })
 }
 
-/// LAS (1.0–1.4): x y z, intensity, and the classification as `label` when any point has one.
+/// LAS (1.0–1.4) or LAZ: x y z, intensity, and the classification as `label` when any point has one.
 fn read_las(path: &Path) -> Result<LidarPoints> {
     // The public header block of LAS 1.0 is 227 bytes: anything shorter is cut off.
     let size = std::fs::metadata(path).map_err(|e| Error::input(path, e))?.len();
     if size < 227 {
         return Err(Error::input(path, format!("truncated: {size} bytes, shorter than a LAS header (227)")));
+    }
+    if path.extension().is_some_and(|e| e == "laz") {
+        check_laz_chunk_table(path, size)?;
     }
     let mut reader = las::Reader::from_path(path).map_err(|e| Error::input(path, format!("not a readable LAS file: {e}")))?;
     // Points are read in one batch of the header's count: a count the file cannot hold is
@@ -72,16 +75,27 @@ fn read_las(path: &Path) -> Result<LidarPoints> {
             format!("truncated: the header declares {n} points of {record} bytes, the file holds {size} bytes"),
         ));
     }
-    let data = reader.read_all().map_err(|e| Error::input(path, format!("cannot read points: {e}")))?;
-    let mut out = LidarPoints::with_capacity(data.len(), true, true);
-    for (k, p) in data.points().enumerate() {
-        let p = p.map_err(|e| Error::input(path, format!("point {k}: {e}")))?;
-        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-            return Err(Error::input(path, format!("point {k} has a non-finite coordinate")));
+    // In batches: a compressed file's count cannot be checked against its size, and the
+    // reader sizes its buffer by the points asked for.
+    let mut out = LidarPoints::with_capacity(n.min(size / record.max(1)) as usize, true, true);
+    let mut k = 0usize;
+    while (k as u64) < n {
+        // At most 64 MiB of records at a time (a record may be up to 64 KiB long).
+        let batch = ((1u64 << 26) / record.max(1)).max(1);
+        let data = reader.read_points((n - k as u64).min(batch)).map_err(|e| Error::input(path, format!("cannot read points: {e}")))?;
+        if data.is_empty() {
+            return Err(Error::input(path, format!("truncated: the header declares {n} points, the data ends at point {k}")));
         }
-        out.xyz.push([p.x, p.y, p.z]);
-        out.intensity.as_mut().expect("allocated").push(p.intensity as f32);
-        out.label.as_mut().expect("allocated").push(u8::from(p.classification) as i32);
+        for p in data.points() {
+            let p = p.map_err(|e| Error::input(path, format!("point {k}: {e}")))?;
+            if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+                return Err(Error::input(path, format!("point {k} has a non-finite coordinate")));
+            }
+            out.xyz.push([p.x, p.y, p.z]);
+            out.intensity.as_mut().expect("allocated").push(p.intensity as f32);
+            out.label.as_mut().expect("allocated").push(u8::from(p.classification) as i32);
+            k += 1;
+        }
     }
     if out.label.as_ref().is_some_and(|l| l.iter().all(|c| *c == 0)) {
         out.label = None; // "created, never classified"
@@ -121,6 +135,33 @@ fn check_dictionary_pages(path: &Path) -> Result<()> {
                 }
             }
         }
+    }
+    Ok(())
+}
+
+/// Checks that a LAZ file's chunk table does not claim more chunks than the file has bytes:
+/// the LAZ decoder reserves room for the claimed count first (fuzzing found a 1 KB file that
+/// asked for 51 GB). The table's offset is the first word of the point data (or, written as
+/// -1 by streaming writers, the file's last eight bytes); the table starts with its version
+/// and the count (u32 each).
+fn check_laz_chunk_table(path: &Path, size: u64) -> Result<()> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| Error::input(path, e))?;
+    let mut word = |at: SeekFrom, n: usize| -> Option<u64> {
+        let mut b = [0u8; 8];
+        f.seek(at).ok()?;
+        f.read_exact(&mut b[..n]).ok()?;
+        Some(u64::from_le_bytes(b))
+    };
+    let truncated = || Error::input(path, "truncated: the LAZ chunk table is missing");
+    let point_data = word(SeekFrom::Start(96), 4).ok_or_else(truncated)?;
+    let mut table = word(SeekFrom::Start(point_data), 8).ok_or_else(truncated)?;
+    if table as i64 == -1 {
+        table = word(SeekFrom::End(-8), 8).ok_or_else(truncated)?;
+    }
+    let chunks = word(SeekFrom::Start(table.saturating_add(4)), 4).ok_or_else(truncated)?;
+    if chunks > size {
+        return Err(Error::input(path, format!("corrupt LAZ chunk table: {chunks} chunks in a file of {size} bytes")));
     }
     Ok(())
 }
@@ -179,10 +220,51 @@ mod tests {
     use super::*;
 
     #[test]
-    fn las_round_trip() {
+    fn las_and_laz_round_trip() {
+        for name in ["lidar.las", "lidar.laz"] {
+            las_round_trip(name);
+        }
+    }
+
+    /// What fuzzing found the LAZ decoder reserving memory for: a chunk table claiming 4
+    /// billion chunks (51 GB), and a header's point count far beyond the data.
+    #[test]
+    fn a_lying_laz_is_refused_before_it_reserves_memory() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("lidar.las");
+        let path = dir.path().join("lidar.laz");
         let mut header = las::Builder::default();
+        header.point_format.is_compressed = true;
+        let mut w = las::Writer::from_path(&path, header.into_header().unwrap()).unwrap();
+        for i in 0..10 {
+            w.write_point(las::Point { x: i as f64, y: 1.0, z: 2.0, ..Default::default() }).unwrap();
+        }
+        w.close().unwrap();
+        drop(w);
+        let good = std::fs::read(&path).unwrap();
+        let word = |b: &[u8], at: usize, n: usize| b[at..at + n].iter().rev().fold(0u64, |v, x| v << 8 | *x as u64);
+        let point_data = word(&good, 96, 4) as usize;
+        let table = word(&good, point_data, 8) as usize;
+        let mut chunks = good.clone();
+        chunks[table + 4..table + 8].copy_from_slice(&u32::MAX.to_le_bytes());
+        std::fs::write(&path, &chunks).unwrap();
+        let e = read_lidar(&path).unwrap_err().to_string();
+        assert!(e.contains("corrupt LAZ chunk table: 4294967295 chunks"), "{e}");
+        // The legacy point count (offset 107) and LAS 1.4's (offset 247, when present).
+        let mut count = good.clone();
+        count[107..111].copy_from_slice(&u32::MAX.to_le_bytes());
+        if count.len() > 255 && word(&good, 94, 2) >= 375 {
+            count[247..255].copy_from_slice(&(u32::MAX as u64).to_le_bytes());
+        }
+        std::fs::write(&path, &count).unwrap();
+        let e = read_lidar(&path).unwrap_err().to_string();
+        assert!(e.contains("lidar.laz"), "{e}");
+    }
+
+    fn las_round_trip(name: &str) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(name);
+        let mut header = las::Builder::default();
+        header.point_format.is_compressed = name.ends_with(".laz");
         header.transforms = las::Vector {
             x: las::Transform { scale: 0.001, offset: 0.0 },
             y: las::Transform { scale: 0.001, offset: 0.0 },
@@ -208,6 +290,6 @@ mod tests {
         assert_eq!(pts.label.as_ref().unwrap()[3], 7);
         std::fs::write(&path, b"LASF but not really").unwrap();
         let e = read_lidar(&path).unwrap_err().to_string();
-        assert!(e.contains("lidar.las"), "{e}");
+        assert!(e.contains(name), "{e}");
     }
 }

@@ -1,5 +1,5 @@
 //! `thermoflow export`: a run's points as one file for the programs people look at clouds
-//! with: binary PLY (CloudCompare, MeshLab, Open3D, plyfile) and LAS 1.4 (PDAL, QGIS,
+//! with: binary PLY (CloudCompare, MeshLab, Open3D, plyfile) and LAS 1.4 or LAZ (PDAL, QGIS,
 //! laspy, ReCap), every attribute as a named property or a described extra-bytes field.
 //!
 //! Points are streamed a scan partition at a time (memory: one partition), first counted (the
@@ -22,6 +22,8 @@ pub enum Format {
     Ply,
     /// LAS 1.4, point format 7 (RGB), the thermal attributes as extra bytes.
     Las,
+    /// The same, LAZ-compressed.
+    Laz,
 }
 
 impl std::str::FromStr for Format {
@@ -30,7 +32,8 @@ impl std::str::FromStr for Format {
         match s {
             "ply" => Ok(Format::Ply),
             "las" => Ok(Format::Las),
-            _ => Err(format!("'{s}' is not a format this build writes (ply, las)")),
+            "laz" => Ok(Format::Laz),
+            _ => Err(format!("'{s}' is not a format this build writes (ply, las, laz)")),
         }
     }
 }
@@ -198,11 +201,11 @@ pub fn export(out: &Path, format: Format, file: &Path, sel: &Selection, progress
     }
     match format {
         Format::Ply => crate::output::sink::write_atomic(file, |w| write_ply(w, file, &parts, sel, n, progress))?,
-        Format::Las => {
+        Format::Las | Format::Laz => {
             // The LAS writer owns its file (it seeks back to the header at the end): written
             // aside and renamed here as the sink does.
             let tmp = crate::output::sink::temp_path(file);
-            let written = write_las(&tmp, file, &parts, sel, lo, progress)
+            let written = write_las(&tmp, file, &parts, sel, lo, format == Format::Laz, progress)
                 .and_then(|()| std::fs::rename(&tmp, file).map_err(|e| Error::output(file, e)));
             if written.is_err() {
                 let _ = std::fs::remove_file(&tmp);
@@ -291,6 +294,7 @@ fn write_las(
     parts: &[(String, String, PathBuf)],
     sel: &Selection,
     lo: [f64; 3],
+    compress: bool,
     progress: &dyn Fn(usize, usize),
 ) -> Result<()> {
     let bad = |e: las::Error| Error::output(file, e);
@@ -298,6 +302,7 @@ fn write_las(
     b.version = las::Version::new(1, 4);
     b.point_format = las::point::Format::new(7).map_err(bad)?;
     b.point_format.extra_bytes = LAS_EXTRA.iter().map(|f| f.2 as u16).sum();
+    b.point_format.is_compressed = compress;
     b.generating_software = format!("thermoflow {}", env!("CARGO_PKG_VERSION"));
     b.system_identifier = "thermoflow export (room frame)".into();
     // 0.1 mm steps from the bounds' corner: metres of a room fit with room to spare.

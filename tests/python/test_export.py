@@ -63,6 +63,17 @@ def test_las_equals_the_points_table(run_out, tmp_path):
     np.testing.assert_array_equal(np.asarray(las["label"]), df["label"].fillna(-1).to_numpy(np.int32))
 
 
+def test_laz_equals_las(run_out, tmp_path):
+    las, laz = tmp_path / "cloud.las", tmp_path / "cloud.laz"
+    thermoflow("export", run_out, "--format", "las", "--output", las, "--room", "room00")
+    thermoflow("export", run_out, "--format", "laz", "--output", laz, "--room", "room00")
+    a, b = laspy.read(str(las)), laspy.read(str(laz))
+    assert laz.stat().st_size < las.stat().st_size
+    assert len(a.points) == len(b.points) > 0
+    for dim in ["X", "Y", "Z", "red", "temperature_c", "tir_raw", "tir_visible", "label"]:
+        np.testing.assert_array_equal(np.asarray(a[dim]), np.asarray(b[dim]))
+
+
 def test_export_refuses_what_is_not_there(run_out, tmp_path):
     p = thermoflow("export", run_out, "--format", "ply", "--output", tmp_path / "x.ply", "--room", "nosuch", check=False)
     assert p.returncode == 2 and "no room 'nosuch'" in p.stderr
