@@ -6,8 +6,8 @@ use thermoflow::tools::export::{export, Format, Selection};
 pub struct Args {
     /// The run's output directory.
     out: PathBuf,
-    /// ply (binary, named properties), las (LAS 1.4, point format 7, extra bytes) or laz
-    /// (the same, compressed).
+    /// ply (binary, named properties), las (LAS 1.4, point format 7, extra bytes), laz
+    /// (the same, compressed) or e57 (one cloud per scan with its pose, extension fields).
     #[arg(long)]
     format: Format,
     /// The file to write.

@@ -99,9 +99,10 @@ enum Command {
     /// (and writes them as JSON with --json).
     Eval(eval::Args),
 
-    /// A run's points as one PLY or LAS file for CloudCompare, PDAL, QGIS or laspy: every
-    /// attribute (colour, temperature, raw count, emissivity, visibility, intensity, label) as
-    /// a named property or a described extra-bytes field.
+    /// A run's points as one PLY, LAS, LAZ or E57 file for CloudCompare, PDAL, QGIS, laspy or
+    /// scanner software: every attribute (colour, temperature, raw count, emissivity,
+    /// visibility, intensity, label) as a named property, a described extra-bytes field or an
+    /// E57 extension field.
     Export(export::Args),
 
     /// Euclidean connected components of a CSV point set (columns x, y, z) with the engine's

@@ -1,6 +1,7 @@
 //! `thermoflow export`: a run's points as one file for the programs people look at clouds
-//! with: binary PLY (CloudCompare, MeshLab, Open3D, plyfile) and LAS 1.4 or LAZ (PDAL, QGIS,
-//! laspy, ReCap), every attribute as a named property or a described extra-bytes field.
+//! with: binary PLY (CloudCompare, MeshLab, Open3D, plyfile), LAS 1.4 or LAZ (PDAL, QGIS,
+//! laspy, ReCap) and E57 (scanner software, libE57Format), every attribute as a named
+//! property, a described extra-bytes field or an E57 extension field.
 //!
 //! Points are streamed a scan partition at a time (memory: one partition), first counted (the
 //! formats' headers need the count), then written aside and renamed into place whole.
@@ -24,6 +25,9 @@ pub enum Format {
     Las,
     /// The same, LAZ-compressed.
     Laz,
+    /// E57: one point cloud per scan, in its scanner's frame with its pose; the thermal
+    /// attributes as fields of the `thermoflow` extension.
+    E57,
 }
 
 impl std::str::FromStr for Format {
@@ -33,7 +37,8 @@ impl std::str::FromStr for Format {
             "ply" => Ok(Format::Ply),
             "las" => Ok(Format::Las),
             "laz" => Ok(Format::Laz),
-            _ => Err(format!("'{s}' is not a format this build writes (ply, las, laz)")),
+            "e57" => Ok(Format::E57),
+            _ => Err(format!("'{s}' is not a format this build writes (ply, las, laz, e57)")),
         }
     }
 }
@@ -201,12 +206,16 @@ pub fn export(out: &Path, format: Format, file: &Path, sel: &Selection, progress
     }
     match format {
         Format::Ply => crate::output::sink::write_atomic(file, |w| write_ply(w, file, &parts, sel, n, progress))?,
-        Format::Las | Format::Laz => {
-            // The LAS writer owns its file (it seeks back to the header at the end): written
-            // aside and renamed here as the sink does.
+        Format::Las | Format::Laz | Format::E57 => {
+            // The LAS and E57 writers own their file (they seek back to headers at the end):
+            // written aside and renamed here as the sink does.
             let tmp = crate::output::sink::temp_path(file);
-            let written = write_las(&tmp, file, &parts, sel, lo, format == Format::Laz, progress)
-                .and_then(|()| std::fs::rename(&tmp, file).map_err(|e| Error::output(file, e)));
+            let written = if format == Format::E57 {
+                write_e57(&tmp, out, file, &parts, sel, progress)
+            } else {
+                write_las(&tmp, file, &parts, sel, lo, format == Format::Laz, progress)
+            }
+            .and_then(|()| std::fs::rename(&tmp, file).map_err(|e| Error::output(file, e)));
             if written.is_err() {
                 let _ = std::fs::remove_file(&tmp);
             }
@@ -353,4 +362,117 @@ fn write_las(
     writer.close().map_err(bad)?;
     let f = writer.into_inner().map_err(bad)?.into_inner().map_err(|e| Error::output(file, e.into_error()))?;
     f.sync_all().map_err(|e| Error::output(file, e))
+}
+
+/// The XML namespace of the E57 export's own fields.
+pub const E57_NAMESPACE: (&str, &str) = ("thermoflow", "urn:thermoflow:e57:points:1");
+
+/// Each scan's LiDAR → room transform (row-major 4×4), from the scans table.
+fn scan_poses(out: &Path) -> Result<std::collections::HashMap<(String, String), [f64; 16]>> {
+    let path = out.join("scans").join("part-0.parquet");
+    let mut poses = std::collections::HashMap::new();
+    for b in read_batches(&path)? {
+        let room = column(&path, &b, "room")?.as_string_opt::<i32>().ok_or_else(|| Error::input(&path, "column room is not utf8"))?;
+        let scan = column(&path, &b, "scan")?.as_string_opt::<i32>().ok_or_else(|| Error::input(&path, "column scan is not utf8"))?;
+        let m = column(&path, &b, "lidar_to_world")?
+            .as_list_opt::<i32>()
+            .ok_or_else(|| Error::input(&path, "column lidar_to_world is not a list"))?;
+        for i in 0..b.num_rows() {
+            let v = m.value(i);
+            let v = v.as_primitive_opt::<Float64Type>().ok_or_else(|| Error::input(&path, "lidar_to_world is not float64"))?;
+            let mut t = [0.0; 16];
+            if v.len() != 16 {
+                return Err(Error::input(&path, format!("row {i}: lidar_to_world has {} values, not 16", v.len())));
+            }
+            for (k, x) in t.iter_mut().enumerate() {
+                *x = v.value(k);
+            }
+            poses.insert((room.value(i).to_string(), scan.value(i).to_string()), t);
+        }
+    }
+    Ok(poses)
+}
+
+/// A rotation matrix's unit quaternion (w ≥ 0).
+fn quaternion(r: &nalgebra::Matrix3<f64>) -> e57::Quaternion {
+    let q = nalgebra::UnitQuaternion::from_matrix(r);
+    let q = if q.w < 0.0 { -q.into_inner() } else { q.into_inner() };
+    e57::Quaternion { w: q.w, x: q.i, y: q.j, z: q.k }
+}
+
+fn write_e57(
+    tmp: &Path,
+    out: &Path,
+    file: &Path,
+    parts: &[(String, String, PathBuf)],
+    sel: &Selection,
+    progress: &dyn Fn(usize, usize),
+) -> Result<()> {
+    use e57::{Record, RecordDataType, RecordName, RecordValue};
+    let bad = |e: e57::Error| Error::output(file, e);
+    let poses = scan_poses(out)?;
+    let mut w = e57::E57Writer::from_file(tmp, "thermoflow-export").map_err(bad)?;
+    w.register_extension(e57::Extension { namespace: E57_NAMESPACE.0.into(), url: E57_NAMESPACE.1.into() }).map_err(bad)?;
+    let own = |name: &str| RecordName::Unknown { namespace: E57_NAMESPACE.0.into(), name: name.into() };
+    let int = |max: i64| RecordDataType::Integer { min: 0, max };
+    let single = RecordDataType::Single { min: None, max: None };
+    let prototype = vec![
+        Record { name: RecordName::CartesianX, data_type: RecordDataType::Double { min: None, max: None } },
+        Record { name: RecordName::CartesianY, data_type: RecordDataType::Double { min: None, max: None } },
+        Record { name: RecordName::CartesianZ, data_type: RecordDataType::Double { min: None, max: None } },
+        Record { name: RecordName::ColorRed, data_type: int(255) },
+        Record { name: RecordName::ColorGreen, data_type: int(255) },
+        Record { name: RecordName::ColorBlue, data_type: int(255) },
+        Record { name: RecordName::IsColorInvalid, data_type: int(1) },
+        Record { name: RecordName::Intensity, data_type: single.clone() },
+        Record { name: RecordName::IsIntensityInvalid, data_type: int(1) },
+        Record { name: own("temperatureC"), data_type: single.clone() },
+        Record { name: own("tirRaw"), data_type: int(65535) },
+        Record { name: own("emissivity"), data_type: single.clone() },
+        Record { name: own("rgbVisible"), data_type: int(1) },
+        Record { name: own("tirVisible"), data_type: int(1) },
+    ];
+    for (k, (room, scan, path)) in parts.iter().enumerate() {
+        let pose = poses.get(&(room.clone(), scan.clone())).ok_or_else(|| {
+            Error::input(out.join("scans"), format!("no pose for {room}/{scan} in the scans table (a partition of an earlier run?)"))
+        })?;
+        let m = nalgebra::Matrix4::from_row_slice(pose);
+        let r: nalgebra::Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into();
+        let t = nalgebra::Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
+        let mut pc = w.add_pointcloud(&format!("thermoflow:{room}/{scan}"), prototype.clone()).map_err(bad)?;
+        pc.set_name(Some(format!("{room}/{scan}")));
+        pc.set_transform(Some(e57::Transform { rotation: quaternion(&r), translation: e57::Translation { x: t.x, y: t.y, z: t.z } }));
+        for batch in read_batches(path)? {
+            let keep = kept_rows(path, &batch, sel)?;
+            let c = columns(path, &batch, &keep)?;
+            for i in 0..c.xyz.len() {
+                // Back into the scanner's frame: the pose puts it where the table has it.
+                let p = r.transpose() * (nalgebra::Vector3::from(c.xyz[i]) - t);
+                let [red, green, blue] = c.rgb[i].map(|v| RecordValue::Integer(v as i64));
+                let intensity = c.intensity[i];
+                pc.add_point(vec![
+                    RecordValue::Double(p.x),
+                    RecordValue::Double(p.y),
+                    RecordValue::Double(p.z),
+                    red,
+                    green,
+                    blue,
+                    RecordValue::Integer(i64::from(!c.rgb_visible[i])),
+                    RecordValue::Single(if intensity.is_finite() { intensity } else { 0.0 }),
+                    RecordValue::Integer(i64::from(!intensity.is_finite())),
+                    RecordValue::Single(c.temperature_c[i]),
+                    RecordValue::Integer(c.tir_raw[i] as i64),
+                    RecordValue::Single(c.emissivity[i]),
+                    RecordValue::Integer(i64::from(c.rgb_visible[i])),
+                    RecordValue::Integer(i64::from(c.tir_visible[i])),
+                ])
+                .map_err(bad)?;
+            }
+        }
+        pc.finalize().map_err(bad)?;
+        progress(k + 1, parts.len());
+    }
+    w.finalize().map_err(bad)?;
+    drop(w);
+    std::fs::File::open(tmp).and_then(|f| f.sync_all()).map_err(|e| Error::output(file, e))
 }

@@ -3,6 +3,8 @@ each attribute equal to the points table as pyarrow reads it (nulls as the docum
 stand-ins: NaN temperatures, raw 0, colour 0, label -1)."""
 import laspy
 import numpy as np
+import pye57
+from pye57 import libe57
 import pyarrow.dataset as ds
 from plyfile import PlyData
 
@@ -72,6 +74,38 @@ def test_laz_equals_las(run_out, tmp_path):
     assert len(a.points) == len(b.points) > 0
     for dim in ["X", "Y", "Z", "red", "temperature_c", "tir_raw", "tir_visible", "label"]:
         np.testing.assert_array_equal(np.asarray(a[dim]), np.asarray(b[dim]))
+
+
+def test_e57_read_by_libe57format(run_out, tmp_path):
+    """pye57 (libE57Format) reads one scan per partition; its pose puts the points where the
+    table has them; the extension fields hold the temperatures and raw counts."""
+    out = tmp_path / "cloud.e57"
+    thermoflow("export", run_out, "--format", "e57", "--output", out)
+    e = pye57.E57(str(out))
+    df = table(run_out)
+    scans = df[["room", "scan"]].drop_duplicates().to_records(index=False)
+    assert e.scan_count == len(scans) > 0
+    for i, (room, scan) in enumerate(scans):
+        h = e.get_header(i)
+        assert h["name"].value() == f"{room}/{scan}"
+        rows = df[(df["room"] == room) & (df["scan"] == scan)]
+        assert h.point_count == len(rows)
+        raw = e.read_scan_raw(i, ignore_unsupported_fields=True)
+        local = np.stack([raw["cartesianX"], raw["cartesianY"], raw["cartesianZ"]], axis=1)
+        world = local @ h.rotation_matrix.T + h.translation
+        np.testing.assert_allclose(world, rows[["x", "y", "z"]].to_numpy(), atol=1e-9)
+        n = h.point_count
+        temp, tir_raw = np.empty(n, np.float32), np.empty(n, np.float64)
+        buffers = libe57.VectorSourceDestBuffer()
+        buffers.append(libe57.SourceDestBuffer(e.image_file, "thermoflow:temperatureC", temp, n, True, True))
+        buffers.append(libe57.SourceDestBuffer(e.image_file, "thermoflow:tirRaw", tir_raw, n, True, True))
+        reader = h.points.reader(buffers)
+        reader.read()
+        reader.close()
+        t = rows["temperature_c"].to_numpy(np.float32, na_value=np.nan)
+        np.testing.assert_array_equal(np.isnan(temp), np.isnan(t))
+        np.testing.assert_array_equal(temp[~np.isnan(t)], t[~np.isnan(t)])
+        np.testing.assert_array_equal(tir_raw, rows["tir_raw"].fillna(0).to_numpy(np.float64))
 
 
 def test_export_refuses_what_is_not_there(run_out, tmp_path):
