@@ -7,7 +7,8 @@ pub struct Args {
     /// The run's output directory.
     out: PathBuf,
     /// ply (binary, named properties), las (LAS 1.4, point format 7, extra bytes), laz
-    /// (the same, compressed) or e57 (one cloud per scan with its pose, extension fields).
+    /// (the same, compressed), e57 (one cloud per scan with its pose, extension fields) or
+    /// ifc (IFC4: the elements, each a proxy with its box and a property set).
     #[arg(long)]
     format: Format,
     /// The file to write.
@@ -42,6 +43,23 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
+    if format == Format::Ifc {
+        if !sel.scans.is_empty() || visible_only {
+            return Err(crate::cli::Usage("--format ifc writes the elements of whole rooms: no --scan or --visible-only".into()).into());
+        }
+        let report: serde_json::Value =
+            std::fs::read(out.join("run.json")).ok().and_then(|b| serde_json::from_slice(&b).ok()).ok_or_else(|| {
+                thermoflow::Error::input(out.join("run.json"), "missing or not JSON (is this the output directory of a run?)")
+            })?;
+        let campaign = report["campaign_name"].as_str().unwrap_or("").to_string();
+        let e = thermoflow::tools::ifc::export_ifc(&out, &output, &sel.rooms, &campaign)?;
+        if json {
+            println!("{}", serde_json::to_string_pretty(&e)?);
+        } else {
+            println!("wrote {}: {} elements in {} spaces", e.file, e.elements, e.spaces);
+        }
+        return Ok(());
+    }
     let e = export(&out, format, &output, &sel, &progress)?;
     bar.finish_and_clear();
     if json {

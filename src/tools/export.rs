@@ -28,6 +28,8 @@ pub enum Format {
     /// E57: one point cloud per scan, in its scanner's frame with its pose; the thermal
     /// attributes as fields of the `thermoflow` extension.
     E57,
+    /// IFC4: the elements, not the points (see [`crate::tools::ifc`]).
+    Ifc,
 }
 
 impl std::str::FromStr for Format {
@@ -38,7 +40,8 @@ impl std::str::FromStr for Format {
             "las" => Ok(Format::Las),
             "laz" => Ok(Format::Laz),
             "e57" => Ok(Format::E57),
-            _ => Err(format!("'{s}' is not a format this build writes (ply, las, laz, e57)")),
+            "ifc" => Ok(Format::Ifc),
+            _ => Err(format!("'{s}' is not a format this build writes (ply, las, laz, e57, ifc)")),
         }
     }
 }
@@ -181,6 +184,9 @@ fn selected(out: &Path, sel: &Selection) -> Result<Vec<(String, String, PathBuf)
 /// Writes the selected points of run output `out` to `file` in `format`; `progress` gets
 /// (scans done, scans) as partitions are written.
 pub fn export(out: &Path, format: Format, file: &Path, sel: &Selection, progress: &dyn Fn(usize, usize)) -> Result<Exported> {
+    if format == Format::Ifc {
+        return Err(Error::Internal("the IFC export writes elements: tools::ifc::export_ifc".into()));
+    }
     let parts = selected(out, sel)?;
     // Pass 1: how many points (the headers need the count) and their lower bounds (LAS).
     let mut n = 0u64;
@@ -206,6 +212,7 @@ pub fn export(out: &Path, format: Format, file: &Path, sel: &Selection, progress
     }
     match format {
         Format::Ply => crate::output::sink::write_atomic(file, |w| write_ply(w, file, &parts, sel, n, progress))?,
+        Format::Ifc => unreachable!("returned above"),
         Format::Las | Format::Laz | Format::E57 => {
             // The LAS and E57 writers own their file (they seek back to headers at the end):
             // written aside and renamed here as the sink does.

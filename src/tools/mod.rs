@@ -5,6 +5,7 @@ pub mod demo;
 pub mod draw;
 pub mod eval;
 pub mod export;
+pub mod ifc;
 pub mod plan;
 pub mod register;
 pub mod render;

@@ -123,3 +123,33 @@ def test_ply_with_cloudcompare_names(run_out, tmp_path):
     assert names[:6] == ["x", "y", "z", "red", "green", "blue"]
     assert "scalar_temperature_c" in names and "scalar_tir_visible" in names and "intensity" in names
     assert len(PlyData.read(str(out))["vertex"].data) == len(table(run_out).query("scan == 's000'"))
+
+
+def test_ifc_elements_read_by_ifcopenshell(run_out, tmp_path):
+    """IfcOpenShell reads the IFC4 file: one proxy per element of the tables, in its room's
+    space, its property set equal to the elements table, its box where the table's is."""
+    import duckdb
+    import ifcopenshell
+    import ifcopenshell.geom
+    import ifcopenshell.util.element as ue
+    out = tmp_path / "elements.ifc"
+    thermoflow("export", run_out, "--format", "ifc", "--output", out)
+    f = ifcopenshell.open(str(out))
+    assert f.schema == "IFC4"
+    rows = duckdb.sql(f"""select * from read_parquet('{run_out}/elements/**/*.parquet', hive_partitioning = true)""").df()
+    proxies = f.by_type("IfcBuildingElementProxy")
+    assert len(proxies) == len(rows) > 0
+    assert sorted(s.Name for s in f.by_type("IfcSpace")) == sorted(rows["room"].unique())
+    settings = ifcopenshell.geom.settings()
+    settings.set(settings.USE_WORLD_COORDS, True)
+    for p in proxies:
+        pset = ue.get_psets(p)["Pset_ThermoflowElement"]
+        row = rows[(rows["room"] == pset["Room"]) & (rows["element"] == pset["Element"])].iloc[0]
+        assert pset["Kind"] == row["kind"] and pset["Points"] == row["n_points"] and pset["Scans"] == row["n_scans"]
+        assert abs(pset["MeanTemperature"] - row["t_mean_c"]) < 1e-4
+        assert ue.get_container(p).Name == row["room"]
+        v = np.array(ifcopenshell.geom.create_shape(settings, p).geometry.verts).reshape(-1, 3)
+        lo = row[["x_min", "y_min", "z_min"]].to_numpy(float)
+        hi = row[["x_max", "y_max", "z_max"]].to_numpy(float)
+        np.testing.assert_allclose(v.min(axis=0), lo, atol=1e-6)
+        np.testing.assert_allclose(v.max(axis=0), np.maximum(hi, lo + 0.01), atol=1e-6)
