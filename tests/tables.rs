@@ -7,7 +7,7 @@ use arrow_array::{Array, RecordBatch};
 use arrow_schema::DataType;
 use common::*;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 fn read(path: &Path) -> (arrow_schema::SchemaRef, Vec<RecordBatch>) {
     let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
@@ -167,4 +167,44 @@ fn ir_window_settings_reach_the_temperatures() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("campaign.toml") && err.contains("ir_window_transmission"), "{err}");
+}
+
+/// The same scans as binary PCD files (what PCL writes) instead of PLY give the same tables,
+/// column for column (the partitions' lineage differs: it hashes the LiDAR file).
+#[test]
+fn pcd_scans_give_the_tables_of_the_same_ply_scans() {
+    let t = tempfile::tempdir().unwrap();
+    let c = copy_campaign(t.path());
+    for room in ["room00", "room01"] {
+        for e in std::fs::read_dir(c.join("rooms").join(room).join("scans")).unwrap() {
+            let dir = e.unwrap().path();
+            let ply = dir.join("lidar.ply");
+            let pts = thermoflow::input::lidar::read_lidar(&ply).unwrap();
+            let (intensity, label) = (pts.intensity.as_ref().unwrap(), pts.label.as_ref().unwrap());
+            let n = pts.len();
+            let mut pcd = format!(
+                "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z intensity label\nSIZE 4 4 4 4 4\nTYPE F F F F I\nCOUNT 1 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n"
+            )
+            .into_bytes();
+            for k in 0..n {
+                for v in pts.xyz[k] {
+                    pcd.extend_from_slice(&(v as f32).to_le_bytes());
+                }
+                pcd.extend_from_slice(&intensity[k].to_le_bytes());
+                pcd.extend_from_slice(&label[k].to_le_bytes());
+            }
+            std::fs::remove_file(&ply).unwrap();
+            std::fs::write(dir.join("lidar.pcd"), pcd).unwrap();
+        }
+    }
+    let (a, b) = (t.path().join("ply"), t.path().join("pcd"));
+    assert!(run(campaign(), &a, &[]).status.success());
+    let o = run(&c, &b, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let tables = |d: &Path| -> Vec<PathBuf> { files(d).into_iter().filter(|f| f.extension().is_some_and(|e| e == "parquet")).collect() };
+    assert_eq!(tables(&a), tables(&b));
+    for f in tables(&a) {
+        let ((_, x), (_, y)) = (read(&a.join(&f)), read(&b.join(&f)));
+        assert_eq!(x, y, "{}", f.display());
+    }
 }
