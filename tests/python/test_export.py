@@ -1,8 +1,13 @@
 """`thermoflow export` read by the programs people use: the PLY by plyfile, the LAS by laspy;
 each attribute equal to the points table as pyarrow reads it (nulls as the documented
 stand-ins: NaN temperatures, raw 0, colour 0, label -1)."""
+import os
+import shutil
+import subprocess
+
 import laspy
 import numpy as np
+import pytest
 import pye57
 from pye57 import libe57
 import pyarrow.dataset as ds
@@ -153,3 +158,39 @@ def test_ifc_elements_read_by_ifcopenshell(run_out, tmp_path):
         hi = row[["x_max", "y_max", "z_max"]].to_numpy(float)
         np.testing.assert_allclose(v.min(axis=0), lo, atol=1e-6)
         np.testing.assert_allclose(v.max(axis=0), np.maximum(hi, lo + 0.01), atol=1e-6)
+
+
+def cloudcompare():
+    """CloudCompare's command-line program, installed from Debian's packages when missing."""
+    exe = shutil.which("CloudCompare")
+    if exe is None and shutil.which("apt-get") and os.geteuid() == 0:
+        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+        for cmd in (["apt-get", "install", "-y", "-q", "cloudcompare"], ["apt-get", "update", "-q"],
+                    ["apt-get", "install", "-y", "-q", "cloudcompare"]):
+            subprocess.run(cmd, env=env, capture_output=True, timeout=900)
+            exe = shutil.which("CloudCompare")
+            if exe:
+                break
+    if exe is None:
+        pytest.skip("skipped: CloudCompare cannot be installed here (Debian package cloudcompare)")
+    return exe
+
+
+def test_cloudcompare_opens_and_resaves_the_ply(run_out, tmp_path):
+    exe = cloudcompare()
+    cloud = tmp_path / "cloud.ply"
+    thermoflow("export", run_out, "--format", "ply", "--output", cloud, "--cloudcompare-names")
+    before = PlyData.read(str(cloud), mmap=False)["vertex"].data  # CloudCompare rewrites the file in place
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    p = subprocess.run([exe, "-SILENT", "-NO_TIMESTAMP", "-O", str(cloud), "-C_EXPORT_FMT", "PLY",
+                        "-PLY_EXPORT_FMT", "BINARY_LE", "-SAVE_CLOUDS"], env=env, capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    after = PlyData.read(str(cloud))["vertex"]
+    names = {q.name for q in after.properties}
+    assert len(after.data) == len(before) > 0
+    wanted = {"temperature_c", "tir_raw", "emissivity", "rgb_visible", "tir_visible", "label", "range_m"}
+    assert {f"scalar_{n}" for n in wanted} <= names, names
+    t0, t1 = before["scalar_temperature_c"], after.data["scalar_temperature_c"]
+    np.testing.assert_array_equal(np.isnan(t0), np.isnan(t1))
+    np.testing.assert_array_equal(t0[~np.isnan(t0)], t1[~np.isnan(t0)])
