@@ -151,6 +151,26 @@ fn kept_rows(path: &Path, b: &RecordBatch, sel: &Selection) -> Result<BooleanArr
     Ok(BooleanArray::from((0..b.num_rows()).map(|i| v.is_valid(i) && v.value(i)).collect::<Vec<bool>>()))
 }
 
+/// How many rows of a partition the selection keeps: the footer's count, or with
+/// `tir_visible_only` the true values of that one column.
+fn count_kept(path: &Path, sel: &Selection) -> Result<u64> {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use parquet::arrow::ProjectionMask;
+    let bad = |e: parquet::errors::ParquetError| Error::input(path, e);
+    let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).map_err(|e| Error::input(path, e))?).map_err(bad)?;
+    if !sel.tir_visible_only {
+        return Ok(builder.metadata().file_metadata().num_rows().max(0) as u64);
+    }
+    let at = builder.schema().index_of("tir_visible").map_err(|_| Error::input(path, "missing column tir_visible"))?;
+    let mask = ProjectionMask::roots(builder.parquet_schema(), [at]);
+    let mut n = 0;
+    for b in builder.with_projection(mask).build().map_err(bad)? {
+        let b = b.map_err(|e| Error::input(path, e))?;
+        n += kept_rows(path, &b, sel)?.true_count() as u64;
+    }
+    Ok(n)
+}
+
 /// The scan partitions of `out` the selection names, in room and scan order.
 fn selected(out: &Path, sel: &Selection) -> Result<Vec<(String, String, PathBuf)>> {
     let points = out.join("points");
@@ -188,27 +208,11 @@ pub fn export(out: &Path, format: Format, file: &Path, sel: &Selection, progress
         return Err(Error::Internal("the IFC export writes elements: tools::ifc::export_ifc".into()));
     }
     let parts = selected(out, sel)?;
-    // Pass 1: how many points (the headers need the count) and their lower bounds (LAS).
+    // Pass 1: how many points (PLY's header needs the count), from the footers, or from the
+    // `tir_visible` column alone.
     let mut n = 0u64;
-    let mut lo = [f64::INFINITY; 3];
     for (_, _, path) in &parts {
-        for b in read_batches(path)? {
-            let keep = kept_rows(path, &b, sel)?;
-            let xyz: Vec<&arrow_array::Float64Array> = ["x", "y", "z"]
-                .iter()
-                .map(|c| {
-                    column(path, &b, c)?
-                        .as_primitive_opt::<Float64Type>()
-                        .ok_or_else(|| Error::input(path, format!("column {c} is not float64")))
-                })
-                .collect::<Result<_>>()?;
-            for i in (0..b.num_rows()).filter(|&i| keep.value(i)) {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(xyz[k].value(i));
-                }
-                n += 1;
-            }
-        }
+        n += count_kept(path, sel)?;
     }
     match format {
         Format::Ply => crate::output::sink::write_atomic(file, |w| write_ply(w, file, &parts, sel, n, progress))?,
@@ -220,7 +224,7 @@ pub fn export(out: &Path, format: Format, file: &Path, sel: &Selection, progress
             let written = if format == Format::E57 {
                 write_e57(&tmp, out, file, &parts, sel, progress)
             } else {
-                write_las(&tmp, file, &parts, sel, lo, format == Format::Laz, progress)
+                write_las(&tmp, file, &parts, sel, format == Format::Laz, progress)
             }
             .and_then(|()| std::fs::rename(&tmp, file).map_err(|e| Error::output(file, e)));
             if written.is_err() {
@@ -309,7 +313,6 @@ fn write_las(
     file: &Path,
     parts: &[(String, String, PathBuf)],
     sel: &Selection,
-    lo: [f64; 3],
     compress: bool,
     progress: &dyn Fn(usize, usize),
 ) -> Result<()> {
@@ -321,13 +324,9 @@ fn write_las(
     b.point_format.is_compressed = compress;
     b.generating_software = format!("thermoflow {}", env!("CARGO_PKG_VERSION"));
     b.system_identifier = "thermoflow export (room frame)".into();
-    // 0.1 mm steps from the bounds' corner: metres of a room fit with room to spare.
-    let offset = |v: f64| if v.is_finite() { v.floor() } else { 0.0 };
-    b.transforms = las::Vector {
-        x: las::Transform { scale: 1e-4, offset: offset(lo[0]) },
-        y: las::Transform { scale: 1e-4, offset: offset(lo[1]) },
-        z: las::Transform { scale: 1e-4, offset: offset(lo[2]) },
-    };
+    // 0.1 mm steps from the room's origin: ±214 km fit, rooms with room to spare.
+    let step = las::Transform { scale: 1e-4, offset: 0.0 };
+    b.transforms = las::Vector { x: step, y: step, z: step };
     b.vlrs.push(las::Vlr {
         user_id: "LASF_Spec".into(),
         record_id: 4,
