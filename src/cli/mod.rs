@@ -12,6 +12,7 @@ mod pipeline;
 mod plan;
 mod register_stations;
 mod render;
+mod report;
 mod run;
 mod sensitivity;
 mod synth;
@@ -120,6 +121,12 @@ enum Command {
     /// with the detected (and true) elements, as PNG with a JSON of the markers.
     Render(render::Args),
 
+    /// The audit report of a run: one folder that opens from disk in a browser (no server, no
+    /// network) with a WebGL viewer of the thermo-colour cloud, per room the panorama, ceiling
+    /// view and elements with a crop of each from its best thermal view, and the campaign's
+    /// scans, skipped scans, calibration, pipeline, sensitivity and registration residuals.
+    Report(report::Args),
+
     /// Head poses covering the range of motion (the tri-modal scanning paper's Algorithm 1)
     /// and a visiting order of least weighted travel; prints CSV `index,yaw_deg,pitch_deg` in
     /// visiting order (or JSON), optionally a PNG of the frusta and the tour.
@@ -151,6 +158,7 @@ pub fn main() -> anyhow::Result<ExitCode> {
         Command::Export(a) => done(export::exec(a)),
         Command::Import(a) => done(import::exec(a)),
         Command::Render(a) => done(render::exec(a)),
+        Command::Report(a) => done(report::exec(a)),
         Command::Plan(a) => done(plan::exec(a)),
         Command::RegisterStations(a) => done(register_stations::exec(a)),
         Command::Synth(a) => done(synth::exec(a)),

@@ -17,19 +17,20 @@ use std::path::Path;
 use thermoflow_operators::elements::{classify, ElementClass};
 
 /// One row of an elements table.
-struct Element {
-    room: String,
-    element: u32,
-    kind: String,
-    n_points: u32,
-    n_scans: u32,
-    centroid: [f64; 3],
-    lo: [f64; 3],
-    hi: [f64; 3],
-    t: [f32; 3],
+pub(crate) struct Element {
+    pub room: String,
+    pub element: u32,
+    pub kind: String,
+    pub n_points: u32,
+    pub n_scans: u32,
+    pub centroid: [f64; 3],
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
+    /// Mean, min, max °C.
+    pub t: [f32; 3],
 }
 
-fn read_elements(out: &Path, rooms: &[String]) -> Result<(Vec<String>, Vec<Element>)> {
+pub(crate) fn read_elements(out: &Path, rooms: &[String]) -> Result<(Vec<String>, Vec<Element>)> {
     let dir = out.join("elements");
     if !dir.is_dir() {
         return Err(Error::input(&dir, "no elements table here (did the run's pipeline recognise elements?)"));
@@ -92,7 +93,7 @@ fn read_elements(out: &Path, rooms: &[String]) -> Result<(Vec<String>, Vec<Eleme
 /// A room's floor and ceiling heights: the 1st and 99th percentiles of its points' z (a
 /// percentile, so that a few points below the floor or through a ceiling opening do not move
 /// them).
-fn room_heights(out: &Path, room: &str) -> Result<(f64, f64)> {
+pub(crate) fn room_heights(out: &Path, room: &str) -> Result<(f64, f64)> {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     use parquet::arrow::ProjectionMask;
     let dir = out.join("points").join(format!("room={room}"));

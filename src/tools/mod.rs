@@ -10,5 +10,6 @@ pub mod import;
 pub mod plan;
 pub mod register;
 pub mod render;
+pub mod report;
 pub mod sensitivity;
 pub mod thermal;

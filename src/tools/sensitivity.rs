@@ -50,13 +50,27 @@ pub fn table(planck: PlanckConstants, atmosphere: AtmosphereConstants, object_te
         atmosphere: Celsius(BASE_TEMP_C).into(),
         relative_humidity: BASE_RH,
     };
+    table_at(planck, atmosphere, base, BASE_DISTANCE_M, object_temp_c)
+}
+
+/// The same sweeps around another base scene and distance (a campaign's own `[thermal]`
+/// settings, for the report).
+pub fn table_at(
+    planck: PlanckConstants,
+    atmosphere: AtmosphereConstants,
+    base: Scene,
+    base_distance_m: f64,
+    object_temp_c: f64,
+) -> Vec<Row> {
     let mut rows = Vec::new();
     for (model, name) in [(AtmosphereModel::TwoPath, "two-path"), (AtmosphereModel::SinglePath, "single-path")] {
         let m = Radiometry { planck, atmosphere, model };
-        let raw = m.temperature_to_raw(Celsius(object_temp_c).into(), BASE_DISTANCE_M, &base).expect("finite raw for the base scene");
+        let Some(raw) = m.temperature_to_raw(Celsius(object_temp_c).into(), base_distance_m, &base) else {
+            continue;
+        };
         for (parameter, values) in sweeps() {
             for v in values {
-                let (mut s, mut d) = (base, BASE_DISTANCE_M);
+                let (mut s, mut d) = (base, base_distance_m);
                 match parameter {
                     "emissivity" => s.emissivity = v,
                     "reflected_temp_c" => s.reflected = Celsius(v).into(),
