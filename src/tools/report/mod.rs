@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 pub const DEFAULT_MAX_POINTS: u64 = 2_000_000;
 /// Points the viewer draws by default (a prefix of each room's chunk): chosen so that orbiting
 /// holds 30 frames/s in Chromium's software WebGL on a 2-core machine (docs/benchmarks.md).
-pub const DEFAULT_DRAW_POINTS: u64 = 40_000;
+pub const DEFAULT_DRAW_POINTS: u64 = 30_000;
 /// Bins of the temperature histograms.
 const HISTOGRAM_BINS: usize = 80;
 /// Width of an element's thumbnail, pixels.

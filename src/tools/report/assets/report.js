@@ -293,12 +293,12 @@ campaign.append(skipped.length ? table(["room", "scan", "reason"], skipped.map((
 
 const stages = run.stage_seconds || {};
 campaign.append(el("h3", { text: "Where the run's time went" }));
-const stageBox = el("div", { class: "chart" }, el("canvas", { id: "chart-stages" }));
+const stageBox = el("div", { class: "chart tall" }, el("canvas", { id: "chart-stages" }));
 campaign.append(stageBox);
 chart(stageBox.firstChild, {
   type: "bar",
   data: { labels: Object.keys(stages), datasets: [{ label: "seconds summed over the scans", data: Object.values(stages), backgroundColor: "#6a8fd8" }] },
-  options: { indexAxis: "y", scales: { x: axis("CPU seconds (summed over scans)"), y: axis("stage") } },
+  options: { indexAxis: "y", scales: { x: axis("CPU seconds (summed over scans)"), y: Object.assign(axis("stage"), { ticks: { autoSkip: false } }) } },
 });
 
 campaign.append(el("h3", { text: "Calibration and pipeline (lineage hashes)" }));
