@@ -286,6 +286,32 @@ fn png(img: &image::RgbImage, path: &Path) -> Result<u64> {
     write_file(path, buf.get_ref())
 }
 
+/// The scans table's rows per room: scan, yaw, pitch, points, RGB- and TIR-visible points.
+fn scan_rows(out: &Path) -> Result<HashMap<String, Vec<Value>>> {
+    use arrow_array::types::UInt64Type;
+    let path = out.join("scans").join("part-0.parquet");
+    let mut m: HashMap<String, Vec<Value>> = HashMap::new();
+    for b in read_batches(&path)? {
+        let s =
+            |n: &str| column(&path, &b, n)?.as_string_opt::<i32>().ok_or_else(|| Error::input(&path, format!("column {n} is not utf8")));
+        let f = |n: &str| {
+            column(&path, &b, n)?.as_primitive_opt::<Float64Type>().ok_or_else(|| Error::input(&path, format!("column {n} is not float64")))
+        };
+        let u = |n: &str| {
+            column(&path, &b, n)?.as_primitive_opt::<UInt64Type>().ok_or_else(|| Error::input(&path, format!("column {n} is not uint64")))
+        };
+        let (room, scan, yaw, pitch) = (s("room")?, s("scan")?, f("yaw_deg")?, f("pitch_deg")?);
+        let (n, rgb, tir) = (u("n_points")?, u("n_rgb_visible")?, u("n_tir_visible")?);
+        for i in 0..b.num_rows() {
+            m.entry(room.value(i).to_string()).or_default().push(json!({
+                "scan": scan.value(i), "yaw_deg": yaw.value(i), "pitch_deg": pitch.value(i),
+                "n_points": n.value(i), "n_rgb_visible": rgb.value(i), "n_tir_visible": tir.value(i),
+            }));
+        }
+    }
+    Ok(m)
+}
+
 /// The run's `run.json`.
 fn run_json(out: &Path) -> Result<Value> {
     let p = out.join("run.json");
@@ -408,6 +434,7 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
         let layout = grid_layout(&by_room.iter().map(|p| cloud::bounds(p)).collect::<Vec<_>>());
         let mut in_report = 0u64;
         let run_registration = run["registration"].as_array().cloned().unwrap_or_default();
+        let mut scans_of = scan_rows(out)?;
         for (ri, (room, _)) in rooms.iter().enumerate() {
             progress(&format!("room {room}: cloud, pictures, elements"));
             let pts = &by_room[ri];
@@ -460,6 +487,7 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
                 "points_in_report": pts.len(), "cloud": file, "lo": lo, "span": span, "offset": layout[ri],
                 "panorama": format!("img/panorama_{room}.png"), "ceiling": format!("img/ceiling_{room}.png"), "ceiling_view": ceiling,
                 "elements": els, "histogram": histograms[ri], "registration": reg,
+                "scan_rows": scans_of.remove(room).unwrap_or_default(),
                 "lineage": lineage_parts(out, room, room_scans[ri].first().map(String::as_str).unwrap_or("")),
             }));
         }
@@ -539,8 +567,8 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
 }
 
 /// Where the viewer puts each room (added to its room-frame coordinates): the rooms on a
-/// grid of ⌈√n⌉ columns, 1.5 m apart, each room's box corner at its cell's corner, floors at
-/// the height they have in their own frames.
+/// grid of ⌈√n⌉ columns, 1.5 m apart, rows stacked along +y, each room's box corner at its
+/// cell's corner, floors at the height they have in their own frames.
 fn grid_layout(boxes: &[([f64; 3], [f64; 3])]) -> Vec<[f64; 3]> {
     const GAP_M: f64 = 1.5;
     let cols = (boxes.len() as f64).sqrt().ceil().max(1.0) as usize;
@@ -552,9 +580,32 @@ fn grid_layout(boxes: &[([f64; 3], [f64; 3])]) -> Vec<[f64; 3]> {
             out.push([x - lo[0], y - lo[1], 0.0]);
             x += span[0] + GAP_M;
         }
-        y -= row.iter().map(|(_, s)| s[1]).fold(0.0, f64::max) + GAP_M;
+        y += row.iter().map(|(_, s)| s[1]).fold(0.0, f64::max) + GAP_M;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rooms_are_laid_on_a_grid_without_overlap() {
+        let boxes: Vec<([f64; 3], [f64; 3])> = (0..5).map(|i| ([i as f64, -3.0, 0.0], [4.0 + i as f64, 3.0 + i as f64, 2.8])).collect();
+        let at = grid_layout(&boxes);
+        let placed: Vec<[f64; 4]> =
+            boxes.iter().zip(&at).map(|((lo, s), o)| [lo[0] + o[0], lo[1] + o[1], lo[0] + o[0] + s[0], lo[1] + o[1] + s[1]]).collect();
+        // Three columns for five rooms, the first room's corner at the origin.
+        assert_eq!((placed[0][0], placed[0][1]), (0.0, 0.0));
+        assert!(placed[3][1] > placed[0][3] && (placed[3][0] - placed[0][0]).abs() < 1e-12);
+        for (i, a) in placed.iter().enumerate() {
+            for b in &placed[i + 1..] {
+                let apart =
+                    a[2] + 1.5 <= b[0] + 1e-9 || b[2] + 1.5 <= a[0] + 1e-9 || a[3] + 1.5 <= b[1] + 1e-9 || b[3] + 1.5 <= a[1] + 1e-9;
+                assert!(apart, "{a:?} and {b:?} closer than 1.5 m");
+            }
+        }
+    }
 }
 
 /// Every file under `dir`.

@@ -358,6 +358,10 @@ for (const r of META.rooms) {
   roomsBox.append(sec);
   sec.append(el("h2", { text: `Room ${r.name}` }));
   sec.append(el("p", { text: `${r.scans.length} scans, ${int(r.points_total)} points with a temperature, ${r.elements.length} elements.` }));
+  sec.append(el("details", {}, el("summary", { text: `Scans (${r.scan_rows.length})` }),
+    table(["scan", "yaw (°)", "pitch (°)", "points", "RGB-visible", "TIR-visible"],
+      r.scan_rows.map((s) => ({ cells: [s.scan, fmt(s.yaw_deg, 1), fmt(s.pitch_deg, 1), int(s.n_points), int(s.n_rgb_visible), int(s.n_tir_visible)] })),
+      { class: "scans" })));
   const pics = el("div", { class: "pictures" });
   pics.append(el("figure", {}, el("img", { src: r.panorama, alt: `panorama of ${r.name}` }), el("figcaption", { text: "Panorama from the rig: azimuth across, elevation down, temperature of the nearest surface." })));
   pics.append(el("figure", {}, el("img", { src: r.ceiling, alt: `ceiling of ${r.name}` }), el("figcaption", { text: "The ceiling seen from below with the elements found (magenta hot, cyan cold)." })));
