@@ -1,5 +1,6 @@
 """Fixtures of the Python peer checks: the thermoflow binary, a synthetic campaign and a run."""
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -20,6 +21,23 @@ def shared(*parts):
             pytest.fail(f"{p} not present under CI=true", pytrace=False)
         pytest.skip(msg)
     return p
+
+
+def debian_program(command, package):
+    """A program from Debian's packages, installed (as root, with apt-get) when missing; the
+    test is skipped with a message naming the package where it cannot be installed."""
+    exe = shutil.which(command)
+    if exe is None and shutil.which("apt-get") and os.geteuid() == 0:
+        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+        for cmd in (["apt-get", "install", "-y", "-q", package], ["apt-get", "update", "-q"],
+                    ["apt-get", "install", "-y", "-q", package]):
+            subprocess.run(cmd, env=env, capture_output=True, timeout=900)
+            exe = shutil.which(command)
+            if exe:
+                break
+    if exe is None:
+        pytest.skip(f"skipped: {command} cannot be installed here (Debian package {package})")
+    return exe
 
 
 def thermoflow(*args, check=True):

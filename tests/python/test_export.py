@@ -2,7 +2,6 @@
 each attribute equal to the points table as pyarrow reads it (nulls as the documented
 stand-ins: NaN temperatures, raw 0, colour 0, label -1)."""
 import os
-import shutil
 import subprocess
 
 import laspy
@@ -13,7 +12,7 @@ from pye57 import libe57
 import pyarrow.dataset as ds
 from plyfile import PlyData
 
-from conftest import thermoflow
+from conftest import debian_program, thermoflow
 
 
 def table(run_out, room=None, visible_only=False):
@@ -195,18 +194,7 @@ def test_ifc_elements_read_by_ifcopenshell(tmp_path):
 
 def cloudcompare():
     """CloudCompare's command-line program, installed from Debian's packages when missing."""
-    exe = shutil.which("CloudCompare")
-    if exe is None and shutil.which("apt-get") and os.geteuid() == 0:
-        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-        for cmd in (["apt-get", "install", "-y", "-q", "cloudcompare"], ["apt-get", "update", "-q"],
-                    ["apt-get", "install", "-y", "-q", "cloudcompare"]):
-            subprocess.run(cmd, env=env, capture_output=True, timeout=900)
-            exe = shutil.which("CloudCompare")
-            if exe:
-                break
-    if exe is None:
-        pytest.skip("skipped: CloudCompare cannot be installed here (Debian package cloudcompare)")
-    return exe
+    return debian_program("CloudCompare", "cloudcompare")
 
 
 def test_cloudcompare_opens_and_resaves_the_ply(run_out, tmp_path):

@@ -13,8 +13,6 @@ import base64
 import hashlib
 import json
 import os
-import shutil
-import subprocess
 import time
 import tomllib
 from pathlib import Path
@@ -24,7 +22,7 @@ import pyarrow.parquet as pq
 import pytest
 from pandas import isna as pd_isna
 
-from conftest import ROOT, thermoflow
+from conftest import ROOT, debian_program, thermoflow
 
 VENDOR = ROOT / "src" / "tools" / "report" / "vendor"
 
@@ -190,18 +188,7 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--
 
 def chromium():
     """Debian's Chromium, installed when missing."""
-    exe = shutil.which("chromium")
-    if exe is None and shutil.which("apt-get") and os.geteuid() == 0:
-        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-        for cmd in (["apt-get", "install", "-y", "-q", "chromium"], ["apt-get", "update", "-q"],
-                    ["apt-get", "install", "-y", "-q", "chromium"]):
-            subprocess.run(cmd, env=env, capture_output=True, timeout=900)
-            exe = shutil.which("chromium")
-            if exe:
-                break
-    if exe is None:
-        pytest.skip("skipped: Chromium cannot be installed here (Debian package chromium)")
-    return exe
+    return debian_program("chromium", "chromium")
 
 
 def canvas_pixels(page):
