@@ -57,7 +57,7 @@ summary.append(
     { cells: ["RGB-visible / TIR-visible", `${int(counts.rgb_visible)} / ${int(counts.tir_visible)}`] },
     { cells: ["temperature range", `${fmt(counts.temperature_min_c, 1)} … ${fmt(counts.temperature_max_c, 1)} °C`] },
     { cells: ["elements (hot / cold)", counts.elements ? `${int(counts.elements.hot)} / ${int(counts.elements.cold)}` : "—"] },
-    { cells: ["points in this report", `${int(META.cloud.points_in_report)} of ${int(META.cloud.points_total)} (uniform subsample)`] },
+    { cells: ["points in this report", META.cloud.points_in_report === META.cloud.points_total ? `all ${int(META.cloud.points_total)}` : `${int(META.cloud.points_in_report)} of ${int(META.cloud.points_total)} (a uniform subsample)`] },
   ]),
 );
 
