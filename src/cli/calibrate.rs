@@ -6,7 +6,7 @@ use thermoflow::config::params::CameraName;
 #[derive(clap::Subcommand)]
 pub enum Command {
     /// Import a camera's intrinsics from OpenCV (FileStorage YAML/JSON) or COLMAP
-    /// (cameras.txt) into calibration.toml (other lines kept), or print them.
+    /// (cameras.txt or cameras.bin) into calibration.toml (other lines kept), or print them.
     Import(ImportArgs),
 
     /// Intrinsics (Brown-Conrady k1 k2 p1 p2 k3) by Zhang's method, from chessboard images
@@ -44,7 +44,7 @@ pub fn exec(command: Command) -> anyhow::Result<()> {
 
 #[derive(clap::Args)]
 pub struct ImportArgs {
-    /// The OpenCV .yml/.yaml/.json or COLMAP cameras.txt.
+    /// The OpenCV .yml/.yaml/.json or COLMAP cameras.txt / cameras.bin.
     from: PathBuf,
     /// The source's camera model for OpenCV files: cv::fisheye's 4 coefficients.
     #[arg(long)]
@@ -63,7 +63,10 @@ pub struct ImportArgs {
 pub fn import(args: ImportArgs) -> anyhow::Result<()> {
     let ImportArgs { from, fisheye, camera_id, calibration, camera } = args;
 
-    let colmap = from.file_name().is_some_and(|n| n.to_string_lossy().ends_with(".txt"));
+    let colmap = from.file_name().is_some_and(|n| {
+        let n = n.to_string_lossy();
+        n.ends_with(".txt") || n.ends_with(".bin")
+    });
     let imported = if colmap {
         thermoflow::tools::calibrate::read_colmap(&from, camera_id)?
     } else {

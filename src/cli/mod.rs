@@ -4,6 +4,7 @@ mod calibrate;
 mod camera;
 mod camera_tool;
 mod cluster;
+mod colmap;
 mod eval;
 mod export;
 mod import;
@@ -91,6 +92,11 @@ enum Command {
     #[command(subcommand)]
     Thermal(thermal::Command),
 
+    /// COLMAP reconstructions: a sparse model's cameras, poses and points as thermoflow
+    /// reads them.
+    #[command(subcommand)]
+    Colmap(colmap::Command),
+
     /// How the object temperature moves with ε, reflected temperature, humidity and distance
     /// (the tri-modal scanning paper's Fig. 10): writes OUT/sensitivity.csv and a chart,
     /// OUT/sensitivity.png.
@@ -152,6 +158,7 @@ pub fn main() -> anyhow::Result<ExitCode> {
         Command::Camera(a) => done(camera::exec(a)),
         Command::Calibrate(a) => done(calibrate::exec(a)),
         Command::Thermal(a) => done(thermal::exec(a)),
+        Command::Colmap(a) => done(colmap::exec(a)),
         Command::Sensitivity(a) => done(sensitivity::exec(a)),
         Command::Eval(a) => done(eval::exec(a)),
         Command::Cluster(a) => done(cluster::exec(a)),

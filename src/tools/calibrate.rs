@@ -548,59 +548,46 @@ pub fn read_opencv(path: &Path, fisheye: bool) -> Result<ImportedCamera> {
     })
 }
 
-/// Reads one camera of a COLMAP `cameras.txt` (`CAMERA_ID MODEL WIDTH HEIGHT PARAMS…`; the
-/// first, or `camera_id`). COLMAP puts (0, 0) at the top-left pixel's corner, docs/campaign-format.md at
-/// its centre: cx, cy are shifted by −0.5. Models: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL,
-/// RADIAL, OPENCV, FULL_OPENCV, OPENCV_FISHEYE.
+/// Reads one camera of a COLMAP `cameras.txt` or `cameras.bin` (the first, or `camera_id`;
+/// [`crate::input::colmap`] reads the file). COLMAP puts (0, 0) at the top-left pixel's corner,
+/// docs/campaign-format.md at its centre: cx, cy are shifted by −0.5. Models with a
+/// counterpart here: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV,
+/// OPENCV_FISHEYE.
 pub fn read_colmap(path: &Path, camera_id: Option<u32>) -> Result<ImportedCamera> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, e))?;
-    let bad = |m: String| Error::input(path, m);
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
+    let cameras = crate::input::colmap::read_cameras(path)?;
+    let c = match camera_id {
+        Some(id) => cameras.get(&id).ok_or_else(|| Error::input(path, format!("no camera {id}")))?,
+        None => cameras.values().next().ok_or_else(|| Error::input(path, "no camera"))?,
+    };
+    let p = &c.params;
+    let (fx, fy, cx, cy, distortion, name) = match c.model {
+        "SIMPLE_PINHOLE" => (p[0], p[0], p[1], p[2], vec![], "pinhole"),
+        "PINHOLE" => (p[0], p[1], p[2], p[3], vec![], "pinhole"),
+        "SIMPLE_RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], 0.0, 0.0, 0.0], "brown-conrady"),
+        "RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], p[4], 0.0, 0.0], "brown-conrady"),
+        "OPENCV" | "FULL_OPENCV" => (p[0], p[1], p[2], p[3], p[4..].to_vec(), "brown-conrady"),
+        "OPENCV_FISHEYE" => (p[0], p[1], p[2], p[3], p[4..].to_vec(), "kannala-brandt"),
+        other => {
+            return Err(Error::input(
+                path,
+                format!(
+                    "camera {}: model {other} has no counterpart among thermoflow's lenses (pinhole, brown-conrady, kannala-brandt)",
+                    c.id
+                ),
+            ))
         }
-        let f: Vec<&str> = line.split_whitespace().collect();
-        if f.len() < 5 {
-            return Err(bad(format!("line {}: expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS", n + 1)));
-        }
-        let id: u32 = f[0].parse().map_err(|_| bad(format!("line {}: camera id '{}'", n + 1, f[0])))?;
-        if camera_id.is_some_and(|c| c != id) {
-            continue;
-        }
-        let num =
-            |s: &str| s.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| bad(format!("line {}: '{s}' is not a number", n + 1)));
-        let (width, height) = (num(f[2])? as u32, num(f[3])? as u32);
-        let p: Vec<f64> = f[4..].iter().map(|s| num(s)).collect::<Result<_>>()?;
-        let count = match f[1] {
-            "SIMPLE_PINHOLE" => 3,
-            "PINHOLE" | "SIMPLE_RADIAL" => 4,
-            "RADIAL" => 5,
-            "OPENCV" | "OPENCV_FISHEYE" => 8,
-            "FULL_OPENCV" => 12,
-            other => return Err(bad(format!("line {}: camera model {other} is not supported", n + 1))),
-        };
-        if p.len() != count {
-            return Err(bad(format!("line {}: {} takes {count} parameters, found {}", n + 1, f[1], p.len())));
-        }
-        let (fx, fy, cx, cy, distortion) = match f[1] {
-            "SIMPLE_PINHOLE" => (p[0], p[0], p[1], p[2], vec![]),
-            "PINHOLE" => (p[0], p[1], p[2], p[3], vec![]),
-            "SIMPLE_RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], 0.0, 0.0, 0.0]),
-            "RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], p[4], 0.0, 0.0]),
-            _ => (p[0], p[1], p[2], p[3], p[4..].to_vec()),
-        };
-        let name = match f[1] {
-            "SIMPLE_PINHOLE" | "PINHOLE" => "pinhole",
-            "OPENCV_FISHEYE" => "kannala-brandt",
-            _ => "brown-conrady",
-        };
-        return Ok(ImportedCamera { model: name.into(), width, height, fx, fy, cx: cx - 0.5, cy: cy - 0.5, distortion });
-    }
-    Err(bad(match camera_id {
-        Some(c) => format!("no camera {c}"),
-        None => "no camera".into(),
-    }))
+    };
+    let size = |v: u64| u32::try_from(v).map_err(|_| Error::input(path, format!("camera {}: image size {v} too large", c.id)));
+    Ok(ImportedCamera {
+        model: name.into(),
+        width: size(c.width)?,
+        height: size(c.height)?,
+        fx,
+        fy,
+        cx: cx - 0.5,
+        cy: cy - 0.5,
+        distortion,
+    })
 }
 
 impl ImportedCamera {
@@ -632,7 +619,7 @@ mod import_tests {
         let p = d.path().join("cameras.txt");
         std::fs::write(
             &p,
-            "# Camera list\n1 PINHOLE 640 480 500 501 320 240\n2 OPENCV 3840 2160 2900 2901 1920 1080 -0.1 0.02 0.001 -0.002\n3 PINHOLE 640 480 500\n",
+            "# Camera list\n1 PINHOLE 640 480 500 501 320 240\n2 OPENCV 3840 2160 2900 2901 1920 1080 -0.1 0.02 0.001 -0.002\n3 FOV 640 480 500 500 320 240 0.9\n",
         )
         .unwrap();
         let c = read_colmap(&p, None).unwrap();
@@ -643,8 +630,11 @@ mod import_tests {
             ("brown-conrady", 1919.5, 1079.5, vec![-0.1, 0.02, 0.001, -0.002])
         );
         let e = read_colmap(&p, Some(3)).unwrap_err().to_string();
-        assert!(e.contains("cameras.txt") && e.contains("takes 4 parameters"), "{e}");
+        assert!(e.contains("cameras.txt") && e.contains("model FOV has no counterpart"), "{e}");
         assert!(read_colmap(&p, Some(9)).is_err());
+        std::fs::write(&p, "1 PINHOLE 640 480 500 501 320 240\n3 PINHOLE 640 480 500\n").unwrap();
+        let e = read_colmap(&p, Some(1)).unwrap_err().to_string();
+        assert!(e.contains("cameras.txt") && e.contains("PINHOLE takes 4 parameters, found 1"), "{e}");
         let j = d.path().join("cam.json");
         std::fs::write(&j, r#"{"image_width": 464, "image_height": 348, "camera_matrix": {"type_id": "opencv-matrix", "rows": 3, "cols": 3, "dt": "d", "data": [400.0, 0.0, 231.5, 0.0, 401.0, 173.5, 0.0, 0.0, 1.0]}, "distortion_coefficients": {"type_id": "opencv-matrix", "rows": 1, "cols": 5, "dt": "d", "data": [-0.2, 0.1, 0.0, 0.0, 0.0]}}"#).unwrap();
         let c = read_opencv(&j, false).unwrap();

@@ -585,29 +585,6 @@ fn grid_layout(boxes: &[([f64; 3], [f64; 3])]) -> Vec<[f64; 3]> {
     out
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn rooms_are_laid_on_a_grid_without_overlap() {
-        let boxes: Vec<([f64; 3], [f64; 3])> = (0..5).map(|i| ([i as f64, -3.0, 0.0], [4.0 + i as f64, 3.0 + i as f64, 2.8])).collect();
-        let at = grid_layout(&boxes);
-        let placed: Vec<[f64; 4]> =
-            boxes.iter().zip(&at).map(|((lo, s), o)| [lo[0] + o[0], lo[1] + o[1], lo[0] + o[0] + s[0], lo[1] + o[1] + s[1]]).collect();
-        // Three columns for five rooms, the first room's corner at the origin.
-        assert_eq!((placed[0][0], placed[0][1]), (0.0, 0.0));
-        assert!(placed[3][1] > placed[0][3] && (placed[3][0] - placed[0][0]).abs() < 1e-12);
-        for (i, a) in placed.iter().enumerate() {
-            for b in &placed[i + 1..] {
-                let apart =
-                    a[2] + 1.5 <= b[0] + 1e-9 || b[2] + 1.5 <= a[0] + 1e-9 || a[3] + 1.5 <= b[1] + 1e-9 || b[3] + 1.5 <= a[1] + 1e-9;
-                assert!(apart, "{a:?} and {b:?} closer than 1.5 m");
-            }
-        }
-    }
-}
-
 /// Every file under `dir`.
 fn walk(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
@@ -645,4 +622,27 @@ fn replace_dir(tmp: &Path, dir: &Path) -> Result<()> {
         std::fs::rename(tmp, dir).map_err(|e| Error::output(dir, e))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rooms_are_laid_on_a_grid_without_overlap() {
+        let boxes: Vec<([f64; 3], [f64; 3])> = (0..5).map(|i| ([i as f64, -3.0, 0.0], [4.0 + i as f64, 3.0 + i as f64, 2.8])).collect();
+        let at = grid_layout(&boxes);
+        let placed: Vec<[f64; 4]> =
+            boxes.iter().zip(&at).map(|((lo, s), o)| [lo[0] + o[0], lo[1] + o[1], lo[0] + o[0] + s[0], lo[1] + o[1] + s[1]]).collect();
+        // Three columns for five rooms, the first room's corner at the origin.
+        assert_eq!((placed[0][0], placed[0][1]), (0.0, 0.0));
+        assert!(placed[3][1] > placed[0][3] && (placed[3][0] - placed[0][0]).abs() < 1e-12);
+        for (i, a) in placed.iter().enumerate() {
+            for b in &placed[i + 1..] {
+                let apart =
+                    a[2] + 1.5 <= b[0] + 1e-9 || b[2] + 1.5 <= a[0] + 1e-9 || a[3] + 1.5 <= b[1] + 1e-9 || b[3] + 1.5 <= a[1] + 1e-9;
+                assert!(apart, "{a:?} and {b:?} closer than 1.5 m");
+            }
+        }
+    }
 }

@@ -1,0 +1,85 @@
+//! `thermoflow colmap`.
+use std::path::PathBuf;
+use thermoflow::input::colmap::read_model;
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// A COLMAP sparse model (text or binary): its cameras, images with their poses
+    /// (cam_from_world, COLMAP's convention, and the camera centre in the model's frame),
+    /// points and tracks, as thermoflow reads them.
+    Inspect(InspectArgs),
+}
+
+/// Runs the subcommand.
+pub fn exec(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Inspect(a) => inspect(a),
+    }
+}
+
+#[derive(clap::Args)]
+pub struct InspectArgs {
+    /// The model's folder (cameras, images, points3D as .txt or .bin).
+    model: PathBuf,
+    /// Print everything as JSON (cameras, every image's pose, point count).
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn inspect(args: InspectArgs) -> anyhow::Result<()> {
+    let InspectArgs { model, json } = args;
+    let m = read_model(&model)?;
+    let observations: usize = m.points.iter().map(|p| p.track.len()).sum();
+    let keypoints: usize = m.images.values().map(|i| i.points2d.len()).sum();
+    if json {
+        let images: Vec<_> = m
+            .images
+            .values()
+            .map(|i| {
+                serde_json::json!({
+                    "id": i.id, "name": i.name, "camera_id": i.camera_id, "q_wxyz": i.q_wxyz, "t": i.t,
+                    "centre": i.centre(), "keypoints": i.points2d.len(),
+                })
+            })
+            .collect();
+        let v = serde_json::json!({
+            "dir": m.dir, "encoding": m.encoding, "cameras": m.cameras.values().collect::<Vec<_>>(), "images": images,
+            "points": m.points.len(), "observations": observations, "keypoints": keypoints,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!(
+        "{} ({:?}): {} cameras, {} images, {} points, {} observations",
+        m.dir.display(),
+        m.encoding,
+        m.cameras.len(),
+        m.images.len(),
+        m.points.len(),
+        observations
+    );
+    for c in m.cameras.values() {
+        println!(
+            "  camera {}: {} {}×{} [{}]",
+            c.id,
+            c.model,
+            c.width,
+            c.height,
+            c.params.iter().map(|p| format!("{p}")).collect::<Vec<_>>().join(", ")
+        );
+    }
+    for i in m.images.values() {
+        let c = i.centre();
+        println!(
+            "  image {} {}: camera {}, centre ({:.4}, {:.4}, {:.4}), {} keypoints",
+            i.id,
+            i.name,
+            i.camera_id,
+            c[0],
+            c[1],
+            c[2],
+            i.points2d.len()
+        );
+    }
+    Ok(())
+}

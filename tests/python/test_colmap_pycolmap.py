@@ -1,0 +1,89 @@
+"""COLMAP sparse models written by pycolmap (COLMAP's own library), text and binary, read by
+`thermoflow colmap inspect`: cameras (model, size, parameters), every image's pose
+(cam_from_world) and camera centre equal pycolmap's to 1e-9, keypoint, point and
+observation counts equal; a damaged model is one line naming the file."""
+import json
+
+import numpy as np
+import pycolmap
+import pytest
+
+from conftest import thermoflow
+
+CAMERAS = [
+    ("PINHOLE", 640, 480, [500.0, 501.5, 320.25, 239.75]),
+    ("OPENCV", 1920, 1080, [1400.0, 1401.0, 960.5, 540.25, -0.12, 0.03, 0.0007, -0.0004]),
+    ("SIMPLE_RADIAL", 464, 348, [390.0, 232.0, 174.0, -0.21]),
+    ("FULL_OPENCV", 800, 600, [620.0, 621.0, 400.0, 300.0, -0.1, 0.02, 0.001, 0.0005, 0.003, 0.0, 0.0001, -0.0002]),
+]
+
+
+@pytest.fixture(scope="module")
+def reconstruction():
+    rng = np.random.default_rng(23)
+    rec = pycolmap.Reconstruction()
+    for cid, (model, w, h, params) in enumerate(CAMERAS, start=1):
+        rec.add_camera_with_trivial_rig(pycolmap.Camera(model=model, width=w, height=h, params=params, camera_id=cid))
+    for iid in range(1, 41):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        pose = pycolmap.Rigid3d(pycolmap.Rotation3d(q), rng.normal(scale=3.0, size=3))
+        keypoints = [pycolmap.Point2D(rng.uniform(0, 400, size=2)) for _ in range(30)]
+        img = pycolmap.Image(name=f"view_{iid:03d}.jpg", camera_id=1 + iid % len(CAMERAS), image_id=iid, points2D=keypoints)
+        rec.add_image_with_trivial_frame(img, pose)
+    for _ in range(150):
+        track = pycolmap.Track()
+        for iid in rng.choice(np.arange(1, 41), size=3, replace=False):
+            free = [k for k, p in enumerate(rec.images[int(iid)].points2D) if not p.has_point3D()]
+            if free:
+                track.add_element(int(iid), free[0])
+        rec.add_point3D(rng.normal(size=3) * 4, track, rng.integers(0, 255, size=3).astype(np.uint8))
+    return rec
+
+
+@pytest.mark.parametrize("encoding", ["text", "binary"])
+def test_pycolmap_models_read_back_exactly(reconstruction, tmp_path, encoding):
+    d = tmp_path / encoding
+    d.mkdir()
+    (reconstruction.write_text if encoding == "text" else reconstruction.write_binary)(str(d))
+    got = json.loads(thermoflow("colmap", "inspect", d, "--json").stdout)
+    assert got["encoding"] == encoding
+    # pycolmap reads the files it wrote: thermoflow must agree with that, not with the
+    # objects in memory (the text files round floats to 17 digits).
+    rec = pycolmap.Reconstruction(str(d))
+    cams = {c["id"]: c for c in got["cameras"]}
+    assert sorted(cams) == sorted(rec.cameras)
+    for cid, c in rec.cameras.items():
+        assert cams[cid]["model"] == c.model.name and (cams[cid]["width"], cams[cid]["height"]) == (c.width, c.height)
+        assert np.allclose(cams[cid]["params"], c.params, rtol=0, atol=1e-9)
+    imgs = {i["id"]: i for i in got["images"]}
+    assert sorted(imgs) == sorted(rec.images)
+    for iid, im in rec.images.items():
+        mine = imgs[iid]
+        pose = im.cam_from_world()
+        x, y, z, w = pose.rotation.quat
+        q = np.array([w, x, y, z])
+        q_mine = np.array(mine["q_wxyz"])
+        assert min(np.abs(q_mine - q).max(), np.abs(q_mine + q).max()) <= 1e-9, (iid, q_mine, q)
+        assert np.abs(np.array(mine["t"]) - pose.translation).max() <= 1e-9
+        assert np.abs(np.array(mine["centre"]) - im.projection_center()).max() <= 1e-9
+        assert (mine["name"], mine["camera_id"], mine["keypoints"]) == (im.name, im.camera_id, len(im.points2D))
+    assert got["points"] == len(rec.points3D)
+    assert got["observations"] == sum(p.track.length() for p in rec.points3D.values())
+
+
+def test_damaged_models_are_one_line_naming_the_file(reconstruction, tmp_path):
+    d = tmp_path / "bin"
+    d.mkdir()
+    reconstruction.write_binary(str(d))
+    data = (d / "images.bin").read_bytes()
+    (d / "images.bin").write_bytes(data[: len(data) // 2])
+    p = thermoflow("colmap", "inspect", d, check=False)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "images.bin" in p.stderr, p.stderr
+    t = tmp_path / "txt"
+    t.mkdir()
+    reconstruction.write_text(str(t))
+    lines = (t / "cameras.txt").read_text().splitlines()
+    (t / "cameras.txt").write_text("\n".join(l for l in lines if not l.startswith("2 ")) + "\n")
+    p = thermoflow("colmap", "inspect", t, check=False)
+    assert p.returncode == 2 and "images.txt" in p.stderr and "uses camera 2" in p.stderr, p.stderr
