@@ -1,6 +1,7 @@
 //! The library side of the commands other than `run`: calibration from measurements,
 //! evaluation against ground truth, pictures, pose planning, the demo campaign.
 pub mod calibrate;
+pub mod colmap;
 pub mod demo;
 pub mod draw;
 pub mod eval;

@@ -87,3 +87,76 @@ def test_damaged_models_are_one_line_naming_the_file(reconstruction, tmp_path):
     (t / "cameras.txt").write_text("\n".join(l for l in lines if not l.startswith("2 ")) + "\n")
     p = thermoflow("colmap", "inspect", t, check=False)
     assert p.returncode == 2 and "images.txt" in p.stderr and "uses camera 2" in p.stderr, p.stderr
+
+
+def sim3(rng, scale):
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    return pycolmap.Sim3d(scale, pycolmap.Rotation3d(q), rng.normal(scale=5.0, size=3))
+
+
+def control_csv(path, rec, site_from_model, ids, noise_m, rng):
+    rows = ["name,model_x,model_y,model_z,site_x,site_y,site_z"]
+    for k, pid in enumerate(ids):
+        x = rec.points3D[pid].xyz
+        y = site_from_model * x + rng.normal(scale=noise_m, size=3)
+        rows.append(",".join([f"cp{k}"] + [repr(float(v)) for v in (*x, *y)]))
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_alignment_by_control_points_equals_pycolmaps_transform(reconstruction, tmp_path):
+    rng = np.random.default_rng(5)
+    model = tmp_path / "model"
+    model.mkdir()
+    reconstruction.write_binary(str(model))
+    rec = pycolmap.Reconstruction(str(model))
+    site_from_model = sim3(rng, 0.37)
+    # Four control points spread over the model, exact.
+    ids = sorted(rec.points3D, key=lambda p: rec.points3D[p].xyz[0])
+    chosen = [ids[0], ids[len(ids) // 3], ids[2 * len(ids) // 3], ids[-1]]
+    control_csv(tmp_path / "cp.csv", rec, site_from_model, chosen, 0.0, rng)
+    out = tmp_path / "aligned"
+    fit = json.loads(thermoflow("colmap", "align", model, "--control", tmp_path / "cp.csv", "--out", out, "--json").stdout)
+    assert abs(fit["scale"] - 0.37) < 1e-9 and fit["rms_m"] < 1e-9
+    want = pycolmap.Reconstruction(str(model))
+    want.transform(site_from_model)
+    got = pycolmap.Reconstruction(str(out))
+    for iid, im in want.images.items():
+        a, b = im.cam_from_world(), got.images[iid].cam_from_world()
+        assert np.abs(a.rotation.matrix() - b.rotation.matrix()).max() < 1e-9
+        assert np.abs(a.translation - b.translation).max() < 1e-9
+        assert len(got.images[iid].points2D) == len(im.points2D)
+    for pid, p in want.points3D.items():
+        assert np.abs(p.xyz - got.points3D[pid].xyz).max() < 1e-9
+        assert p.track.length() == got.points3D[pid].track.length()
+
+
+def test_scale_from_four_noisy_control_points(reconstruction, tmp_path):
+    rng = np.random.default_rng(8)
+    model = tmp_path / "model"
+    model.mkdir()
+    reconstruction.write_text(str(model))
+    rec = pycolmap.Reconstruction(str(model))
+    # The model spans about 10 model units; a scale of 2.5 makes it about 25 m; control points
+    # measured with 5 mm noise (a total station does better).
+    site_from_model = sim3(rng, 2.5)
+    ids = list(rec.points3D)
+    xyz = np.array([rec.points3D[p].xyz for p in ids])
+    # Four points far apart: the extremes along the model's three axes and its centre's far side.
+    chosen = {ids[int(np.argmin(xyz[:, 0]))], ids[int(np.argmax(xyz[:, 0]))], ids[int(np.argmin(xyz[:, 1]))], ids[int(np.argmax(xyz[:, 2]))]}
+    assert len(chosen) == 4
+    control_csv(tmp_path / "cp.csv", rec, site_from_model, sorted(chosen), 0.005, rng)
+    fit = json.loads(thermoflow("colmap", "align", model, "--control", tmp_path / "cp.csv", "--out", tmp_path / "a", "--json").stdout)
+    assert abs(fit["scale"] / 2.5 - 1) < 1e-3, fit["scale"]
+    assert 0 < fit["rms_m"] < 0.02 and len(fit["residuals"]) == 4
+
+
+def test_degenerate_control_is_one_line(reconstruction, tmp_path):
+    model = tmp_path / "model"
+    model.mkdir()
+    reconstruction.write_text(str(model))
+    (tmp_path / "cp.csv").write_text("name,model_x,model_y,model_z,site_x,site_y,site_z\n"
+                                     "a,0,0,0,0,0,0\nb,1,1,1,2,2,2\nc,2,2,2,4,4,4\n")
+    p = thermoflow("colmap", "align", model, "--control", tmp_path / "cp.csv", "--out", tmp_path / "a", check=False)
+    assert p.returncode == 2 and "cp.csv" in p.stderr and "collinear" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert not (tmp_path / "a").exists()
