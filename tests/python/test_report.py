@@ -13,6 +13,7 @@ import base64
 import hashlib
 import json
 import os
+import shutil
 import time
 import tomllib
 from pathlib import Path
@@ -173,6 +174,16 @@ def test_bad_input_is_one_line_and_leaves_nothing(tmp_path, run_out):
     assert [f for f in os.listdir(tmp_path) if "partial" in f] == []
     p = thermoflow("report", run_out, "--out", tmp_path / "r", "--room", "no-such-room", check=False)
     assert p.returncode == 2 and "no-such-room" in p.stderr
+    # A run whose campaign has moved: the report goes on without thumbnails and says why.
+    moved = tmp_path / "moved"
+    shutil.copytree(run_out, moved, ignore=shutil.ignore_patterns("report"))
+    run = json.loads((moved / "run.json").read_text())
+    run["campaign"] = str(tmp_path / "gone")
+    (moved / "run.json").write_text(json.dumps(run))
+    p = thermoflow("report", moved, "--out", tmp_path / "rm")
+    assert "no element thumbnails or sensitivity" in p.stderr and "gone" in p.stderr, p.stderr
+    meta = meta_of(tmp_path / "rm")
+    assert meta["sensitivity"] is None and all(e["thumbnail"] is None for r in meta["rooms"] for e in r["elements"])
     # A second report into the same folder replaces the first.
     thermoflow("report", run_out, "--out", tmp_path / "r2", "--max-points", 1000)
     thermoflow("report", run_out, "--out", tmp_path / "r2", "--max-points", 2000)

@@ -364,7 +364,17 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
     if opts.max_points == 0 {
         return Err(Error::input(Path::new("--max-points"), "must be at least 1"));
     }
-    let campaign = run["campaign"].as_str().and_then(|c| Campaign::open(Path::new(c)).ok());
+    // The campaign gives the thumbnails' TIR images and the sensitivity's settings; a report
+    // of a run whose campaign has moved goes on without them and says so.
+    let mut early_warnings = Vec::new();
+    let campaign = match run["campaign"].as_str().map(|c| Campaign::open(Path::new(c))) {
+        Some(Ok(c)) => Some(c),
+        Some(Err(e)) => {
+            early_warnings.push(format!("no element thumbnails or sensitivity: {e}"));
+            None
+        }
+        None => None,
+    };
     let t_range = {
         let c = &run["counts"];
         match (c["temperature_min_c"].as_f64(), c["temperature_max_c"].as_f64()) {
@@ -373,9 +383,7 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
             _ => [0.0, 1.0],
         }
     };
-    let (elements_rooms, elements) =
-        if out.join("elements").is_dir() { crate::tools::ifc::read_elements(out, &[])? } else { (Vec::new(), Vec::new()) };
-    let _ = elements_rooms;
+    let (_, elements) = if out.join("elements").is_dir() { crate::tools::ifc::read_elements(out, &[])? } else { (Vec::new(), Vec::new()) };
 
     // Every scan partition, with its room's element points.
     let mut jobs = Vec::new();
@@ -411,7 +419,7 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
     std::fs::create_dir_all(&tmp).map_err(|e| Error::output(&tmp, e))?;
     let result = (|| -> Result<Summary> {
         let mut bytes = 0u64;
-        let mut warnings = Vec::new();
+        let mut warnings = early_warnings;
         let mut histograms: Vec<Histogram> = rooms.iter().map(|_| Histogram::new(t_range[0], t_range[1], HISTOGRAM_BINS)).collect();
         let mut pixels: BTreeMap<(usize, u32), PixelsByScan> = BTreeMap::new();
         let mut ranges = Vec::new();
@@ -459,7 +467,8 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
                 let class = thermoflow_operators::elements::classify(e.kind == "hot", e.lo, e.hi, e.centroid, floor, ceil).name();
                 let best = pixels.get(&(ri, e.element)).and_then(|m| m.iter().max_by_key(|(si, v)| (v.len(), std::cmp::Reverse(**si))));
                 let thumb = match best {
-                    Some((si, px)) => {
+                    // Without the campaign one warning said so already.
+                    Some((si, px)) if campaign.is_some() => {
                         let scan = &room_scans[ri][*si as usize];
                         match thumbnail(campaign.as_ref(), room, scan, px) {
                             Ok((img, info)) => {
@@ -473,7 +482,7 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
                             }
                         }
                     }
-                    None => Value::Null,
+                    _ => Value::Null,
                 };
                 els.push(json!({
                     "element": e.element, "kind": e.kind, "class": class, "n_points": e.n_points, "n_scans": e.n_scans,
