@@ -16,8 +16,6 @@
 //! | `range` | u16 | n | distance from the LiDAR, `q` mm (65535: 65.535 m or more) |
 //! | `rgb` | u8 | 3n | colour (0 where the RGB camera does not see the point) |
 //! | `flags` | u8 | n | bit 0: RGB visible, bit 1: TIR visible |
-use std::collections::BTreeMap;
-
 /// Bytes per point of a chunk.
 pub const BYTES_PER_POINT: usize = 4 + 6 + 2 + 2 + 2 + 2 + 3 + 1;
 
@@ -142,6 +140,24 @@ impl Histogram {
         self.counts[i] += 1;
     }
 
+    /// The `q` quantile (0…1), linear within its bin; None when empty.
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        let n: u64 = self.counts.iter().sum();
+        if n == 0 {
+            return None;
+        }
+        let want = q.clamp(0.0, 1.0) * n as f64;
+        let mut below = 0.0;
+        for (i, &c) in self.counts.iter().enumerate() {
+            let c = c as f64;
+            if c > 0.0 && below + c >= want {
+                return Some(self.lo_c + self.step_k * (i as f64 + ((want - below) / c).clamp(0.0, 1.0)));
+            }
+            below += c;
+        }
+        Some(self.lo_c + self.step_k * self.counts.len() as f64)
+    }
+
     /// Adds another histogram of the same bins.
     pub fn merge(&mut self, o: &Histogram) {
         for (a, b) in self.counts.iter_mut().zip(&o.counts) {
@@ -157,21 +173,6 @@ pub fn percentiles(values: &mut [f32], qs: &[f64]) -> Option<Vec<f32>> {
     }
     values.sort_unstable_by(f32::total_cmp);
     Some(qs.iter().map(|q| values[((values.len() - 1) as f64 * q).round() as usize]).collect())
-}
-
-/// Kept points grouped by room index, each sorted by key.
-pub fn by_room(kept: Vec<(usize, Kept)>, rooms: usize) -> Vec<Vec<Kept>> {
-    let mut m: BTreeMap<usize, Vec<Kept>> = BTreeMap::new();
-    for (r, k) in kept {
-        m.entry(r).or_default().push(k);
-    }
-    (0..rooms)
-        .map(|r| {
-            let mut v = m.remove(&r).unwrap_or_default();
-            v.sort_unstable_by_key(|k| (k.key, k.scan, k.point));
-            v
-        })
-        .collect()
 }
 
 #[cfg(test)]
@@ -243,5 +244,21 @@ mod tests {
             h.add(t);
         }
         assert_eq!(h.counts, vec![3, 0, 0, 0, 0, 1, 0, 0, 0, 2]);
+    }
+
+    #[test]
+    fn quantiles_of_a_histogram_are_within_a_bin_of_the_sample() {
+        let t: Vec<f64> = (0..10_000).map(|i| 12.0 + 30.0 * ((i as f64 * 0.618_034) % 1.0).powi(2)).collect();
+        let mut h = Histogram::new(10.0, 45.0, 80);
+        for &v in &t {
+            h.add(v);
+        }
+        let mut s = t.clone();
+        s.sort_by(f64::total_cmp);
+        for q in [0.01, 0.25, 0.5, 0.9, 0.99] {
+            let exact = s[((s.len() - 1) as f64 * q).round() as usize];
+            assert!((h.quantile(q).unwrap() - exact).abs() <= h.step_k, "q {q}: {} vs {exact}", h.quantile(q).unwrap());
+        }
+        assert_eq!(Histogram::new(0.0, 1.0, 4).quantile(0.5), None);
     }
 }

@@ -404,15 +404,6 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
         }
     }
     let threshold = cloud::threshold(opts.max_points, total);
-    progress(&format!("reading {} scans ({} points)", jobs.len(), total));
-    let reads: Vec<(usize, u16, ScanRead)> = jobs
-        .par_iter()
-        .map(|(ri, si, scan, path)| {
-            let room = &rooms[*ri].0;
-            read_scan(path, room, scan, *si, threshold, t_range, element_maps[*ri].get(scan)).map(|r| (*ri, *si, r))
-        })
-        .collect::<Result<_>>()?;
-
     let tmp =
         dir.with_file_name(format!(".{}.partial-{}", dir.file_name().and_then(|n| n.to_str()).unwrap_or("report"), std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
@@ -420,34 +411,40 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
     let result = (|| -> Result<Summary> {
         let mut bytes = 0u64;
         let mut warnings = early_warnings;
-        let mut histograms: Vec<Histogram> = rooms.iter().map(|_| Histogram::new(t_range[0], t_range[1], HISTOGRAM_BINS)).collect();
-        let mut pixels: BTreeMap<(usize, u32), PixelsByScan> = BTreeMap::new();
+        let mut histograms: Vec<Histogram> = Vec::new();
         let mut ranges = Vec::new();
-        let mut kept = Vec::new();
-        for (ri, si, r) in reads {
-            histograms[ri].merge(&r.histogram);
-            for (e, u, v) in r.element_pixels {
-                pixels.entry((ri, e)).or_default().entry(si).or_default().push((u, v));
-            }
-            ranges.extend(r.ranges);
-            kept.extend(r.kept.into_iter().map(|k| (ri, k)));
-        }
-        let mut temps: Vec<f32> = kept.iter().filter_map(|(_, k)| k.temperature_c).collect();
-        let palette_range =
-            cloud::percentiles(&mut temps, &[0.01, 0.5, 0.99]).unwrap_or(vec![t_range[0] as f32, t_range[0] as f32, t_range[1] as f32]);
-        let by_room = cloud::by_room(kept, rooms.len());
-
         // Per room: the cloud chunk, renders, elements with thumbnails.
+        // One room at a time, its scans read in parallel: memory holds one room's kept points.
         let mut rooms_meta = Vec::new();
-        let layout = grid_layout(&by_room.iter().map(|p| cloud::bounds(p)).collect::<Vec<_>>());
+        let mut boxes = Vec::new();
         let mut in_report = 0u64;
         let run_registration = run["registration"].as_array().cloned().unwrap_or_default();
         let mut scans_of = scan_rows(out)?;
         for (ri, (room, _)) in rooms.iter().enumerate() {
+            let room_jobs: Vec<_> = jobs.iter().filter(|j| j.0 == ri).collect();
+            progress(&format!("room {room}: reading {} scans", room_jobs.len()));
+            let reads: Vec<(u16, ScanRead)> = room_jobs
+                .par_iter()
+                .map(|(_, si, scan, path)| {
+                    read_scan(path, room, scan, *si, threshold, t_range, element_maps[ri].get(scan)).map(|r| (*si, r))
+                })
+                .collect::<Result<_>>()?;
+            let mut histogram = Histogram::new(t_range[0], t_range[1], HISTOGRAM_BINS);
+            let mut pixels: BTreeMap<u32, PixelsByScan> = BTreeMap::new();
+            let mut pts = Vec::new();
+            for (si, r) in reads {
+                histogram.merge(&r.histogram);
+                for (e, u, v) in r.element_pixels {
+                    pixels.entry(e).or_default().entry(si).or_default().push((u, v));
+                }
+                ranges.extend(r.ranges);
+                pts.extend(r.kept);
+            }
+            pts.sort_unstable_by_key(|k| (k.key, k.scan, k.point));
             progress(&format!("room {room}: cloud, pictures, elements"));
-            let pts = &by_room[ri];
-            let (lo, span) = cloud::bounds(pts);
-            let chunk = cloud::encode(pts, lo, span, t_range);
+            let (lo, span) = cloud::bounds(&pts);
+            boxes.push((lo, span));
+            let chunk = cloud::encode(&pts, lo, span, t_range);
             let b64 = base64::engine::general_purpose::STANDARD.encode(&chunk);
             let file = format!("data/cloud-{ri:03}.js");
             bytes += write_file(&tmp.join(&file), format!("thermoflowCloud({ri},{},\"{b64}\");\n", pts.len()).as_bytes())?;
@@ -465,7 +462,7 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
             let mut els = Vec::new();
             for e in elements.iter().filter(|e| &e.room == room) {
                 let class = thermoflow_operators::elements::classify(e.kind == "hot", e.lo, e.hi, e.centroid, floor, ceil).name();
-                let best = pixels.get(&(ri, e.element)).and_then(|m| m.iter().max_by_key(|(si, v)| (v.len(), std::cmp::Reverse(**si))));
+                let best = pixels.get(&e.element).and_then(|m| m.iter().max_by_key(|(si, v)| (v.len(), std::cmp::Reverse(**si))));
                 let thumb = match best {
                     // Without the campaign one warning said so already.
                     Some((si, px)) if campaign.is_some() => {
@@ -492,14 +489,26 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
             }
             let reg = run_registration.iter().find(|r| r["room"].as_str() == Some(room)).cloned().unwrap_or(Value::Null);
             rooms_meta.push(json!({
-                "name": room, "index": ri, "scans": room_scans[ri], "points_total": histograms[ri].counts.iter().sum::<u64>(),
-                "points_in_report": pts.len(), "cloud": file, "lo": lo, "span": span, "offset": layout[ri],
+                "name": room, "index": ri, "scans": room_scans[ri], "points_total": histogram.counts.iter().sum::<u64>(),
+                "points_in_report": pts.len(), "cloud": file, "lo": lo, "span": span,
                 "panorama": format!("img/panorama_{room}.png"), "ceiling": format!("img/ceiling_{room}.png"), "ceiling_view": ceiling,
-                "elements": els, "histogram": histograms[ri], "registration": reg,
+                "elements": els, "histogram": histogram, "registration": reg,
                 "scan_rows": scans_of.remove(room).unwrap_or_default(),
                 "lineage": lineage_parts(out, room, room_scans[ri].first().map(String::as_str).unwrap_or("")),
             }));
+            histograms.push(histogram);
         }
+
+        for (m, offset) in rooms_meta.iter_mut().zip(grid_layout(&boxes)) {
+            m["offset"] = json!(offset);
+        }
+        // The viewer's default range and the sensitivity's object: percentiles of every
+        // temperature of the run (from the histograms, interpolated within a bin).
+        let mut all = Histogram::new(t_range[0], t_range[1], HISTOGRAM_BINS);
+        for h in &histograms {
+            all.merge(h);
+        }
+        let palette_range = [0.01, 0.5, 0.99].map(|q| all.quantile(q).unwrap_or(t_range[0]) as f32);
 
         // The campaign's radiometric sensitivity at its own settings.
         let sensitivity = campaign.as_ref().and_then(|c| {
