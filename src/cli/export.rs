@@ -48,10 +48,7 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
         if !sel.scans.is_empty() || visible_only {
             return Err(crate::cli::Usage("--format ifc writes the elements of whole rooms: no --scan or --visible-only".into()).into());
         }
-        let report: serde_json::Value =
-            std::fs::read(out.join("run.json")).ok().and_then(|b| serde_json::from_slice(&b).ok()).ok_or_else(|| {
-                thermoflow::Error::input(out.join("run.json"), "missing or not JSON (is this the output directory of a run?)")
-            })?;
+        let report = thermoflow::output::read::run_json(&out)?;
         let campaign = report["campaign_name"].as_str().unwrap_or("").to_string();
         let e = thermoflow::tools::ifc::export_ifc(&out, &output, &sel.rooms, &campaign)?;
         if json {

@@ -44,6 +44,23 @@ pub fn read_raw16(path: &Path, expect: (u32, u32)) -> Result<RawImage> {
     }
 }
 
+/// Reads a TIR image of the expected size: a 16-bit PNG/TIFF of raw counts, or a FLIR
+/// radiometric JPEG (`.jpg`), whose raw image comes with the camera's embedded constants.
+pub fn read_tir(path: &Path, expect: (u32, u32)) -> Result<(RawImage, Option<crate::input::flir::FlirConstants>)> {
+    if path.extension().is_some_and(|e| e == "jpg") {
+        let f = crate::input::flir::read_flir_jpeg(path)?;
+        if (f.width, f.height) != expect {
+            return Err(Error::input(
+                path,
+                format!("raw image is {}×{} but the calibration says {}×{}", f.width, f.height, expect.0, expect.1),
+            ));
+        }
+        Ok((RawImage { width: f.width, height: f.height, data: f.raw }, Some(f.constants)))
+    } else {
+        Ok((read_raw16(path, expect)?, None))
+    }
+}
+
 /// Extensions of the RGB image, in the order looked for.
 pub const RGB_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 

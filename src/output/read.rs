@@ -31,3 +31,10 @@ pub fn partitions(dir: &Path, prefix: &str) -> Result<Vec<(String, std::path::Pa
     out.sort();
     Ok(out)
 }
+
+/// A run's `run.json`, errors naming the file.
+pub fn run_json(out: &Path) -> Result<serde_json::Value> {
+    let p = out.join("run.json");
+    let b = std::fs::read(&p).map_err(|e| Error::input(&p, format!("{e} (is this the output directory of a run?)")))?;
+    serde_json::from_slice(&b).map_err(|e| Error::input(&p, format!("not JSON: {e}")))
+}

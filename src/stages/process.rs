@@ -4,7 +4,7 @@ use crate::config::campaign::{find_file, read_pose, CameraSetup, Campaign, Dista
 use crate::config::params::{OccluderScope, Sampling, StageParams};
 use crate::error::{Error, Result};
 use crate::incremental::lineage::Recompute;
-use crate::input::images::{read_raw16, read_rgb};
+use crate::input::images::{read_rgb, read_tir};
 use crate::input::images::{RGB_EXTENSIONS, TIR_EXTENSIONS};
 use crate::input::lidar::read_lidar;
 use crate::input::points::LidarPoints;
@@ -252,19 +252,9 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         let tir_on = tir_on && (what.is_none_or(|r| r.tir) || edges || tir_path.as_ref().is_ok_and(is_jpg));
         let tir = if !tir_on {
             (Arc::new(RawImage { width: 0, height: 0, data: Vec::new() }), None)
-        } else if let Some(tir_path) = tir_path.as_ref().ok().filter(|p| is_jpg(p)) {
-            // A FLIR radiometric JPEG: raw counts plus the camera's embedded constants.
-            let f = crate::input::flir::read_flir_jpeg(tir_path)?;
-            let expect = size(&cal.tir);
-            if (f.width, f.height) != expect {
-                return Err(Error::input(
-                    tir_path,
-                    format!("raw image is {}×{} but the calibration says {}×{}", f.width, f.height, expect.0, expect.1),
-                ));
-            }
-            (Arc::new(RawImage { width: f.width, height: f.height, data: f.raw }), Some(f.constants))
         } else {
-            (Arc::new(read_raw16(&tir_path?, size(&cal.tir))?), None)
+            let (raw, embedded) = read_tir(&tir_path?, size(&cal.tir))?;
+            (Arc::new(raw), embedded)
         };
         Ok((pose, lidar, rgb, tir))
     };

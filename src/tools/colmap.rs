@@ -7,22 +7,16 @@
 //! with the model, so poses stay rigid. Keypoints, tracks, colours and errors are kept.
 use crate::error::{Error, Result};
 use crate::input::colmap::{Model, Point3D};
+use crate::tools::register::{fit_pairs, read_pairs, residuals_text, ControlPoint};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::Path;
-use thermoflow_operators::registration::{absolute_orientation, Similarity};
-
-/// A control point: name, model-frame position, site-frame position (metres).
-pub type ControlPoint = (String, [f64; 3], [f64; 3]);
+use thermoflow_operators::registration::Similarity;
 
 /// Reads `name,model_x,model_y,model_z,site_x,site_y,site_z` (columns found by name, `name`
 /// optional, `#` lines skipped).
 pub fn read_control(path: &Path) -> Result<Vec<ControlPoint>> {
-    let cols = ["model_x", "model_y", "model_z", "site_x", "site_y", "site_z"];
-    Ok(crate::tools::calibrate::read_csv_columns(path, &cols, "name")?
-        .into_iter()
-        .map(|(n, v)| (n, [v[0], v[1], v[2]], [v[3], v[4], v[5]]))
-        .collect())
+    read_pairs(path, "model", "site")
 }
 
 /// The fit of a model to its control points.
@@ -48,25 +42,14 @@ impl Alignment {
 
 /// Fits the similarity from the control points (at least 3, not collinear).
 pub fn fit(control: &Path) -> Result<Alignment> {
-    let pts = read_control(control)?;
-    let src: Vec<[f64; 3]> = pts.iter().map(|p| p.1).collect();
-    let dst: Vec<[f64; 3]> = pts.iter().map(|p| p.2).collect();
-    let sim = absolute_orientation(&src, &dst, true).map_err(|e| Error::input(control, e))?;
+    let (sim, rms_m, residuals) = fit_pairs(control, &read_control(control)?, true)?;
     if !(sim.scale.is_finite() && sim.scale > 0.0) {
         return Err(Error::input(
             control,
             format!("the fitted scale {} is not positive: are model and site columns swapped or mirrored?", sim.scale),
         ));
     }
-    let res = sim.residuals(&src, &dst);
-    let rms_m = (res.iter().map(|e| e * e).sum::<f64>() / res.len() as f64).sqrt();
-    Ok(Alignment {
-        scale: sim.scale,
-        rotation: sim.rotation,
-        translation: sim.translation,
-        rms_m,
-        residuals: pts.iter().map(|p| p.0.clone()).zip(res).collect(),
-    })
+    Ok(Alignment { scale: sim.scale, rotation: sim.rotation, translation: sim.translation, rms_m, residuals })
 }
 
 fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
@@ -136,13 +119,7 @@ pub fn write_text(model: &Model, dir: &Path) -> Result<()> {
 impl Alignment {
     /// A table for the terminal.
     pub fn text(&self) -> String {
-        let mut s = String::from("control point    residual_m\n");
-        for (n, r) in &self.residuals {
-            s += &format!("{n:<16} {r:.4}\n");
-        }
-        s +=
-            &format!("RMS {:.4} m over {} points, scale {:?} (site metres per model unit)\n", self.rms_m, self.residuals.len(), self.scale);
-        s
+        format!("{}, scale {:?} (site metres per model unit)\n", residuals_text(&self.residuals, self.rms_m), self.scale)
     }
 }
 

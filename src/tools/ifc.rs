@@ -110,13 +110,19 @@ pub(crate) fn room_heights(out: &Path, room: &str) -> Result<(f64, f64)> {
             z.extend(c.values().iter().copied().filter(|v| v.is_finite()));
         }
     }
-    if z.is_empty() {
-        return Err(Error::input(&dir, "the room has no points to tell its floor and ceiling from"));
-    }
+    heights(&mut z).ok_or_else(|| Error::input(&dir, "the room has no points to tell its floor and ceiling from"))
+}
+
+/// Floor and ceiling heights from a room's points' z (the 1st and 99th percentiles), None
+/// without points.
+pub(crate) fn heights(z: &mut [f64]) -> Option<(f64, f64)> {
     let n = z.len();
+    if n == 0 {
+        return None;
+    }
     let lo = *z.select_nth_unstable_by(n / 100, f64::total_cmp).1;
     let hi = *z.select_nth_unstable_by(n - 1 - n / 100, f64::total_cmp).1;
-    Ok((lo, hi))
+    Some((lo, hi))
 }
 
 /// The IFC entity of a class: its name and `PredefinedType` (and the `ObjectType` that a

@@ -295,24 +295,45 @@ pub fn render(out: &Path, dir: &Path, truth: Option<&Path>, only_room: Option<&s
             continue;
         }
         let pts = read_room(&rdir)?;
-        // The rig: the mean LiDAR origin of the room's scans.
-        let o: Vec<[f64; 3]> = poses.iter().filter(|p| p.0 == room).map(|p| [p.2[3], p.2[7], p.2[11]]).collect();
-        let n = o.len().max(1) as f64;
-        let origin = o.iter().fold([0.0; 3], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]);
-        let save = |img: &image::RgbImage, name: String| -> Result<PathBuf> {
-            let path = dir.join(name);
-            crate::output::sink::write_atomic(&path, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(&path, e)))?;
-            Ok(path)
-        };
-        written.push(save(&panorama(&pts.xyz, &pts.temp, origin, step_deg), format!("panorama_{room}.png"))?);
-        let in_room = |rows: &[ElementRow]| rows.iter().filter(|r| r.room == room).cloned().collect::<Vec<_>>();
-        let (img, view) = ceiling(&room, &pts.xyz, &pts.temp, &in_room(&detected_rows), &in_room(&truth_rows));
-        written.push(save(&img, format!("ceiling_{room}.png"))?);
-        let json = serde_json::to_vec_pretty(&view).map_err(|e| Error::Internal(e.to_string()))?;
-        let jpath = dir.join(format!("ceiling_{room}.json"));
-        crate::output::sink::write_atomic(&jpath, |f| std::io::Write::write_all(f, &json).map_err(|e| Error::output(&jpath, e)))?;
-        written.push(jpath);
+        written.extend(write_room(dir, &room, &pts.xyz, &pts.temp, rig_origin(&poses, &room), &detected_rows, &truth_rows, step_deg)?);
     }
+    Ok(written)
+}
+
+/// The rig of a room: the mean LiDAR origin of its scans (rows of the scans table).
+pub fn rig_origin(poses: &[(String, String, [f64; 16])], room: &str) -> [f64; 3] {
+    let o: Vec<[f64; 3]> = poses.iter().filter(|p| p.0 == room).map(|p| [p.2[3], p.2[7], p.2[11]]).collect();
+    let n = o.len().max(1) as f64;
+    o.iter().fold([0.0; 3], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n])
+}
+
+/// Writes one room's panorama, ceiling view and its marker JSON into `dir` from its points
+/// with a temperature (`detected`, `truth`: elements of every room; the room's are drawn).
+#[allow(clippy::too_many_arguments)]
+pub fn write_room(
+    dir: &Path,
+    room: &str,
+    xyz: &[[f64; 3]],
+    temp: &[f32],
+    origin: [f64; 3],
+    detected: &[ElementRow],
+    truth: &[ElementRow],
+    step_deg: f64,
+) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::output(dir, e))?;
+    let save = |img: &image::RgbImage, name: String| -> Result<PathBuf> {
+        let path = dir.join(name);
+        crate::output::sink::write_atomic(&path, |f| img.write_to(f, image::ImageFormat::Png).map_err(|e| Error::output(&path, e)))?;
+        Ok(path)
+    };
+    let mut written = vec![save(&panorama(xyz, temp, origin, step_deg), format!("panorama_{room}.png"))?];
+    let in_room = |rows: &[ElementRow]| rows.iter().filter(|r| r.room == room).cloned().collect::<Vec<_>>();
+    let (img, view) = ceiling(room, xyz, temp, &in_room(detected), &in_room(truth));
+    written.push(save(&img, format!("ceiling_{room}.png"))?);
+    let json = serde_json::to_vec_pretty(&view).map_err(|e| Error::Internal(e.to_string()))?;
+    let jpath = dir.join(format!("ceiling_{room}.json"));
+    crate::output::sink::write_atomic(&jpath, |f| std::io::Write::write_all(f, &json).map_err(|e| Error::output(&jpath, e)))?;
+    written.push(jpath);
     Ok(written)
 }
 

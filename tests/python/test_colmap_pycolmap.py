@@ -43,9 +43,7 @@ def reconstruction():
 
 @pytest.mark.parametrize("encoding", ["text", "binary"])
 def test_pycolmap_models_read_back_exactly(reconstruction, tmp_path, encoding):
-    d = tmp_path / encoding
-    d.mkdir()
-    (reconstruction.write_text if encoding == "text" else reconstruction.write_binary)(str(d))
+    d = written(reconstruction, tmp_path / encoding, encoding)
     got = json.loads(thermoflow("colmap", "inspect", d, "--json").stdout)
     assert got["encoding"] == encoding
     # pycolmap reads the files it wrote: thermoflow must agree with that, not with the
@@ -73,20 +71,23 @@ def test_pycolmap_models_read_back_exactly(reconstruction, tmp_path, encoding):
 
 
 def test_damaged_models_are_one_line_naming_the_file(reconstruction, tmp_path):
-    d = tmp_path / "bin"
-    d.mkdir()
-    reconstruction.write_binary(str(d))
+    d = written(reconstruction, tmp_path / "bin", "binary")
     data = (d / "images.bin").read_bytes()
     (d / "images.bin").write_bytes(data[: len(data) // 2])
     p = thermoflow("colmap", "inspect", d, check=False)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "images.bin" in p.stderr, p.stderr
-    t = tmp_path / "txt"
-    t.mkdir()
-    reconstruction.write_text(str(t))
+    t = written(reconstruction, tmp_path / "txt", "text")
     lines = (t / "cameras.txt").read_text().splitlines()
     (t / "cameras.txt").write_text("\n".join(l for l in lines if not l.startswith("2 ")) + "\n")
     p = thermoflow("colmap", "inspect", t, check=False)
     assert p.returncode == 2 and "images.txt" in p.stderr and "uses camera 2" in p.stderr, p.stderr
+
+
+def written(reconstruction, d, encoding):
+    """The reconstruction written into the new folder `d` as text or binary."""
+    d.mkdir()
+    (reconstruction.write_text if encoding == "text" else reconstruction.write_binary)(str(d))
+    return d
 
 
 def sim3(rng, scale):
@@ -106,9 +107,7 @@ def control_csv(path, rec, site_from_model, ids, noise_m, rng):
 
 def test_alignment_by_control_points_equals_pycolmaps_transform(reconstruction, tmp_path):
     rng = np.random.default_rng(5)
-    model = tmp_path / "model"
-    model.mkdir()
-    reconstruction.write_binary(str(model))
+    model = written(reconstruction, tmp_path / "model", "binary")
     rec = pycolmap.Reconstruction(str(model))
     site_from_model = sim3(rng, 0.37)
     # Four control points spread over the model, exact.
@@ -133,9 +132,7 @@ def test_alignment_by_control_points_equals_pycolmaps_transform(reconstruction, 
 
 def test_scale_from_four_noisy_control_points(reconstruction, tmp_path):
     rng = np.random.default_rng(8)
-    model = tmp_path / "model"
-    model.mkdir()
-    reconstruction.write_text(str(model))
+    model = written(reconstruction, tmp_path / "model", "text")
     rec = pycolmap.Reconstruction(str(model))
     # The model spans about 10 model units; a scale of 2.5 makes it about 25 m; control points
     # measured with 5 mm noise (a total station does better).
@@ -152,9 +149,7 @@ def test_scale_from_four_noisy_control_points(reconstruction, tmp_path):
 
 
 def test_degenerate_control_is_one_line(reconstruction, tmp_path):
-    model = tmp_path / "model"
-    model.mkdir()
-    reconstruction.write_text(str(model))
+    model = written(reconstruction, tmp_path / "model", "text")
     (tmp_path / "cp.csv").write_text("name,model_x,model_y,model_z,site_x,site_y,site_z\n"
                                      "a,0,0,0,0,0,0\nb,1,1,1,2,2,2\nc,2,2,2,4,4,4\n")
     p = thermoflow("colmap", "align", model, "--control", tmp_path / "cp.csv", "--out", tmp_path / "a", check=False)

@@ -11,8 +11,8 @@ pub mod cloud;
 
 use crate::config::campaign::{find_file, Campaign, Distance};
 use crate::error::{Error, Result};
-use crate::input::images::{read_raw16, TIR_EXTENSIONS};
-use crate::output::read::{column, partitions, read_batches};
+use crate::input::images::{read_tir, TIR_EXTENSIONS};
+use crate::output::read::{column, partitions, read_batches, run_json};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, UInt32Type, UInt8Type};
 use arrow_array::Array;
@@ -97,6 +97,11 @@ struct ScanRead {
     element_pixels: Vec<(u32, f32, f32)>,
     /// Ranges of a sample of the scan's TIR-visible points (the sensitivity's base distance).
     ranges: Vec<f32>,
+    /// Every point with a temperature: position and °C (the room's panorama and ceiling view).
+    warm_xyz: Vec<[f64; 3]>,
+    warm_t: Vec<f32>,
+    /// Every finite z (the room's floor and ceiling heights, for the elements' classes).
+    z: Vec<f64>,
 }
 
 fn f32s(path: &Path, b: &arrow_array::RecordBatch, name: &str) -> Result<Vec<Option<f32>>> {
@@ -121,6 +126,9 @@ fn read_scan(
         histogram: Histogram::new(t_range[0], t_range[1], HISTOGRAM_BINS),
         element_pixels: Vec::new(),
         ranges: Vec::new(),
+        warm_xyz: Vec::new(),
+        warm_t: Vec::new(),
+        z: Vec::new(),
     };
     for b in read_batches(path)? {
         let point =
@@ -149,7 +157,13 @@ fn read_scan(
         let (tir_u, tir_v) = (f32s(path, &b, "tir_u")?, f32s(path, &b, "tir_v")?);
         for i in 0..b.num_rows() {
             let p = point.value(i);
+            let xyz = [xyz[0].value(i), xyz[1].value(i), xyz[2].value(i)];
+            if xyz[2].is_finite() {
+                r.z.push(xyz[2]);
+            }
             if let Some(t) = temp[i] {
+                r.warm_xyz.push(xyz);
+                r.warm_t.push(t);
                 r.histogram.add(t as f64);
                 if i.is_multiple_of(16) {
                     r.ranges.extend(range[i]);
@@ -164,7 +178,6 @@ fn read_scan(
             if key >= threshold {
                 continue;
             }
-            let xyz = [xyz[0].value(i), xyz[1].value(i), xyz[2].value(i)];
             if !xyz.iter().all(|v| v.is_finite()) {
                 continue;
             }
@@ -228,14 +241,9 @@ fn thumbnail(
     let r = c.rooms.iter().find(|r| r.name == room).ok_or(format!("room {room} is not in the campaign"))?;
     let s = r.scans.iter().find(|s| s.scan == scan).ok_or(format!("scan {room}/{scan} is not in the campaign"))?;
     let path = find_file(&s.dir, "tir", &TIR_EXTENSIONS).map_err(|e| e.to_string())?;
-    let (w, h, raw) = if path.extension().is_some_and(|e| e == "jpg") {
-        let f = crate::input::flir::read_flir_jpeg(&path).map_err(|e| e.to_string())?;
-        (f.width, f.height, f.raw)
-    } else {
-        let size = (c.calibration.tir.camera.intrinsics.width, c.calibration.tir.camera.intrinsics.height);
-        let img = read_raw16(&path, size).map_err(|e| e.to_string())?;
-        (img.width, img.height, img.data)
-    };
+    let size = (c.calibration.tir.camera.intrinsics.width, c.calibration.tir.camera.intrinsics.height);
+    let (img, _) = read_tir(&path, size).map_err(|e| e.to_string())?;
+    let (w, h, raw) = (img.width, img.height, img.data);
     let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
     for &(u, v) in pixels {
         lo = [lo[0].min(u), lo[1].min(v)];
@@ -310,13 +318,6 @@ fn scan_rows(out: &Path) -> Result<HashMap<String, Vec<Value>>> {
         }
     }
     Ok(m)
-}
-
-/// The run's `run.json`.
-fn run_json(out: &Path) -> Result<Value> {
-    let p = out.join("run.json");
-    let b = std::fs::read(&p).map_err(|e| Error::input(&p, format!("{e} (is this the output directory of a run?)")))?;
-    serde_json::from_slice(&b).map_err(|e| Error::input(&p, format!("not JSON: {e}")))
 }
 
 /// The lineage parts of a room's first scan that name a calibration section, a pipeline
@@ -420,6 +421,16 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
         let mut in_report = 0u64;
         let run_registration = run["registration"].as_array().cloned().unwrap_or_default();
         let mut scans_of = scan_rows(out)?;
+        let poses = crate::tools::eval::read_scan_poses(out)?;
+        let detected: Vec<crate::tools::eval::ElementRow> = elements
+            .iter()
+            .map(|e| crate::tools::eval::ElementRow {
+                room: e.room.clone(),
+                element: e.element,
+                kind: e.kind.clone(),
+                centroid: e.centroid,
+            })
+            .collect();
         for (ri, (room, _)) in rooms.iter().enumerate() {
             let room_jobs: Vec<_> = jobs.iter().filter(|j| j.0 == ri).collect();
             progress(&format!("room {room}: reading {} scans", room_jobs.len()));
@@ -431,8 +442,15 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
                 .collect::<Result<_>>()?;
             let mut histogram = Histogram::new(t_range[0], t_range[1], HISTOGRAM_BINS);
             let mut pixels: BTreeMap<u32, PixelsByScan> = BTreeMap::new();
-            let mut pts = Vec::new();
+            let sum = |f: &dyn Fn(&ScanRead) -> usize| reads.iter().map(|(_, r)| f(r)).sum::<usize>();
+            let mut warm_xyz = Vec::with_capacity(sum(&|r| r.warm_xyz.len()));
+            let mut warm_t = Vec::with_capacity(sum(&|r| r.warm_t.len()));
+            let mut z = Vec::with_capacity(sum(&|r| r.z.len()));
+            let mut pts = Vec::with_capacity(sum(&|r| r.kept.len()));
             for (si, r) in reads {
+                warm_xyz.extend(r.warm_xyz);
+                warm_t.extend(r.warm_t);
+                z.extend(r.z);
                 histogram.merge(&r.histogram);
                 for (e, u, v) in r.element_pixels {
                     pixels.entry(e).or_default().entry(si).or_default().push((u, v));
@@ -450,15 +468,16 @@ pub fn report(out: &Path, dir: &Path, opts: &Options, progress: &dyn Fn(&str)) -
             bytes += write_file(&tmp.join(&file), format!("thermoflowCloud({ri},{},\"{b64}\");\n", pts.len()).as_bytes())?;
             in_report += pts.len() as u64;
             let img_dir = tmp.join("img");
-            for f in crate::tools::render::render(out, &img_dir, None, Some(room), 0.25)? {
+            let origin = crate::tools::render::rig_origin(&poses, room);
+            for f in crate::tools::render::write_room(&img_dir, room, &warm_xyz, &warm_t, origin, &detected, &[], 0.25)? {
                 bytes += std::fs::metadata(&f).map(|m| m.len()).unwrap_or(0);
             }
+            drop((warm_xyz, warm_t));
             let ceiling: Value = std::fs::read(img_dir.join(format!("ceiling_{room}.json")))
                 .ok()
                 .and_then(|b| serde_json::from_slice(&b).ok())
                 .unwrap_or(Value::Null);
-            let (floor, ceil) =
-                if elements.iter().any(|e| &e.room == room) { crate::tools::ifc::room_heights(out, room)? } else { (0.0, 0.0) };
+            let (floor, ceil) = crate::tools::ifc::heights(&mut z).unwrap_or((0.0, 0.0));
             let mut els = Vec::new();
             for e in elements.iter().filter(|e| &e.room == room) {
                 let class = thermoflow_operators::elements::classify(e.kind == "hot", e.lo, e.hi, e.centroid, floor, ceil).name();
