@@ -5,4 +5,5 @@
 
 pub mod rng;
 pub mod scene;
+pub mod sfm;
 pub mod synth;

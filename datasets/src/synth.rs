@@ -256,7 +256,7 @@ fn fmt_vec(v: &[f64]) -> String {
     format!("[{}]", v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", "))
 }
 
-fn calibration_toml(rig: &SynthRig) -> String {
+pub(crate) fn calibration_toml(rig: &SynthRig) -> String {
     let mut s = String::from("# Synthetic rig written by thermoflow synth\nformat_version = 1\n\n[rig]\n");
     let a = &rig.axes_raw;
     let _ = writeln!(
@@ -310,7 +310,7 @@ fn write_ply(path: &Path, xyz: &[[f32; 3]], intensity: &[f32], labels: &[i32]) -
     write_file(path, &b)
 }
 
-fn write_parquet(path: &Path, batch: RecordBatch) -> io::Result<()> {
+pub(crate) fn write_parquet(path: &Path, batch: RecordBatch) -> io::Result<()> {
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d)?;
     }
@@ -338,19 +338,19 @@ struct RenderedScan {
     tir: Vec<u16>,
 }
 
-struct ScanGeometry {
-    room_from_lidar: Transform<Room, Lidar>,
+pub(crate) struct ScanGeometry {
+    pub(crate) room_from_lidar: Transform<Room, Lidar>,
 }
 
 impl ScanGeometry {
-    fn camera_centre(&self, c: &SynthCamera) -> [f64; 3] {
+    pub(crate) fn camera_centre(&self, c: &SynthCamera) -> [f64; 3] {
         self.room_from_lidar.apply(c.camera_from_lidar.inverse().apply([0.0; 3]))
     }
-    fn ray_to_room(&self, c: &SynthCamera, ray_c: [f64; 3]) -> [f64; 3] {
+    pub(crate) fn ray_to_room(&self, c: &SynthCamera, ray_c: [f64; 3]) -> [f64; 3] {
         self.room_from_lidar.apply_vector(c.camera_from_lidar.inverse().apply_vector(ray_c))
     }
     /// True when the room point is inside the camera image and the camera sees it.
-    fn truly_visible(&self, scene: &Scene, c: &SynthCamera, p_room: [f64; 3]) -> bool {
+    pub(crate) fn truly_visible(&self, scene: &Scene, c: &SynthCamera, p_room: [f64; 3]) -> bool {
         let p_cam = c.camera_from_lidar.apply(self.room_from_lidar.inverse().apply(p_room));
         c.camera.project(p_cam).is_ok() && scene.sees(self.camera_centre(c), p_room, TRUTH_TOLERANCE_M)
     }
@@ -375,7 +375,7 @@ fn lidar_directions(n: usize, seed: u64) -> Vec<[f64; 3]> {
 }
 
 /// Ray casts every pixel of a camera: the hit and the unit ray direction (room frame).
-fn cast_pixels(scene: &Scene, geo: &ScanGeometry, cam: &SynthCamera) -> Vec<Option<(Hit, [f64; 3])>> {
+pub(crate) fn cast_pixels(scene: &Scene, geo: &ScanGeometry, cam: &SynthCamera) -> Vec<Option<(Hit, [f64; 3])>> {
     let (w, h) = (cam.camera.intrinsics.width as usize, cam.camera.intrinsics.height as usize);
     let centre = geo.camera_centre(cam);
     (0..w * h)
@@ -418,6 +418,74 @@ fn near_edge_mask(hits: &[Option<(Hit, [f64; 3])>], cam: &SynthCamera) -> Vec<bo
     mask
 }
 
+/// The RGB image of ray-cast pixels: albedo under a lamp at the ceiling's centre, with noise.
+pub(crate) fn shade_rgb(
+    scene: &Scene,
+    geo: &ScanGeometry,
+    rgb_cam: &SynthCamera,
+    rgb_hits: &[Option<(Hit, [f64; 3])>],
+    seed: u64,
+) -> Vec<u8> {
+    let lamp = [scene.dims[0] / 2.0, scene.dims[1] / 2.0, scene.dims[2] - 0.1];
+    let centre = geo.camera_centre(rgb_cam);
+    rgb_hits
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(i, hit)| {
+            let mut out = [0u8; 3];
+            if let Some((h, d)) = hit {
+                let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
+                let l = [lamp[0] - p[0], lamp[1] - p[1], lamp[2] - p[2]];
+                let ln = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt().max(1e-9);
+                let shade = 0.35 + 0.65 * ((h.normal[0] * l[0] + h.normal[1] * l[1] + h.normal[2] * l[2]) / ln).abs();
+                let c = scene.objects[h.object].material.colour;
+                for k in 0..3 {
+                    let v = 255.0 * c[k] * shade + RGB_NOISE * hash_normal(&[seed, i as u64, 10 + k as u64]);
+                    out[k] = v.round().clamp(0.0, 255.0) as u8;
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+/// The TIR raw counts of ray-cast pixels: inverse two-path Planck at the true distance, the
+/// surface's emissivity and the room's reflected temperature, plus noise of `netd_mk`.
+pub(crate) fn tir_counts(
+    scene: &Scene,
+    radiometry: &Radiometry,
+    geo: &ScanGeometry,
+    tir_cam: &SynthCamera,
+    tir_hits: &[Option<(Hit, [f64; 3])>],
+    seed: u64,
+    netd_mk: f64,
+) -> Vec<u16> {
+    let centre = geo.camera_centre(tir_cam);
+    let thermal = |emissivity: f64| ThermalScene {
+        emissivity,
+        reflected: Celsius(scene.reflected_temp_c).into(),
+        atmosphere: Celsius(scene.reflected_temp_c).into(),
+        relative_humidity: scene.relative_humidity,
+    };
+    tir_hits
+        .par_iter()
+        .enumerate()
+        .map(|(i, hit)| {
+            let Some((h, d)) = hit else { return 0 };
+            let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
+            let m = &scene.objects[h.object].material;
+            let t: Kelvin = Celsius(m.temperature.at(p)).into();
+            let sc = thermal(m.emissivity);
+            let raw = radiometry.temperature_to_raw(t, h.t, &sc).unwrap_or(0.0);
+            // Noise of `netd_mk` expressed in counts at this pixel's temperature.
+            let counts_per_k = radiometry.temperature_to_raw(Kelvin(t.0 + 0.5), h.t, &sc).unwrap_or(raw)
+                - radiometry.temperature_to_raw(Kelvin(t.0 - 0.5), h.t, &sc).unwrap_or(raw);
+            let noise = netd_mk * 1e-3 * counts_per_k * hash_normal(&[seed, i as u64, 20]);
+            (raw + noise).round().clamp(0.0, 65535.0) as u16
+        })
+        .collect()
+}
+
 fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usize, seed: u64, netd_mk: f64) -> RenderedScan {
     let origin = geo.room_from_lidar.apply([0.0; 3]);
     let dirs = lidar_directions(n_points, seed);
@@ -457,55 +525,12 @@ fn render_scan(scene: &Scene, rig: &SynthRig, geo: &ScanGeometry, n_points: usiz
             }
         })
         .collect();
-    let lamp = [scene.dims[0] / 2.0, scene.dims[1] / 2.0, scene.dims[2] - 0.1];
     let rgb_cam = &rig.rgb;
     let rgb_hits = cast_pixels(scene, geo, rgb_cam);
-    let centre = geo.camera_centre(rgb_cam);
-    let rgb: Vec<u8> = rgb_hits
-        .par_iter()
-        .enumerate()
-        .flat_map_iter(|(i, hit)| {
-            let mut out = [0u8; 3];
-            if let Some((h, d)) = hit {
-                let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
-                let l = [lamp[0] - p[0], lamp[1] - p[1], lamp[2] - p[2]];
-                let ln = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt().max(1e-9);
-                let shade = 0.35 + 0.65 * ((h.normal[0] * l[0] + h.normal[1] * l[1] + h.normal[2] * l[2]) / ln).abs();
-                let c = scene.objects[h.object].material.colour;
-                for k in 0..3 {
-                    let v = 255.0 * c[k] * shade + RGB_NOISE * hash_normal(&[seed, i as u64, 10 + k as u64]);
-                    out[k] = v.round().clamp(0.0, 255.0) as u8;
-                }
-            }
-            out
-        })
-        .collect();
+    let rgb = shade_rgb(scene, geo, rgb_cam, &rgb_hits, seed);
     let tir_cam = &rig.tir;
     let tir_hits = cast_pixels(scene, geo, tir_cam);
-    let centre = geo.camera_centre(tir_cam);
-    let thermal = |emissivity: f64| ThermalScene {
-        emissivity,
-        reflected: Celsius(scene.reflected_temp_c).into(),
-        atmosphere: Celsius(scene.reflected_temp_c).into(),
-        relative_humidity: scene.relative_humidity,
-    };
-    let tir: Vec<u16> = tir_hits
-        .par_iter()
-        .enumerate()
-        .map(|(i, hit)| {
-            let Some((h, d)) = hit else { return 0 };
-            let p = [centre[0] + d[0] * h.t, centre[1] + d[1] * h.t, centre[2] + d[2] * h.t];
-            let m = &scene.objects[h.object].material;
-            let t: Kelvin = Celsius(m.temperature.at(p)).into();
-            let sc = thermal(m.emissivity);
-            let raw = rig.radiometry.temperature_to_raw(t, h.t, &sc).unwrap_or(0.0);
-            // Noise of `netd_mk` expressed in counts at this pixel's temperature.
-            let counts_per_k = rig.radiometry.temperature_to_raw(Kelvin(t.0 + 0.5), h.t, &sc).unwrap_or(raw)
-                - rig.radiometry.temperature_to_raw(Kelvin(t.0 - 0.5), h.t, &sc).unwrap_or(raw);
-            let noise = netd_mk * 1e-3 * counts_per_k * hash_normal(&[seed, i as u64, 20]);
-            (raw + noise).round().clamp(0.0, 65535.0) as u16
-        })
-        .collect();
+    let tir = tir_counts(scene, &rig.radiometry, geo, tir_cam, &tir_hits, seed, netd_mk);
     let rgb_edges = near_edge_mask(&rgb_hits, rgb_cam);
     let tir_edges = near_edge_mask(&tir_hits, tir_cam);
     let near = |mask: &[bool], c: &SynthCamera, p_room: [f64; 3]| {
@@ -756,7 +781,7 @@ impl Scene {
         false
     }
 
-    fn inside_solid(&self, p: [f64; 3]) -> bool {
+    pub(crate) fn inside_solid(&self, p: [f64; 3]) -> bool {
         use crate::scene::Shape;
         let [w, d, h] = self.dims;
         if p[0] < 0.0 || p[1] < 0.0 || p[2] < 0.0 || p[0] > w || p[1] > d || p[2] > h {

@@ -13,6 +13,53 @@ enum Source {
     /// An E57 file (ASTM E2807): each point cloud a scan placed by its pose, each cloud's
     /// pinhole image its RGB view with the camera it was taken with.
     E57(E57Args),
+    /// An image-based capture: a COLMAP reconstruction of the digital photos, the thermal
+    /// images paired with them and the pair's calibration, as a new room (each view a scan).
+    Colmap(ColmapArgs),
+}
+
+#[derive(clap::Args)]
+struct ColmapArgs {
+    /// The capture folder: sparse/ (or sparse/0/) with the COLMAP model, images/, thermal/,
+    /// calibration.toml, and optionally control.csv, fused.ply (+ fused.ply.vis), room.toml;
+    /// each can be given elsewhere with the options below.
+    capture: PathBuf,
+    /// The campaign to add the room to (created when it does not exist).
+    #[arg(long)]
+    campaign: PathBuf,
+    /// The room to create.
+    #[arg(long)]
+    room: String,
+    /// The COLMAP sparse model folder (text or binary).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// The digital images.
+    #[arg(long)]
+    images: Option<PathBuf>,
+    /// The thermal images (paired by file stem unless --pairs).
+    #[arg(long)]
+    thermal: Option<PathBuf>,
+    /// CSV `image,thermal` of file names, for pairs whose names differ.
+    #[arg(long)]
+    pairs: Option<PathBuf>,
+    /// calibration.toml of the pair: [cameras.tir] relative to the digital camera, radiometry.
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// Control points `name,model_x,model_y,model_z,site_x,site_y,site_z`.
+    #[arg(long)]
+    control: Option<PathBuf>,
+    /// Ignore the capture's control.csv (the tables stay in COLMAP's scale, and say so).
+    #[arg(long, conflicts_with = "control")]
+    no_control: bool,
+    /// Dense points (COLMAP's fused.ply; its .vis beside it gives each point's views).
+    #[arg(long)]
+    dense: Option<PathBuf>,
+    /// Use the sparse model's points even where a fused.ply is there.
+    #[arg(long, conflicts_with = "dense")]
+    sparse: bool,
+    /// Print what was written as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -36,7 +83,10 @@ struct E57Args {
 }
 
 pub fn exec(args: Args) -> anyhow::Result<()> {
-    let Source::E57(a) = args.format;
+    let a = match args.format {
+        Source::E57(a) => a,
+        Source::Colmap(c) => return exec_colmap(c),
+    };
     let bar = indicatif::ProgressBar::new(0).with_style(
         indicatif::ProgressStyle::with_template("importing {bar:30} {pos}/{len} point clouds")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -62,6 +112,82 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
         rgb
     );
     for s in &r.skipped_images {
+        println!("left out: {s}");
+    }
+    Ok(())
+}
+
+/// The capture's file or folder `name`, when it is there.
+fn in_capture(capture: &std::path::Path, names: &[&str]) -> Option<PathBuf> {
+    names.iter().map(|n| capture.join(n)).find(|p| p.exists())
+}
+
+fn exec_colmap(a: ColmapArgs) -> anyhow::Result<()> {
+    use thermoflow::tools::import_colmap::{import_colmap, ColmapImport};
+    let c = &a.capture;
+    let need = |given: &Option<PathBuf>, names: &[&str], what: &str| -> anyhow::Result<PathBuf> {
+        given
+            .clone()
+            .or_else(|| in_capture(c, names))
+            .ok_or_else(|| anyhow::anyhow!("{}: no {what} (looked for {}; or give it with an option)", c.display(), names.join(", ")))
+    };
+    let model = match &a.model {
+        Some(m) => m.clone(),
+        None => ["sparse/0", "sparse", "."]
+            .iter()
+            .map(|n| c.join(n))
+            .find(|p| p.join("cameras.txt").is_file() || p.join("cameras.bin").is_file())
+            .ok_or_else(|| {
+                anyhow::anyhow!("{}: no COLMAP model in sparse/0, sparse or the folder itself (or give --model)", c.display())
+            })?,
+    };
+    let images = need(&a.images, &["images"], "digital images folder")?;
+    let thermal = need(&a.thermal, &["thermal"], "thermal images folder")?;
+    let calibration = need(&a.calibration, &["calibration.toml"], "pair calibration")?;
+    let control = if a.no_control { None } else { a.control.clone().or_else(|| in_capture(c, &["control.csv"])) };
+    let dense = if a.sparse { None } else { a.dense.clone().or_else(|| in_capture(c, &["fused.ply", "dense/fused.ply"])) };
+    let room_toml = in_capture(c, &["room.toml"]);
+    let opts = ColmapImport {
+        model: &model,
+        images: &images,
+        thermal: &thermal,
+        pairs: a.pairs.as_deref(),
+        calibration: &calibration,
+        control: control.as_deref(),
+        dense: dense.as_deref(),
+        room_toml: room_toml.as_deref(),
+        campaign: &a.campaign,
+        room: &a.room,
+    };
+    let bar = indicatif::ProgressBar::new(0).with_style(
+        indicatif::ProgressStyle::with_template("importing {bar:30} {pos}/{len} views")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let progress = |_: &str, done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    };
+    let r = import_colmap(&opts, &progress)?;
+    bar.finish_and_clear();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!(
+        "wrote room {} of {}: {} views, {} {} points ({} held by no view, left out), {:.2} s",
+        r.room,
+        r.campaign.display(),
+        r.views.len(),
+        r.points,
+        if r.dense { "dense" } else { "sparse" },
+        r.dropped_points,
+        r.seconds
+    );
+    match &r.alignment {
+        Some(al) => print!("control points: {}", al.text()),
+        None => println!("warning: no control points: the room stays in COLMAP's arbitrary scale and frame (not metres)"),
+    }
+    for s in &r.skipped {
         println!("left out: {s}");
     }
     Ok(())

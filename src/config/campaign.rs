@@ -78,6 +78,25 @@ struct RoomFile {
     #[serde(default)]
     thermal: ThermalFile,
     station: Option<StationFile>,
+    sfm: Option<SfmInfo>,
+}
+
+/// room.toml's `[sfm]`: the room is an image-based reconstruction (`thermoflow import colmap`).
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SfmInfo {
+    /// The COLMAP model it came from.
+    pub model: String,
+    /// "metric" (brought to metres by control points) or "arbitrary" (COLMAP's own scale).
+    pub scale: String,
+    /// Views imported.
+    pub views: u64,
+    /// Points imported.
+    pub points: u64,
+    /// RMS of the control points' residuals, metres.
+    pub control_rms_m: Option<f64>,
+    /// Site metres per model unit.
+    pub model_scale: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -490,6 +509,8 @@ pub struct RoomInfo {
     pub room_from_world: Transform<Room, World>,
     /// Scans in lexicographic order.
     pub scans: Vec<ScanRef>,
+    /// The image-based reconstruction the room was imported from, if it was.
+    pub sfm: Option<SfmInfo>,
 }
 
 /// A whole campaign, validated.
@@ -555,12 +576,17 @@ impl Campaign {
         let mut rooms = Vec::new();
         for (name, dir) in sorted_dirs(&rooms_dir)? {
             let rpath = dir.join("room.toml");
-            let (thermal_file, station) = if rpath.is_file() {
+            let (thermal_file, station, sfm) = if rpath.is_file() {
                 let rf: RoomFile = read_toml(&rpath)?;
-                (merge_thermal(&cf.thermal, &rf.thermal), rf.station)
+                (merge_thermal(&cf.thermal, &rf.thermal), rf.station, rf.sfm)
             } else {
-                (cf.thermal.clone(), None)
+                (cf.thermal.clone(), None, None)
             };
+            if let Some(s) = &sfm {
+                if s.scale != "metric" && s.scale != "arbitrary" {
+                    return Err(Error::input(&rpath, format!("sfm.scale '{}' is neither \"metric\" nor \"arbitrary\"", s.scale)));
+                }
+            }
             let thermal = resolve_thermal(if rpath.is_file() { &rpath } else { &cpath }, &thermal_file)?;
             let room_from_world = match station {
                 None => Transform::identity(),
@@ -573,7 +599,7 @@ impl Campaign {
             } else {
                 Vec::new()
             };
-            rooms.push(RoomInfo { name, thermal, room_from_world, scans });
+            rooms.push(RoomInfo { name, thermal, room_from_world, scans, sfm });
         }
         if rooms.is_empty() {
             return Err(Error::input(&rooms_dir, "no rooms found"));

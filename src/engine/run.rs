@@ -68,6 +68,19 @@ pub struct RunReport {
     /// Per room registered from its scans by encoder errors: what the registration found
     /// (docs/registration.md).
     pub registration: Vec<crate::stages::head::RegistrationReport>,
+    /// Rooms imported from an image-based reconstruction (room.toml's `[sfm]`): where from,
+    /// and whether their coordinates are metres ("metric") or COLMAP's arbitrary scale.
+    pub image_based: Vec<ImageBasedRoom>,
+}
+
+/// An image-based room of the run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ImageBasedRoom {
+    /// Room.
+    pub room: String,
+    /// What room.toml's `[sfm]` says.
+    #[serde(flatten)]
+    pub sfm: crate::config::campaign::SfmInfo,
 }
 
 /// Run-level counts.
@@ -533,6 +546,7 @@ pub(crate) fn finish(
         counts: Counts { rooms: campaign.rooms.len() as u64, scans: n_scans, ..Default::default() },
         skipped: Vec::new(),
         registration: ctx.registration.clone(),
+        image_based: campaign.rooms.iter().filter_map(|r| r.sfm.clone().map(|sfm| ImageBasedRoom { room: r.name.clone(), sfm })).collect(),
     };
     if !opts.layout.is_leader() {
         report.end_time = rfc3339(SystemTime::now());
@@ -663,6 +677,20 @@ impl RunReport {
         s += &format!("  scans        {} processed{current}, {} skipped\n", c.scans_processed, c.scans_skipped);
         for k in &self.skipped {
             s += &format!("    skipped {}/{}: {}\n", k.room, k.scan, k.error);
+        }
+        for r in &self.image_based {
+            s += &match r.sfm.scale.as_str() {
+                "metric" => format!(
+                    "  room {}     image-based ({} views), in metres from control points (RMS {:.4} m)\n",
+                    r.room,
+                    r.sfm.views,
+                    r.sfm.control_rms_m.unwrap_or(f64::NAN)
+                ),
+                _ => format!(
+                    "  warning: room {} is an image-based reconstruction without control points: its coordinates are in COLMAP's arbitrary scale, not metres, and the depth tolerances (metres) do not mean what they say\n",
+                    r.room
+                ),
+            };
         }
         s += &format!(
             "  time         {:.2} s, {:.0} points/s, {} worker{}{}",

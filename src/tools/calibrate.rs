@@ -559,35 +559,43 @@ pub fn read_colmap(path: &Path, camera_id: Option<u32>) -> Result<ImportedCamera
         Some(id) => cameras.get(&id).ok_or_else(|| Error::input(path, format!("no camera {id}")))?,
         None => cameras.values().next().ok_or_else(|| Error::input(path, "no camera"))?,
     };
-    let p = &c.params;
-    let (fx, fy, cx, cy, distortion, name) = match c.model {
-        "SIMPLE_PINHOLE" => (p[0], p[0], p[1], p[2], vec![], "pinhole"),
-        "PINHOLE" => (p[0], p[1], p[2], p[3], vec![], "pinhole"),
-        "SIMPLE_RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], 0.0, 0.0, 0.0], "brown-conrady"),
-        "RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], p[4], 0.0, 0.0], "brown-conrady"),
-        "OPENCV" | "FULL_OPENCV" => (p[0], p[1], p[2], p[3], p[4..].to_vec(), "brown-conrady"),
-        "OPENCV_FISHEYE" => (p[0], p[1], p[2], p[3], p[4..].to_vec(), "kannala-brandt"),
-        other => {
-            return Err(Error::input(
-                path,
-                format!(
-                    "camera {}: model {other} has no counterpart among thermoflow's lenses (pinhole, brown-conrady, kannala-brandt)",
-                    c.id
-                ),
-            ))
-        }
-    };
-    let size = |v: u64| u32::try_from(v).map_err(|_| Error::input(path, format!("camera {}: image size {v} too large", c.id)));
-    Ok(ImportedCamera {
-        model: name.into(),
-        width: size(c.width)?,
-        height: size(c.height)?,
-        fx,
-        fy,
-        cx: cx - 0.5,
-        cy: cy - 0.5,
-        distortion,
-    })
+    ImportedCamera::from_colmap(c, path)
+}
+
+impl ImportedCamera {
+    /// The camera of a COLMAP model in thermoflow's terms (cx, cy shifted by −0.5); `path`
+    /// names the file in errors.
+    pub fn from_colmap(c: &crate::input::colmap::Camera, path: &Path) -> Result<Self> {
+        let p = &c.params;
+        let (fx, fy, cx, cy, distortion, name) = match c.model {
+            "SIMPLE_PINHOLE" => (p[0], p[0], p[1], p[2], vec![], "pinhole"),
+            "PINHOLE" => (p[0], p[1], p[2], p[3], vec![], "pinhole"),
+            "SIMPLE_RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], 0.0, 0.0, 0.0], "brown-conrady"),
+            "RADIAL" => (p[0], p[0], p[1], p[2], vec![p[3], p[4], 0.0, 0.0], "brown-conrady"),
+            "OPENCV" | "FULL_OPENCV" => (p[0], p[1], p[2], p[3], p[4..].to_vec(), "brown-conrady"),
+            "OPENCV_FISHEYE" => (p[0], p[1], p[2], p[3], p[4..].to_vec(), "kannala-brandt"),
+            other => {
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "camera {}: model {other} has no counterpart among thermoflow's lenses (pinhole, brown-conrady, kannala-brandt)",
+                        c.id
+                    ),
+                ))
+            }
+        };
+        let size = |v: u64| u32::try_from(v).map_err(|_| Error::input(path, format!("camera {}: image size {v} too large", c.id)));
+        Ok(ImportedCamera {
+            model: name.into(),
+            width: size(c.width)?,
+            height: size(c.height)?,
+            fx,
+            fy,
+            cx: cx - 0.5,
+            cy: cy - 0.5,
+            distortion,
+        })
+    }
 }
 
 impl ImportedCamera {

@@ -60,6 +60,24 @@ pub struct EvalReport {
     pub overlap_ratio: BTreeMap<String, f64>,
     /// Element recognition against ground_truth/elements.csv.
     pub elements: ElementMetrics,
+    /// Image-based truths (a `tir_views` column): how many points some thermal view truly
+    /// sees, and how many of those got a temperature.
+    pub thermal_coverage: Option<ThermalCoverage>,
+}
+
+/// Thermal view coverage of an image-based campaign.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ThermalCoverage {
+    /// Points.
+    pub points: u64,
+    /// Points at least one thermal view truly sees.
+    pub seen: u64,
+    /// Of those, points with a temperature.
+    pub seen_with_temperature: u64,
+    /// seen_with_temperature / seen.
+    pub share: f64,
+    /// Mean number of thermal views that truly see a seen point.
+    pub mean_views: f64,
 }
 
 /// Element detection figures: a detection matches a true element of the same room and kind
@@ -211,6 +229,7 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
     let (mut abs_sum, mut n_temp) = (0.0f64, 0u64);
     let mut by_label: BTreeMap<i32, (f64, u64)> = BTreeMap::new();
     let mut clouds: BTreeMap<String, Vec<[f64; 3]>> = BTreeMap::new();
+    let mut coverage: Option<ThermalCoverage> = None;
     for (room, rdir) in partitions(&out.join("points"), "room=")? {
         for (scan, sdir) in partitions(&rdir, "scan=")? {
             let ours_path = sdir.join("part-0.parquet");
@@ -220,7 +239,17 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
             let mut t_temp = Vec::new();
             let (mut t_rgb, mut t_tir) = (Vec::new(), Vec::new());
             let (mut e_rgb, mut e_tir) = (Vec::new(), Vec::new());
+            let mut t_views: Vec<u32> = Vec::new();
             for b in &theirs {
+                if let Some(c) = b.column_by_name("tir_views") {
+                    t_views.extend(
+                        c.as_primitive_opt::<UInt32Type>()
+                            .ok_or_else(|| Error::input(&truth_path, "tir_views is not uint32"))?
+                            .values()
+                            .iter()
+                            .copied(),
+                    );
+                }
                 t_temp.extend(column(&truth_path, b, "temperature_c")?.as_primitive::<Float32Type>().values().iter().copied());
                 t_rgb.extend(column(&truth_path, b, "rgb_visible")?.as_boolean().iter().map(|v| v.unwrap_or(false)));
                 t_tir.extend(column(&truth_path, b, "tir_visible")?.as_boolean().iter().map(|v| v.unwrap_or(false)));
@@ -257,6 +286,15 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
                     if have_edges && e_tir[p] {
                         tir_edge.add(tv.value(i), t_tir[p]);
                     }
+                    if let Some(&v) = t_views.get(p) {
+                        let c = coverage.get_or_insert_with(ThermalCoverage::default);
+                        c.points += 1;
+                        if v > 0 {
+                            c.seen += 1;
+                            c.mean_views += v as f64;
+                            c.seen_with_temperature += u64::from(temp.is_valid(i));
+                        }
+                    }
                     if temp.is_valid(i) {
                         let e = (temp.value(i) as f64 - t_temp[p] as f64).abs();
                         abs_sum += e;
@@ -279,6 +317,11 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
         report.tir_visibility_near_edges = Some(tir_edge.into());
     }
     report.temperature_points = n_temp;
+    report.thermal_coverage = coverage.map(|c| ThermalCoverage {
+        share: c.seen_with_temperature as f64 / c.seen.max(1) as f64,
+        mean_views: c.mean_views / c.seen.max(1) as f64,
+        ..c
+    });
     report.temperature_mae_k = abs_sum / n_temp.max(1) as f64;
     report.temperature_mae_k_by_label = by_label.into_iter().map(|(k, (s, n))| (k, s / n.max(1) as f64)).collect();
     // Poses.
@@ -304,11 +347,15 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
     }
     report.mrre_deg = rre / n_pose.max(1) as f64;
     report.mrte_m = rte / n_pose.max(1) as f64;
-    // Overlap ratio against the reference ("TLS") cloud.
+    // Overlap ratio against the reference ("TLS") cloud (image-based truths have none).
+    let truth_has_no_reference = !gt.join("reference").is_dir();
     let mut hits = [0.0f64; 3];
     let mut n_ref = 0usize;
     for (room, cloud) in &clouds {
         let ref_path = gt.join("reference").join(format!("room={room}")).join("part-0.parquet");
+        if !ref_path.is_file() && truth_has_no_reference {
+            continue;
+        }
         let mut reference = Vec::new();
         for b in read_batches(&ref_path)? {
             let c: Vec<_> =
@@ -321,7 +368,9 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
         }
         n_ref += reference.len();
     }
-    report.overlap_ratio = OVERLAP_LAMBDAS_M.iter().zip(hits).map(|(l, h)| (format!("{l:.2}"), h / n_ref.max(1) as f64)).collect();
+    if n_ref > 0 {
+        report.overlap_ratio = OVERLAP_LAMBDAS_M.iter().zip(hits).map(|(l, h)| (format!("{l:.2}"), h / n_ref as f64)).collect();
+    }
     // Elements: only the rooms this run processed.
     let detected = read_detected(out)?;
     let truth_elements: Vec<ElementRow> =
@@ -351,10 +400,20 @@ impl EvalReport {
             s += &format!("    label {l:>2}: {m:.4} K\n");
         }
         s += &format!("  poses           mRRE {:.4}°, mRTE {:.4} m\n", self.mrre_deg, self.mrte_m);
-        s += &format!(
-            "  overlap ratio   {}",
-            self.overlap_ratio.iter().map(|(k, v)| format!("OR({k}) = {v:.3}")).collect::<Vec<_>>().join(", ")
-        );
+        if self.overlap_ratio.is_empty() {
+            s += "  overlap ratio   (no reference cloud in the truth)";
+        } else {
+            s += &format!(
+                "  overlap ratio   {}",
+                self.overlap_ratio.iter().map(|(k, v)| format!("OR({k}) = {v:.3}")).collect::<Vec<_>>().join(", ")
+            );
+        }
+        if let Some(c) = &self.thermal_coverage {
+            s += &format!(
+                "\n  thermal views   {} of {} points seen by ≥ 1 thermal view ({:.2} views each), {:.4} of them with a temperature",
+                c.seen, c.points, c.mean_views, c.share
+            );
+        }
         let e = &self.elements;
         s += &format!(
             "\n  elements        precision {:.3}, recall {:.3}, centroid RMSE {:.3} m ({} detected, {} true, {} matched)",

@@ -226,7 +226,7 @@ fn same_camera(a: &ImportedCamera, b: &ImportedCamera) -> bool {
 
 /// Writes points as binary little-endian PLY: doubles x y z, float intensity and int label
 /// when present.
-fn write_lidar_ply(path: &Path, points: &LidarPoints, source: &str) -> Result<()> {
+pub(crate) fn write_lidar_ply(path: &Path, points: &LidarPoints, source: &str) -> Result<()> {
     let f = std::fs::File::create(path).map_err(|e| Error::output(path, e))?;
     let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
     let mut header = format!(
@@ -257,7 +257,7 @@ fn write_lidar_ply(path: &Path, points: &LidarPoints, source: &str) -> Result<()
     w.write_all(&buf).and_then(|_| w.flush()).map_err(|e| Error::output(path, e))
 }
 
-fn write_text(path: &Path, text: &str) -> Result<()> {
+pub(crate) fn write_text(path: &Path, text: &str) -> Result<()> {
     std::fs::write(path, text).map_err(|e| Error::output(path, e))
 }
 

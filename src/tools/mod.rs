@@ -8,6 +8,7 @@ pub mod eval;
 pub mod export;
 pub mod ifc;
 pub mod import;
+pub mod import_colmap;
 pub mod plan;
 pub mod register;
 pub mod render;
