@@ -12,6 +12,7 @@
 //! CAPTURE/calibration.toml                               the pair (TIR relative to the digital camera)
 //! CAPTURE/control.csv                                    4 control points, model and site (room) frame
 //! CAPTURE/room.toml                                      the room's [thermal] scene settings
+//! CAPTURE/model_frame.toml                               synthetic only: the model frame's similarity
 //! ```
 //!
 //! The model is in an arbitrary frame and scale (as structure from motion leaves it):
@@ -319,6 +320,16 @@ pub fn write_capture(dir: &Path, cfg: &SfmConfig, room_index: usize) -> io::Resu
         [v.x, v.y, v.z]
     };
     write_model(dir, cfg, &rig, &geos, &names, &dense, &to_model, scale, &frame_rot, &frame_t, room_seed)?;
+    // The model frame, for checks of the control-point fit (a real capture has no such file).
+    let m = frame_rot.matrix();
+    write_file(
+        &dir.join("model_frame.toml"),
+        format!(
+            "# synthetic only: X_model = scale · rotation · X_room + translation\nscale = {scale:?}\nrotation = [[{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}], [{:?}, {:?}, {:?}]]\ntranslation = [{:?}, {:?}, {:?}]\n",
+            m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)], frame_t.x, frame_t.y, frame_t.z
+        )
+        .as_bytes(),
+    )?;
     write_dense(dir, &dense, &to_model)?;
     // Control points: dense points near the room's four vertical edges, at four heights, the
     // site coordinates exact (a total station), the model ones as triangulated (with noise).

@@ -110,6 +110,40 @@ pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
         .collect()
 }
 
+/// Area weights from the points themselves, for points no scanner footprint describes (an
+/// image-based reconstruction's, sampled as densely as its views happened to overlap): the
+/// element's occupied cells of side `cell_m` each count once, shared among their points.
+/// With cells no smaller than the largest gap between neighbouring points (the clustering
+/// radius), a thin pipe and a panel alike are weighted by the extent they cover, not by how
+/// often they were sampled.
+///
+/// ```
+/// use thermoflow_operators::elements::{density_weights, Sample};
+/// // A 1 m strip along x, its first half sampled four times as densely.
+/// let mut samples = Vec::new();
+/// for i in 0..1000 {
+///     let x = i as f64 * 0.001;
+///     if x < 0.5 || i % 4 == 0 {
+///         for j in 0..10 {
+///             let y = j as f64 * if x < 0.5 { 0.0025 } else { 0.01 };
+///             samples.push(Sample { position: [x, y, 0.0], temperature_c: 20.0, scan: 0, origin: [0.0; 3], spacing_rad: 0.0 });
+///         }
+///     }
+/// }
+/// let w = density_weights(&samples, 0.04);
+/// let cx = samples.iter().zip(&w).map(|(s, w)| s.position[0] * w).sum::<f64>() / w.iter().sum::<f64>();
+/// let plain = samples.iter().map(|s| s.position[0]).sum::<f64>() / samples.len() as f64;
+/// assert!(plain < 0.4 && (cx - 0.5).abs() < 0.02, "{cx} {plain}");
+/// ```
+pub fn density_weights(samples: &[Sample], cell_m: f64) -> Vec<f64> {
+    let cell = |p: &[f64; 3]| p.map(|c| crate::floor_f64(c / cell_m) as i64);
+    let mut counts: std::collections::HashMap<[i64; 3], u32> = std::collections::HashMap::new();
+    for s in samples {
+        *counts.entry(cell(&s.position)).or_default() += 1;
+    }
+    samples.iter().map(|s| 1.0 / counts[&cell(&s.position)] as f64).collect()
+}
+
 /// A sample's ray from its scan's origin, its range and its footprint side (range × spacing).
 fn footprint(s: &Sample) -> ([f64; 3], f64, f64) {
     let p = s.position;

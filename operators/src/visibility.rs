@@ -413,6 +413,7 @@ impl Corner {
 
 /// Nearest surface depth per depth-buffer pixel, with the depth change per pixel of the
 /// surface that wrote it.
+#[derive(Debug, Clone)]
 struct DepthBuffer {
     width: i64,
     height: i64,
@@ -790,7 +791,8 @@ pub struct SurfacePart {
 
 impl SurfacePart {
     /// The part of `points` (another scan's, in its LiDAR frame, mapped by `lidar_from_other`
-    /// into this scan's) that lies outside `fov` and near `frustum` (if given; `reach_spacings`:
+    /// into this scan's) that lies outside `fov` (if given; without, everywhere counts as
+    /// outside) and near `frustum` (if given; `reach_spacings`:
     /// how many of a point's spacings its triangles reach): with a mesh, every triangle with a
     /// vertex outside and a vertex near, with all its vertices; without one, the points both
     /// outside and near.
@@ -799,7 +801,7 @@ impl SurfacePart {
     /// that the frustum cannot hold go untested; the result is the same.
     #[allow(clippy::too_many_arguments)]
     pub fn outside(
-        fov: &FieldOfView,
+        fov: Option<&FieldOfView>,
         frustum: Option<&Frustum>,
         reach_spacings: f64,
         lidar_from_other: ([[f64; 3]; 3], [f64; 3]),
@@ -818,8 +820,9 @@ impl SurfacePart {
             if flags[i] & TESTED == 0 {
                 let q = apply_parts(&rot, &trans, points[i]);
                 let reach = reach_spacings * spacing_m.get(i).copied().unwrap_or(0.0);
-                flags[i] =
-                    TESTED | if fov.sampled(&q) { 0 } else { OUTSIDE } | if frustum.is_none_or(|f| f.near(&q, reach)) { NEAR } else { 0 };
+                flags[i] = TESTED
+                    | if fov.is_some_and(|f| f.sampled(&q)) { 0 } else { OUTSIDE }
+                    | if frustum.is_none_or(|f| f.near(&q, reach)) { NEAR } else { 0 };
             }
             flags[i]
         };
@@ -1129,10 +1132,50 @@ fn project_checked(
     cull: bool,
 ) -> Vec<Projected> {
     let (rot, trans) = camera_from_lidar;
-    let fx = camera.intrinsics.fx;
     let stage =
         project_stage(camera, &rot, &trans, points_in_lidar, |_, p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * angular_spacing_rad);
-    // Depth-buffer resolution: coarse enough that a typical point spacing is ≥ 2 pixels.
+    let query_stage = queries.map(|q| project_stage(camera, &rot, &trans, q, |_, _| 0.0));
+    let tested = query_stage.as_ref().unwrap_or(&stage);
+    let buffer = fill_buffer(camera, &rot, &trans, &stage, mesh, others, cull.then_some(tested), params);
+    let facing = |i: usize| if queries.is_some() { None } else { facing(params, mesh, points_in_lidar, &rot, &trans, i) };
+    classify(camera, &buffer, tested, &facing, params)
+}
+
+/// Cosine between a scan point's surface normal (its mesh's) and its ray to the camera
+/// (`X_C = rot·X_L + trans`); None without a normal or where the test does not use one.
+fn facing(
+    params: &VisibilityParams,
+    mesh: Option<&ScanMesh>,
+    points_in_lidar: &[[f64; 3]],
+    rot: &[[f64; 3]; 3],
+    trans: &[f64; 3],
+    i: usize,
+) -> Option<f64> {
+    let (true, Occluders::Mesh, Some(mesh)) = (params.occlusion, params.occluders, mesh) else { return None };
+    let n = mesh.normals.get(i).filter(|n| n.iter().any(|c| *c != 0.0))?;
+    // The camera centre in the LiDAR frame: X_C = R·X_L + t = 0.
+    let centre: [f64; 3] = std::array::from_fn(|k| -(rot[0][k] * trans[0] + rot[1][k] * trans[1] + rot[2][k] * trans[2]));
+    let p = points_in_lidar[i];
+    let v = [centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]];
+    let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
+    Some((n[0] as f64 * v[0] + n[1] as f64 * v[1] + n[2] as f64 * v[2]) / len)
+}
+
+/// The depth buffer of a scan's own surface (`stage`, `mesh`: with its skirts) and `others`,
+/// at a resolution where the scan's typical point spacing is ≥ 2 pixels. With `tested`, the
+/// triangles that can hide none of those points are culled.
+#[allow(clippy::too_many_arguments)]
+fn fill_buffer(
+    camera: &Camera,
+    rot: &[[f64; 3]; 3],
+    trans: &[f64; 3],
+    stage: &[Stage],
+    mesh: Option<&ScanMesh>,
+    others: &[Surface<'_>],
+    tested: Option<&[Stage]>,
+    params: &VisibilityParams,
+) -> DepthBuffer {
+    let fx = camera.intrinsics.fx;
     let mut spacing_px: Vec<f64> =
         stage.iter().filter_map(|(px, pc, s)| px.ok().filter(|p| camera.contains(*p)).map(|_| fx * s / pc[2])).collect();
     let scale = if spacing_px.is_empty() {
@@ -1143,44 +1186,38 @@ fn project_checked(
         (*m / 2.0).floor().max(1.0)
     };
     let mut buffer = DepthBuffer::new(camera, scale);
-    let query_stage = queries.map(|q| project_stage(camera, &rot, &trans, q, |_, _| 0.0));
-    let tested = query_stage.as_ref().unwrap_or(&stage);
     if params.occlusion {
         let others: Vec<(Vec<Stage>, Option<&ScanMesh>)> =
-            others.iter().map(|o| (project_stage(camera, &rot, &trans, o.points_in_lidar, |i, _| o.spacing_m[i]), o.mesh)).collect();
-        let cull = cull.then(|| Cull::new(&buffer, camera, tested, params)).flatten().map(|mut c| {
-            c.read_by_silhouettes(&buffer, &stage, mesh, fx, params);
+            others.iter().map(|o| (project_stage(camera, rot, trans, o.points_in_lidar, |i, _| o.spacing_m[i]), o.mesh)).collect();
+        let cull = tested.and_then(|t| Cull::new(&buffer, camera, t, params)).map(|mut c| {
+            c.read_by_silhouettes(&buffer, stage, mesh, fx, params);
             for (st, m) in &others {
                 c.read_by_silhouettes(&buffer, st, *m, fx, params);
             }
             c
         });
-        rasterize(&mut buffer, &stage, mesh, true, fx, params, cull.as_ref());
+        rasterize(&mut buffer, stage, mesh, true, fx, params, cull.as_ref());
         for (st, m) in &others {
             rasterize(&mut buffer, st, *m, false, fx, params, cull.as_ref());
         }
-        extend_silhouettes(&mut buffer, &stage, mesh, fx, params);
+        extend_silhouettes(&mut buffer, stage, mesh, fx, params);
         for (st, m) in &others {
             extend_silhouettes(&mut buffer, st, *m, fx, params);
         }
     }
-    // The camera centre in the LiDAR frame: X_C = R·X_L + t = 0.
-    let centre = {
-        let mut c = [0.0; 3];
-        for k in 0..3 {
-            c[k] = -(rot[0][k] * trans[0] + rot[1][k] * trans[1] + rot[2][k] * trans[2]);
-        }
-        c
-    };
-    // Cosine between the point's surface normal and its ray to the camera (None: no normal).
-    let facing = |i: usize| -> Option<f64> {
-        let (true, Occluders::Mesh, Some(mesh), None) = (params.occlusion, params.occluders, mesh, queries) else { return None };
-        let n = mesh.normals.get(i).filter(|n| n.iter().any(|c| *c != 0.0))?;
-        let p = points_in_lidar[i];
-        let v = [centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]];
-        let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
-        Some((n[0] as f64 * v[0] + n[1] as f64 * v[1] + n[2] as f64 * v[2]) / len)
-    };
+    buffer
+}
+
+/// Visibility of projected points against a filled buffer; `facing(i)`: the cosine between
+/// point i's surface normal and its ray to the camera, when known.
+fn classify(
+    camera: &Camera,
+    buffer: &DepthBuffer,
+    tested: &[Stage],
+    facing: &(dyn Fn(usize) -> Option<f64> + Sync),
+    params: &VisibilityParams,
+) -> Vec<Projected> {
+    let (fx, scale) = (camera.intrinsics.fx, buffer.scale);
     let back_facing = |c: Option<f64>| matches!((c, params.backface_sin), (Some(c), Some(m)) if c < -m);
     // The point's own depth change per buffer pixel: depth · pixel size · tan(view angle).
     let min_cos = 1.0 / MAX_GRAZING_TAN.hypot(1.0);
@@ -1227,6 +1264,68 @@ fn project_checked(
             Projected { pixel, visibility, point_in_camera: *pc, same_surface }
         })
         .collect()
+}
+
+/// A camera's depth buffer of a scan's surface and others', built once and asked many times:
+/// an image-based room tests every point of the room in every view against the whole room's
+/// surface, and each view's buffer is the same for all of them.
+#[derive(Debug, Clone)]
+pub struct ViewDepth {
+    buffer: DepthBuffer,
+    camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+}
+
+impl ViewDepth {
+    /// The buffer of the scan's own surface (`points_in_lidar`, `mesh`, as for
+    /// [`project_visible`]) and `others` in `camera`.
+    pub fn new(
+        camera: &Camera,
+        camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+        points_in_lidar: &[[f64; 3]],
+        angular_spacing_rad: f64,
+        mesh: Option<&ScanMesh>,
+        others: &[Surface<'_>],
+        params: &VisibilityParams,
+    ) -> Self {
+        let (rot, trans) = camera_from_lidar;
+        let stage = project_stage(camera, &rot, &trans, points_in_lidar, |_, p| {
+            (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * angular_spacing_rad
+        });
+        ViewDepth { buffer: fill_buffer(camera, &rot, &trans, &stage, mesh, others, None, params), camera_from_lidar }
+    }
+
+    /// Tests the scan's own points (those it was built with, `mesh` their mesh) as
+    /// [`project_visible`] does: the same visibility, from the buffer already made.
+    pub fn test_own(
+        &self,
+        camera: &Camera,
+        points_in_lidar: &[[f64; 3]],
+        mesh: Option<&ScanMesh>,
+        params: &VisibilityParams,
+    ) -> Vec<Projected> {
+        let (rot, trans) = self.camera_from_lidar;
+        let stage = project_stage(camera, &rot, &trans, points_in_lidar, |_, _| 0.0);
+        classify(camera, &self.buffer, &stage, &|i| facing(params, mesh, points_in_lidar, &rot, &trans, i), params)
+    }
+
+    /// Tests `queries` (points in the scan's LiDAR frame) as [`project_queries`] does, against
+    /// the buffer (`camera` and `params` those it was built with; no normals for queries).
+    pub fn test(&self, camera: &Camera, queries: &[[f64; 3]], params: &VisibilityParams) -> Vec<Projected> {
+        let (rot, trans) = self.camera_from_lidar;
+        // Most of a room lies outside any one view: those points go unprojected.
+        let frustum = Frustum::of(camera, self.camera_from_lidar);
+        let stage: Vec<Stage> = queries
+            .par_iter()
+            .map(|q| match &frustum {
+                Some(f) if !f.near(q, 0.0) => (Err(ProjectionReject::OutOfImage), apply_parts(&rot, &trans, *q), 0.0),
+                _ => {
+                    let pc = apply_parts(&rot, &trans, *q);
+                    (camera.project_unbounded(pc), pc, 0.0)
+                }
+            })
+            .collect();
+        classify(camera, &self.buffer, &stage, &|_| None, params)
+    }
 }
 
 #[cfg(test)]
@@ -1656,7 +1755,7 @@ mod unseen_tests {
         let frustum = Frustum::of(&cam, pose).unwrap();
         let chunks = chunks(&other, &other_m, Some(&other_mesh));
         let part = SurfacePart::outside(
-            &fov,
+            Some(&fov),
             Some(&frustum),
             DEFAULT_MAX_EDGE_SPACINGS,
             from_other,
@@ -1665,7 +1764,8 @@ mod unseen_tests {
             Some(&other_mesh),
             Some(&chunks),
         );
-        let whole = SurfacePart::outside(&fov, None, DEFAULT_MAX_EDGE_SPACINGS, from_other, &other, &other_m, Some(&other_mesh), None);
+        let whole =
+            SurfacePart::outside(Some(&fov), None, DEFAULT_MAX_EDGE_SPACINGS, from_other, &other, &other_m, Some(&other_mesh), None);
         let drawn = |p: &SurfacePart| p.mesh.as_ref().map_or(0, |m| m.triangles.len());
         assert!(drawn(&part) > 0 && drawn(&part) < drawn(&whole), "{} of {}", drawn(&part), drawn(&whole));
         let truth = |p: &[f64; 3]| {

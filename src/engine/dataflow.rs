@@ -151,6 +151,8 @@ fn room_elements<'scope>(
                         let labels = elements::label_map(&labels);
                         let name = &ctx.campaign.rooms[room as usize].name;
                         let mut weights = Weights::load(&ctx.out, name);
+                        // Image-based rooms: cells of the clustering radius (the largest gap within an element).
+                        weights.density_cell_m = ctx.campaign.rooms[room as usize].sfm.as_ref().map(|_| ctx.params.clustering.radius_m);
                         let found = elements::room_elements(&sels, &labels, &ctx.params.clustering, &ctx.params.merge, &mut weights);
                         for e in &found {
                             match e.kind {

@@ -16,7 +16,7 @@
 use crate::error::Result;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use thermoflow_operators::elements::{surface_weights, Sample};
+use thermoflow_operators::elements::{density_weights, surface_weights, Sample};
 
 const MAGIC: &[u8] = b"TFWGT1\n";
 
@@ -49,13 +49,16 @@ pub struct Weights {
     used: Vec<(u128, Vec<f64>)>,
     /// Elements whose weights came from the cache.
     pub hits: usize,
+    /// Weights from the cells the points occupy ([`density_weights`] with cells of this
+    /// side, metres: image-based rooms) instead of the LiDAR footprints ([`surface_weights`]).
+    pub density_cell_m: Option<f64>,
 }
 
 impl Weights {
     /// The room's cache as its last run left it (empty when there is none or it is unreadable).
     pub fn load(out: &Path, room: &str) -> Weights {
         let old = std::fs::read(path(out, room)).ok().and_then(|b| parse(&b)).unwrap_or_default();
-        Weights { old, used: Vec::new(), hits: 0 }
+        Weights { old, used: Vec::new(), hits: 0, density_cell_m: None }
     }
 
     /// An empty cache (nothing is read or kept).
@@ -65,12 +68,13 @@ impl Weights {
 
     /// The surface weights of `samples`: cached when their key is, else computed.
     pub fn of(&mut self, samples: &[Sample]) -> Vec<f64> {
-        let k = key(samples);
+        let k = key(samples) ^ self.density_cell_m.map_or(0, |c| u128::from(c.to_bits()) << 1 | 1);
         let w = match self.old.remove(&k) {
             Some(w) if w.len() == samples.len() => {
                 self.hits += 1;
                 w
             }
+            _ if self.density_cell_m.is_some() => density_weights(samples, self.density_cell_m.unwrap_or_default()),
             _ => surface_weights(samples),
         };
         self.used.push((k, w.clone()));

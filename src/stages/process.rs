@@ -26,7 +26,7 @@ use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::triangulation::triangulate;
 use thermoflow_operators::visibility::{
     angular_spacing, chunks, mesh_from_triangulation, project_queries, project_visible, Chunk, FieldOfView, Frustum, Projected, ScanMesh,
-    Surface, SurfacePart, Visibility, VisibilityParams,
+    Surface, SurfacePart, ViewDepth, Visibility, VisibilityParams,
 };
 
 /// The registered surfaces of a room's scans, shared by the scans of that room.
@@ -47,6 +47,61 @@ struct RoomMember {
     mesh: Option<ScanMesh>,
     rgb: Arc<RgbImage>,
     tir: Arc<RawImage>,
+    /// Its cameras' depth buffers of the whole room's surface, made when fusion with room
+    /// occluders first asks (RGB, TIR).
+    depth: [std::sync::OnceLock<ViewDepth>; 2],
+}
+
+impl RoomSurface {
+    /// The parts of `members`' surfaces, mapped into the LiDAR frame of a scan at
+    /// `room_from_lidar`, that can occlude in `setup`'s camera: the runs of triangles near its
+    /// frustum (outside `fov` too, when given).
+    fn parts_near(
+        &self,
+        members: &[&RoomMember],
+        room_from_lidar: Transform<Room, Lidar>,
+        setup: &CameraSetup,
+        params: &VisibilityParams,
+        fov: Option<&FieldOfView>,
+    ) -> Vec<SurfacePart> {
+        let lidar_from_room = room_from_lidar.inverse();
+        let frustum = Frustum::of(&setup.camera, setup.camera_from_lidar.matrix_parts());
+        members
+            .par_iter()
+            .map(|m| {
+                SurfacePart::outside(
+                    fov,
+                    frustum.as_ref(),
+                    params.max_edge_spacings,
+                    (lidar_from_room * m.room_from_lidar).matrix_parts(),
+                    &m.xyz,
+                    &m.spacing_m,
+                    m.mesh.as_ref(),
+                    Some(m.chunks.get_or_init(|| chunks(&m.xyz, &m.spacing_m, m.mesh.as_ref()))),
+                )
+            })
+            .collect()
+    }
+}
+
+impl RoomMember {
+    /// This scan's view of the whole room's surface in `setup`'s camera (`which`: 0 RGB, 1 TIR).
+    fn room_depth(&self, room: &RoomSurface, setup: &CameraSetup, params: &VisibilityParams, which: usize) -> &ViewDepth {
+        self.depth[which].get_or_init(|| {
+            let members: Vec<&RoomMember> = room.members.iter().filter(|o| o.scan != self.scan).collect();
+            let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
+            let surfaces: Vec<Surface> = parts.iter().filter(|p| !p.points_in_lidar.is_empty()).map(SurfacePart::surface).collect();
+            ViewDepth::new(
+                &setup.camera,
+                setup.camera_from_lidar.matrix_parts(),
+                &self.xyz,
+                self.spacing_rad,
+                self.mesh.as_ref(),
+                &surfaces,
+                params,
+            )
+        })
+    }
 }
 
 /// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
@@ -64,6 +119,7 @@ pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>) -> Vec<Result<Re
             spacing_m: w.lidar.xyz.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * w.spacing_rad).collect(),
             chunks: Default::default(),
             mesh: w.mesh.clone(),
+            depth: Default::default(),
         });
     }
     let rooms: std::collections::BTreeMap<String, Arc<RoomSurface>> = rooms.into_iter().map(|(k, v)| (k, Arc::new(v))).collect();
@@ -434,62 +490,43 @@ impl SampleAt for RawImage {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn project<I: SampleAt + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     scope: OccluderScope,
+    reuse: Option<usize>,
     w: &RegisteredScan,
     sampling: Sampling,
     image: &I,
 ) -> (CameraColumns<I::Value>, Vec<Projected>) {
     // Nearest-pixel sampling needs no neighbouring-pixel mask.
+    let raw_params = params;
     let params = &VisibilityParams { surface_taps: sampling == Sampling::Bilinear, ..*params };
     // The room's other scans, mapped into this scan's LiDAR frame: whole, or (unseen) where
     // this scan's LiDAR took no sample.
-    let mut others: Vec<(Vec<[f64; 3]>, &RoomMember)> = Vec::new();
+    // With room occluders and fusion, this scan's buffer of the room is made once for the
+    // other scans' fusion too: test its own points against it.
+    let own = match (scope, reuse, &w.room) {
+        (OccluderScope::Room, Some(which), Some(room)) => room.members.iter().find(|m| m.scan == w.scan.scan).map(|m| (m, room, which)),
+        _ => None,
+    };
     let mut parts: Vec<SurfacePart> = Vec::new();
-    if let (OccluderScope::Room | OccluderScope::Unseen, Some(room)) = (scope, &w.room) {
-        let lidar_from_room = w.room_from_lidar.inverse();
+    if let (OccluderScope::Room | OccluderScope::Unseen, Some(room), None) = (scope, &w.room, own) {
+        // Unseen: where this scan's LiDAR took no sample; room: all of the others. Either way
+        // only the runs of triangles near the camera's frustum.
         let fov = (scope == OccluderScope::Unseen).then(|| FieldOfView::of_scan(&w.lidar.xyz, w.spacing_rad));
-        let place = |m: &RoomMember| (lidar_from_room * m.room_from_lidar).matrix_parts();
-        let members = || room.members.iter().filter(|m| m.scan != w.scan.scan);
-        match &fov {
-            Some(fov) => {
-                let frustum = Frustum::of(&setup.camera, setup.camera_from_lidar.matrix_parts());
-                let members: Vec<&RoomMember> = members().collect();
-                parts = members
-                    .par_iter()
-                    .map(|m| {
-                        let (r, t) = place(m);
-                        let reach = params.max_edge_spacings;
-                        SurfacePart::outside(
-                            fov,
-                            frustum.as_ref(),
-                            reach,
-                            (r, t),
-                            &m.xyz,
-                            &m.spacing_m,
-                            m.mesh.as_ref(),
-                            Some(m.chunks.get_or_init(|| chunks(&m.xyz, &m.spacing_m, m.mesh.as_ref()))),
-                        )
-                    })
-                    .collect();
-            }
-            None => {
-                for m in members() {
-                    let (r, t) = place(m);
-                    others.push((m.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect(), m));
-                }
-            }
-        }
+        let members: Vec<&RoomMember> = room.members.iter().filter(|m| m.scan != w.scan.scan).collect();
+        parts = room.parts_near(&members, w.room_from_lidar, setup, params, fov.as_ref());
     }
-    let surfaces: Vec<Surface> = others
-        .iter()
-        .map(|(xyz, m)| Surface { points_in_lidar: xyz, spacing_m: &m.spacing_m, mesh: m.mesh.as_ref() })
-        .chain(parts.iter().filter(|p| !p.points_in_lidar.is_empty()).map(SurfacePart::surface))
-        .collect();
+    let surfaces: Vec<Surface> = parts.iter().filter(|p| !p.points_in_lidar.is_empty()).map(SurfacePart::surface).collect();
     let pose = setup.camera_from_lidar.matrix_parts();
-    let proj = project_visible(&setup.camera, pose, &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), &surfaces, params);
+    let proj = match own {
+        Some((m, room, which)) => {
+            m.room_depth(room, setup, raw_params, which).test_own(&setup.camera, &w.lidar.xyz, w.mesh.as_ref(), params)
+        }
+        None => project_visible(&setup.camera, pose, &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), &surfaces, params),
+    };
     let pixel = proj.iter().map(|p| p.pixel.map(|px| (px.u as f32, px.v as f32))).collect();
     let visible: Vec<bool> = proj.iter().map(|p| p.visibility == Visibility::Visible).collect();
     let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { image.at(sampling, p) } else { None }).collect();
@@ -512,6 +549,7 @@ pub fn project_rgb(ctx: &RunContext, mut w: RegisteredScan) -> RgbScan {
         &ctx.campaign.calibration.rgb,
         &ctx.params.rgb.visibility,
         ctx.params.rgb.scope,
+        (ctx.params.rgb.fusion != Fusion::Off).then_some(0),
         &w,
         ctx.params.rgb.sampling,
         w.rgb.as_ref(),
@@ -571,6 +609,7 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
         &ctx.campaign.calibration.tir,
         &ctx.params.tir.visibility,
         ctx.params.tir.scope,
+        (ctx.params.tir.fusion != Fusion::Off).then_some(1),
         &w,
         ctx.params.tir.sampling,
         w.tir.as_ref(),
@@ -602,9 +641,11 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
 
 /// The views of a scan's points that other scans' cameras of the room add: per point, the
 /// candidates (view, sample) besides its own camera's.
+#[allow(clippy::too_many_arguments)]
 fn other_views<S: Copy + Send + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
+    room_occluders: Option<usize>,
     w: &RegisteredScan,
     visible: &[usize],
     sample: impl Fn(&RoomMember, &Projected) -> Option<(S, f64)> + Sync,
@@ -620,7 +661,11 @@ fn other_views<S: Copy + Send + Sync>(
         let (r, t) = there_from_here.matrix_parts();
         let queries: Vec<[f64; 3]> =
             visible.par_iter().map(|&i| thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i])).collect();
-        let proj = project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params);
+        // Against that view's own surface, or (room occluders) the whole room's as it sees it.
+        let proj = match room_occluders {
+            Some(which) => m.room_depth(room, setup, params, which).test(&setup.camera, &queries, params),
+            None => project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params),
+        };
         // That camera's centre in this scan's LiDAR frame, for the incidence angle.
         let centre = (here.inverse() * m.room_from_lidar).apply(centre_in_lidar);
         for ((k, p), &i) in proj.iter().enumerate().zip(visible) {
@@ -648,9 +693,11 @@ fn incidence(n: [f32; 3], p: [f64; 3], centre: [f64; 3]) -> Option<f64> {
 
 /// Replaces the samples of a camera's visible points by the chosen view's (and returns, per
 /// replaced point, the chosen distance). `key` ranks a sample for the median.
+#[allow(clippy::too_many_arguments)]
 fn fuse_camera<S: Copy + Send + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
+    room_occluders: Option<usize>,
     mode: Fusion,
     w: &RegisteredScan,
     cols: &mut CameraColumns<S>,
@@ -658,7 +705,7 @@ fn fuse_camera<S: Copy + Send + Sync>(
     sample: impl Fn(&RoomMember, &Projected) -> Option<S> + Sync,
 ) -> Vec<(usize, f64)> {
     let visible: Vec<usize> = (0..cols.visible.len()).filter(|&i| cols.visible[i] && cols.sample[i].is_some()).collect();
-    let others = other_views(setup, params, w, &visible, |m, p| sample(m, p).map(|s| (s, key(&s))));
+    let others = other_views(setup, params, room_occluders, w, &visible, |m, p| sample(m, p).map(|s| (s, key(&s))));
     let (rot, trans) = setup.camera_from_lidar.matrix_parts();
     let centre = setup.camera_from_lidar.inverse().apply([0.0; 3]);
     let normals = w.mesh.as_ref().map(|m| &m.normals);
@@ -697,12 +744,15 @@ pub fn fuse(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     if p.rgb.on && p.rgb.fusion != Fusion::Off && w.room.is_some() {
         let mut cols = std::mem::take(&mut w.rgb_cols);
         let luminance = |c: &[u8; 3]| 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
-        fuse_camera(&cal.rgb, &p.rgb.visibility, p.rgb.fusion, &w, &mut cols, luminance, |m, pr| m.rgb.at(p.rgb.sampling, pr));
+        let room = (p.rgb.scope == OccluderScope::Room).then_some(0);
+        fuse_camera(&cal.rgb, &p.rgb.visibility, room, p.rgb.fusion, &w, &mut cols, luminance, |m, pr| m.rgb.at(p.rgb.sampling, pr));
         w.rgb_cols = cols;
     }
     if p.tir.on && p.tir.fusion != Fusion::Off && w.room.is_some() {
         let mut cols = std::mem::take(&mut w.tir_cols);
-        let replaced = fuse_camera(&cal.tir, &p.tir.visibility, p.tir.fusion, &w, &mut cols, |r| *r, |m, pr| m.tir.at(p.tir.sampling, pr));
+        let room = (p.tir.scope == OccluderScope::Room).then_some(1);
+        let replaced =
+            fuse_camera(&cal.tir, &p.tir.visibility, room, p.tir.fusion, &w, &mut cols, |r| *r, |m, pr| m.tir.at(p.tir.sampling, pr));
         for (i, d) in replaced {
             w.tir_distance[i] = d;
             // Another camera's sample: its neighbours are not this image's.

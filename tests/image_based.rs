@@ -1,0 +1,123 @@
+//! Image-based campaigns (`thermoflow import colmap`, docs/image-based.md) against the
+//! generator's truth: temperatures at the noise floor on the points a thermal view sees, the
+//! scale from four control points, elements found; and the bad inputs a capture can have.
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+
+fn pipeline() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/image-based.toml")
+}
+
+fn synth(dir: &Path, view_points: &str) {
+    let args = ["synth", "--out", dir.to_str().unwrap(), "--rooms", "1", "--views", "16", "--view-points", view_points, "--seed", "7"];
+    let o = thermoflow(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn toml_f64(path: &Path, table: Option<&str>, key: &str) -> f64 {
+    let v: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let t = match table {
+        Some(t) => v[t].as_table().unwrap().clone(),
+        None => v,
+    };
+    t[key].as_float().unwrap()
+}
+
+#[test]
+fn an_image_based_campaign_against_its_truth() {
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("c");
+    synth(&c, "1500");
+    let out = t.path().join("out");
+    let o = run(&c, &out, &["--pipeline", pipeline().to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary = String::from_utf8_lossy(&o.stdout);
+    assert!(summary.contains("image-based (16 views), in metres from control points"), "{summary}");
+    let e = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
+    eprintln!("{}", e.text());
+    let cov = e.thermal_coverage.clone().expect("an image-based truth has tir_views");
+    assert!(cov.seen > 15_000 && cov.share > 0.97, "{cov:?}");
+    // 35 mK of sensor noise: MAE ≈ 0.8 σ = 0.028 K for one view; the median of several less.
+    assert!(e.temperature_mae_k < 0.05, "MAE {}", e.temperature_mae_k);
+    assert!(e.temperature_points as f64 > 0.97 * cov.seen as f64);
+    assert!(e.mrre_deg < 0.05 && e.mrte_m < 0.005, "poses {} ° {} m", e.mrre_deg, e.mrte_m);
+    assert!(e.tir_visibility.accuracy > 0.99 && e.rgb_visibility.accuracy > 0.99, "{:?} {:?}", e.tir_visibility, e.rgb_visibility);
+    assert!(e.elements.truth >= 2 && e.elements.precision >= 0.8 && e.elements.recall >= 0.8, "{:?}", e.elements);
+    // The scale from 4 control points (2 mm of noise on their model coordinates) within 0.1 %.
+    let fitted = toml_f64(&c.join("rooms/room00/room.toml"), Some("sfm"), "model_scale");
+    let truth = 1.0 / toml_f64(&c.join("captures/room00/model_frame.toml"), None, "scale");
+    assert!((fitted / truth - 1.0).abs() < 1e-3, "scale {fitted} against {truth}");
+    // The run.json says where the room came from.
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(report["image_based"][0]["scale"], "metric");
+    assert_eq!(report["image_based"][0]["views"], 16);
+    // The same tables with one worker.
+    let one = run(&c, &t.path().join("one"), &["--pipeline", pipeline().to_str().unwrap(), "--workers", "1"]);
+    assert!(one.status.success());
+    assert_same_tables(&out, &t.path().join("one"));
+}
+
+#[test]
+fn importing_a_capture_by_hand_and_its_bad_inputs() {
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("c");
+    synth(&c, "400");
+    let capture = c.join("captures/room00");
+    let import = |campaign: &Path, room: &str, extra: &[&str]| {
+        let mut args = vec!["import", "colmap", capture.to_str().unwrap(), "--campaign", campaign.to_str().unwrap(), "--room", room];
+        args.extend_from_slice(extra);
+        thermoflow(&args)
+    };
+    // The same room as synth imported it.
+    let again = t.path().join("again");
+    let o = import(&again, "room00", &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in files(&c.join("rooms/room00")) {
+        let name = f.to_string_lossy().into_owned();
+        if name.ends_with("room.toml") {
+            continue;
+        }
+        assert!(
+            std::fs::read(c.join("rooms/room00").join(&f)).unwrap() == std::fs::read(again.join("rooms/room00").join(&f)).unwrap(),
+            "{name}"
+        );
+    }
+    // A second room into the same campaign; the same room again is refused.
+    let o = import(&again, "room01", &["--sparse", "--no-control"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("sparse points") && text.contains("arbitrary scale"), "{text}");
+    let o = import(&again, "room01", &[]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("exists"));
+    // Without control points the run says its tables are not in metres.
+    let out = t.path().join("out");
+    let o = run(&again, &out, &["--pipeline", pipeline().to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("room room01 is an image-based reconstruction without control points"));
+    // A photo missing, a thermal image unpaired: those views are left out, named, the rest goes on.
+    let broken = t.path().join("broken");
+    copy_dir(&capture, &broken);
+    std::fs::remove_file(broken.join("images/v003.jpg")).unwrap();
+    std::fs::remove_file(broken.join("thermal/v005.png")).unwrap();
+    let mut args = vec!["import", "colmap", broken.to_str().unwrap()];
+    let b = t.path().join("b");
+    args.extend(["--campaign", b.to_str().unwrap(), "--room", "r"]);
+    let o = thermoflow(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("left out: image 4 (v003.jpg)") && text.contains("v003.jpg"), "{text}");
+    assert!(text.contains("left out: image 6 (v005.jpg): no thermal image paired"), "{text}");
+    assert!(text.contains("14 views"), "{text}");
+    // Degenerate control points: one line naming the file, nothing written.
+    let cp = broken.join("control.csv");
+    std::fs::write(&cp, "name,model_x,model_y,model_z,site_x,site_y,site_z\na,0,0,0,0,0,0\nb,1,1,1,2,2,2\nc,2,2,2,4,4,4\n").unwrap();
+    let d = t.path().join("d");
+    let o = thermoflow(&["import", "colmap", broken.to_str().unwrap(), "--campaign", d.to_str().unwrap(), "--room", "r"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("control.csv") && err.lines().count() == 1, "{err}");
+    assert!(!d.exists(), "nothing written for a failed import");
+    // No model at all.
+    let o = thermoflow(&["import", "colmap", t.path().to_str().unwrap(), "--campaign", d.to_str().unwrap(), "--room", "r"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no COLMAP model"));
+}
