@@ -155,3 +155,37 @@ def test_degenerate_control_is_one_line(reconstruction, tmp_path):
     p = thermoflow("colmap", "align", model, "--control", tmp_path / "cp.csv", "--out", tmp_path / "a", check=False)
     assert p.returncode == 2 and "cp.csv" in p.stderr and "collinear" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not (tmp_path / "a").exists()
+
+
+def test_synthetic_captures_are_models_pycolmap_reads_and_projects(tmp_path):
+    """`thermoflow synth --views` writes what COLMAP would: pycolmap reads the capture's model,
+    and its own camera model and poses put every sparse point on its recorded keypoints (the
+    generator adds 0.3 px of noise to them); the imported scans' poses are pycolmap's cameras
+    brought to the room frame by the room's control-point fit."""
+    out = tmp_path / "c"
+    thermoflow("synth", "--out", out, "--views", "8", "--view-points", "600", "--seed", "5")
+    cap = out / "captures" / "room00"
+    rec = pycolmap.Reconstruction(str(cap / "sparse"))
+    assert len(rec.images) == 8 and len(rec.cameras) == 1 and rec.num_points3D() > 100
+    cam = rec.cameras[1]
+    assert cam.model.name == "OPENCV"
+    errors = []
+    for p in rec.points3D.values():
+        for el in p.track.elements:
+            im = rec.images[el.image_id]
+            xy = cam.img_from_cam(im.cam_from_world() * p.xyz)
+            errors.append(np.linalg.norm(xy - im.points2D[el.point2D_idx].xy))
+    errors = np.array(errors)
+    assert len(errors) > 200 and np.median(errors) < 0.6 and errors.max() < 2.5, (np.median(errors), errors.max())
+    # Imported poses: room_from_camera = site_from_model · model_from_camera, rigid after scale.
+    import tomllib
+    frame = tomllib.loads((cap / "model_frame.toml").read_text())
+    s, R, t = frame["scale"], np.array(frame["rotation"]), np.array(frame["translation"])
+    for iid, im in rec.images.items():
+        pose = tomllib.loads((out / "rooms" / "room00" / "scans" / im.name[:-4] / "pose.toml").read_text())["lidar_to_world"]
+        centre_model = im.projection_center()
+        centre_room = R.T @ (centre_model - t) / s
+        assert np.linalg.norm(np.array(pose["translation"]) - centre_room) < 0.01
+        r_model = im.cam_from_world().rotation.matrix()
+        r_room = (r_model @ R).T  # room_from_camera
+        assert np.degrees(np.arccos(np.clip((np.trace(np.array(pose["rotation"]).T @ r_room) - 1) / 2, -1, 1))) < 0.05
