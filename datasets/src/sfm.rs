@@ -508,8 +508,9 @@ pub type Assignment = Vec<(String, Vec<u32>)>;
 
 /// Writes the campaign's ground truth of imported captures (docs/campaign-format.md's
 /// `ground_truth/` layout): for each room, `assignment` gives per scan (= view name) the dense
-/// point index of each of its rows. Truth visibility is the scan's own view's; the extra column
-/// `tir_views` counts every thermal view that truly sees the point.
+/// point index of each of its rows. RGB visibility is the scan's own view's; TIR visibility is
+/// an image-based room's: some thermal view truly sees the point (the pipeline fuses them
+/// all); the extra column `tir_views` counts those views.
 pub fn write_truth(campaign: &Path, rooms: &[(CaptureTruth, Assignment)]) -> io::Result<()> {
     let gt = campaign.join("ground_truth");
     let mut elements = String::from("room,element,kind,cx,cy,cz\n");
@@ -535,7 +536,7 @@ pub fn write_truth(campaign: &Path, rooms: &[(CaptureTruth, Assignment)]) -> io:
                 Arc::new(UInt32Array::from_iter_values(0..rows.len() as u32)),
                 Arc::new(Float32Array::from_iter_values(rows.iter().map(|&i| t.temperature_c[i as usize]))),
                 Arc::new(pick(&|i| t.rgb_views[i].contains(&id))),
-                Arc::new(pick(&|i| t.tir_views[i].contains(&id))),
+                Arc::new(pick(&|i| !t.tir_views[i].is_empty())),
                 Arc::new(UInt32Array::from_iter_values(rows.iter().map(|&i| t.tir_views[i as usize].len() as u32))),
             ];
             let batch = RecordBatch::try_new(schema, cols).map_err(io::Error::other)?;

@@ -698,13 +698,16 @@ fn fuse_camera<S: Copy + Send + Sync>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     room_occluders: Option<usize>,
+    any_view: bool,
     mode: Fusion,
     w: &RegisteredScan,
     cols: &mut CameraColumns<S>,
     key: impl Fn(&S) -> f64 + Sync,
     sample: impl Fn(&RoomMember, &Projected) -> Option<S> + Sync,
 ) -> Vec<(usize, f64)> {
-    let visible: Vec<usize> = (0..cols.visible.len()).filter(|&i| cols.visible[i] && cols.sample[i].is_some()).collect();
+    // The points this camera sees (with `any_view`, every point: the other views may see
+    // what this one does not).
+    let visible: Vec<usize> = (0..cols.visible.len()).filter(|&i| any_view || (cols.visible[i] && cols.sample[i].is_some())).collect();
     let others = other_views(setup, params, room_occluders, w, &visible, |m, p| sample(m, p).map(|s| (s, key(&s))));
     let (rot, trans) = setup.camera_from_lidar.matrix_parts();
     let centre = setup.camera_from_lidar.inverse().apply([0.0; 3]);
@@ -714,7 +717,16 @@ fn fuse_camera<S: Copy + Send + Sync>(
         if others[k].is_empty() {
             continue;
         }
-        let own = cols.sample[i].expect("visible points with a sample");
+        let Some(own) = cols.sample[i].filter(|_| cols.visible[i]) else {
+            // Seen by other views only: their choice.
+            let views: Vec<View> = others[k].iter().map(|(v, _)| *v).collect();
+            if let Some(j) = choose(&views, mode) {
+                cols.sample[i] = Some(others[k][j].1);
+                cols.visible[i] = true;
+                replaced.push((i, views[j].distance_m));
+            }
+            continue;
+        };
         let c = thermoflow_operators::frames::apply_parts(&rot, &trans, w.lidar.xyz[i]);
         let own_view = View {
             cos_incidence: normals.and_then(|n| incidence(n[i], w.lidar.xyz[i], centre)),
@@ -736,23 +748,39 @@ fn fuse_camera<S: Copy + Send + Sync>(
 
 /// Stage "Fuse views": with multi-view fusion on, each visible point's colour and raw count
 /// may come from another scan's camera of the room (see [`Fusion`]); the radiometric
-/// distance follows the chosen TIR view. A no-op otherwise.
+/// distance follows the chosen TIR view. In an image-based room (room.toml's `[sfm]`) a
+/// point its own view does not see is visible when another view sees it, and takes that
+/// view's sample. A no-op otherwise.
 pub fn fuse(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let t0 = Instant::now();
     let p = &ctx.params;
     let cal = &ctx.campaign.calibration;
+    // An image-based room's scan is one view among many, none privileged: a point its own
+    // view does not see takes what the others that see it do.
+    let any_view = ctx.room(&w.scan.room).sfm.is_some();
     if p.rgb.on && p.rgb.fusion != Fusion::Off && w.room.is_some() {
         let mut cols = std::mem::take(&mut w.rgb_cols);
         let luminance = |c: &[u8; 3]| 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
         let room = (p.rgb.scope == OccluderScope::Room).then_some(0);
-        fuse_camera(&cal.rgb, &p.rgb.visibility, room, p.rgb.fusion, &w, &mut cols, luminance, |m, pr| m.rgb.at(p.rgb.sampling, pr));
+        fuse_camera(&cal.rgb, &p.rgb.visibility, room, any_view, p.rgb.fusion, &w, &mut cols, luminance, |m, pr| {
+            m.rgb.at(p.rgb.sampling, pr)
+        });
         w.rgb_cols = cols;
     }
     if p.tir.on && p.tir.fusion != Fusion::Off && w.room.is_some() {
         let mut cols = std::mem::take(&mut w.tir_cols);
         let room = (p.tir.scope == OccluderScope::Room).then_some(1);
-        let replaced =
-            fuse_camera(&cal.tir, &p.tir.visibility, room, p.tir.fusion, &w, &mut cols, |r| *r, |m, pr| m.tir.at(p.tir.sampling, pr));
+        let replaced = fuse_camera(
+            &cal.tir,
+            &p.tir.visibility,
+            room,
+            any_view,
+            p.tir.fusion,
+            &w,
+            &mut cols,
+            |r| *r,
+            |m, pr| m.tir.at(p.tir.sampling, pr),
+        );
         for (i, d) in replaced {
             w.tir_distance[i] = d;
             // Another camera's sample: its neighbours are not this image's.
