@@ -35,7 +35,7 @@ use std::fmt::Write as _;
 use std::io;
 use std::path::Path;
 use std::sync::Arc;
-use thermoflow_operators::camera::{BrownConrady, Camera, Intrinsics, LensModel, Pixel};
+use thermoflow_operators::camera::{BrownConrady, Camera, LensModel, Pixel};
 use thermoflow_operators::frames::{Lidar, Room, Transform};
 
 /// Depth noise of the dense points (multi-view stereo), standard deviation in metres.
@@ -121,15 +121,7 @@ fn unit_vector(rng: &mut Rng) -> [f64; 3] {
 /// its extrinsics are the identity) and a thermal camera [`PAIR_OFFSET_M`] beside it.
 pub fn pair(rng: &mut Rng, cfg: &SfmConfig) -> SynthRig {
     let mut cam = |size: (u32, u32), half_hfov_deg: f64, dist: Vec<f64>| {
-        let fx = (size.0 as f64 / 2.0) / f64::tan(half_hfov_deg.to_radians());
-        let intr = Intrinsics {
-            width: size.0,
-            height: size.1,
-            fx,
-            fy: fx * rng.range(0.998, 1.002),
-            cx: (size.0 as f64 - 1.0) / 2.0 + rng.range(-2.0, 2.0),
-            cy: (size.1 as f64 - 1.0) / 2.0 + rng.range(-2.0, 2.0),
-        };
+        let intr = crate::synth::intrinsics(rng, size, half_hfov_deg);
         let lens = LensModel::BrownConrady(BrownConrady::from_slice(&dist).expect("4 or 5 coefficients"));
         (Camera::new(intr, lens).expect("valid synthetic camera"), dist)
     };

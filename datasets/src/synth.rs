@@ -171,6 +171,20 @@ pub struct SynthRig {
     pub radiometry: Radiometry,
 }
 
+/// A camera of `size` whose horizontal half field of view is `half_hfov_deg`, with fy and
+/// the principal point a little off the ideal (random).
+pub(crate) fn intrinsics(rng: &mut Rng, size: (u32, u32), half_hfov_deg: f64) -> Intrinsics {
+    let fx = (size.0 as f64 / 2.0) / half_hfov_deg.to_radians().tan();
+    Intrinsics {
+        width: size.0,
+        height: size.1,
+        fx,
+        fy: fx * rng.range(0.998, 1.002),
+        cx: (size.0 as f64 - 1.0) / 2.0 + rng.range(-2.0, 2.0),
+        cy: (size.1 as f64 - 1.0) / 2.0 + rng.range(-2.0, 2.0),
+    }
+}
+
 fn small_rotation(rng: &mut Rng, max_deg: f64) -> [[f64; 3]; 3] {
     let r = nalgebra::Rotation3::from_euler_angles(
         rng.range(-max_deg, max_deg).to_radians(),
@@ -192,15 +206,7 @@ impl SynthRig {
         ];
         let axes = RigAxes::new(axes_raw[0], axes_raw[1], axes_raw[2], axes_raw[3]).expect("valid synthetic axes");
         let mut cam = |size: (u32, u32), half_hfov_deg: f64, dist: Vec<f64>, t: [f64; 3]| {
-            let fx = (size.0 as f64 / 2.0) / half_hfov_deg.to_radians().tan();
-            let intr = Intrinsics {
-                width: size.0,
-                height: size.1,
-                fx,
-                fy: fx * rng.range(0.998, 1.002),
-                cx: (size.0 as f64 - 1.0) / 2.0 + rng.range(-2.0, 2.0),
-                cy: (size.1 as f64 - 1.0) / 2.0 + rng.range(-2.0, 2.0),
-            };
+            let intr = intrinsics(rng, size, half_hfov_deg);
             let lens = LensModel::BrownConrady(BrownConrady::from_slice(&dist).expect("5 coefficients"));
             let r = small_rotation(rng, 0.8);
             SynthCamera {

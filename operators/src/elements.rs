@@ -119,13 +119,14 @@ pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
 ///
 /// ```
 /// use thermoflow_operators::elements::{density_weights, Sample};
-/// // A 1 m strip along x, its first half sampled four times as densely.
+/// // A 1 m × 0.1 m strip along x, its first half sampled four times as densely each way.
 /// let mut samples = Vec::new();
 /// for i in 0..1000 {
 ///     let x = i as f64 * 0.001;
-///     if x < 0.5 || i % 4 == 0 {
-///         for j in 0..10 {
-///             let y = j as f64 * if x < 0.5 { 0.0025 } else { 0.01 };
+///     let (every, rows) = if x < 0.5 { (1, 40) } else { (4, 10) };
+///     if i % every == 0 {
+///         for j in 0..rows {
+///             let y = j as f64 * 0.1 / rows as f64;
 ///             samples.push(Sample { position: [x, y, 0.0], temperature_c: 20.0, scan: 0, origin: [0.0; 3], spacing_rad: 0.0 });
 ///         }
 ///     }

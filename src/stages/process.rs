@@ -503,10 +503,8 @@ fn project<I: SampleAt + Sync>(
     // Nearest-pixel sampling needs no neighbouring-pixel mask.
     let raw_params = params;
     let params = &VisibilityParams { surface_taps: sampling == Sampling::Bilinear, ..*params };
-    // The room's other scans, mapped into this scan's LiDAR frame: whole, or (unseen) where
-    // this scan's LiDAR took no sample.
     // With room occluders and fusion, this scan's buffer of the room is made once for the
-    // other scans' fusion too: test its own points against it.
+    // other scans' fusion too: its own points are tested against it.
     let own = match (scope, reuse, &w.room) {
         (OccluderScope::Room, Some(which), Some(room)) => room.members.iter().find(|m| m.scan == w.scan.scan).map(|m| (m, room, which)),
         _ => None,
