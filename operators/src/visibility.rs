@@ -704,7 +704,11 @@ impl Frustum {
     #[inline]
     pub fn near(&self, p: &[f64; 3], reach_m: f64) -> bool {
         let (rot, trans) = &self.camera_from_lidar;
-        let c = apply_parts(rot, trans, *p);
+        self.near_in_camera(&apply_parts(rot, trans, *p), reach_m)
+    }
+
+    /// [`Frustum::near`] of a point already in the camera frame.
+    pub fn near_in_camera(&self, c: &[f64; 3], reach_m: f64) -> bool {
         if !(c[2] > 0.0) {
             return false;
         }
@@ -1217,6 +1221,18 @@ fn classify(
     facing: &(dyn Fn(usize) -> Option<f64> + Sync),
     params: &VisibilityParams,
 ) -> Vec<Projected> {
+    tested.par_iter().enumerate().map(|(i, (px, pc, _))| classify_one(camera, buffer, px, pc, facing(i), params)).collect()
+}
+
+/// [`classify`] of one projected point.
+fn classify_one(
+    camera: &Camera,
+    buffer: &DepthBuffer,
+    px: &Result<Pixel, ProjectionReject>,
+    pc: &[f64; 3],
+    facing: Option<f64>,
+    params: &VisibilityParams,
+) -> Projected {
     let (fx, scale) = (camera.intrinsics.fx, buffer.scale);
     let back_facing = |c: Option<f64>| matches!((c, params.backface_sin), (Some(c), Some(m)) if c < -m);
     // The point's own depth change per buffer pixel: depth · pixel size · tan(view angle).
@@ -1227,43 +1243,36 @@ fn classify(
             params.normal_tolerance * z * scale / fx * (1.0 - c * c).sqrt() / c
         })
     };
-    tested
-        .par_iter()
-        .enumerate()
-        .map(|(i, (px, pc, _))| {
-            let facing = facing(i);
-            let (pixel, visibility) = match px {
-                Err(ProjectionReject::Behind) => (None, Visibility::Behind),
-                Err(ProjectionReject::BeyondTurningPoint) => (None, Visibility::BeyondTurningPoint),
-                Err(ProjectionReject::OutOfImage) => (None, Visibility::OutOfImage),
-                Ok(p) if !camera.contains(*p) => (None, Visibility::OutOfImage),
-                Ok(p) if !params.occlusion => (Some(*p), Visibility::Visible),
-                Ok(p) if back_facing(facing) => (Some(*p), Visibility::Occluded),
-                Ok(p) => {
-                    let (nearest, slack) = buffer.at(*p);
-                    let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + slack.max(own_slack(facing, pc[2]));
-                    let vis = if pc[2] <= nearest + tol { Visibility::Visible } else { Visibility::Occluded };
-                    (Some(*p), vis)
-                }
+    let (pixel, visibility) = match px {
+        Err(ProjectionReject::Behind) => (None, Visibility::Behind),
+        Err(ProjectionReject::BeyondTurningPoint) => (None, Visibility::BeyondTurningPoint),
+        Err(ProjectionReject::OutOfImage) => (None, Visibility::OutOfImage),
+        Ok(p) if !camera.contains(*p) => (None, Visibility::OutOfImage),
+        Ok(p) if !params.occlusion => (Some(*p), Visibility::Visible),
+        Ok(p) if back_facing(facing) => (Some(*p), Visibility::Occluded),
+        Ok(p) => {
+            let (nearest, slack) = buffer.at(*p);
+            let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + slack.max(own_slack(facing, pc[2]));
+            let vis = if pc[2] <= nearest + tol { Visibility::Visible } else { Visibility::Occluded };
+            (Some(*p), vis)
+        }
+    };
+    let mut same_surface = 0u8;
+    if let (Some(p), Visibility::Visible, true) = (pixel, visibility, params.surface_taps) {
+        let (c0, r0) = (crate::floor_f64(p.u), crate::floor_f64(p.v));
+        for (bit, (dc, dr)) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].into_iter().enumerate() {
+            let q = Pixel { u: c0 + dc, v: r0 + dr };
+            let ok = !params.occlusion || {
+                let (nearest, slack) = buffer.at(q);
+                let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + slack;
+                !nearest.is_finite() || (nearest - pc[2]).abs() <= tol
             };
-            let mut same_surface = 0u8;
-            if let (Some(p), Visibility::Visible, true) = (pixel, visibility, params.surface_taps) {
-                let (c0, r0) = (crate::floor_f64(p.u), crate::floor_f64(p.v));
-                for (bit, (dc, dr)) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)].into_iter().enumerate() {
-                    let q = Pixel { u: c0 + dc, v: r0 + dr };
-                    let ok = !params.occlusion || {
-                        let (nearest, slack) = buffer.at(q);
-                        let tol = params.abs_tolerance_m + params.rel_tolerance * pc[2] + slack;
-                        !nearest.is_finite() || (nearest - pc[2]).abs() <= tol
-                    };
-                    if ok {
-                        same_surface |= 1 << bit;
-                    }
-                }
+            if ok {
+                same_surface |= 1 << bit;
             }
-            Projected { pixel, visibility, point_in_camera: *pc, same_surface }
-        })
-        .collect()
+        }
+    }
+    Projected { pixel, visibility, point_in_camera: *pc, same_surface }
 }
 
 /// A camera's depth buffer of a scan's surface and others', built once and asked many times:
@@ -1308,23 +1317,36 @@ impl ViewDepth {
         classify(camera, &self.buffer, &stage, &|i| facing(params, mesh, points_in_lidar, &rot, &trans, i), params)
     }
 
-    /// Tests `queries` (points in the scan's LiDAR frame) as [`project_queries`] does, against
-    /// the buffer (`camera` and `params` those it was built with; no normals for queries).
-    pub fn test(&self, camera: &Camera, queries: &[[f64; 3]], params: &VisibilityParams) -> Vec<Projected> {
-        let (rot, trans) = self.camera_from_lidar;
-        // Most of a room lies outside any one view: those points go unprojected.
+    /// The points among `points` (in another frame, `lidar_from_points` mapping it into this
+    /// scan's LiDAR frame) that this view sees, as (index into `indices`, projection): tested
+    /// as [`project_queries`] tests its queries (no normals), in one pass, with no result for
+    /// the points it does not see.
+    pub fn visible(
+        &self,
+        camera: &Camera,
+        lidar_from_points: ([[f64; 3]; 3], [f64; 3]),
+        points: &[[f64; 3]],
+        indices: &[usize],
+        params: &VisibilityParams,
+    ) -> Vec<(usize, Projected)> {
+        let (r1, t1) = lidar_from_points;
+        let (r2, t2) = self.camera_from_lidar;
+        // camera_from_points = camera_from_lidar · lidar_from_points.
+        let rot: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| r2[i][k] * r1[k][j]).sum()));
+        let trans: [f64; 3] = std::array::from_fn(|i| (0..3).map(|k| r2[i][k] * t1[k]).sum::<f64>() + t2[i]);
         let frustum = Frustum::of(camera, self.camera_from_lidar);
-        let stage: Vec<Stage> = queries
+        indices
             .par_iter()
-            .map(|q| match &frustum {
-                Some(f) if !f.near(q, 0.0) => (Err(ProjectionReject::OutOfImage), apply_parts(&rot, &trans, *q), 0.0),
-                _ => {
-                    let pc = apply_parts(&rot, &trans, *q);
-                    (camera.project_unbounded(pc), pc, 0.0)
+            .enumerate()
+            .filter_map(|(k, &i)| {
+                let pc = apply_parts(&rot, &trans, points[i]);
+                if frustum.as_ref().is_some_and(|f| !f.near_in_camera(&pc, 0.0)) {
+                    return None;
                 }
+                let p = classify_one(camera, &self.buffer, &camera.project_unbounded(pc), &pc, None, params);
+                (p.visibility == Visibility::Visible).then_some((k, p))
             })
-            .collect();
-        classify(camera, &self.buffer, &stage, &|_| None, params)
+            .collect()
     }
 }
 
@@ -1655,6 +1677,56 @@ mod cull_tests {
         let mean = drawn_share.iter().sum::<f64>() / drawn_share.len() as f64;
         eprintln!("drawn {mean:.3} of the triangles");
         assert!(mean < 0.6, "drawn {mean:.2} of the triangles ({drawn_share:?})");
+    }
+}
+
+#[cfg(test)]
+mod view_depth_tests {
+    use super::cull_tests::scene;
+    use super::*;
+    use crate::camera::{BrownConrady, Intrinsics, LensModel};
+
+    /// A view's buffer made once answers as the per-call projections do: its own points as
+    /// `project_visible`, another scan's points (in their own frame) as `project_queries`.
+    #[test]
+    fn a_view_buffer_made_once_tests_as_each_projection_does() {
+        let intrinsics = Intrinsics { width: 640, height: 480, fx: 520.0, fy: 520.0, cx: 319.5, cy: 239.5 };
+        let cam = Camera::new(intrinsics, LensModel::BrownConrady(BrownConrady { k: [-0.2, 0.05, 0.0, 0.0, 0.0, 0.0], p: [5e-4, -3e-4] }))
+            .unwrap();
+        let own = scene(30.0, 0.002, 4);
+        let spacing = angular_spacing(&own);
+        let mesh = scan_mesh(&own, spacing, DEFAULT_MAX_EDGE_SPACINGS);
+        // Another scan of the same scene from 0.3 m aside, and its points in this frame.
+        let other = scene(30.0, 0.002, 5);
+        let other_mesh = scan_mesh(&other, angular_spacing(&other), DEFAULT_MAX_EDGE_SPACINGS);
+        let shift = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.3, 0.0, 0.05]);
+        let other_here: Vec<[f64; 3]> = other.iter().map(|p| apply_parts(&shift.0, &shift.1, *p)).collect();
+        let other_spacing: Vec<f64> = other.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * spacing).collect();
+        let surfaces = [Surface { points_in_lidar: &other_here, spacing_m: &other_spacing, mesh: Some(&other_mesh) }];
+        let pose = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [-0.08, 0.03, 0.0]);
+        for params in [VisibilityParams::default(), VisibilityParams { surface_taps: false, ..Default::default() }] {
+            let view = ViewDepth::new(&cam, pose, &own, spacing, Some(&mesh), &surfaces, &params);
+            let once = view.test_own(&cam, &own, Some(&mesh), &params);
+            let each = project_visible(&cam, pose, &own, spacing, Some(&mesh), &surfaces, &params);
+            assert_eq!(once, each);
+            assert!(once.iter().filter(|p| p.visibility == Visibility::Occluded).count() > 100);
+            let indices: Vec<usize> = (0..other.len()).step_by(3).collect();
+            let queries: Vec<[f64; 3]> = indices.iter().map(|&i| other_here[i]).collect();
+            let each = project_queries(&cam, pose, &own, spacing, Some(&mesh), &surfaces, &queries, &params);
+            let seen = view.visible(&cam, shift, &other, &indices, &params);
+            let expected: Vec<(usize, Projected)> =
+                each.into_iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible).collect();
+            assert_eq!(seen.len(), expected.len());
+            for ((k, a), (j, b)) in seen.iter().zip(&expected) {
+                assert_eq!(k, j);
+                // One composed transform against two in turn: the same to rounding.
+                let (pa, pb) = (a.pixel.unwrap(), b.pixel.unwrap());
+                assert!((pa.u - pb.u).abs() < 1e-9 && (pa.v - pb.v).abs() < 1e-9);
+                assert_eq!((a.visibility, a.same_surface), (b.visibility, b.same_surface));
+                assert!((0..3).all(|c| (a.point_in_camera[c] - b.point_in_camera[c]).abs() < 1e-12));
+            }
+            assert!(seen.len() > 100 && seen.len() < indices.len());
+        }
     }
 }
 

@@ -657,19 +657,20 @@ fn other_views<S: Copy + Send + Sync>(
     for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
         let there_from_here = m.room_from_lidar.inverse() * here;
         let (r, t) = there_from_here.matrix_parts();
-        let queries: Vec<[f64; 3]> =
-            visible.par_iter().map(|&i| thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i])).collect();
         // Against that view's own surface, or (room occluders) the whole room's as it sees it.
-        let proj = match room_occluders {
-            Some(which) => m.room_depth(room, setup, params, which).test(&setup.camera, &queries, params),
-            None => project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params),
+        let seen: Vec<(usize, Projected)> = match room_occluders {
+            Some(which) => m.room_depth(room, setup, params, which).visible(&setup.camera, (r, t), &w.lidar.xyz, visible, params),
+            None => {
+                let queries: Vec<[f64; 3]> =
+                    visible.par_iter().map(|&i| thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i])).collect();
+                let proj = project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params);
+                proj.into_iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible).collect()
+            }
         };
         // That camera's centre in this scan's LiDAR frame, for the incidence angle.
         let centre = (here.inverse() * m.room_from_lidar).apply(centre_in_lidar);
-        for ((k, p), &i) in proj.iter().enumerate().zip(visible) {
-            if p.visibility != Visibility::Visible {
-                continue;
-            }
+        for (k, p) in &seen {
+            let (k, i) = (*k, visible[*k]);
             let Some((s, key)) = sample(m, p) else { continue };
             let c = p.point_in_camera;
             let distance_m = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
