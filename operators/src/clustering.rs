@@ -185,6 +185,11 @@ pub struct MergeParams {
     pub absorb_m: Option<f64>,
     /// What counts as small for `absorb_m` (the engine passes min_points).
     pub small_points: usize,
+    /// Groups that are each a line (a pipe) and together are one line, as thin as its parts,
+    /// join when the gap between them along it is at most this, metres: the two ends of a pipe
+    /// whose middle no camera sees. None: no line merging.
+    #[serde(default)]
+    pub line_gap_m: Option<f64>,
 }
 
 /// Default absorption distance: below the 1.2 m between neighbouring ceiling slots' elements
@@ -203,6 +208,7 @@ impl Default for MergeParams {
             max_dt_k: DEFAULT_MERGE_DT_K,
             absorb_m: Some(DEFAULT_ABSORB_M),
             small_points: DEFAULT_MIN_POINTS,
+            line_gap_m: None,
         }
     }
 }
@@ -280,7 +286,141 @@ pub fn merge_fragments<K: PartialEq>(fragments: &[Fragment<'_, K>], params: &Mer
     if let Some(reach) = params.absorb_m {
         absorb_small(fragments, &mut group, reach, params);
     }
+    if let Some(gap) = params.line_gap_m {
+        join_lines(fragments, &mut group, gap, params);
+    }
     group
+}
+
+/// Points a group needs before it has a direction for [`join_lines`].
+pub const LINE_MIN_POINTS: usize = 10;
+/// A line's spread across it (RMS) is at most this share of its spread along it (a 1 m piece
+/// of pipe up to 6 cm across; a 1.2 m × 0.6 m panel is 0.5).
+const LINE_THINNESS: f64 = 0.2;
+/// A union is one line when its spread across is at most this multiple of its thicker part's
+/// (plus [`LINE_SLACK_M`]): two parallel pipes side by side are twice as wide as either.
+const LINE_WIDEN: f64 = 1.25;
+/// Absolute slack of the width test, metres (noise of a few millimetres).
+const LINE_SLACK_M: f64 = 0.005;
+
+/// Point count, sum and sum of outer products of a set of points: the moments a line fit needs.
+#[derive(Debug, Clone, Copy, Default)]
+struct Moments {
+    n: f64,
+    sum: [f64; 3],
+    outer: [[f64; 3]; 3],
+}
+
+impl Moments {
+    fn of(points: &[[f64; 3]]) -> Self {
+        let mut m = Moments::default();
+        for p in points {
+            m.n += 1.0;
+            for a in 0..3 {
+                m.sum[a] += p[a];
+                for b in 0..3 {
+                    m.outer[a][b] += p[a] * p[b];
+                }
+            }
+        }
+        m
+    }
+
+    fn plus(&self, o: &Moments) -> Moments {
+        let mut m = *self;
+        m.n += o.n;
+        for a in 0..3 {
+            m.sum[a] += o.sum[a];
+            for b in 0..3 {
+                m.outer[a][b] += o.outer[a][b];
+            }
+        }
+        m
+    }
+
+    /// Centre, unit direction, RMS spread along and across the best-fitting line.
+    fn line(&self) -> Option<([f64; 3], [f64; 3], f64, f64)> {
+        if self.n < 2.0 {
+            return None;
+        }
+        let c = self.sum.map(|s| s / self.n);
+        let cov = nalgebra::Matrix3::from_fn(|a, b| self.outer[a][b] / self.n - c[a] * c[b]);
+        let e = cov.symmetric_eigen();
+        let mut order = [0usize, 1, 2];
+        order.sort_by(|&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]));
+        let along = e.eigenvalues[order[0]].max(0.0);
+        let across = (e.eigenvalues[order[1]] + e.eigenvalues[order[2]]).max(0.0);
+        let d = e.eigenvectors.column(order[0]);
+        let d = [d[0], d[1], d[2]];
+        d.iter().all(|x| x.is_finite()).then_some((c, d, along.sqrt(), across.sqrt()))
+    }
+}
+
+/// Distance of `p` from the line through `line`'s centre along its direction.
+fn off_line(p: [f64; 3], line: &([f64; 3], [f64; 3], f64, f64)) -> f64 {
+    let (c, d) = (line.0, line.1);
+    let v = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+    let t = v[0] * d[0] + v[1] * d[1] + v[2] * d[2];
+    ((v[0] - t * d[0]).powi(2) + (v[1] - t * d[1]).powi(2) + (v[2] - t * d[2]).powi(2)).sqrt()
+}
+
+/// The line pass of [`merge_fragments`]: groups of one kind and temperature (within
+/// `max_dt_k`) that are each thin lines of at least [`LINE_MIN_POINTS`] points join when their
+/// union is a line no wider than [`LINE_WIDEN`] × the wider part (plus [`LINE_SLACK_M`]) and
+/// the gap between their extents along it is at most `max_gap`; closest pairs first, until
+/// no pair qualifies.
+fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], max_gap: f64, params: &MergeParams) {
+    let mut members: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+    for (i, g) in group.iter().enumerate() {
+        members.entry(*g).or_default().push(i);
+    }
+    let moments = |ids: &[usize]| ids.iter().fold(Moments::default(), |m, &i| m.plus(&Moments::of(fragments[i].points)));
+    let is_line = |m: &Moments| m.n >= LINE_MIN_POINTS as f64 && m.line().is_some_and(|(_, _, al, ac)| ac <= LINE_THINNESS * al);
+    let mut lines: Vec<(usize, Vec<usize>, Moments)> =
+        members.into_iter().map(|(g, ids)| (g, ids.clone(), moments(&ids))).filter(|(_, _, m)| is_line(m)).collect();
+    let extent = |ids: &[usize], c: [f64; 3], d: [f64; 3]| {
+        ids.iter().flat_map(|&i| fragments[i].points.iter()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            let t = (p[0] - c[0]) * d[0] + (p[1] - c[1]) * d[1] + (p[2] - c[2]) * d[2];
+            (lo.min(t), hi.max(t))
+        })
+    };
+    loop {
+        let mut best: Option<(f64, usize, usize)> = None;
+        for a in 0..lines.len() {
+            for b in a + 1..lines.len() {
+                let (fa, fb) = (&fragments[lines[a].1[0]], &fragments[lines[b].1[0]]);
+                if fa.kind != fb.kind || (fa.median_c - fb.median_c).abs() > params.max_dt_k {
+                    continue;
+                }
+                let union = lines[a].2.plus(&lines[b].2);
+                let Some((c, d, along, across)) = union.line() else { continue };
+                let (Some(la), Some(lb)) = (lines[a].2.line(), lines[b].2.line()) else { continue };
+                let width = LINE_WIDEN * la.3.max(lb.3) + LINE_SLACK_M;
+                // One line: the union no wider than its parts, and the shorter part's centre on
+                // the longer's line (two side-by-side pieces fit a slanted line between them;
+                // a short piece's own direction is too loose to extend).
+                let (short, long) = if la.2 <= lb.2 { (&la, &lb) } else { (&lb, &la) };
+                if across > width || across > LINE_THINNESS * along || off_line(short.0, long) > width {
+                    continue;
+                }
+                let (ea, eb) = (extent(&lines[a].1, c, d), extent(&lines[b].1, c, d));
+                let gap = (ea.0.max(eb.0) - ea.1.min(eb.1)).max(0.0);
+                if gap <= max_gap && best.is_none_or(|x| gap < x.0) {
+                    best = Some((gap, a, b));
+                }
+            }
+        }
+        let Some((_, a, b)) = best else { break };
+        let (_, ids_b, mb) = lines.remove(b);
+        let la = &mut lines[a];
+        la.1.extend(ids_b);
+        la.2 = la.2.plus(&mb);
+    }
+    for (g, ids, _) in &lines {
+        for &i in ids {
+            group[i] = *g;
+        }
+    }
 }
 
 /// The absorption pass of [`merge_fragments`]: every small group joins the nearest large group
@@ -406,6 +546,42 @@ mod tests {
         let frags = [f(&a, 10.0), f(&d, 10.0), f(&e, 10.2), f(&g, 14.0)];
         assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 1, 1, 3]);
         assert_eq!(merge_fragments(&frags, &MergeParams { absorb_m: None, ..Default::default() }), vec![0, 1, 2, 3]);
+    }
+
+    #[test]
+    fn the_two_ends_of_a_pipe_join_and_parallel_pipes_do_not() {
+        // A pipe of 2.5 cm radius along x, its visible half sampled, between x0 and x1.
+        let pipe = |x0: f64, x1: f64, y: f64, seed: u64| {
+            let mut s = seed;
+            (0..400)
+                .map(|_| {
+                    let (x, a) = (x0 + (x1 - x0) * lcg(&mut s), std::f64::consts::PI * lcg(&mut s));
+                    [x, y + 0.025 * a.cos(), 3.0 - 0.025 * a.sin()]
+                })
+                .collect::<Vec<_>>()
+        };
+        fn f(p: &[[f64; 3]], t: f64) -> Fragment<'_, u8> {
+            Fragment { kind: 0, points: p, median_c: t }
+        }
+        let on = MergeParams { line_gap_m: Some(3.0), ..Default::default() };
+        // Two ends of one pipe 2.5 m apart; in the gap a piece of a pipe 6 cm beside it at the
+        // same temperature, and a panel (not a line); the far end of another pipe beyond the limit.
+        let (a, b, c, e) = (pipe(0.0, 1.5, 0.0, 1), pipe(4.0, 5.5, 0.0, 2), pipe(3.0, 3.5, 0.06, 3), pipe(9.0, 10.0, 0.0, 4));
+        let panel: Vec<[f64; 3]> = (0..400).map(|i| [2.0 + (i % 20) as f64 * 0.03, (i / 20) as f64 * 0.03 - 0.3, 3.0]).collect();
+        let frags = [f(&a, 10.0), f(&b, 10.3), f(&c, 10.0), f(&panel, 10.0), f(&e, 10.0)];
+        assert_eq!(merge_fragments(&frags, &on), vec![0, 0, 2, 3, 4]);
+        // Off by default.
+        assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 1, 2, 3, 4]);
+        // One end and, 2.5 m on, a piece 6 cm beside the line: a slanted line fits them as
+        // thinly, but neither lies on the other's line.
+        let beside = pipe(4.0, 5.5, 0.06, 5);
+        let frags = [f(&a, 10.0), f(&beside, 10.0)];
+        assert_eq!(merge_fragments(&frags, &on), vec![0, 1]);
+        // Another temperature stays apart; a gap beyond the limit too.
+        let frags = [f(&a, 10.0), f(&b, 14.0)];
+        assert_eq!(merge_fragments(&frags, &on), vec![0, 1]);
+        let frags = [f(&a, 10.0), f(&b, 10.0)];
+        assert_eq!(merge_fragments(&frags, &MergeParams { line_gap_m: Some(2.0), ..Default::default() }), vec![0, 1]);
     }
 
     #[test]

@@ -260,6 +260,12 @@ pub fn params_of(kind: OperatorKind) -> Vec<Param> {
                     threshold(m.absorb_m),
                     "small groups join the nearest larger group of their kind within this distance",
                 ),
+                p(
+                    "line_gap_m",
+                    Threshold(0.001, 100.0),
+                    threshold(m.line_gap_m),
+                    "groups that are each a thin line and together one (a pipe's two ends) join across a gap along it up to this",
+                ),
             ]
         }
         OperatorKind::Planck => vec![p(
@@ -644,6 +650,7 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                     max_dt_k: num(n, "max_dt_k"),
                     absorb_m: opt(n, "absorb_m"),
                     small_points: sp.clustering.min_points,
+                    line_gap_m: opt(n, "line_gap_m"),
                 };
             }
             OperatorKind::Planck => sp.thermal_edge_k = opt(n, "edge_k"),

@@ -151,8 +151,10 @@ fn room_elements<'scope>(
                         let labels = elements::label_map(&labels);
                         let name = &ctx.campaign.rooms[room as usize].name;
                         let mut weights = Weights::load(&ctx.out, name);
-                        // Image-based rooms: cells of the clustering radius (the largest gap within an element).
-                        weights.density_cell_m = ctx.campaign.rooms[room as usize].sfm.as_ref().map(|_| ctx.params.clustering.radius_m);
+                        // Image-based rooms: cells of the largest gap within an element (the
+                        // fragments' merge gap, else the clustering radius).
+                        let cell = ctx.params.merge.gap_m.unwrap_or(0.0).max(ctx.params.clustering.radius_m);
+                        weights.density_cell_m = ctx.campaign.rooms[room as usize].sfm.as_ref().map(|_| cell);
                         let found = elements::room_elements(&sels, &labels, &ctx.params.clustering, &ctx.params.merge, &mut weights);
                         for e in &found {
                             match e.kind {
