@@ -43,7 +43,7 @@ fn an_image_based_campaign_against_its_truth() {
     assert!(e.temperature_points as f64 > 0.97 * cov.seen as f64);
     assert!(e.mrre_deg < 0.05 && e.mrte_m < 0.005, "poses {} ° {} m", e.mrre_deg, e.mrte_m);
     assert!(e.tir_visibility.accuracy > 0.99 && e.rgb_visibility.accuracy > 0.99, "{:?} {:?}", e.tir_visibility, e.rgb_visibility);
-    assert!(e.elements.truth >= 2 && e.elements.precision >= 0.8 && e.elements.recall >= 0.8, "{:?}", e.elements);
+    assert!(e.elements.truth >= 2 && e.elements.precision >= 0.95 && e.elements.recall >= 0.95, "{:?}", e.elements);
     // The scale from 4 control points (2 mm of noise on their model coordinates) within 0.1 %.
     let fitted = toml_f64(&c.join("rooms/room00/room.toml"), Some("sfm"), "model_scale");
     let truth = 1.0 / toml_f64(&c.join("captures/room00/model_frame.toml"), None, "scale");

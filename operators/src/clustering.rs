@@ -187,8 +187,9 @@ pub struct MergeParams {
     pub small_points: usize,
     /// Groups that are each a line (a pipe) and together are one line, as thin as its parts,
     /// join when the gap between them along it is at most this, metres: the two ends of a pipe
-    /// whose middle no camera sees. None: no line merging.
-    #[serde(default)]
+    /// whose middle no camera sees. None: no line merging (and left out of the serialised
+    /// parameters, so the lineage keys of pipelines without it stay as they were).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub line_gap_m: Option<f64>,
 }
 
