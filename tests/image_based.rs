@@ -121,3 +121,72 @@ fn importing_a_capture_by_hand_and_its_bad_inputs() {
     let o = thermoflow(&["import", "colmap", t.path().to_str().unwrap(), "--campaign", d.to_str().unwrap(), "--room", "r"]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no COLMAP model"));
 }
+
+/// A 16-bit PNG of `from`'s pixels whose EXIF says it was taken at `seconds`.
+fn thermal_taken_at(from: &Path, to: &Path, seconds: Option<f64>) {
+    let img = image::open(from).unwrap().into_luma16();
+    let mut png = Vec::new();
+    let bytes: Vec<u8> = img.as_raw().iter().flat_map(|v| v.to_ne_bytes()).collect();
+    image::ImageEncoder::write_image(
+        image::codecs::png::PngEncoder::new(&mut png),
+        &bytes,
+        img.width(),
+        img.height(),
+        image::ExtendedColorType::L16,
+    )
+    .unwrap();
+    if let Some(s) = seconds {
+        png = thermoflow_datasets::exif_time::png_with_exif(&png, &thermoflow_datasets::exif_time::exif_block(s).unwrap()).unwrap();
+    }
+    std::fs::write(to, png).unwrap();
+}
+
+#[test]
+fn pairing_by_capture_time() {
+    use thermoflow::input::capture_time::capture_time;
+    use thermoflow_datasets::sfm::{CAPTURE_START_S, THERMAL_LAG_S, VIEW_INTERVAL_S};
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("c");
+    synth(&c, "400");
+    let capture = c.join("captures/room00");
+    // The synthetic photos and thermal images carry their capture times.
+    let photo = capture_time(&capture.join("images/v003.jpg")).unwrap().unwrap();
+    assert!((photo.seconds - (CAPTURE_START_S + 3.0 * VIEW_INTERVAL_S)).abs() < 1e-6, "{photo:?}");
+    assert_eq!(photo.text, "2026:03:02 10:00:06.00");
+    let ir = capture_time(&capture.join("thermal/v003.png")).unwrap().unwrap();
+    assert!((ir.seconds - photo.seconds - THERMAL_LAG_S).abs() < 1e-6, "{ir:?}");
+    // Thermal images named by the camera's own counter, in another order, with a clock an
+    // hour ahead; one of them has no capture time.
+    let thermal = t.path().join("ir");
+    std::fs::create_dir_all(&thermal).unwrap();
+    for k in 0..16 {
+        let taken = (k != 9).then_some(CAPTURE_START_S + 3600.0 + k as f64 * VIEW_INTERVAL_S + THERMAL_LAG_S);
+        thermal_taken_at(&capture.join(format!("thermal/v{k:03}.png")), &thermal.join(format!("IR_{:04}.png", 500 - k)), taken);
+    }
+    let import = |campaign: &Path, extra: &[&str]| {
+        let mut args = vec!["import", "colmap", capture.to_str().unwrap(), "--campaign", campaign.to_str().unwrap(), "--room", "r"];
+        args.extend(["--thermal", thermal.to_str().unwrap(), "--pair-by", "time"]);
+        args.extend_from_slice(extra);
+        thermoflow(&args)
+    };
+    // Without the offset nothing pairs: one line that names the offset to try.
+    let o = import(&t.path().join("a"), &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.lines().count() == 1 && err.contains("--thermal-clock-offset-s 3600.200"), "{err}");
+    assert!(!t.path().join("a").exists());
+    let b = t.path().join("b");
+    let o = import(&b, &["--thermal-clock-offset-s", "3600"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("15 views") && text.contains("largest time difference 0.200 s"), "{text}");
+    assert!(text.contains("IR_0491.png: no capture time") && text.contains("image v009.jpg: no thermal image taken within 1 s"), "{text}");
+    // Each view got the thermal image taken with it: the same pixels as its namesake.
+    for k in (0..16).filter(|k| *k != 9) {
+        let got = image::open(b.join(format!("rooms/r/scans/v{k:03}/tir.png"))).unwrap().into_luma16();
+        let want = image::open(capture.join(format!("thermal/v{k:03}.png"))).unwrap().into_luma16();
+        assert!(got == want, "view {k}");
+    }
+    // A tolerance below the lag pairs nothing.
+    let o = import(&t.path().join("c2"), &["--thermal-clock-offset-s", "3600", "--max-pair-dt-s", "0.1"]);
+    assert!(!o.status.success());
+}

@@ -3,6 +3,7 @@
 //! writer ([`synth`]).
 #![warn(missing_docs)]
 
+pub mod exif_time;
 pub mod rng;
 pub mod scene;
 pub mod sfm;

@@ -46,6 +46,13 @@ pub const CONTROL_NOISE_M: f64 = 0.002;
 pub const SPARSE_EVERY: usize = 10;
 /// Distance of the thermal camera's centre from the digital camera's, metres.
 pub const PAIR_OFFSET_M: f64 = 0.04;
+/// When the first view of room00 is taken (2026-03-02 10:00:00, seconds since 1970); each
+/// room an hour later, each view [`VIEW_INTERVAL_S`] after the one before.
+pub const CAPTURE_START_S: f64 = 1_772_445_600.0;
+/// Seconds between views.
+pub const VIEW_INTERVAL_S: f64 = 2.0;
+/// How much later than the photo the thermal camera's clock stamps its image.
+pub const THERMAL_LAG_S: f64 = 0.2;
 
 /// Settings of an image-based capture.
 #[derive(Debug, Clone, PartialEq)]
@@ -237,19 +244,25 @@ pub fn write_capture(dir: &Path, cfg: &SfmConfig, room_index: usize) -> io::Resu
         let rgb = shade_rgb(&scene, geo, &rig.rgb, &rgb_hits, seed);
         let tir_hits = cast_pixels(&scene, geo, &rig.tir);
         let tir = tir_counts(&scene, &rig.radiometry, geo, &rig.tir, &tir_hits, seed, cfg.netd_mk);
-        let mut f = io::BufWriter::new(std::fs::File::create({
-            std::fs::create_dir_all(dir.join("images"))?;
-            dir.join("images").join(format!("{}.jpg", names[k]))
-        })?);
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut f, 92)
+        // Both images carry their capture time (EXIF), as cameras write it.
+        let taken = CAPTURE_START_S + room_index as f64 * 3600.0 + k as f64 * VIEW_INTERVAL_S;
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 92)
             .encode(&rgb, rw, rh, image::ExtendedColorType::Rgb8)
             .map_err(io::Error::other)?;
-        io::Write::flush(&mut f)?;
-        std::fs::create_dir_all(dir.join("thermal"))?;
-        image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(cfg.tir_size.0, cfg.tir_size.1, tir)
-            .expect("buffer size")
-            .save(dir.join("thermal").join(format!("{}.png", names[k])))
-            .map_err(io::Error::other)?;
+        let jpeg = crate::exif_time::jpeg_with_exif(&jpeg, &crate::exif_time::exif_block(taken)?)?;
+        write_file(&dir.join("images").join(format!("{}.jpg", names[k])), &jpeg)?;
+        let mut png = Vec::new();
+        image::ImageEncoder::write_image(
+            image::codecs::png::PngEncoder::new(&mut png),
+            &tir.iter().flat_map(|v| v.to_ne_bytes()).collect::<Vec<u8>>(),
+            cfg.tir_size.0,
+            cfg.tir_size.1,
+            image::ExtendedColorType::L16,
+        )
+        .map_err(io::Error::other)?;
+        let png = crate::exif_time::png_with_exif(&png, &crate::exif_time::exif_block(taken + THERMAL_LAG_S)?)?;
+        write_file(&dir.join("thermal").join(format!("{}.png", names[k])), &png)?;
         // A jittered grid of the digital image's pixels, cast into the scene.
         let n = cfg.points_per_view;
         let nx = ((n as f64 * rw as f64 / rh as f64).sqrt().round() as usize).max(1);

@@ -40,8 +40,18 @@ struct ColmapArgs {
     #[arg(long)]
     thermal: Option<PathBuf>,
     /// CSV `image,thermal` of file names, for pairs whose names differ.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "pair_by")]
     pairs: Option<PathBuf>,
+    /// How photos find their thermal images: "name" (the same file stem) or "time" (the
+    /// thermal image taken nearest to the photo, by their EXIF capture times, one to one).
+    #[arg(long, default_value = "name", value_parser = ["name", "time"])]
+    pair_by: String,
+    /// --pair-by time: the largest difference of a pair's capture times, seconds.
+    #[arg(long, default_value_t = thermoflow::tools::import_colmap::DEFAULT_MAX_PAIR_DT_S)]
+    max_pair_dt_s: f64,
+    /// --pair-by time: the thermal camera's clock minus the digital camera's, seconds.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    thermal_clock_offset_s: f64,
     /// calibration.toml of the pair: [cameras.tir] relative to the digital camera, radiometry.
     #[arg(long)]
     calibration: Option<PathBuf>,
@@ -123,7 +133,7 @@ fn in_capture(capture: &std::path::Path, names: &[&str]) -> Option<PathBuf> {
 }
 
 fn exec_colmap(a: ColmapArgs) -> anyhow::Result<()> {
-    use thermoflow::tools::import_colmap::{import_colmap, ColmapImport};
+    use thermoflow::tools::import_colmap::{import_colmap, ColmapImport, TimePairing};
     let c = &a.capture;
     let need = |given: &Option<PathBuf>, names: &[&str], what: &str| -> anyhow::Result<PathBuf> {
         given
@@ -147,11 +157,16 @@ fn exec_colmap(a: ColmapArgs) -> anyhow::Result<()> {
     let control = if a.no_control { None } else { a.control.clone().or_else(|| in_capture(c, &["control.csv"])) };
     let dense = if a.sparse { None } else { a.dense.clone().or_else(|| in_capture(c, &["fused.ply", "dense/fused.ply"])) };
     let room_toml = in_capture(c, &["room.toml"]);
+    if !(a.max_pair_dt_s.is_finite() && a.max_pair_dt_s >= 0.0 && a.thermal_clock_offset_s.is_finite()) {
+        anyhow::bail!("--max-pair-dt-s must be a number ≥ 0 and --thermal-clock-offset-s a number");
+    }
     let opts = ColmapImport {
         model: &model,
         images: &images,
         thermal: &thermal,
         pairs: a.pairs.as_deref(),
+        by_time: (a.pair_by == "time")
+            .then_some(TimePairing { max_dt_s: a.max_pair_dt_s, thermal_clock_offset_s: a.thermal_clock_offset_s }),
         calibration: &calibration,
         control: control.as_deref(),
         dense: dense.as_deref(),
@@ -183,6 +198,9 @@ fn exec_colmap(a: ColmapArgs) -> anyhow::Result<()> {
         r.dropped_points,
         r.seconds
     );
+    if let Some(dt) = r.max_pair_dt_s {
+        println!("paired by capture time: {} pairs, the largest time difference {dt:.3} s", r.views.len());
+    }
     match &r.alignment {
         Some(al) => print!("control points: {}", al.text()),
         None => println!("warning: no control points: the room stays in COLMAP's arbitrary scale and frame (not metres)"),

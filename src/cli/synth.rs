@@ -174,6 +174,7 @@ fn image_based(out: &std::path::Path, rooms: usize, cfg: &SfmConfig) -> anyhow::
             images: &images,
             thermal: &thermal,
             pairs: None,
+            by_time: None,
             calibration: &calibration,
             control: Some(&control),
             dense: Some(&dense),

@@ -1,5 +1,6 @@
 //! Sensor files in: LiDAR point clouds (PLY, PCD, E57, Parquet, LAS), RGB and 16-bit TIR images,
 //! FLIR radiometric JPEGs, COLMAP sparse models.
+pub mod capture_time;
 pub mod colmap;
 pub mod e57;
 pub mod flir;

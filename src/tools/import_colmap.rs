@@ -41,6 +41,8 @@ pub struct ColmapImport<'a> {
     pub thermal: &'a Path,
     /// Optional CSV `image,thermal` (file names) pairing the two where the names differ.
     pub pairs: Option<&'a Path>,
+    /// Pair by capture time (EXIF) instead of by name.
+    pub by_time: Option<TimePairing>,
     /// calibration.toml of the pair: `[cameras.tir]` relative to the digital camera and its
     /// radiometry; its `[cameras.rgb]` is replaced by COLMAP's camera.
     pub calibration: &'a Path,
@@ -56,6 +58,141 @@ pub struct ColmapImport<'a> {
     pub campaign: &'a Path,
     /// The room to create.
     pub room: &'a str,
+}
+
+/// Pairing by capture time: each photo with the thermal image taken nearest to it, one to one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimePairing {
+    /// Largest difference of the two capture times, seconds.
+    pub max_dt_s: f64,
+    /// The thermal camera's clock minus the digital camera's, seconds (subtracted from the
+    /// thermal images' times first).
+    pub thermal_clock_offset_s: f64,
+}
+
+/// Default of [`TimePairing::max_dt_s`]: a handheld pair triggered together, with EXIF times
+/// to the second on some cameras.
+pub const DEFAULT_MAX_PAIR_DT_S: f64 = 1.0;
+
+/// One photo or thermal image with its capture time.
+#[derive(Debug, Clone)]
+pub struct Timed {
+    /// File name (photos: as images.txt gives it; thermal images: in the thermal folder).
+    pub name: String,
+    /// Seconds (see [`crate::input::capture_time::CaptureTime`]).
+    pub seconds: f64,
+}
+
+/// Pairs photos with thermal images by time: candidate pairs within `max_dt_s` (after the
+/// clock offset), taken closest first (ties by name), each image at most once. Returns photo →
+/// (thermal, time difference in seconds: thermal − offset − photo).
+pub fn pair_by_time(photos: &[Timed], thermal: &[Timed], p: &TimePairing) -> BTreeMap<String, (String, f64)> {
+    let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, a) in photos.iter().enumerate() {
+        for (j, b) in thermal.iter().enumerate() {
+            let dt = b.seconds - p.thermal_clock_offset_s - a.seconds;
+            if dt.abs() <= p.max_dt_s {
+                candidates.push((dt, i, j));
+            }
+        }
+    }
+    candidates.sort_by(|x, y| {
+        x.0.abs()
+            .total_cmp(&y.0.abs())
+            .then_with(|| photos[x.1].name.cmp(&photos[y.1].name))
+            .then_with(|| thermal[x.2].name.cmp(&thermal[y.2].name))
+    });
+    let (mut used_a, mut used_b) = (vec![false; photos.len()], vec![false; thermal.len()]);
+    let mut out = BTreeMap::new();
+    for (dt, i, j) in candidates {
+        if !used_a[i] && !used_b[j] {
+            (used_a[i], used_b[j]) = (true, true);
+            out.insert(photos[i].name.clone(), (thermal[j].name.clone(), dt));
+        }
+    }
+    out
+}
+
+/// The thermal clock's offset from the photos' that pairs the most images: the median of the
+/// densest window of `2 · max_dt_s` among all time differences (thermal − photo); photos are
+/// thinned evenly to keep the differences under 4 million.
+pub fn clock_offset(photos: &[Timed], thermal: &[Timed], max_dt_s: f64) -> f64 {
+    let step = (photos.len() * thermal.len()).div_ceil(4_000_000).max(1);
+    let mut d: Vec<f64> = photos.iter().step_by(step).flat_map(|a| thermal.iter().map(move |b| b.seconds - a.seconds)).collect();
+    if d.is_empty() {
+        return 0.0;
+    }
+    d.sort_by(f64::total_cmp);
+    let (mut best, mut lo) = ((0usize, 0usize), 0usize);
+    for hi in 0..d.len() {
+        while d[hi] - d[lo] > 2.0 * max_dt_s {
+            lo += 1;
+        }
+        if hi - lo > best.1 - best.0 {
+            best = (lo, hi);
+        }
+    }
+    d[(best.0 + best.1) / 2]
+}
+
+/// Thermal image file extensions the import reads.
+const THERMAL_EXTENSIONS: [&str; 4] = ["png", "tiff", "tif", "jpg"];
+
+/// The time pairing of a capture: the pairs, and per photo left unpaired its reason; the
+/// thermal images that have no capture time or pair with no photo are reasons too.
+fn time_pairs(opts: &ColmapImport, model: &Model, camera_id: u32, p: &TimePairing) -> Result<(BTreeMap<String, String>, Vec<String>, f64)> {
+    use crate::input::capture_time::capture_time;
+    let mut notes = Vec::new();
+    let mut photos = Vec::new();
+    for im in model.images.values().filter(|im| im.camera_id == camera_id) {
+        let path = opts.images.join(&im.name);
+        match capture_time(&path) {
+            Ok(Some(t)) => photos.push(Timed { name: im.name.clone(), seconds: t.seconds }),
+            // A missing or unreadable photo is reported by the import itself.
+            Ok(None) if path.is_file() => notes.push(format!("image {} ({}): no capture time in its EXIF", im.id, im.name)),
+            _ => {}
+        }
+    }
+    let entries = std::fs::read_dir(opts.thermal).map_err(|e| Error::input(opts.thermal, e))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.extension().is_some_and(|e| THERMAL_EXTENSIONS.iter().any(|x| e.eq_ignore_ascii_case(x))))
+        .collect();
+    files.sort();
+    let mut thermal = Vec::new();
+    for f in &files {
+        let name = f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        match capture_time(f) {
+            Ok(Some(t)) => thermal.push(Timed { name, seconds: t.seconds }),
+            Ok(None) => notes.push(format!("thermal image {}: no capture time in its EXIF, not paired", f.display())),
+            Err(e) => notes.push(format!("thermal image {}: {e}, not paired", f.display())),
+        }
+    }
+    if photos.is_empty() || thermal.is_empty() {
+        let what = if photos.is_empty() { opts.images } else { opts.thermal };
+        return Err(Error::input(what, "--pair-by time: no image here has a capture time (EXIF DateTimeOriginal)"));
+    }
+    let pairs = pair_by_time(&photos, &thermal, p);
+    if pairs.is_empty() {
+        // Most likely the two clocks differ: say by how much.
+        let offset = clock_offset(&photos, &thermal, p.max_dt_s);
+        return Err(Error::input(
+            opts.thermal,
+            format!(
+                "--pair-by time: no thermal image taken within {} s of any photo (clock offset {} s); the thermal images' clock reads {offset:+.3} s from the photos' (the most common time difference): try --thermal-clock-offset-s {offset:.3}",
+                p.max_dt_s, p.thermal_clock_offset_s
+            ),
+        ));
+    }
+    let worst = pairs.values().map(|(_, dt)| dt.abs()).fold(0.0, f64::max);
+    for a in photos.iter().filter(|a| !pairs.contains_key(&a.name)) {
+        notes.push(format!("image {}: no thermal image taken within {} s of it", a.name, p.max_dt_s));
+    }
+    let paired: std::collections::BTreeSet<&str> = pairs.values().map(|(t, _)| t.as_str()).collect();
+    for b in thermal.iter().filter(|b| !paired.contains(b.name.as_str())) {
+        notes.push(format!("thermal image {}: no photo taken within {} s of it", b.name, p.max_dt_s));
+    }
+    Ok((pairs.into_iter().map(|(a, (b, _))| (a, b)).collect(), notes, worst))
 }
 
 /// One imported view.
@@ -88,6 +225,10 @@ pub struct ColmapImportReport {
     pub views: Vec<ImportedView>,
     /// Images left out, each with its reason.
     pub skipped: Vec<String>,
+    /// How photos found their thermal images: "name", "csv" or "time".
+    pub paired_by: &'static str,
+    /// With "time": the largest capture-time difference of a pair, seconds.
+    pub max_pair_dt_s: Option<f64>,
     /// Points written.
     pub points: usize,
     /// Points no imported view holds (left out).
@@ -230,7 +371,14 @@ pub fn import_colmap(opts: &ColmapImport, progress: &dyn Fn(&str, usize, usize))
     }
     let (&camera_id, _) = uses.iter().max_by_key(|(id, n)| (**n, std::cmp::Reverse(**id))).expect("at least one image");
     let camera = ImportedCamera::from_colmap(&model.cameras[&camera_id], &model_file)?;
-    let pairs = opts.pairs.map(read_pairs_csv).transpose()?;
+    let (pairs, pair_notes, max_pair_dt_s) = match (&opts.by_time, opts.pairs) {
+        (Some(p), _) => {
+            let (pairs, notes, worst) = time_pairs(opts, &model, camera_id, p)?;
+            (Some(pairs), notes, Some(worst))
+        }
+        (None, Some(csv)) => (Some(read_pairs_csv(csv)?), Vec::new(), None),
+        (None, None) => (None, Vec::new(), None),
+    };
 
     // Staging: beside the campaign when it is new, inside it when a room is added.
     let new_campaign = !opts.campaign.join("campaign.toml").is_file();
@@ -276,7 +424,22 @@ pub fn import_colmap(opts: &ColmapImport, progress: &dyn Fn(&str, usize, usize))
         let _ = std::fs::remove_dir_all(&staging);
         return Err(e);
     }
-    Ok(ColmapImportReport { seconds: t0.elapsed().as_secs_f64(), campaign: opts.campaign.to_path_buf(), ..report })
+    let paired_by = if opts.by_time.is_some() {
+        "time"
+    } else if opts.pairs.is_some() {
+        "csv"
+    } else {
+        "name"
+    };
+    let skipped = pair_notes.into_iter().chain(report.skipped).collect();
+    Ok(ColmapImportReport {
+        seconds: t0.elapsed().as_secs_f64(),
+        campaign: opts.campaign.to_path_buf(),
+        skipped,
+        paired_by,
+        max_pair_dt_s,
+        ..report
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -336,10 +499,13 @@ fn write_room(
         let stem = Path::new(&im.name).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         let thermal = match pairs {
             Some(p) => p.get(&im.name).map(|t| opts.thermal.join(t)).filter(|t| t.is_file()),
-            None => ["png", "tiff", "tif", "jpg"].iter().map(|e| opts.thermal.join(format!("{stem}.{e}"))).find(|p| p.is_file()),
+            None => THERMAL_EXTENSIONS.iter().map(|e| opts.thermal.join(format!("{stem}.{e}"))).find(|p| p.is_file()),
         };
         let Some(thermal) = thermal else {
-            skipped.push(format!("{label}: no thermal image paired with it in {}", opts.thermal.display()));
+            // Pairing by time has said why already.
+            if opts.by_time.is_none() {
+                skipped.push(format!("{label}: no thermal image paired with it in {}", opts.thermal.display()));
+            }
             continue;
         };
         let is_flir = thermal.extension().is_some_and(|e| e.eq_ignore_ascii_case("jpg"));
@@ -530,6 +696,33 @@ fn write_room(
         dropped_points,
         dense: opts.dense.is_some(),
         seconds: 0.0,
+        paired_by: "name",
+        max_pair_dt_s: None,
         assignment,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_pairs_are_one_to_one_and_closest_first() {
+        let t = |name: &str, seconds: f64| Timed { name: name.into(), seconds };
+        let photos = [t("a", 0.0), t("b", 2.0), t("c", 4.0), t("d", 30.0)];
+        // x is 0.3 s after a and 1.7 s before b; y 0.1 s after b; z between c and nothing.
+        let thermal = [t("x", 10.3), t("y", 12.1), t("z", 14.9), t("w", 12.15)];
+        let p = TimePairing { max_dt_s: 1.0, thermal_clock_offset_s: 10.0 };
+        let got = pair_by_time(&photos, &thermal, &p);
+        let names: Vec<(&str, &str)> = got.iter().map(|(a, (b, _))| (a.as_str(), b.as_str())).collect();
+        // b takes y (0.1 s) before w (0.15 s); w then has no photo left within 1 s.
+        assert_eq!(names, [("a", "x"), ("b", "y"), ("c", "z")]);
+        assert!((got["c"].1 - 0.9).abs() < 1e-9 && (got["a"].1 - 0.3).abs() < 1e-9);
+        assert!(pair_by_time(&photos, &thermal, &TimePairing { max_dt_s: 1.0, thermal_clock_offset_s: 0.0 }).is_empty());
+        // The offset that pairs most: every photo 2 s apart, the thermal clock 3600.2 s ahead,
+        // one thermal image missing.
+        let photos: Vec<Timed> = (0..16).map(|k| t(&format!("p{k}"), 2.0 * k as f64)).collect();
+        let thermal: Vec<Timed> = (0..16).filter(|k| *k != 9).map(|k| t(&format!("t{k}"), 3600.2 + 2.0 * k as f64)).collect();
+        assert!((clock_offset(&photos, &thermal, 0.5) - 3600.2).abs() < 1e-9);
+    }
 }

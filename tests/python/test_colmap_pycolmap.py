@@ -8,7 +8,7 @@ import numpy as np
 import pycolmap
 import pytest
 
-from conftest import thermoflow
+from conftest import debian_program, thermoflow
 
 CAMERAS = [
     ("PINHOLE", 640, 480, [500.0, 501.5, 320.25, 239.75]),
@@ -189,3 +189,43 @@ def test_synthetic_captures_are_models_pycolmap_reads_and_projects(tmp_path):
         r_model = im.cam_from_world().rotation.matrix()
         r_room = (r_model @ R).T  # room_from_camera
         assert np.degrees(np.arccos(np.clip((np.trace(np.array(pose["rotation"]).T @ r_room) - 1) / 2, -1, 1))) < 0.05
+
+
+def test_capture_times_agree_with_exiftool(tmp_path):
+    """The capture times `synth --views` writes (EXIF in the JPEG photos and the PNG thermal
+    images) are what exiftool reads; and thermal images whose times exiftool wrote, in local
+    time with an offset and under other names, pair with their photos by time."""
+    import shutil
+    import subprocess
+    exiftool = debian_program("exiftool", "libimage-exiftool-perl")
+    out = tmp_path / "c"
+    thermoflow("synth", "--out", out, "--views", "6", "--view-points", "300", "--seed", "5")
+    cap = out / "captures" / "room00"
+
+    def tags(path, *names):
+        p = subprocess.run([exiftool, "-json", "-s", *[f"-{n}" for n in names], str(path)],
+                           capture_output=True, text=True, check=True)
+        return json.loads(p.stdout)[0]
+
+    photo = tags(cap / "images" / "v002.jpg", "DateTimeOriginal", "SubSecTimeOriginal")
+    assert photo["DateTimeOriginal"] == "2026:03:02 10:00:04" and str(photo["SubSecTimeOriginal"]) in ("0", "00")
+    ir = tags(cap / "thermal" / "v002.png", "DateTimeOriginal", "SubSecTimeOriginal")
+    assert ir["DateTimeOriginal"] == "2026:03:02 10:00:04" and str(ir["SubSecTimeOriginal"]) == "20"
+    # The thermal camera's clock in local time (UTC+01:00), 0.4 s after each photo.
+    thermal = tmp_path / "ir"
+    thermal.mkdir()
+    for k in range(6):
+        dst = thermal / f"FLIR{k:04d}.png"
+        shutil.copy(cap / "thermal" / f"v{k:03d}.png", dst)
+        s = 2 * k
+        subprocess.run([exiftool, "-q", "-overwrite_original", f"-DateTimeOriginal=2026:03:02 11:00:{s:02d}",
+                        "-SubSecTimeOriginal=40", "-OffsetTimeOriginal=+01:00", str(dst)], check=True)
+        assert tags(dst, "OffsetTimeOriginal")["OffsetTimeOriginal"] == "+01:00"
+    campaign = tmp_path / "x"
+    p = thermoflow("import", "colmap", cap, "--campaign", campaign, "--room", "r", "--thermal", thermal,
+                   "--pair-by", "time", "--json")
+    report = json.loads(p.stdout)
+    assert report["paired_by"] == "time" and abs(report["max_pair_dt_s"] - 0.4) < 1e-6, report["max_pair_dt_s"]
+    assert sorted((v["image"], v["thermal"]) for v in report["views"]) == [
+        (f"v{k:03d}.jpg", f"FLIR{k:04d}.png") for k in range(6)]
+
