@@ -843,12 +843,22 @@ impl SurfacePart {
         };
         let mut used = vec![false; points.len()];
         let mut triangles = Vec::new();
+        // Without a field of view, every point counts as outside it, and a triangle of a run
+        // the frustum may hold that has no vertex near the frustum cannot reach into the
+        // image (its edges are shorter than the reach): the rasteriser drops it on its own,
+        // so the runs are taken whole, with no test per vertex.
+        let whole_runs = fov.is_none() && frustum.is_some() && chunks.is_some();
         for (a, b) in runs {
             match mesh {
                 Some(m) => {
                     for t in &m.triangles[a..b] {
                         let [i, j, k] = t.map(|i| i as usize);
                         if i.max(j).max(k) >= points.len() {
+                            continue;
+                        }
+                        if whole_runs {
+                            triangles.push(*t);
+                            (used[i], used[j], used[k]) = (true, true, true);
                             continue;
                         }
                         let f = [flag(i), flag(j), flag(k)];
@@ -1866,5 +1876,13 @@ mod unseen_tests {
         // between samples): the errors as a whole drop tenfold.
         assert!((fv_part + fo_part) * 10 < fv_own + fo_own, "false visible {fv_own} -> {fv_part}, false occluded {fo_own} -> {fo_part}");
         assert_eq!(with_part, with_whole);
+        // Room occluders (no field of view): the runs the frustum may hold, taken whole, hide
+        // what every triangle does.
+        let room = |frustum, chunks| {
+            SurfacePart::outside(None, frustum, DEFAULT_MAX_EDGE_SPACINGS, from_other, &other, &other_m, Some(&other_mesh), chunks)
+        };
+        let (runs, every) = (room(Some(&frustum), Some(&chunks[..])), room(None, None));
+        assert!(drawn(&runs) > 0 && drawn(&runs) < drawn(&every), "{} of {}", drawn(&runs), drawn(&every));
+        assert_eq!(count(&[runs.surface()]).2, count(&[every.surface()]).2);
     }
 }
