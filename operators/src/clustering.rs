@@ -385,38 +385,53 @@ fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], 
             (lo.min(t), hi.max(t))
         })
     };
+    // The gap of a pair that makes one line (None: it does not), made once per pair and again
+    // only for the pairs of a merged line.
+    let joinable = |x: &(usize, Vec<usize>, Moments), y: &(usize, Vec<usize>, Moments)| -> Option<f64> {
+        let (fa, fb) = (&fragments[x.1[0]], &fragments[y.1[0]]);
+        if fa.kind != fb.kind || (fa.median_c - fb.median_c).abs() > params.max_dt_k {
+            return None;
+        }
+        let (c, d, along, across) = x.2.plus(&y.2).line()?;
+        let (la, lb) = (x.2.line()?, y.2.line()?);
+        let width = LINE_WIDEN * la.3.max(lb.3) + LINE_SLACK_M;
+        // One line: the union no wider than its parts, and the shorter part's centre on the
+        // longer's line (two side-by-side pieces fit a slanted line between them; a short
+        // piece's own direction is too loose to extend).
+        let (short, long) = if la.2 <= lb.2 { (&la, &lb) } else { (&lb, &la) };
+        if across > width || across > LINE_THINNESS * along || off_line(short.0, long) > width {
+            return None;
+        }
+        let (ea, eb) = (extent(&x.1, c, d), extent(&y.1, c, d));
+        Some((ea.0.max(eb.0) - ea.1.min(eb.1)).max(0.0)).filter(|gap| *gap <= max_gap)
+    };
+    let n = lines.len();
+    let mut gaps: Vec<Vec<Option<f64>>> =
+        (0..n).map(|a| (0..n).map(|b| if b > a { joinable(&lines[a], &lines[b]) } else { None }).collect()).collect();
+    let mut alive = vec![true; n];
     loop {
+        // Closest pair first (ties: the first in order).
         let mut best: Option<(f64, usize, usize)> = None;
-        for a in 0..lines.len() {
-            for b in a + 1..lines.len() {
-                let (fa, fb) = (&fragments[lines[a].1[0]], &fragments[lines[b].1[0]]);
-                if fa.kind != fb.kind || (fa.median_c - fb.median_c).abs() > params.max_dt_k {
-                    continue;
-                }
-                let union = lines[a].2.plus(&lines[b].2);
-                let Some((c, d, along, across)) = union.line() else { continue };
-                let (Some(la), Some(lb)) = (lines[a].2.line(), lines[b].2.line()) else { continue };
-                let width = LINE_WIDEN * la.3.max(lb.3) + LINE_SLACK_M;
-                // One line: the union no wider than its parts, and the shorter part's centre on
-                // the longer's line (two side-by-side pieces fit a slanted line between them;
-                // a short piece's own direction is too loose to extend).
-                let (short, long) = if la.2 <= lb.2 { (&la, &lb) } else { (&lb, &la) };
-                if across > width || across > LINE_THINNESS * along || off_line(short.0, long) > width {
-                    continue;
-                }
-                let (ea, eb) = (extent(&lines[a].1, c, d), extent(&lines[b].1, c, d));
-                let gap = (ea.0.max(eb.0) - ea.1.min(eb.1)).max(0.0);
-                if gap <= max_gap && best.is_none_or(|x| gap < x.0) {
-                    best = Some((gap, a, b));
+        for a in (0..n).filter(|&a| alive[a]) {
+            for b in (a + 1..n).filter(|&b| alive[b]) {
+                if let Some(g) = gaps[a][b] {
+                    if best.is_none_or(|x| g < x.0) {
+                        best = Some((g, a, b));
+                    }
                 }
             }
         }
         let Some((_, a, b)) = best else { break };
-        let (_, ids_b, mb) = lines.remove(b);
-        let la = &mut lines[a];
-        la.1.extend(ids_b);
-        la.2 = la.2.plus(&mb);
+        alive[b] = false;
+        let (ids_b, mb) = (std::mem::take(&mut lines[b].1), lines[b].2);
+        lines[a].1.extend(ids_b);
+        lines[a].2 = lines[a].2.plus(&mb);
+        for o in (0..n).filter(|&o| alive[o] && o != a) {
+            let (lo, hi) = (a.min(o), a.max(o));
+            gaps[lo][hi] = joinable(&lines[lo], &lines[hi]);
+        }
     }
+    let lines: Vec<_> = lines.into_iter().zip(alive).filter_map(|(l, keep)| keep.then_some(l)).collect();
     for (g, ids, _) in &lines {
         for &i in ids {
             group[i] = *g;
