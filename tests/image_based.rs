@@ -125,20 +125,7 @@ fn importing_a_capture_by_hand_and_its_bad_inputs() {
 /// A 16-bit PNG of `from`'s pixels whose EXIF says it was taken at `seconds`.
 fn thermal_taken_at(from: &Path, to: &Path, seconds: Option<f64>) {
     let img = image::open(from).unwrap().into_luma16();
-    let mut png = Vec::new();
-    let bytes: Vec<u8> = img.as_raw().iter().flat_map(|v| v.to_ne_bytes()).collect();
-    image::ImageEncoder::write_image(
-        image::codecs::png::PngEncoder::new(&mut png),
-        &bytes,
-        img.width(),
-        img.height(),
-        image::ExtendedColorType::L16,
-    )
-    .unwrap();
-    if let Some(s) = seconds {
-        png = thermoflow_datasets::exif_time::png_with_exif(&png, &thermoflow_datasets::exif_time::exif_block(s).unwrap()).unwrap();
-    }
-    std::fs::write(to, png).unwrap();
+    std::fs::write(to, thermoflow_datasets::exif_time::png16(img.width(), img.height(), img.as_raw(), seconds).unwrap()).unwrap();
 }
 
 #[test]

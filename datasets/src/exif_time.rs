@@ -58,6 +58,19 @@ pub fn jpeg_with_exif(jpeg: &[u8], exif: &[u8]) -> io::Result<Vec<u8>> {
     Ok(out)
 }
 
+/// A 16-bit grey PNG of `pixels` (row-major, `width` × `height`), taken at `seconds` (an
+/// EXIF block in it) when given.
+pub fn png16(width: u32, height: u32, pixels: &[u16], seconds: Option<f64>) -> io::Result<Vec<u8>> {
+    let mut png = Vec::new();
+    let bytes: Vec<u8> = pixels.iter().flat_map(|v| v.to_ne_bytes()).collect();
+    image::ImageEncoder::write_image(image::codecs::png::PngEncoder::new(&mut png), &bytes, width, height, image::ExtendedColorType::L16)
+        .map_err(io::Error::other)?;
+    match seconds {
+        Some(s) => png_with_exif(&png, &exif_block(s)?),
+        None => Ok(png),
+    }
+}
+
 /// A PNG with `exif` in an `eXIf` chunk right after its IHDR chunk.
 pub fn png_with_exif(png: &[u8], exif: &[u8]) -> io::Result<Vec<u8>> {
     // Signature (8 bytes), then IHDR: length (4), type (4), 13 bytes of data, CRC (4).

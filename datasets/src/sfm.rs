@@ -252,16 +252,7 @@ pub fn write_capture(dir: &Path, cfg: &SfmConfig, room_index: usize) -> io::Resu
             .map_err(io::Error::other)?;
         let jpeg = crate::exif_time::jpeg_with_exif(&jpeg, &crate::exif_time::exif_block(taken)?)?;
         write_file(&dir.join("images").join(format!("{}.jpg", names[k])), &jpeg)?;
-        let mut png = Vec::new();
-        image::ImageEncoder::write_image(
-            image::codecs::png::PngEncoder::new(&mut png),
-            &tir.iter().flat_map(|v| v.to_ne_bytes()).collect::<Vec<u8>>(),
-            cfg.tir_size.0,
-            cfg.tir_size.1,
-            image::ExtendedColorType::L16,
-        )
-        .map_err(io::Error::other)?;
-        let png = crate::exif_time::png_with_exif(&png, &crate::exif_time::exif_block(taken + THERMAL_LAG_S)?)?;
+        let png = crate::exif_time::png16(cfg.tir_size.0, cfg.tir_size.1, &tir, Some(taken + THERMAL_LAG_S))?;
         write_file(&dir.join("thermal").join(format!("{}.png", names[k])), &png)?;
         // A jittered grid of the digital image's pixels, cast into the scene.
         let n = cfg.points_per_view;

@@ -1146,8 +1146,7 @@ fn project_checked(
     cull: bool,
 ) -> Vec<Projected> {
     let (rot, trans) = camera_from_lidar;
-    let stage =
-        project_stage(camera, &rot, &trans, points_in_lidar, |_, p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * angular_spacing_rad);
+    let stage = own_stage(camera, &rot, &trans, points_in_lidar, angular_spacing_rad);
     let query_stage = queries.map(|q| project_stage(camera, &rot, &trans, q, |_, _| 0.0));
     let tested = query_stage.as_ref().unwrap_or(&stage);
     let buffer = fill_buffer(camera, &rot, &trans, &stage, mesh, others, cull.then_some(tested), params);
@@ -1166,13 +1165,26 @@ fn facing(
     i: usize,
 ) -> Option<f64> {
     let (true, Occluders::Mesh, Some(mesh)) = (params.occlusion, params.occluders, mesh) else { return None };
-    let n = mesh.normals.get(i).filter(|n| n.iter().any(|c| *c != 0.0))?;
     // The camera centre in the LiDAR frame: X_C = R·X_L + t = 0.
     let centre: [f64; 3] = std::array::from_fn(|k| -(rot[0][k] * trans[0] + rot[1][k] * trans[1] + rot[2][k] * trans[2]));
-    let p = points_in_lidar[i];
+    cos_incidence(*mesh.normals.get(i)?, points_in_lidar[i], centre)
+}
+
+/// Cosine between a surface normal `n` at `p` and the ray from `p` to `centre` (a camera's);
+/// None for a zero normal (none was estimated).
+pub fn cos_incidence(n: [f32; 3], p: [f64; 3], centre: [f64; 3]) -> Option<f64> {
+    if n == [0.0; 3] {
+        return None;
+    }
     let v = [centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]];
     let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
     Some((n[0] as f64 * v[0] + n[1] as f64 * v[1] + n[2] as f64 * v[2]) / len)
+}
+
+/// A surface's own points projected for its buffer, each with its footprint (range × the
+/// scan's angular spacing).
+fn own_stage(camera: &Camera, rot: &[[f64; 3]; 3], trans: &[f64; 3], points: &[[f64; 3]], angular_spacing_rad: f64) -> Vec<Stage> {
+    project_stage(camera, rot, trans, points, |_, p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * angular_spacing_rad)
 }
 
 /// The depth buffer of a scan's own surface (`stage`, `mesh`: with its skirts) and `others`,
@@ -1307,9 +1319,7 @@ impl ViewDepth {
         params: &VisibilityParams,
     ) -> Self {
         let (rot, trans) = camera_from_lidar;
-        let stage = project_stage(camera, &rot, &trans, points_in_lidar, |_, p| {
-            (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * angular_spacing_rad
-        });
+        let stage = own_stage(camera, &rot, &trans, points_in_lidar, angular_spacing_rad);
         ViewDepth { buffer: fill_buffer(camera, &rot, &trans, &stage, mesh, others, None, params), camera_from_lidar }
     }
 

@@ -133,7 +133,7 @@ fn in_capture(capture: &std::path::Path, names: &[&str]) -> Option<PathBuf> {
 }
 
 fn exec_colmap(a: ColmapArgs) -> anyhow::Result<()> {
-    use thermoflow::tools::import_colmap::{import_colmap, ColmapImport, TimePairing};
+    use thermoflow::tools::import_colmap::{import_colmap, ColmapImport, Pairing, TimePairing};
     let c = &a.capture;
     let need = |given: &Option<PathBuf>, names: &[&str], what: &str| -> anyhow::Result<PathBuf> {
         given
@@ -164,9 +164,11 @@ fn exec_colmap(a: ColmapArgs) -> anyhow::Result<()> {
         model: &model,
         images: &images,
         thermal: &thermal,
-        pairs: a.pairs.as_deref(),
-        by_time: (a.pair_by == "time")
-            .then_some(TimePairing { max_dt_s: a.max_pair_dt_s, thermal_clock_offset_s: a.thermal_clock_offset_s }),
+        pairing: match (&a.pairs, a.pair_by.as_str()) {
+            (Some(csv), _) => Pairing::Csv(csv),
+            (None, "time") => Pairing::Time(TimePairing { max_dt_s: a.max_pair_dt_s, thermal_clock_offset_s: a.thermal_clock_offset_s }),
+            (None, _) => Pairing::Name,
+        },
         calibration: &calibration,
         control: control.as_deref(),
         dense: dense.as_deref(),

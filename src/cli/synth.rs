@@ -143,7 +143,7 @@ pub fn exec(args: Args) -> anyhow::Result<()> {
 /// An image-based campaign: per room a capture (COLMAP model, photos, thermal images, the
 /// pair's calibration, control points), imported as the campaign's room, then the truth.
 fn image_based(out: &std::path::Path, rooms: usize, cfg: &SfmConfig) -> anyhow::Result<()> {
-    use thermoflow::tools::import_colmap::{import_colmap, ColmapImport};
+    use thermoflow::tools::import_colmap::{import_colmap, ColmapImport, Pairing};
     if rooms == 0 {
         anyhow::bail!("--rooms must be > 0");
     }
@@ -173,8 +173,7 @@ fn image_based(out: &std::path::Path, rooms: usize, cfg: &SfmConfig) -> anyhow::
             model: &model,
             images: &images,
             thermal: &thermal,
-            pairs: None,
-            by_time: None,
+            pairing: Pairing::Name,
             calibration: &calibration,
             control: Some(&control),
             dense: Some(&dense),

@@ -25,8 +25,8 @@ use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Sce
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::triangulation::triangulate;
 use thermoflow_operators::visibility::{
-    angular_spacing, chunks, mesh_from_triangulation, project_queries, project_visible, Chunk, FieldOfView, Frustum, Projected, ScanMesh,
-    Surface, SurfacePart, ViewDepth, Visibility, VisibilityParams,
+    angular_spacing, chunks, cos_incidence, mesh_from_triangulation, project_queries, project_visible, Chunk, FieldOfView, Frustum,
+    Projected, ScanMesh, Surface, SurfacePart, ViewDepth, Visibility, VisibilityParams,
 };
 
 /// The registered surfaces of a room's scans, shared by the scans of that room.
@@ -674,20 +674,10 @@ fn other_views<S: Copy + Send + Sync>(
             let Some((s, key)) = sample(m, p) else { continue };
             let c = p.point_in_camera;
             let distance_m = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
-            views[k].push((View { cos_incidence: normals.and_then(|n| incidence(n[i], w.lidar.xyz[i], centre)), distance_m, key }, s));
+            views[k].push((View { cos_incidence: normals.and_then(|n| cos_incidence(n[i], w.lidar.xyz[i], centre)), distance_m, key }, s));
         }
     }
     views
-}
-
-/// Cosine between a (non-zero) normal and the ray from `p` to `centre`.
-fn incidence(n: [f32; 3], p: [f64; 3], centre: [f64; 3]) -> Option<f64> {
-    if n == [0.0; 3] {
-        return None;
-    }
-    let v = [centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]];
-    let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
-    Some((n[0] as f64 * v[0] + n[1] as f64 * v[1] + n[2] as f64 * v[2]) / len)
 }
 
 /// Replaces the samples of a camera's visible points by the chosen view's (and returns, per
@@ -728,7 +718,7 @@ fn fuse_camera<S: Copy + Send + Sync>(
         };
         let c = thermoflow_operators::frames::apply_parts(&rot, &trans, w.lidar.xyz[i]);
         let own_view = View {
-            cos_incidence: normals.and_then(|n| incidence(n[i], w.lidar.xyz[i], centre)),
+            cos_incidence: normals.and_then(|n| cos_incidence(n[i], w.lidar.xyz[i], centre)),
             distance_m: (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(),
             key: key(&own),
         };

@@ -39,10 +39,8 @@ pub struct ColmapImport<'a> {
     /// The folder of the thermal images: `STEM.png`, `.tiff`, `.tif` or a radiometric `.jpg`
     /// for the digital image `STEM.*`, unless `pairs` says otherwise.
     pub thermal: &'a Path,
-    /// Optional CSV `image,thermal` (file names) pairing the two where the names differ.
-    pub pairs: Option<&'a Path>,
-    /// Pair by capture time (EXIF) instead of by name.
-    pub by_time: Option<TimePairing>,
+    /// How photos find their thermal images.
+    pub pairing: Pairing<'a>,
     /// calibration.toml of the pair: `[cameras.tir]` relative to the digital camera and its
     /// radiometry; its `[cameras.rgb]` is replaced by COLMAP's camera.
     pub calibration: &'a Path,
@@ -58,6 +56,28 @@ pub struct ColmapImport<'a> {
     pub campaign: &'a Path,
     /// The room to create.
     pub room: &'a str,
+}
+
+/// How each photo finds its thermal image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pairing<'a> {
+    /// The thermal image of the photo's file stem.
+    Name,
+    /// A CSV `image,thermal` of file names, for pairs whose names differ.
+    Csv(&'a Path),
+    /// By capture time (EXIF).
+    Time(TimePairing),
+}
+
+impl Pairing<'_> {
+    /// "name", "csv" or "time".
+    pub fn name(&self) -> &'static str {
+        match self {
+            Pairing::Name => "name",
+            Pairing::Csv(_) => "csv",
+            Pairing::Time(_) => "time",
+        }
+    }
 }
 
 /// Pairing by capture time: each photo with the thermal image taken nearest to it, one to one.
@@ -371,13 +391,13 @@ pub fn import_colmap(opts: &ColmapImport, progress: &dyn Fn(&str, usize, usize))
     }
     let (&camera_id, _) = uses.iter().max_by_key(|(id, n)| (**n, std::cmp::Reverse(**id))).expect("at least one image");
     let camera = ImportedCamera::from_colmap(&model.cameras[&camera_id], &model_file)?;
-    let (pairs, pair_notes, max_pair_dt_s) = match (&opts.by_time, opts.pairs) {
-        (Some(p), _) => {
+    let (pairs, pair_notes, max_pair_dt_s) = match &opts.pairing {
+        Pairing::Time(p) => {
             let (pairs, notes, worst) = time_pairs(opts, &model, camera_id, p)?;
             (Some(pairs), notes, Some(worst))
         }
-        (None, Some(csv)) => (Some(read_pairs_csv(csv)?), Vec::new(), None),
-        (None, None) => (None, Vec::new(), None),
+        Pairing::Csv(csv) => (Some(read_pairs_csv(csv)?), Vec::new(), None),
+        Pairing::Name => (None, Vec::new(), None),
     };
 
     // Staging: beside the campaign when it is new, inside it when a room is added.
@@ -424,19 +444,12 @@ pub fn import_colmap(opts: &ColmapImport, progress: &dyn Fn(&str, usize, usize))
         let _ = std::fs::remove_dir_all(&staging);
         return Err(e);
     }
-    let paired_by = if opts.by_time.is_some() {
-        "time"
-    } else if opts.pairs.is_some() {
-        "csv"
-    } else {
-        "name"
-    };
     let skipped = pair_notes.into_iter().chain(report.skipped).collect();
     Ok(ColmapImportReport {
         seconds: t0.elapsed().as_secs_f64(),
         campaign: opts.campaign.to_path_buf(),
         skipped,
-        paired_by,
+        paired_by: opts.pairing.name(),
         max_pair_dt_s,
         ..report
     })
@@ -503,7 +516,7 @@ fn write_room(
         };
         let Some(thermal) = thermal else {
             // Pairing by time has said why already.
-            if opts.by_time.is_none() {
+            if !matches!(opts.pairing, Pairing::Time(_)) {
                 skipped.push(format!("{label}: no thermal image paired with it in {}", opts.thermal.display()));
             }
             continue;
