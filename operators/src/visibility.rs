@@ -718,13 +718,12 @@ impl Frustum {
     }
 }
 
-/// A run of a scan's points, or of its mesh's triangles (consecutive, so a piece of a scan
-/// line or of two neighbouring lines when they come in scan order), with a ball holding them
-/// and their points' largest spacing, so that a test of the whole run can go first
-/// ([`SurfacePart::outside`]).
+/// A run of a scan's points, or of its mesh's triangles (consecutive in [`Chunks::order`],
+/// so close in space), with a ball holding them and their points' largest spacing, so that a
+/// test of the whole run can go first ([`SurfacePart::outside`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Chunk {
-    /// First point or triangle.
+    /// First position in [`Chunks::order`].
     pub start: u32,
     /// One past the last.
     pub end: u32,
@@ -759,22 +758,76 @@ impl Chunk {
     }
 }
 
-/// The [`Chunk`]s of a scan's surface: over its mesh's triangles when it has one (what
-/// [`SurfacePart::outside`] walks then), else over its points.
-pub fn chunks(points: &[[f64; 3]], spacing_m: &[f64], mesh: Option<&ScanMesh>) -> Vec<Chunk> {
+/// The [`Chunk`]s of a scan's surface, over its mesh's triangles when it has one (what
+/// [`SurfacePart::outside`] walks then), else over its points, in an order that keeps each
+/// run small in space.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Chunks {
+    /// Triangles (points) in the walking order: runs are ranges of it.
+    pub order: Vec<u32>,
+    /// The runs over `order`.
+    pub runs: Vec<Chunk>,
+}
+
+/// Bits per axis of [`morton`].
+const MORTON_BITS: u32 = 21;
+
+/// The Morton code of a point quantised to `MORTON_BITS` per axis within the box `lo..lo +
+/// 1/inv_size`: points near in the code are near in space, so runs of it are compact.
+fn morton(p: &[f64; 3], lo: &[f64; 3], inv_size: &[f64; 3]) -> u64 {
+    let max = ((1u64 << MORTON_BITS) - 1) as f64;
+    let mut code = 0u64;
+    for a in 0..3 {
+        let q = ((p[a] - lo[a]) * inv_size[a] * max).clamp(0.0, max) as u64;
+        // Spread the axis's bits three apart.
+        let mut x = q & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        x = (x | x << 2) & 0x1249249249249249;
+        code |= x << a;
+    }
+    code
+}
+
+/// The [`Chunks`] of a scan's surface: triangles (or points) sorted by the Morton code of
+/// their first vertex, then cut into runs of [`CHUNK_LEN`]. A triangulation's triangles come
+/// in no spatial order (a run of them can span the room), so that a frustum could reject
+/// hardly any run of them as they come.
+pub fn chunks(points: &[[f64; 3]], spacing_m: &[f64], mesh: Option<&ScanMesh>) -> Chunks {
     let n = mesh.map_or(points.len(), |m| m.triangles.len());
-    (0..n.div_ceil(CHUNK_LEN))
-        .into_par_iter()
-        .map(|k| {
-            let (a, b) = (k * CHUNK_LEN, ((k + 1) * CHUNK_LEN).min(n));
+    let first = |k: usize| -> Option<usize> {
+        let i = mesh.map_or(k, |m| m.triangles[k][0] as usize);
+        (i < points.len()).then_some(i)
+    };
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in points.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let inv_size: [f64; 3] = std::array::from_fn(|a| if hi[a] > lo[a] { 1.0 / (hi[a] - lo[a]) } else { 0.0 });
+    let mut keyed: Vec<(u64, u32)> =
+        (0..n).into_par_iter().map(|k| (first(k).map_or(u64::MAX, |i| morton(&points[i], &lo, &inv_size)), k as u32)).collect();
+    keyed.par_sort_unstable();
+    let order: Vec<u32> = keyed.into_iter().map(|(_, k)| k).collect();
+    let runs = order
+        .par_chunks(CHUNK_LEN)
+        .enumerate()
+        .map(|(c, run)| {
+            let (a, b) = (c * CHUNK_LEN, c * CHUNK_LEN + run.len());
+            let at = |k: usize| order[k] as usize;
             match mesh {
-                Some(m) => {
-                    Chunk::of(a, b, points, spacing_m, |t| m.triangles[t].into_iter().map(|i| i as usize).filter(|i| *i < points.len()))
-                }
-                None => Chunk::of(a, b, points, spacing_m, std::iter::once),
+                Some(m) => Chunk::of(a, b, points, spacing_m, |k| {
+                    m.triangles.get(at(k)).into_iter().flatten().map(|i| *i as usize).filter(|i| *i < points.len())
+                }),
+                None => Chunk::of(a, b, points, spacing_m, |k| std::iter::once(at(k)).filter(|i| *i < points.len())),
             }
         })
-        .collect()
+        .collect();
+    Chunks { order, runs }
 }
 
 /// The part of another scan's surface that lies where this scan's LiDAR took no sample, in
@@ -788,6 +841,8 @@ pub struct SurfacePart {
     pub points_in_lidar: Vec<[f64; 3]>,
     /// Their spacing (metres, as sampled by their own scan).
     pub spacing_m: Vec<f64>,
+    /// Each point's index among the other scan's points.
+    pub source: Vec<u32>,
     /// The other scan's triangles with a vertex outside the field of view, over these points
     /// (silhouette flags carried; no skirts or normals: only a scan's own skirts occlude).
     pub mesh: Option<ScanMesh>,
@@ -812,7 +867,7 @@ impl SurfacePart {
         points: &[[f64; 3]],
         spacing_m: &[f64],
         mesh: Option<&ScanMesh>,
-        chunks: Option<&[Chunk]>,
+        chunks: Option<&Chunks>,
     ) -> SurfacePart {
         let (rot, trans) = lidar_from_other;
         const OUTSIDE: u8 = 1;
@@ -831,15 +886,30 @@ impl SurfacePart {
             flags[i]
         };
         let n = mesh.map_or(points.len(), |m| m.triangles.len());
-        // The runs the frustum may hold (all of them without chunks or frustum).
-        let runs: Vec<(usize, usize)> = match (frustum, chunks) {
-            (Some(f), Some(chunks)) => chunks
-                .iter()
-                .filter(|c| (c.end as usize) <= n && c.start <= c.end)
-                .filter(|c| f.may_hold(&apply_parts(&rot, &trans, c.centre), c.radius_m, reach_spacings * c.max_spacing_m))
-                .map(|c| (c.start as usize, c.end as usize))
-                .collect(),
-            _ => vec![(0, n)],
+        // The triangles (points) of the runs the frustum may hold, in their own order (all of
+        // them without chunks or frustum).
+        let selected: Vec<u32> = match (frustum, chunks) {
+            (Some(f), Some(chunks)) if chunks.order.len() == n => {
+                // Marked in a bit set, read back in order.
+                let mut marked = vec![0u64; n.div_ceil(64)];
+                for c in chunks.runs.iter().filter(|c| (c.end as usize) <= n && c.start <= c.end) {
+                    if f.may_hold(&apply_parts(&rot, &trans, c.centre), c.radius_m, reach_spacings * c.max_spacing_m) {
+                        for &k in &chunks.order[c.start as usize..c.end as usize] {
+                            marked[k as usize >> 6] |= 1 << (k & 63);
+                        }
+                    }
+                }
+                let mut selected = Vec::new();
+                for (w, &bits) in marked.iter().enumerate() {
+                    let mut bits = bits;
+                    while bits != 0 {
+                        selected.push((w as u32) << 6 | bits.trailing_zeros());
+                        bits &= bits - 1;
+                    }
+                }
+                selected
+            }
+            _ => (0..n as u32).collect(),
         };
         let mut used = vec![false; points.len()];
         let mut triangles = Vec::new();
@@ -847,30 +917,32 @@ impl SurfacePart {
         // the frustum may hold that has no vertex near the frustum cannot reach into the
         // image (its edges are shorter than the reach): the rasteriser drops it on its own,
         // so the runs are taken whole, with no test per vertex.
-        let whole_runs = fov.is_none() && frustum.is_some() && chunks.is_some();
-        for (a, b) in runs {
-            match mesh {
-                Some(m) => {
-                    for t in &m.triangles[a..b] {
-                        let [i, j, k] = t.map(|i| i as usize);
-                        if i.max(j).max(k) >= points.len() {
-                            continue;
-                        }
-                        if whole_runs {
-                            triangles.push(*t);
-                            (used[i], used[j], used[k]) = (true, true, true);
-                            continue;
-                        }
-                        let f = [flag(i), flag(j), flag(k)];
-                        let any = f[0] | f[1] | f[2];
-                        if any & NEAR != 0 && any & OUTSIDE != 0 {
-                            triangles.push(*t);
-                            (used[i], used[j], used[k]) = (true, true, true);
-                        }
+        let whole_runs = fov.is_none() && frustum.is_some() && chunks.is_some_and(|c| c.order.len() == n);
+        match mesh {
+            Some(m) => {
+                for t in selected.iter().filter_map(|&k| m.triangles.get(k as usize)) {
+                    let [i, j, k] = t.map(|i| i as usize);
+                    if i.max(j).max(k) >= points.len() {
+                        continue;
+                    }
+                    if whole_runs {
+                        triangles.push(*t);
+                        (used[i], used[j], used[k]) = (true, true, true);
+                        continue;
+                    }
+                    let f = [flag(i), flag(j), flag(k)];
+                    let any = f[0] | f[1] | f[2];
+                    if any & NEAR != 0 && any & OUTSIDE != 0 {
+                        triangles.push(*t);
+                        (used[i], used[j], used[k]) = (true, true, true);
                     }
                 }
-                None => (a..b).for_each(|i| used[i] = flag(i) & (OUTSIDE | NEAR) == OUTSIDE | NEAR),
             }
+            None => selected
+                .iter()
+                .map(|&i| i as usize)
+                .filter(|&i| i < points.len())
+                .for_each(|i| used[i] = flag(i) & (OUTSIDE | NEAR) == OUTSIDE | NEAR),
         }
         // Old index → new, for the points kept.
         let mut index = vec![u32::MAX; points.len()];
@@ -879,6 +951,7 @@ impl SurfacePart {
             index[i] = part.points_in_lidar.len() as u32;
             part.points_in_lidar.push(apply_parts(&rot, &trans, points[i]));
             part.spacing_m.push(spacing_m.get(i).copied().unwrap_or(0.0));
+            part.source.push(i as u32);
         }
         if let Some(m) = mesh {
             let silhouette =
@@ -1037,7 +1110,7 @@ const CULL_MARGIN_M: f64 = 1e-4;
 impl Cull {
     /// The cull of a buffer whose tests are those of `tested` (pixels inside `camera`), or
     /// `None` when the parameters allow none.
-    fn new(buffer: &DepthBuffer, camera: &Camera, tested: &[Stage], params: &VisibilityParams) -> Option<Cull> {
+    fn new(buffer: &DepthBuffer, camera: &Camera, tested: &[&[Stage]], params: &VisibilityParams) -> Option<Cull> {
         if params.occluders != Occluders::Mesh || params.surface_taps || !(params.gradient_tolerance >= std::f64::consts::FRAC_1_SQRT_2) {
             return None;
         }
@@ -1045,7 +1118,7 @@ impl Cull {
         let blocks_x = (buffer.width + (1 << shift) - 1) >> shift;
         let blocks_y = (buffer.height + (1 << shift) - 1) >> shift;
         let mut bound = vec![f32::NEG_INFINITY; (blocks_x * blocks_y) as usize];
-        for (px, pc, _) in tested {
+        for (px, pc, _) in tested.iter().flat_map(|t| t.iter()) {
             let Some(px) = px.as_ref().ok().filter(|p| camera.contains(**p)) else { continue };
             let (x, y) = buffer.texel_of(*px);
             let b = &mut bound[((y >> shift) * blocks_x + (x >> shift)) as usize];
@@ -1201,6 +1274,26 @@ fn fill_buffer(
     tested: Option<&[Stage]>,
     params: &VisibilityParams,
 ) -> DepthBuffer {
+    let others: Vec<(Vec<Stage>, Option<&ScanMesh>)> = if params.occlusion {
+        others.iter().map(|o| (project_stage(camera, rot, trans, o.points_in_lidar, |i, _| o.spacing_m[i]), o.mesh)).collect()
+    } else {
+        Vec::new()
+    };
+    let others: Vec<(&[Stage], Option<&ScanMesh>)> = others.iter().map(|(s, m)| (s.as_slice(), *m)).collect();
+    let tested = tested.map(|t| [t]);
+    fill_staged(camera, stage, mesh, &others, tested.as_ref().map(|t| t.as_slice()), params)
+}
+
+/// [`fill_buffer`] of surfaces already projected; `tested`: every set of points that will be
+/// tested against the buffer (the cull must know them all).
+fn fill_staged(
+    camera: &Camera,
+    stage: &[Stage],
+    mesh: Option<&ScanMesh>,
+    others: &[(&[Stage], Option<&ScanMesh>)],
+    tested: Option<&[&[Stage]]>,
+    params: &VisibilityParams,
+) -> DepthBuffer {
     let fx = camera.intrinsics.fx;
     let mut spacing_px: Vec<f64> =
         stage.iter().filter_map(|(px, pc, s)| px.ok().filter(|p| camera.contains(*p)).map(|_| fx * s / pc[2])).collect();
@@ -1213,21 +1306,19 @@ fn fill_buffer(
     };
     let mut buffer = DepthBuffer::new(camera, scale);
     if params.occlusion {
-        let others: Vec<(Vec<Stage>, Option<&ScanMesh>)> =
-            others.iter().map(|o| (project_stage(camera, rot, trans, o.points_in_lidar, |i, _| o.spacing_m[i]), o.mesh)).collect();
         let cull = tested.and_then(|t| Cull::new(&buffer, camera, t, params)).map(|mut c| {
             c.read_by_silhouettes(&buffer, stage, mesh, fx, params);
-            for (st, m) in &others {
+            for (st, m) in others {
                 c.read_by_silhouettes(&buffer, st, *m, fx, params);
             }
             c
         });
         rasterize(&mut buffer, stage, mesh, true, fx, params, cull.as_ref());
-        for (st, m) in &others {
+        for (st, m) in others {
             rasterize(&mut buffer, st, *m, false, fx, params, cull.as_ref());
         }
         extend_silhouettes(&mut buffer, stage, mesh, fx, params);
-        for (st, m) in &others {
+        for (st, m) in others {
             extend_silhouettes(&mut buffer, st, *m, fx, params);
         }
     }
@@ -1297,77 +1388,84 @@ fn classify_one(
     Projected { pixel, visibility, point_in_camera: *pc, same_surface }
 }
 
-/// A camera's depth buffer of a scan's surface and others', built once and asked many times:
-/// an image-based room tests every point of the room in every view against the whole room's
-/// surface, and each view's buffer is the same for all of them.
-#[derive(Debug, Clone)]
-pub struct ViewDepth {
-    buffer: DepthBuffer,
-    camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+/// Another scan's surface as one view of the room tests it: the part of it that can occlude
+/// there ([`SurfacePart`], in the view's LiDAR frame, with each point's index in its own scan)
+/// and its points on no triangle, which occlude nothing but are tested too.
+#[derive(Debug, Clone, Default)]
+pub struct RoomPart {
+    /// The occluding part (its points are tested as well).
+    pub part: SurfacePart,
+    /// Points of that scan on no triangle: index among its points, position in the view's
+    /// LiDAR frame.
+    pub loose: Vec<(u32, [f64; 3])>,
 }
 
-impl ViewDepth {
-    /// The buffer of the scan's own surface (`points_in_lidar`, `mesh`, as for
-    /// [`project_visible`]) and `others` in `camera`.
-    pub fn new(
-        camera: &Camera,
-        camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
-        points_in_lidar: &[[f64; 3]],
-        angular_spacing_rad: f64,
-        mesh: Option<&ScanMesh>,
-        others: &[Surface<'_>],
-        params: &VisibilityParams,
-    ) -> Self {
-        let (rot, trans) = camera_from_lidar;
-        let stage = own_stage(camera, &rot, &trans, points_in_lidar, angular_spacing_rad);
-        ViewDepth { buffer: fill_buffer(camera, &rot, &trans, &stage, mesh, others, None, params), camera_from_lidar }
-    }
+/// What one view sees of the whole room (see [`test_room_view`]).
+#[derive(Debug, Clone)]
+pub struct RoomViewTest<T> {
+    /// The view's own points, as [`project_visible`] with the parts as others tests them.
+    pub own: Vec<Projected>,
+    /// Per part, what `keep` gave for the points the view sees, with their index in their scan.
+    pub seen: Vec<Vec<(u32, T)>>,
+}
 
-    /// Tests the scan's own points (those it was built with, `mesh` their mesh) as
-    /// [`project_visible`] does: the same visibility, from the buffer already made.
-    pub fn test_own(
-        &self,
-        camera: &Camera,
-        points_in_lidar: &[[f64; 3]],
-        mesh: Option<&ScanMesh>,
-        params: &VisibilityParams,
-    ) -> Vec<Projected> {
-        let (rot, trans) = self.camera_from_lidar;
-        let stage = project_stage(camera, &rot, &trans, points_in_lidar, |_, _| 0.0);
-        classify(camera, &self.buffer, &stage, &|i| facing(params, mesh, points_in_lidar, &rot, &trans, i), params)
-    }
-
-    /// The points among `points` (in another frame, `lidar_from_points` mapping it into this
-    /// scan's LiDAR frame) that this view sees, as (index into `indices`, projection): tested
-    /// as [`project_queries`] tests its queries (no normals), in one pass, with no result for
-    /// the points it does not see.
-    pub fn visible(
-        &self,
-        camera: &Camera,
-        lidar_from_points: ([[f64; 3]; 3], [f64; 3]),
-        points: &[[f64; 3]],
-        indices: &[usize],
-        params: &VisibilityParams,
-    ) -> Vec<(usize, Projected)> {
-        let (r1, t1) = lidar_from_points;
-        let (r2, t2) = self.camera_from_lidar;
-        // camera_from_points = camera_from_lidar · lidar_from_points.
-        let rot: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| r2[i][k] * r1[k][j]).sum()));
-        let trans: [f64; 3] = std::array::from_fn(|i| (0..3).map(|k| r2[i][k] * t1[k]).sum::<f64>() + t2[i]);
-        let frustum = Frustum::of(camera, self.camera_from_lidar);
-        indices
-            .par_iter()
-            .enumerate()
-            .filter_map(|(k, &i)| {
-                let pc = apply_parts(&rot, &trans, points[i]);
-                if frustum.as_ref().is_some_and(|f| !f.near_in_camera(&pc, 0.0)) {
-                    return None;
-                }
-                let p = classify_one(camera, &self.buffer, &camera.project_unbounded(pc), &pc, None, params);
-                (p.visibility == Visibility::Visible).then_some((k, p))
-            })
-            .collect()
-    }
+/// One camera of an image-based room (or of a room's scan with room occluders and fusion)
+/// against the whole room's surface: its own scan's surface (`points_in_lidar`, `mesh`) and
+/// `parts`, drawn once into one depth buffer that tests every point of the room. The scan's
+/// own points are tested as [`project_visible`] tests them (with normals); the parts' points
+/// as [`project_queries`] tests its queries (no normals), and
+/// `keep(projection)` is asked of each one the camera sees. Each point is
+/// projected once, for drawing and testing alike, and with every tested point known the
+/// triangles that hide none of them are not drawn (the result is the same).
+#[allow(clippy::too_many_arguments)]
+pub fn test_room_view<T: Send>(
+    camera: &Camera,
+    camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+    points_in_lidar: &[[f64; 3]],
+    angular_spacing_rad: f64,
+    mesh: Option<&ScanMesh>,
+    parts: &[RoomPart],
+    params: &VisibilityParams,
+    keep: impl Fn(&Projected) -> Option<T> + Sync,
+) -> RoomViewTest<T> {
+    let (rot, trans) = camera_from_lidar;
+    let stage = own_stage(camera, &rot, &trans, points_in_lidar, angular_spacing_rad);
+    let staged: Vec<(Vec<Stage>, Vec<Stage>)> = parts
+        .iter()
+        .map(|p| {
+            let part = project_stage(camera, &rot, &trans, &p.part.points_in_lidar, |i, _| p.part.spacing_m[i]);
+            let loose = p.loose.iter().map(|(_, q)| {
+                let pc = apply_parts(&rot, &trans, *q);
+                (camera.project_unbounded(pc), pc, 0.0)
+            });
+            (part, loose.collect())
+        })
+        .collect();
+    let others: Vec<(&[Stage], Option<&ScanMesh>)> =
+        staged.iter().zip(parts).map(|((s, _), p)| (s.as_slice(), p.part.mesh.as_ref())).collect();
+    let tested: Vec<&[Stage]> =
+        std::iter::once(stage.as_slice()).chain(staged.iter().flat_map(|(a, b)| [a.as_slice(), b.as_slice()])).collect();
+    let buffer = fill_staged(camera, &stage, mesh, &others, Some(&tested), params);
+    let own = classify(camera, &buffer, &stage, &|i| facing(params, mesh, points_in_lidar, &rot, &trans, i), params);
+    let seen = staged
+        .par_iter()
+        .zip(parts)
+        .map(|((part, loose), p)| {
+            let sources = p.part.source.iter().copied().chain(p.loose.iter().map(|(i, _)| *i));
+            part.iter()
+                .chain(loose)
+                .zip(sources)
+                .filter_map(|((px, pc, _), i)| {
+                    let p = classify_one(camera, &buffer, px, pc, None, params);
+                    if p.visibility != Visibility::Visible {
+                        return None;
+                    }
+                    keep(&p).map(|t| (i, t))
+                })
+                .collect()
+        })
+        .collect();
+    RoomViewTest { own, seen }
 }
 
 #[cfg(test)]
@@ -1701,51 +1799,69 @@ mod cull_tests {
 }
 
 #[cfg(test)]
-mod view_depth_tests {
+mod room_view_tests {
     use super::cull_tests::scene;
     use super::*;
     use crate::camera::{BrownConrady, Intrinsics, LensModel};
 
-    /// A view's buffer made once answers as the per-call projections do: its own points as
-    /// `project_visible`, another scan's points (in their own frame) as `project_queries`.
+    /// One view's test of the room answers as the per-call projections do: its own points as
+    /// `project_visible` with the part of the other scan's surface the frustum takes (which
+    /// occludes as all its triangles do), the other scan's points (those of the part, plus
+    /// those on no triangle) as `project_queries`.
     #[test]
-    fn a_view_buffer_made_once_tests_as_each_projection_does() {
+    fn a_room_view_tests_as_each_projection_does() {
         let intrinsics = Intrinsics { width: 640, height: 480, fx: 520.0, fy: 520.0, cx: 319.5, cy: 239.5 };
         let cam = Camera::new(intrinsics, LensModel::BrownConrady(BrownConrady { k: [-0.2, 0.05, 0.0, 0.0, 0.0, 0.0], p: [5e-4, -3e-4] }))
             .unwrap();
         let own = scene(30.0, 0.002, 4);
         let spacing = angular_spacing(&own);
         let mesh = scan_mesh(&own, spacing, DEFAULT_MAX_EDGE_SPACINGS);
-        // Another scan of the same scene from 0.3 m aside, and its points in this frame.
-        let other = scene(30.0, 0.002, 5);
+        // Another scan of the same scene from 0.3 m aside, wider than the camera sees, and its
+        // points in this frame.
+        let other = scene(40.0, 0.002, 5);
         let other_mesh = scan_mesh(&other, angular_spacing(&other), DEFAULT_MAX_EDGE_SPACINGS);
         let shift = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [0.3, 0.0, 0.05]);
         let other_here: Vec<[f64; 3]> = other.iter().map(|p| apply_parts(&shift.0, &shift.1, *p)).collect();
         let other_spacing: Vec<f64> = other.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * spacing).collect();
-        let surfaces = [Surface { points_in_lidar: &other_here, spacing_m: &other_spacing, mesh: Some(&other_mesh) }];
+        let mut on_triangle = vec![false; other.len()];
+        other_mesh.triangles.iter().flatten().for_each(|&i| on_triangle[i as usize] = true);
         let pose = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [-0.08, 0.03, 0.0]);
+        let frustum = Frustum::of(&cam, pose);
+        let other_chunks = chunks(&other, &other_spacing, Some(&other_mesh));
         for params in [VisibilityParams::default(), VisibilityParams { surface_taps: false, ..Default::default() }] {
-            let view = ViewDepth::new(&cam, pose, &own, spacing, Some(&mesh), &surfaces, &params);
-            let once = view.test_own(&cam, &own, Some(&mesh), &params);
+            let part = SurfacePart::outside(
+                None,
+                frustum.as_ref(),
+                params.max_edge_spacings,
+                shift,
+                &other,
+                &other_spacing,
+                Some(&other_mesh),
+                Some(&other_chunks),
+            );
+            assert!(
+                part.points_in_lidar.len() < other.len() * 9 / 10,
+                "the frustum takes part of the other scan: {} of {}",
+                part.points_in_lidar.len(),
+                other.len()
+            );
+            let loose: Vec<(u32, [f64; 3])> = (0..other.len()).filter(|&i| !on_triangle[i]).map(|i| (i as u32, other_here[i])).collect();
+            let room = [RoomPart { part, loose }];
+            let whole = SurfacePart::outside(None, None, params.max_edge_spacings, shift, &other, &other_spacing, Some(&other_mesh), None);
+            let test = test_room_view(&cam, pose, &own, spacing, Some(&mesh), &room, &params, |p| Some(*p));
+            // The frustum's part occludes as all of the other scan's triangles do.
+            let surfaces = [room[0].part.surface()];
             let each = project_visible(&cam, pose, &own, spacing, Some(&mesh), &surfaces, &params);
-            assert_eq!(once, each);
-            assert!(once.iter().filter(|p| p.visibility == Visibility::Occluded).count() > 100);
-            let indices: Vec<usize> = (0..other.len()).step_by(3).collect();
-            let queries: Vec<[f64; 3]> = indices.iter().map(|&i| other_here[i]).collect();
-            let each = project_queries(&cam, pose, &own, spacing, Some(&mesh), &surfaces, &queries, &params);
-            let seen = view.visible(&cam, shift, &other, &indices, &params);
-            let expected: Vec<(usize, Projected)> =
-                each.into_iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible).collect();
-            assert_eq!(seen.len(), expected.len());
-            for ((k, a), (j, b)) in seen.iter().zip(&expected) {
-                assert_eq!(k, j);
-                // One composed transform against two in turn: the same to rounding.
-                let (pa, pb) = (a.pixel.unwrap(), b.pixel.unwrap());
-                assert!((pa.u - pb.u).abs() < 1e-9 && (pa.v - pb.v).abs() < 1e-9);
-                assert_eq!((a.visibility, a.same_surface), (b.visibility, b.same_surface));
-                assert!((0..3).all(|c| (a.point_in_camera[c] - b.point_in_camera[c]).abs() < 1e-12));
-            }
-            assert!(seen.len() > 100 && seen.len() < indices.len());
+            assert_eq!(each, project_visible(&cam, pose, &own, spacing, Some(&mesh), &[whole.surface()], &params));
+            assert_eq!(test.own, each);
+            assert!(test.own.iter().filter(|p| p.visibility == Visibility::Occluded).count() > 100);
+            let each = project_queries(&cam, pose, &own, spacing, Some(&mesh), &surfaces, &other_here, &params);
+            let expected: Vec<(u32, Projected)> =
+                each.into_iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible).map(|(i, p)| (i as u32, p)).collect();
+            let mut seen = test.seen[0].clone();
+            seen.sort_by_key(|(i, _)| *i);
+            assert_eq!(seen, expected);
+            assert!(seen.len() > 100 && seen.len() < other.len() / 2);
         }
     }
 }
@@ -1891,7 +2007,7 @@ mod unseen_tests {
         let room = |frustum, chunks| {
             SurfacePart::outside(None, frustum, DEFAULT_MAX_EDGE_SPACINGS, from_other, &other, &other_m, Some(&other_mesh), chunks)
         };
-        let (runs, every) = (room(Some(&frustum), Some(&chunks[..])), room(None, None));
+        let (runs, every) = (room(Some(&frustum), Some(&chunks)), room(None, None));
         assert!(drawn(&runs) > 0 && drawn(&runs) < drawn(&every), "{} of {}", drawn(&runs), drawn(&every));
         assert_eq!(count(&[runs.surface()]).2, count(&[every.surface()]).2);
     }

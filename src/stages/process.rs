@@ -17,6 +17,7 @@ use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int32Array
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::OnceLock;
 use std::time::Instant;
 use thermoflow_operators::camera::Pixel;
 use thermoflow_operators::frames::{Lidar, Room, Transform, World};
@@ -25,8 +26,8 @@ use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Sce
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::triangulation::triangulate;
 use thermoflow_operators::visibility::{
-    angular_spacing, chunks, cos_incidence, mesh_from_triangulation, project_queries, project_visible, Chunk, FieldOfView, Frustum,
-    Projected, ScanMesh, Surface, SurfacePart, ViewDepth, Visibility, VisibilityParams,
+    angular_spacing, chunks, cos_incidence, mesh_from_triangulation, project_queries, project_visible, test_room_view, Chunks, FieldOfView,
+    Frustum, Projected, RoomPart, RoomViewTest, ScanMesh, Surface, SurfacePart, Visibility, VisibilityParams,
 };
 
 /// The registered surfaces of a room's scans, shared by the scans of that room.
@@ -42,14 +43,19 @@ struct RoomMember {
     xyz: Vec<[f64; 3]>,
     spacing_rad: f64,
     spacing_m: Vec<f64>,
-    /// Runs of its points with their bounds, made when an unseen-scope projection first asks.
-    chunks: std::sync::OnceLock<Vec<Chunk>>,
+    /// Runs of its points with their bounds, made when a room or unseen-scope projection first
+    /// asks.
+    chunks: OnceLock<Chunks>,
     mesh: Option<ScanMesh>,
     rgb: Arc<RgbImage>,
     tir: Arc<RawImage>,
-    /// Its cameras' depth buffers of the whole room's surface, made when fusion with room
-    /// occluders first asks (RGB, TIR).
-    depth: [std::sync::OnceLock<ViewDepth>; 2],
+    /// What each of its cameras sees of the whole room (its own points, and every other
+    /// point it sees with the sample it offers), made when fusion with room occluders first
+    /// asks.
+    seen_rgb: OnceLock<RoomViewTest<[u8; 3]>>,
+    seen_tir: OnceLock<RoomViewTest<f64>>,
+    /// Its points on no triangle, found when first asked.
+    loose: OnceLock<Vec<u32>>,
 }
 
 impl RoomSurface {
@@ -85,21 +91,53 @@ impl RoomSurface {
 }
 
 impl RoomMember {
-    /// This scan's view of the whole room's surface in `setup`'s camera (`which`: 0 RGB, 1 TIR).
-    fn room_depth(&self, room: &RoomSurface, setup: &CameraSetup, params: &VisibilityParams, which: usize) -> &ViewDepth {
-        self.depth[which].get_or_init(|| {
+    /// Its points on no triangle of its mesh (none without a mesh: then the surface is its
+    /// points): tested, though they occlude nothing.
+    fn loose(&self) -> &[u32] {
+        self.loose.get_or_init(|| {
+            let Some(mesh) = &self.mesh else { return Vec::new() };
+            let mut on = vec![false; self.xyz.len()];
+            for &i in mesh.triangles.iter().flatten() {
+                if let Some(o) = on.get_mut(i as usize) {
+                    *o = true;
+                }
+            }
+            (0..self.xyz.len() as u32).filter(|&i| !on[i as usize]).collect()
+        })
+    }
+
+    /// What this scan's camera (`setup`, its image `I`) sees of the whole room, against the
+    /// whole room's surface: its own points, and each other member's points it sees with the
+    /// sample it offers them. Made once; `params` as [`sampled_params`] gives them.
+    fn room_view<I: RoomCamera>(
+        &self,
+        room: &RoomSurface,
+        setup: &CameraSetup,
+        params: &VisibilityParams,
+        sampling: Sampling,
+    ) -> &RoomViewTest<I::Value> {
+        I::seen(self).get_or_init(|| {
             let members: Vec<&RoomMember> = room.members.iter().filter(|o| o.scan != self.scan).collect();
             let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
-            let surfaces: Vec<Surface> = parts.iter().filter(|p| !p.points_in_lidar.is_empty()).map(SurfacePart::surface).collect();
-            ViewDepth::new(
-                &setup.camera,
-                setup.camera_from_lidar.matrix_parts(),
-                &self.xyz,
-                self.spacing_rad,
-                self.mesh.as_ref(),
-                &surfaces,
-                params,
-            )
+            let lidar_from_room = self.room_from_lidar.inverse();
+            let pose = setup.camera_from_lidar.matrix_parts();
+            let frustum = Frustum::of(&setup.camera, pose);
+            let parts: Vec<RoomPart> = parts
+                .into_iter()
+                .zip(&members)
+                .map(|(part, o)| {
+                    let (r, t) = (lidar_from_room * o.room_from_lidar).matrix_parts();
+                    let loose = o
+                        .loose()
+                        .iter()
+                        .map(|&i| (i, thermoflow_operators::frames::apply_parts(&r, &t, o.xyz[i as usize])))
+                        .filter(|(_, q)| frustum.as_ref().is_none_or(|f| f.near(q, 0.0)))
+                        .collect();
+                    RoomPart { part, loose }
+                })
+                .collect();
+            let image = I::of(self);
+            test_room_view(&setup.camera, pose, &self.xyz, self.spacing_rad, self.mesh.as_ref(), &parts, params, |p| image.at(sampling, p))
         })
     }
 }
@@ -119,7 +157,9 @@ pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>) -> Vec<Result<Re
             spacing_m: w.lidar.xyz.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * w.spacing_rad).collect(),
             chunks: Default::default(),
             mesh: w.mesh.clone(),
-            depth: Default::default(),
+            seen_rgb: Default::default(),
+            seen_tir: Default::default(),
+            loose: Default::default(),
         });
     }
     let rooms: std::collections::BTreeMap<String, Arc<RoomSurface>> = rooms.into_iter().map(|(k, v)| (k, Arc::new(v))).collect();
@@ -490,23 +530,63 @@ impl SampleAt for RawImage {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn project<I: SampleAt + Sync>(
+/// A camera of the room's members, as fusion reads it: its image and what it sees of the
+/// room.
+trait RoomCamera: SampleAt + Sync + Sized {
+    /// The member's image from this camera.
+    fn of(m: &RoomMember) -> &Self;
+    /// The member's view of the room from this camera.
+    fn seen(m: &RoomMember) -> &OnceLock<RoomViewTest<Self::Value>>;
+    /// What ranks a sample for the median.
+    fn key(s: &Self::Value) -> f64;
+}
+
+impl RoomCamera for RgbImage {
+    fn of(m: &RoomMember) -> &Self {
+        &m.rgb
+    }
+    fn seen(m: &RoomMember) -> &OnceLock<RoomViewTest<[u8; 3]>> {
+        &m.seen_rgb
+    }
+    fn key(c: &[u8; 3]) -> f64 {
+        // Luminance.
+        0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64
+    }
+}
+
+impl RoomCamera for RawImage {
+    fn of(m: &RoomMember) -> &Self {
+        &m.tir
+    }
+    fn seen(m: &RoomMember) -> &OnceLock<RoomViewTest<f64>> {
+        &m.seen_tir
+    }
+    fn key(r: &f64) -> f64 {
+        *r
+    }
+}
+
+/// The visibility parameters a projection sampled with `sampling` tests with: nearest-pixel
+/// sampling needs no neighbouring-pixel mask.
+fn sampled_params(params: &VisibilityParams, sampling: Sampling) -> VisibilityParams {
+    VisibilityParams { surface_taps: sampling == Sampling::Bilinear, ..*params }
+}
+
+/// `fused`: the camera's samples may be fused with the room's other views.
+fn project<I: RoomCamera>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     scope: OccluderScope,
-    reuse: Option<usize>,
+    fused: bool,
     w: &RegisteredScan,
     sampling: Sampling,
     image: &I,
 ) -> (CameraColumns<I::Value>, Vec<Projected>) {
-    // Nearest-pixel sampling needs no neighbouring-pixel mask.
-    let raw_params = params;
-    let params = &VisibilityParams { surface_taps: sampling == Sampling::Bilinear, ..*params };
-    // With room occluders and fusion, this scan's buffer of the room is made once for the
-    // other scans' fusion too: its own points are tested against it.
-    let own = match (scope, reuse, &w.room) {
-        (OccluderScope::Room, Some(which), Some(room)) => room.members.iter().find(|m| m.scan == w.scan.scan).map(|m| (m, room, which)),
+    let params = &sampled_params(params, sampling);
+    // With room occluders and fusion, this scan's camera tests the whole room once, for the
+    // other scans' fusion too: its own points are among what it tests.
+    let own = match (scope, fused, &w.room) {
+        (OccluderScope::Room, true, Some(room)) => room.members.iter().find(|m| m.scan == w.scan.scan).map(|m| (m, room)),
         _ => None,
     };
     let mut parts: Vec<SurfacePart> = Vec::new();
@@ -520,9 +600,7 @@ fn project<I: SampleAt + Sync>(
     let surfaces: Vec<Surface> = parts.iter().filter(|p| !p.points_in_lidar.is_empty()).map(SurfacePart::surface).collect();
     let pose = setup.camera_from_lidar.matrix_parts();
     let proj = match own {
-        Some((m, room, which)) => {
-            m.room_depth(room, setup, raw_params, which).test_own(&setup.camera, &w.lidar.xyz, w.mesh.as_ref(), params)
-        }
+        Some((m, room)) => m.room_view::<I>(room, setup, params, sampling).own.clone(),
         None => project_visible(&setup.camera, pose, &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), &surfaces, params),
     };
     let pixel = proj.iter().map(|p| p.pixel.map(|px| (px.u as f32, px.v as f32))).collect();
@@ -547,7 +625,7 @@ pub fn project_rgb(ctx: &RunContext, mut w: RegisteredScan) -> RgbScan {
         &ctx.campaign.calibration.rgb,
         &ctx.params.rgb.visibility,
         ctx.params.rgb.scope,
-        (ctx.params.rgb.fusion != Fusion::Off).then_some(0),
+        ctx.params.rgb.fusion != Fusion::Off,
         &w,
         ctx.params.rgb.sampling,
         w.rgb.as_ref(),
@@ -607,7 +685,7 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
         &ctx.campaign.calibration.tir,
         &ctx.params.tir.visibility,
         ctx.params.tir.scope,
-        (ctx.params.tir.fusion != Fusion::Off).then_some(1),
+        ctx.params.tir.fusion != Fusion::Off,
         &w,
         ctx.params.tir.sampling,
         w.tir.as_ref(),
@@ -637,67 +715,85 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
     ProjectedScan { rgb: w, tir_cols: cols, tir_range }
 }
 
-/// The views of a scan's points that other scans' cameras of the room add: per point, the
-/// candidates (view, sample) besides its own camera's.
-#[allow(clippy::too_many_arguments)]
-fn other_views<S: Copy + Send + Sync>(
+/// The views of a scan's points that other scans' cameras of the room add: per point of
+/// `visible`, the candidates (view, sample) besides its own camera's. With `room_occluders`,
+/// each of those cameras tests the whole room against the whole room's surface (once, for
+/// every scan of the room); without, against its own scan's surface.
+fn other_views<I: RoomCamera>(
     setup: &CameraSetup,
     params: &VisibilityParams,
-    room_occluders: Option<usize>,
+    sampling: Sampling,
+    room_occluders: bool,
     w: &RegisteredScan,
     visible: &[usize],
-    sample: impl Fn(&RoomMember, &Projected) -> Option<(S, f64)> + Sync,
-) -> Vec<Vec<(View, S)>> {
-    let mut views: Vec<Vec<(View, S)>> = vec![Vec::new(); visible.len()];
+) -> Vec<Vec<(View, I::Value)>> {
+    let mut views: Vec<Vec<(View, I::Value)>> = vec![Vec::new(); visible.len()];
     let Some(room) = &w.room else { return views };
     let here = w.room_from_lidar;
     let pose = setup.camera_from_lidar.matrix_parts();
     let centre_in_lidar = setup.camera_from_lidar.inverse().apply([0.0; 3]);
     let normals = w.mesh.as_ref().map(|m| &m.normals);
+    // Point → its place in `visible`.
+    let mut place = vec![u32::MAX; w.lidar.len()];
+    for (k, &i) in visible.iter().enumerate() {
+        place[i] = k as u32;
+    }
+    let sampled = sampled_params(params, sampling);
+    let (cam_rot, cam_trans) = pose;
     for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
-        let there_from_here = m.room_from_lidar.inverse() * here;
-        let (r, t) = there_from_here.matrix_parts();
-        // Against that view's own surface, or (room occluders) the whole room's as it sees it.
-        let seen: Vec<(usize, Projected)> = match room_occluders {
-            Some(which) => m.room_depth(room, setup, params, which).visible(&setup.camera, (r, t), &w.lidar.xyz, visible, params),
-            None => {
-                let queries: Vec<[f64; 3]> =
-                    visible.par_iter().map(|&i| thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i])).collect();
-                let proj = project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params);
-                proj.into_iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible).collect()
-            }
-        };
         // That camera's centre in this scan's LiDAR frame, for the incidence angle.
         let centre = (here.inverse() * m.room_from_lidar).apply(centre_in_lidar);
-        for (k, p) in &seen {
-            let (k, i) = (*k, visible[*k]);
-            let Some((s, key)) = sample(m, p) else { continue };
-            let c = p.point_in_camera;
-            let distance_m = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
-            views[k].push((View { cos_incidence: normals.and_then(|n| cos_incidence(n[i], w.lidar.xyz[i], centre)), distance_m, key }, s));
+        let view = |i: usize, c: [f64; 3], s: &I::Value| View {
+            cos_incidence: normals.and_then(|n| cos_incidence(n[i], w.lidar.xyz[i], centre)),
+            distance_m: (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(),
+            key: I::key(s),
+        };
+        if room_occluders {
+            // That camera's test of the room, whose parts are its room's other members in turn;
+            // each point seen mapped into that camera as the test mapped it.
+            let test = m.room_view::<I>(room, setup, &sampled, sampling);
+            let part = room.members.iter().filter(|o| o.scan != m.scan).position(|o| o.scan == w.scan.scan);
+            let (r, t) = (m.room_from_lidar.inverse() * here).matrix_parts();
+            for (i, s) in part.and_then(|j| test.seen.get(j)).into_iter().flatten() {
+                let i = *i as usize;
+                if let Some(k) = place.get(i).copied().filter(|k| *k != u32::MAX) {
+                    let q = thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i]);
+                    let c = thermoflow_operators::frames::apply_parts(&cam_rot, &cam_trans, q);
+                    views[k as usize].push((view(i, c, s), *s));
+                }
+            }
+            continue;
+        }
+        let (r, t) = (m.room_from_lidar.inverse() * here).matrix_parts();
+        let queries: Vec<[f64; 3]> =
+            visible.par_iter().map(|&i| thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i])).collect();
+        let proj = project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params);
+        let image = I::of(m);
+        for (k, p) in proj.iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible) {
+            let Some(s) = image.at(sampling, p) else { continue };
+            views[k].push((view(visible[k], p.point_in_camera, &s), s));
         }
     }
     views
 }
 
 /// Replaces the samples of a camera's visible points by the chosen view's (and returns, per
-/// replaced point, the chosen distance). `key` ranks a sample for the median.
+/// replaced point, the chosen distance).
 #[allow(clippy::too_many_arguments)]
-fn fuse_camera<S: Copy + Send + Sync>(
+fn fuse_camera<I: RoomCamera>(
     setup: &CameraSetup,
     params: &VisibilityParams,
-    room_occluders: Option<usize>,
+    sampling: Sampling,
+    room_occluders: bool,
     any_view: bool,
     mode: Fusion,
     w: &RegisteredScan,
-    cols: &mut CameraColumns<S>,
-    key: impl Fn(&S) -> f64 + Sync,
-    sample: impl Fn(&RoomMember, &Projected) -> Option<S> + Sync,
+    cols: &mut CameraColumns<I::Value>,
 ) -> Vec<(usize, f64)> {
     // The points this camera sees (with `any_view`, every point: the other views may see
     // what this one does not).
     let visible: Vec<usize> = (0..cols.visible.len()).filter(|&i| any_view || (cols.visible[i] && cols.sample[i].is_some())).collect();
-    let others = other_views(setup, params, room_occluders, w, &visible, |m, p| sample(m, p).map(|s| (s, key(&s))));
+    let others = other_views::<I>(setup, params, sampling, room_occluders, w, &visible);
     let (rot, trans) = setup.camera_from_lidar.matrix_parts();
     let centre = setup.camera_from_lidar.inverse().apply([0.0; 3]);
     let normals = w.mesh.as_ref().map(|m| &m.normals);
@@ -720,7 +816,7 @@ fn fuse_camera<S: Copy + Send + Sync>(
         let own_view = View {
             cos_incidence: normals.and_then(|n| cos_incidence(n[i], w.lidar.xyz[i], centre)),
             distance_m: (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(),
-            key: key(&own),
+            key: I::key(&own),
         };
         let mut views = vec![own_view];
         views.extend(others[k].iter().map(|(v, _)| *v));
@@ -749,27 +845,14 @@ pub fn fuse(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let any_view = ctx.room(&w.scan.room).sfm.is_some();
     if p.rgb.on && p.rgb.fusion != Fusion::Off && w.room.is_some() {
         let mut cols = std::mem::take(&mut w.rgb_cols);
-        let luminance = |c: &[u8; 3]| 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
-        let room = (p.rgb.scope == OccluderScope::Room).then_some(0);
-        fuse_camera(&cal.rgb, &p.rgb.visibility, room, any_view, p.rgb.fusion, &w, &mut cols, luminance, |m, pr| {
-            m.rgb.at(p.rgb.sampling, pr)
-        });
+        let room = p.rgb.scope == OccluderScope::Room;
+        fuse_camera::<RgbImage>(&cal.rgb, &p.rgb.visibility, p.rgb.sampling, room, any_view, p.rgb.fusion, &w, &mut cols);
         w.rgb_cols = cols;
     }
     if p.tir.on && p.tir.fusion != Fusion::Off && w.room.is_some() {
         let mut cols = std::mem::take(&mut w.tir_cols);
-        let room = (p.tir.scope == OccluderScope::Room).then_some(1);
-        let replaced = fuse_camera(
-            &cal.tir,
-            &p.tir.visibility,
-            room,
-            any_view,
-            p.tir.fusion,
-            &w,
-            &mut cols,
-            |r| *r,
-            |m, pr| m.tir.at(p.tir.sampling, pr),
-        );
+        let room = p.tir.scope == OccluderScope::Room;
+        let replaced = fuse_camera::<RawImage>(&cal.tir, &p.tir.visibility, p.tir.sampling, room, any_view, p.tir.fusion, &w, &mut cols);
         for (i, d) in replaced {
             w.tir_distance[i] = d;
             // Another camera's sample: its neighbours are not this image's.
