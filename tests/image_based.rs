@@ -30,7 +30,8 @@ fn an_image_based_campaign_against_its_truth() {
     let c = t.path().join("c");
     synth(&c, "1500");
     let out = t.path().join("out");
-    let o = run(&c, &out, &["--pipeline", pipeline().to_str().unwrap()]);
+    // Two workers, one room: the worker that holds it tests its views on both threads.
+    let o = run(&c, &out, &["--pipeline", pipeline().to_str().unwrap(), "--workers", "2"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let summary = String::from_utf8_lossy(&o.stdout);
     assert!(summary.contains("image-based (16 views), in metres from control points"), "{summary}");
@@ -52,7 +53,7 @@ fn an_image_based_campaign_against_its_truth() {
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(report["image_based"][0]["scale"], "metric");
     assert_eq!(report["image_based"][0]["views"], 16);
-    // The same tables with one worker.
+    // The same tables with one worker (one thread).
     let one = run(&c, &t.path().join("one"), &["--pipeline", pipeline().to_str().unwrap(), "--workers", "1"]);
     assert!(one.status.success());
     assert_same_tables(&out, &t.path().join("one"));

@@ -224,17 +224,24 @@ pub fn run_scans(
         (vec![s], vec![r; threads])
     };
     let routes: Vec<usize> = mine.iter().map(|(i, u)| if room_level { target(*i, u) - first } else { 0 }).collect();
+    // With rooms pinned to workers, a worker that holds a room while others of this process
+    // hold none lends it their cores: a one-room image-based campaign tests its views on all
+    // of them (each kernel's result is the same for any number of threads).
+    let holding: Vec<bool> = (0..threads).map(|w| routes.contains(&w)).collect();
+    let busy = holding.iter().filter(|h| **h).count().max(1);
+    let pool_threads = |w: usize| if room_level && holding[w] { (threads / busy).max(1) } else { 1 };
     let loader = loader::spawn(ctx.clone(), mine, routes, senders)?;
     let receivers = Arc::new(receivers);
-    // The kernels' data parallelism (rayon) runs in a pool of one thread per worker, each
-    // worker its own: a worker is one core's worth of compute, so runs scale with --workers.
+    // The kernels' data parallelism (rayon) runs in a pool of one thread per worker (more only
+    // as above), each worker its own: a worker is one core's worth of compute, so runs scale
+    // with --workers.
     // With one pool shared by the workers, a pool thread waiting on a join took up the other
     // worker's job and the join's owner then waited for that whole job: 2 s of 19 s idle on
     // one of two cores (perf sched, big4, 2 workers).
     let pools = (0..threads)
         .map(|w| {
             rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
+                .num_threads(pool_threads(w))
                 .thread_name(move |_| format!("thermoflow-kernel-{w}"))
                 .build()
                 .map(Arc::new)

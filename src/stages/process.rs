@@ -739,6 +739,13 @@ fn other_views<I: RoomCamera>(
         place[i] = k as u32;
     }
     let sampled = sampled_params(params, sampling);
+    if room_occluders {
+        // The other views' tests of the room, made side by side where the pool has threads
+        // (each is the same made alone).
+        room.members.par_iter().filter(|m| m.scan != w.scan.scan).for_each(|m| {
+            m.room_view::<I>(room, setup, &sampled, sampling);
+        });
+    }
     let (cam_rot, cam_trans) = pose;
     for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
         // That camera's centre in this scan's LiDAR frame, for the incidence angle.
