@@ -793,8 +793,8 @@ fn morton(p: &[f64; 3], lo: &[f64; 3], inv_size: &[f64; 3]) -> u64 {
 
 /// The [`Chunks`] of a scan's surface: triangles (or points) sorted by the Morton code of
 /// their first vertex, then cut into runs of [`CHUNK_LEN`]. A triangulation's triangles come
-/// in no spatial order (a run of them can span the room), so that a frustum could reject
-/// hardly any run of them as they come.
+/// in no spatial order: runs of them as they come can each span the room, and a frustum could
+/// then reject hardly any.
 pub fn chunks(points: &[[f64; 3]], spacing_m: &[f64], mesh: Option<&ScanMesh>) -> Chunks {
     let n = mesh.map_or(points.len(), |m| m.triangles.len());
     let first = |k: usize| -> Option<usize> {
