@@ -7,7 +7,9 @@
 //! 16-bit TIR, 4 rooms (20 M points) — with `THERMOFLOW_BENCH_SHAPE=realistic`. Override any
 //! of THERMOFLOW_BENCH_ROOMS, _POSES, _POINTS; THERMOFLOW_BENCH_CAMPAIGN=DIR runs an existing
 //! campaign instead of generating one (the realistic one takes ~80 s per room to generate).
-//! Run: `THERMOFLOW_BENCH_SHAPE=realistic cargo bench --bench campaign`.
+//! Run: `THERMOFLOW_BENCH_SHAPE=realistic cargo bench --bench campaign`. Another pipeline:
+//! THERMOFLOW_BENCH_PIPELINE=FILE (an image-based campaign: `thermoflow synth --out C --views
+//! 40 …`, then THERMOFLOW_BENCH_CAMPAIGN=C THERMOFLOW_BENCH_PIPELINE=pipelines/image-based.toml).
 //!
 //! Beside the run, two measures to compare it with, each printed with the run's time as a
 //! multiple of it and benched for criterion's medians:
@@ -125,7 +127,8 @@ fn bench_campaign(c: &mut Criterion) {
             "{workers} worker(s): floor (decode PLY/JPEG/PNG + encode the points to Parquet) {floor_s:.2} s; the run is {:.2}× the floor",
             first.wall_seconds / floor_s
         );
-        let python = peer_python();
+        // The peer script does the trimodal-360 job only.
+        let python = peer_python().filter(|_| !common::other_pipeline());
         match &python {
             Some(py) => {
                 let peer_s = peer(py, &campaign, &dir.path().join("peer"), workers);
@@ -135,6 +138,7 @@ fn bench_campaign(c: &mut Criterion) {
                     peer_s / first.wall_seconds
                 );
             }
+            None if common::other_pipeline() => eprintln!("peer script skipped: it does the trimodal-360 job only"),
             None => eprintln!("peer script skipped: no .venv (run the README's test command) and no THERMOFLOW_PEER_PYTHON"),
         }
         g.throughput(Throughput::Elements(total));

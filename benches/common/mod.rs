@@ -7,16 +7,28 @@ use thermoflow::engine::layout::Layout;
 use thermoflow::engine::run::RunOptions;
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 
-/// A quiet trimodal-360 run of `campaign` into `out` on `workers` local workers.
+/// A quiet run of `campaign` into `out` on `workers` local workers: trimodal-360, or the
+/// pipeline file THERMOFLOW_BENCH_PIPELINE names (e.g. `pipelines/image-based.toml` for a
+/// campaign made by `thermoflow synth --views`).
 pub fn run_options(campaign: &Path, out: PathBuf, workers: usize) -> RunOptions {
+    let pipeline = match std::env::var_os("THERMOFLOW_BENCH_PIPELINE") {
+        Some(p) => thermoflow::config::pipeline::read_pipeline(Path::new(&p)).unwrap_or_else(|e| panic!("THERMOFLOW_BENCH_PIPELINE: {e}")),
+        None => thermoflow::config::pipeline::Pipeline::default(),
+    };
     RunOptions {
         campaign: campaign.to_path_buf(),
         out,
         layout: Layout::local(workers),
-        pipeline: "trimodal-360".into(),
-        params: Default::default(),
+        pipeline: pipeline.name,
+        params: pipeline.params,
         progress: false,
     }
+}
+
+/// Whether the benches run a pipeline other than trimodal-360 (see [`run_options`]).
+#[allow(dead_code)] // the campaign bench's; each bench compiles this module alone
+pub fn other_pipeline() -> bool {
+    std::env::var_os("THERMOFLOW_BENCH_PIPELINE").is_some()
 }
 
 fn env(name: &str, default: usize) -> usize {
