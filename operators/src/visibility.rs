@@ -888,8 +888,10 @@ impl SurfacePart {
         let n = mesh.map_or(points.len(), |m| m.triangles.len());
         // The triangles (points) of the runs the frustum may hold, in their own order (all of
         // them without chunks or frustum).
+        // Chunks of this surface (of its triangles, with a mesh), when given.
+        let chunks = chunks.filter(|c| c.order.len() == n);
         let selected: Vec<u32> = match (frustum, chunks) {
-            (Some(f), Some(chunks)) if chunks.order.len() == n => {
+            (Some(f), Some(chunks)) => {
                 // Marked in a bit set, read back in order.
                 let mut marked = vec![0u64; n.div_ceil(64)];
                 for c in chunks.runs.iter().filter(|c| (c.end as usize) <= n && c.start <= c.end) {
@@ -917,7 +919,7 @@ impl SurfacePart {
         // the frustum may hold that has no vertex near the frustum cannot reach into the
         // image (its edges are shorter than the reach): the rasteriser drops it on its own,
         // so the runs are taken whole, with no test per vertex.
-        let whole_runs = fov.is_none() && frustum.is_some() && chunks.is_some_and(|c| c.order.len() == n);
+        let whole_runs = fov.is_none() && frustum.is_some() && chunks.is_some();
         match mesh {
             Some(m) => {
                 for t in selected.iter().filter_map(|&k| m.triangles.get(k as usize)) {

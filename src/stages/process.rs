@@ -59,6 +59,11 @@ struct RoomMember {
 }
 
 impl RoomSurface {
+    /// The members other than `m`, in order: the parts of `m`'s view of the room.
+    fn others(&self, m: &RoomMember) -> Vec<&RoomMember> {
+        self.members.iter().filter(|o| o.scan != m.scan).collect()
+    }
+
     /// The parts of `members`' surfaces, mapped into the LiDAR frame of a scan at
     /// `room_from_lidar`, that can occlude in `setup`'s camera: the runs of triangles near its
     /// frustum (outside `fov` too, when given).
@@ -109,7 +114,7 @@ impl RoomMember {
     /// What this scan's camera (`setup`, its image `I`) sees of the whole room, against the
     /// whole room's surface: its own points, and each other member's points it sees with the
     /// sample it offers them. Made once; `params` as [`sampled_params`] gives them.
-    fn room_view<I: RoomCamera>(
+    fn room_view<I: CameraImage>(
         &self,
         room: &RoomSurface,
         setup: &CameraSetup,
@@ -117,7 +122,7 @@ impl RoomMember {
         sampling: Sampling,
     ) -> &RoomViewTest<I::Value> {
         I::seen(self).get_or_init(|| {
-            let members: Vec<&RoomMember> = room.members.iter().filter(|o| o.scan != self.scan).collect();
+            let members = room.others(self);
             let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
             let lidar_from_room = self.room_from_lidar.inverse();
             let pose = setup.camera_from_lidar.matrix_parts();
@@ -503,36 +508,12 @@ pub fn surface(ctx: &RunContext, mut w: RegisteredScan) -> RegisteredScan {
     w
 }
 
-/// A camera image read at a projected point: the nearest pixel, or bilinear over the taps on
-/// the point's own surface.
-trait SampleAt {
+/// A camera's image as the projection and fusion read it: sampled at a projected point (the
+/// nearest pixel, or bilinear over the taps on the point's own surface), and found in each
+/// room member with what that member's camera sees of the room.
+trait CameraImage: Sync + Sized {
     type Value: Copy + Send + Sync;
     fn at(&self, sampling: Sampling, p: &Projected) -> Option<Self::Value>;
-}
-
-impl SampleAt for RgbImage {
-    type Value = [u8; 3];
-    fn at(&self, sampling: Sampling, p: &Projected) -> Option<[u8; 3]> {
-        match sampling {
-            Sampling::Nearest => self.nearest(p.pixel?),
-            Sampling::Bilinear => self.bilinear(p.pixel?, p.same_surface),
-        }
-    }
-}
-
-impl SampleAt for RawImage {
-    type Value = f64;
-    fn at(&self, sampling: Sampling, p: &Projected) -> Option<f64> {
-        match sampling {
-            Sampling::Nearest => self.nearest(p.pixel?).map(f64::from),
-            Sampling::Bilinear => self.bilinear(p.pixel?, p.same_surface),
-        }
-    }
-}
-
-/// A camera of the room's members, as fusion reads it: its image and what it sees of the
-/// room.
-trait RoomCamera: SampleAt + Sync + Sized {
     /// The member's image from this camera.
     fn of(m: &RoomMember) -> &Self;
     /// The member's view of the room from this camera.
@@ -541,7 +522,14 @@ trait RoomCamera: SampleAt + Sync + Sized {
     fn key(s: &Self::Value) -> f64;
 }
 
-impl RoomCamera for RgbImage {
+impl CameraImage for RgbImage {
+    type Value = [u8; 3];
+    fn at(&self, sampling: Sampling, p: &Projected) -> Option<[u8; 3]> {
+        match sampling {
+            Sampling::Nearest => self.nearest(p.pixel?),
+            Sampling::Bilinear => self.bilinear(p.pixel?, p.same_surface),
+        }
+    }
     fn of(m: &RoomMember) -> &Self {
         &m.rgb
     }
@@ -554,7 +542,14 @@ impl RoomCamera for RgbImage {
     }
 }
 
-impl RoomCamera for RawImage {
+impl CameraImage for RawImage {
+    type Value = f64;
+    fn at(&self, sampling: Sampling, p: &Projected) -> Option<f64> {
+        match sampling {
+            Sampling::Nearest => self.nearest(p.pixel?).map(f64::from),
+            Sampling::Bilinear => self.bilinear(p.pixel?, p.same_surface),
+        }
+    }
     fn of(m: &RoomMember) -> &Self {
         &m.tir
     }
@@ -573,7 +568,7 @@ fn sampled_params(params: &VisibilityParams, sampling: Sampling) -> VisibilityPa
 }
 
 /// `fused`: the camera's samples may be fused with the room's other views.
-fn project<I: RoomCamera>(
+fn project<I: CameraImage>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     scope: OccluderScope,
@@ -719,7 +714,7 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
 /// `visible`, the candidates (view, sample) besides its own camera's. With `room_occluders`,
 /// each of those cameras tests the whole room against the whole room's surface (once, for
 /// every scan of the room); without, against its own scan's surface.
-fn other_views<I: RoomCamera>(
+fn other_views<I: CameraImage>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     sampling: Sampling,
@@ -750,6 +745,7 @@ fn other_views<I: RoomCamera>(
     for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
         // That camera's centre in this scan's LiDAR frame, for the incidence angle.
         let centre = (here.inverse() * m.room_from_lidar).apply(centre_in_lidar);
+        let (r, t) = (m.room_from_lidar.inverse() * here).matrix_parts();
         let view = |i: usize, c: [f64; 3], s: &I::Value| View {
             cos_incidence: normals.and_then(|n| cos_incidence(n[i], w.lidar.xyz[i], centre)),
             distance_m: (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(),
@@ -759,8 +755,7 @@ fn other_views<I: RoomCamera>(
             // That camera's test of the room, whose parts are its room's other members in turn;
             // each point seen mapped into that camera as the test mapped it.
             let test = m.room_view::<I>(room, setup, &sampled, sampling);
-            let part = room.members.iter().filter(|o| o.scan != m.scan).position(|o| o.scan == w.scan.scan);
-            let (r, t) = (m.room_from_lidar.inverse() * here).matrix_parts();
+            let part = room.others(m).iter().position(|o| o.scan == w.scan.scan);
             for (i, s) in part.and_then(|j| test.seen.get(j)).into_iter().flatten() {
                 let i = *i as usize;
                 if let Some(k) = place.get(i).copied().filter(|k| *k != u32::MAX) {
@@ -771,7 +766,6 @@ fn other_views<I: RoomCamera>(
             }
             continue;
         }
-        let (r, t) = (m.room_from_lidar.inverse() * here).matrix_parts();
         let queries: Vec<[f64; 3]> =
             visible.par_iter().map(|&i| thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i])).collect();
         let proj = project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params);
@@ -787,7 +781,7 @@ fn other_views<I: RoomCamera>(
 /// Replaces the samples of a camera's visible points by the chosen view's (and returns, per
 /// replaced point, the chosen distance).
 #[allow(clippy::too_many_arguments)]
-fn fuse_camera<I: RoomCamera>(
+fn fuse_camera<I: CameraImage>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     sampling: Sampling,
