@@ -43,7 +43,10 @@ fn an_image_based_campaign_against_its_truth() {
     assert!(e.temperature_mae_k < 0.05, "MAE {}", e.temperature_mae_k);
     assert!(e.temperature_points as f64 > 0.97 * cov.seen as f64);
     assert!(e.mrre_deg < 0.05 && e.mrte_m < 0.005, "poses {} ° {} m", e.mrre_deg, e.mrte_m);
-    assert!(e.tir_visibility.accuracy > 0.99 && e.rgb_visibility.accuracy > 0.99, "{:?} {:?}", e.tir_visibility, e.rgb_visibility);
+    // A sparse capture (about 2 thermal views per point): the discs of the room's points hide
+    // some points their neighbours' discs overhang (0.984 here; 0.993 with the views' meshes,
+    // at a higher temperature error); the photo of the view that observed a point shows it.
+    assert!(e.tir_visibility.accuracy > 0.98 && e.rgb_visibility.accuracy > 0.999, "{:?} {:?}", e.tir_visibility, e.rgb_visibility);
     assert!(e.elements.truth >= 2 && e.elements.precision >= 0.95 && e.elements.recall >= 0.95, "{:?}", e.elements);
     // The scale from 4 control points (2 mm of noise on their model coordinates) within 0.1 %.
     let fitted = toml_f64(&c.join("rooms/room00/room.toml"), Some("sfm"), "model_scale");
@@ -53,6 +56,9 @@ fn an_image_based_campaign_against_its_truth() {
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(report["image_based"][0]["scale"], "metric");
     assert_eq!(report["image_based"][0]["views"], 16);
+    // Every point's reference view observed it: its photo is not tested for occlusion.
+    assert_eq!(report["image_based"][0]["observed"], true);
+    assert_eq!(report["counts"]["rgb_occluded"], 0);
     // The same tables with one worker (one thread).
     let one = run(&c, &t.path().join("one"), &["--pipeline", pipeline().to_str().unwrap(), "--workers", "1"]);
     assert!(one.status.success());
@@ -96,6 +102,26 @@ fn importing_a_capture_by_hand_and_its_bad_inputs() {
     let o = run(&again, &out, &["--pipeline", pipeline().to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("room room01 is an image-based reconstruction without control points"));
+    // Dense points with their fused.ply.vis and sparse points with their tracks: every point's
+    // reference view observed it. Without the .vis, the views are the nearest, and the photo is
+    // tested against its view's points.
+    let observed = |campaign: &Path, room: &str| {
+        let v: toml::Table =
+            toml::from_str(&std::fs::read_to_string(campaign.join("rooms").join(room).join("room.toml")).unwrap()).unwrap();
+        v["sfm"]["observed"].as_bool().unwrap()
+    };
+    assert!(observed(&c, "room00") && observed(&again, "room01"));
+    let unseen = t.path().join("no-vis");
+    copy_dir(&capture, &unseen);
+    std::fs::remove_file(unseen.join("fused.ply.vis")).unwrap();
+    let nv = t.path().join("nv");
+    let o = thermoflow(&["import", "colmap", unseen.to_str().unwrap(), "--campaign", nv.to_str().unwrap(), "--room", "r"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!observed(&nv, "r"));
+    let o = run(&nv, &t.path().join("nv-out"), &["--pipeline", pipeline().to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(t.path().join("nv-out/run.json")).unwrap()).unwrap();
+    assert!(report["counts"]["rgb_occluded"].as_u64().unwrap() > 0, "{}", report["counts"]);
     // A photo missing, a thermal image unpaired: those views are left out, named, the rest goes on.
     let broken = t.path().join("broken");
     copy_dir(&capture, &broken);

@@ -38,6 +38,9 @@ pub struct View {
     pub key: f64,
 }
 
+/// Views ranked without an allocation.
+const SMALL: usize = 64;
+
 /// Index of the chosen view in `views` (None when empty or fusion is off and there is no
 /// first view).
 pub fn choose(views: &[View], mode: Fusion) -> Option<usize> {
@@ -52,9 +55,22 @@ pub fn choose(views: &[View], mode: Fusion) -> Option<usize> {
             (0..views.len()).min_by(|&a, &b| score(&views[a]).total_cmp(&score(&views[b])).then(a.cmp(&b)))
         }
         Fusion::Median => {
+            // The view at rank (n − 1) / 2 by (key, index): a total order, so the rank alone
+            // decides. Few views (the usual case) are ranked on the stack.
+            let by = |a: usize, b: usize| views[a].key.total_cmp(&views[b].key).then(a.cmp(&b));
+            let rank = (views.len() - 1) / 2;
+            if views.len() <= SMALL {
+                let mut order = [0u8; SMALL];
+                for (k, o) in order.iter_mut().enumerate().take(views.len()) {
+                    *o = k as u8;
+                }
+                let order = &mut order[..views.len()];
+                order.select_nth_unstable_by(rank, |&a, &b| by(a as usize, b as usize));
+                return Some(order[rank] as usize);
+            }
             let mut order: Vec<usize> = (0..views.len()).collect();
-            order.sort_by(|&a, &b| views[a].key.total_cmp(&views[b].key).then(a.cmp(&b)));
-            Some(order[(views.len() - 1) / 2])
+            order.select_nth_unstable_by(rank, |&a, &b| by(a, b));
+            Some(order[rank])
         }
     }
 }
@@ -73,6 +89,16 @@ mod tests {
     }
 
     proptest! {
+        /// The median is the view at rank (n − 1) / 2 of a stable sort by key, ties and all
+        /// (few views ranked on the stack, many in a vector).
+        #[test]
+        fn median_is_the_middle_of_the_stable_order(keys in proptest::collection::vec(prop_oneof![0.0f64..4.0, Just(1.0), Just(f64::NAN)], 1..150)) {
+            let views: Vec<View> = keys.iter().map(|&k| View { cos_incidence: None, distance_m: 1.0, key: k }).collect();
+            let mut order: Vec<usize> = (0..views.len()).collect();
+            order.sort_by(|&a, &b| views[a].key.total_cmp(&views[b].key));
+            prop_assert_eq!(choose(&views, Fusion::Median), Some(order[(views.len() - 1) / 2]));
+        }
+
         /// Fewer than half the views wrong (any values): the median view is a right one.
         #[test]
         fn median_survives_a_minority_of_wrong_views(

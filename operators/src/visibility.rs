@@ -120,7 +120,10 @@ pub const DEFAULT_BACKFACE_SIN: Option<f64> = Some(0.0);
 /// Default multiple of the point's own depth change per pixel in the depth tolerance.
 pub const DEFAULT_NORMAL_TOLERANCE: f64 = 2.0;
 /// Most grazing view of a surface the normal tolerance follows (tan of ≈ 84°).
+#[cfg(test)]
 const MAX_GRAZING_TAN: f64 = 10.0;
+/// Its cosine, `1 / hypot(MAX_GRAZING_TAN, 1)` (a test checks the digits).
+const MIN_GRAZING_COS: f64 = 0.09950371902099892;
 
 impl Default for VisibilityParams {
     fn default() -> Self {
@@ -447,8 +450,8 @@ impl DepthBuffer {
     /// `behind = Some(j)` only over pixels empty or more than `j` metres farther.
     fn splat(&mut self, px: Pixel, z: f64, radius: f64, slack: f64, behind: Option<f64>) {
         let (bu, bv) = self.to_buf(px);
-        let (u0, u1) = ((bu - radius).floor() as i64, (bu + radius).floor() as i64);
-        let (v0, v1) = ((bv - radius).floor() as i64, (bv + radius).floor() as i64);
+        let (u0, u1) = (crate::floor_i64(bu - radius), crate::floor_i64(bu + radius));
+        let (v0, v1) = (crate::floor_i64(bv - radius), crate::floor_i64(bv + radius));
         if u1 < 0 || v1 < 0 || u0 >= self.width || v0 >= self.height {
             return;
         }
@@ -465,6 +468,34 @@ impl DepthBuffer {
                         }
                     }
                     self.write(x, y, z as f32, slack as f32, [0.0; 2]);
+                }
+            }
+        }
+    }
+
+    /// [`DepthBuffer::splat`] over everything (no `behind`), for many discs: `inv_scale` is
+    /// `1 / scale`, and rows are walked as slices.
+    #[inline]
+    fn splat_flat(&mut self, px: Pixel, inv_scale: f64, z: f32, radius: f64, slack: f32) {
+        let (bu, bv) = ((px.u + 0.5) * inv_scale, (px.v + 0.5) * inv_scale);
+        let (u0, u1) = (crate::floor_i64(bu - radius).max(0), crate::floor_i64(bu + radius).min(self.width - 1));
+        let (v0, v1) = (crate::floor_i64(bv - radius).max(0), crate::floor_i64(bv + radius).min(self.height - 1));
+        if u0 > u1 || v0 > v1 {
+            return;
+        }
+        let r2 = radius * radius;
+        let texel = Texel { depth: z, slack, gradient: [0.0; 2] };
+        for y in v0..=v1 {
+            let dy = y as f64 + 0.5 - bv;
+            let rest = r2 - dy * dy;
+            if rest < 0.0 {
+                continue;
+            }
+            let row = &mut self.texels[(y * self.width + u0) as usize..=(y * self.width + u1) as usize];
+            for (x, t) in (u0..=u1).zip(row) {
+                let dx = x as f64 + 0.5 - bu;
+                if dx * dx <= rest && z < t.depth {
+                    *t = texel;
                 }
             }
         }
@@ -705,6 +736,23 @@ impl Frustum {
     pub fn near(&self, p: &[f64; 3], reach_m: f64) -> bool {
         let (rot, trans) = &self.camera_from_lidar;
         self.near_in_camera(&apply_parts(rot, trans, *p), reach_m)
+    }
+
+    /// The same frustum with its bounds on `x / z` and `y / z` widened by `by` on every side.
+    pub fn widened(&self, by: f64) -> Frustum {
+        Frustum { x: [self.x[0] - by, self.x[1] + by], y: [self.y[0] - by, self.y[1] + by], ..*self }
+    }
+
+    /// [`Frustum::near`] with no reach of a point in the camera frame, without a division
+    /// (`x ≥ k·z` for `x / z ≥ k` where `z > 0`).
+    #[inline]
+    fn holds_in_camera(&self, c: &[f64; 3]) -> bool {
+        let m = FRUSTUM_MARGIN;
+        c[2] > 0.0
+            && c[0] >= (self.x[0] - m) * c[2]
+            && c[0] <= (self.x[1] + m) * c[2]
+            && c[1] >= (self.y[0] - m) * c[2]
+            && c[1] <= (self.y[1] + m) * c[2]
     }
 
     /// [`Frustum::near`] of a point already in the camera frame.
@@ -1286,6 +1334,20 @@ fn fill_buffer(
     fill_staged(camera, stage, mesh, &others, tested.as_ref().map(|t| t.as_slice()), params)
 }
 
+/// The depth buffer's pixel size in image pixels: half the scan's median point spacing in the
+/// image (`stage`: its own points projected), at least one.
+fn buffer_scale(camera: &Camera, stage: &[Stage]) -> f64 {
+    let fx = camera.intrinsics.fx;
+    let mut spacing_px: Vec<f64> =
+        stage.iter().filter_map(|(px, pc, s)| px.ok().filter(|p| camera.contains(*p)).map(|_| fx * s / pc[2])).collect();
+    if spacing_px.is_empty() {
+        return 1.0;
+    }
+    let mid = spacing_px.len() / 2;
+    let (_, m, _) = spacing_px.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    (*m / 2.0).floor().max(1.0)
+}
+
 /// [`fill_buffer`] of surfaces already projected; `tested`: every set of points that will be
 /// tested against the buffer (the cull must know them all).
 fn fill_staged(
@@ -1297,16 +1359,7 @@ fn fill_staged(
     params: &VisibilityParams,
 ) -> DepthBuffer {
     let fx = camera.intrinsics.fx;
-    let mut spacing_px: Vec<f64> =
-        stage.iter().filter_map(|(px, pc, s)| px.ok().filter(|p| camera.contains(*p)).map(|_| fx * s / pc[2])).collect();
-    let scale = if spacing_px.is_empty() {
-        1.0
-    } else {
-        let mid = spacing_px.len() / 2;
-        let (_, m, _) = spacing_px.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-        (*m / 2.0).floor().max(1.0)
-    };
-    let mut buffer = DepthBuffer::new(camera, scale);
+    let mut buffer = DepthBuffer::new(camera, buffer_scale(camera, stage));
     if params.occlusion {
         let cull = tested.and_then(|t| Cull::new(&buffer, camera, t, params)).map(|mut c| {
             c.read_by_silhouettes(&buffer, stage, mesh, fx, params);
@@ -1351,10 +1404,9 @@ fn classify_one(
     let (fx, scale) = (camera.intrinsics.fx, buffer.scale);
     let back_facing = |c: Option<f64>| matches!((c, params.backface_sin), (Some(c), Some(m)) if c < -m);
     // The point's own depth change per buffer pixel: depth · pixel size · tan(view angle).
-    let min_cos = 1.0 / MAX_GRAZING_TAN.hypot(1.0);
     let own_slack = |c: Option<f64>, z: f64| {
         c.map_or(0.0, |c| {
-            let c = c.abs().max(min_cos);
+            let c = c.abs().max(MIN_GRAZING_COS);
             params.normal_tolerance * z * scale / fx * (1.0 - c * c).sqrt() / c
         })
     };
@@ -1470,9 +1522,166 @@ pub fn test_room_view<T: Send>(
     RoomViewTest { own, seen }
 }
 
+/// A room member's points as [`splat_room_view`] reads them: in Morton order (so that a run
+/// of them is compact in space and read in one sweep), each with its index in its scan and
+/// its spacing, and the runs of [`CHUNK_LEN`] over them with their bounds.
+#[derive(Debug, Clone, Default)]
+pub struct SplatCloud {
+    /// Points, the scan's own frame, in Morton order.
+    pub points: Vec<[f64; 3]>,
+    /// Their spacing (metres, as their own scan sampled them).
+    pub spacing_m: Vec<f64>,
+    /// Each one's index among its scan's points.
+    pub source: Vec<u32>,
+    /// Runs over these arrays.
+    pub runs: Vec<Chunk>,
+}
+
+impl SplatCloud {
+    /// The cloud of a scan's points and spacings.
+    pub fn of(points: &[[f64; 3]], spacing_m: &[f64]) -> SplatCloud {
+        let c = chunks(points, spacing_m, None);
+        let source = c.order;
+        SplatCloud {
+            points: source.iter().map(|&i| points[i as usize]).collect(),
+            spacing_m: source.iter().map(|&i| spacing_m.get(i as usize).copied().unwrap_or(0.0)).collect(),
+            source,
+            runs: c.runs,
+        }
+    }
+}
+
+/// Another member of a room as [`splat_room_view`] reads it: its cloud and the transform from
+/// its frame into the view's LiDAR frame.
+#[derive(Debug, Clone, Copy)]
+pub struct SplatMember<'a> {
+    /// Its points.
+    pub cloud: &'a SplatCloud,
+    /// Its frame into the view's LiDAR frame.
+    pub lidar_from_member: ([[f64; 3]; 3], [f64; 3]),
+}
+
+/// One member's point that can reach into the view: index, pixel, camera-frame position,
+/// spacing.
+type Splat = (u32, Pixel, [f64; 3], f64);
+
+/// [`test_room_view`] with splat occluders ([`Occluders::Splat`]): the room's surface is a
+/// disc around each of its points, so no mesh, no runs of triangles and no loose points are
+/// needed. A member's runs of points that the view's frustum (widened by the largest disc)
+/// cannot hold are passed over whole; each other point goes through one transform into the
+/// camera and a test of its direction against the widened frustum before the lens model, and
+/// is kept when its disc reaches into the image. The view's own points and those are splatted,
+/// then tested against that buffer: the own points as [`project_visible`] tests them with
+/// splats (every point, with its projection), the members' in `seen`, in `members`' order.
+#[allow(clippy::too_many_arguments)]
+pub fn splat_room_view<T: Send>(
+    camera: &Camera,
+    camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+    points_in_lidar: &[[f64; 3]],
+    angular_spacing_rad: f64,
+    members: &[SplatMember<'_>],
+    params: &VisibilityParams,
+    keep: impl Fn(&Projected) -> Option<T> + Sync,
+) -> RoomViewTest<T> {
+    let (rot, trans) = camera_from_lidar;
+    let stage = own_stage(camera, &rot, &trans, points_in_lidar, angular_spacing_rad);
+    let scale = buffer_scale(camera, &stage);
+    let fx = camera.intrinsics.fx;
+    let disc = |pc: &[f64; 3], s: f64| (params.splat_scale * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
+    let (w, h) = (camera.intrinsics.width as f64, camera.intrinsics.height as f64);
+    // Without occlusion only the points inside the image matter; with it, those whose disc
+    // reaches a buffer pixel.
+    let reaches = |px: &Pixel, pc: &[f64; 3], s: f64| {
+        let r = if params.occlusion { disc(pc, s) * scale } else { 0.0 };
+        px.u >= -0.5 - r && px.u <= w - 0.5 + r && px.v >= -0.5 - r && px.v <= h - 0.5 + r
+    };
+    // The widest disc as a share of the depth, twice over for the lens's local stretch.
+    let fmin = camera.intrinsics.fx.abs().min(camera.intrinsics.fy.abs()).max(1e-9);
+    let widen = if params.occlusion { 2.0 * params.max_splat_px * scale / fmin } else { 0.0 };
+    let frustum = Frustum::of(camera, camera_from_lidar).map(|f| f.widened(widen));
+    let staged: Vec<Vec<Splat>> = members
+        .par_iter()
+        .map(|m| {
+            let (r, t) = compose_parts(&camera_from_lidar, &m.lidar_from_member);
+            let (lr, lt) = m.lidar_from_member;
+            let cloud = m.cloud;
+            // The runs the frustum may hold, and room for all their points (no growing).
+            let runs: Vec<std::ops::Range<usize>> = cloud
+                .runs
+                .iter()
+                .filter(|run| frustum.as_ref().is_none_or(|f| f.may_hold(&apply_parts(&lr, &lt, run.centre), run.radius_m, 0.0)))
+                .map(|run| run.start as usize..(run.end as usize).min(cloud.points.len()))
+                .filter(|r| r.start < r.end)
+                .collect();
+            let mut out = Vec::with_capacity(runs.iter().map(|r| r.len()).sum());
+            for range in runs {
+                for ((p, &s), &i) in cloud.points[range.clone()].iter().zip(&cloud.spacing_m[range.clone()]).zip(&cloud.source[range]) {
+                    let c = apply_parts(&r, &t, *p);
+                    if !frustum.as_ref().map_or(c[2] > 0.0, |f| f.holds_in_camera(&c)) {
+                        continue;
+                    }
+                    if let Ok(px) = camera.project_unbounded(c) {
+                        if reaches(&px, &c, s) {
+                            out.push((i, px, c, s));
+                        }
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    let mut buffer = DepthBuffer::new(camera, scale);
+    if params.occlusion {
+        let inv_scale = 1.0 / scale;
+        let tol = params.spacing_tolerance;
+        for (px, pc, s) in &stage {
+            if let Ok(px) = px {
+                buffer.splat_flat(*px, inv_scale, pc[2] as f32, disc(pc, *s), (tol * s) as f32);
+            }
+        }
+        for (_, px, pc, s) in staged.iter().flatten() {
+            buffer.splat_flat(*px, inv_scale, pc[2] as f32, disc(pc, *s), (tol * s) as f32);
+        }
+    }
+    let own = classify(camera, &buffer, &stage, &|_| None, params);
+    let seen = staged
+        .par_iter()
+        .map(|part| {
+            let mut seen: Vec<(u32, T)> = part
+                .iter()
+                .filter_map(|(i, px, pc, _)| {
+                    let p = classify_one(camera, &buffer, &Ok(*px), pc, None, params);
+                    if p.visibility != Visibility::Visible {
+                        return None;
+                    }
+                    keep(&p).map(|t| (*i, t))
+                })
+                .collect();
+            // Kept until the room is done: no spare room.
+            seen.shrink_to_fit();
+            seen
+        })
+        .collect();
+    RoomViewTest { own, seen }
+}
+
+/// `a ∘ b` of two rigid transforms given as (rotation, translation).
+fn compose_parts(a: &([[f64; 3]; 3], [f64; 3]), b: &([[f64; 3]; 3], [f64; 3])) -> ([[f64; 3]; 3], [f64; 3]) {
+    let (ra, ta) = a;
+    let (rb, tb) = b;
+    let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| ra[i][0] * rb[0][j] + ra[i][1] * rb[1][j] + ra[i][2] * rb[2][j]));
+    let t = apply_parts(ra, ta, *tb);
+    (r, t)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_grazing_cosine_has_its_digits() {
+        assert_eq!(MIN_GRAZING_COS.to_bits(), (1.0 / MAX_GRAZING_TAN.hypot(1.0)).to_bits());
+    }
 
     #[test]
     fn polynomial_atan2_is_atan2_to_1e_11() {
@@ -1864,6 +2073,51 @@ mod room_view_tests {
             seen.sort_by_key(|(i, _)| *i);
             assert_eq!(seen, expected);
             assert!(seen.len() > 100 && seen.len() < other.len() / 2);
+        }
+    }
+
+    /// With splat occluders, a view's test of the room (runs of the other scan's points in
+    /// Morton order, the frustum's test first) calls the same points visible as the per-call
+    /// projections against every point of the other scan, and keeps what they keep.
+    #[test]
+    fn a_splat_room_view_tests_as_the_splat_projections_do() {
+        let intrinsics = Intrinsics { width: 320, height: 240, fx: 260.0, fy: 260.0, cx: 159.5, cy: 119.5 };
+        let cam = Camera::new(intrinsics, LensModel::BrownConrady(BrownConrady { k: [-0.2, 0.05, 0.0, 0.0, 0.0, 0.0], p: [5e-4, -3e-4] }))
+            .unwrap();
+        let own = scene(30.0, 0.002, 4);
+        let spacing = angular_spacing(&own);
+        // Another scan of the scene, wider than the camera sees, 0.3 m aside and turned 10°.
+        let other = scene(40.0, 0.002, 5);
+        let (c, s) = (10f64.to_radians().cos(), 10f64.to_radians().sin());
+        let shift = ([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], [0.3, 0.0, 0.05]);
+        let other_here: Vec<[f64; 3]> = other.iter().map(|p| apply_parts(&shift.0, &shift.1, *p)).collect();
+        let other_spacing: Vec<f64> = other.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * spacing).collect();
+        let cloud = SplatCloud::of(&other, &other_spacing);
+        let pose = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [-0.08, 0.03, 0.0]);
+        for occlusion in [true, false] {
+            let params = VisibilityParams { occlusion, occluders: Occluders::Splat, surface_taps: false, ..Default::default() };
+            let member = [SplatMember { cloud: &cloud, lidar_from_member: shift }];
+            let test = splat_room_view(&cam, pose, &own, spacing, &member, &params, |p| Some(p.visibility));
+            let surfaces = [Surface { points_in_lidar: &other_here, spacing_m: &other_spacing, mesh: None }];
+            let each = project_visible(&cam, pose, &own, spacing, None, &surfaces, &params);
+            let vis = |v: &[Projected]| v.iter().map(|p| p.visibility).collect::<Vec<_>>();
+            assert_eq!(vis(&test.own), vis(&each));
+            let queries = project_queries(&cam, pose, &own, spacing, None, &surfaces, &other_here, &params);
+            let expected: Vec<u32> =
+                queries.iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible).map(|(i, _)| i as u32).collect();
+            let mut seen: Vec<u32> = test.seen[0]
+                .iter()
+                .map(|(i, v)| {
+                    assert_eq!(*v, Visibility::Visible);
+                    *i
+                })
+                .collect();
+            seen.sort_unstable();
+            assert_eq!(seen, expected);
+            if occlusion {
+                assert!(test.own.iter().filter(|p| p.visibility == Visibility::Occluded).count() > 100);
+                assert!(seen.len() > 100 && seen.len() < queries.iter().filter(|p| p.visibility.inside()).count());
+            }
         }
     }
 }

@@ -97,6 +97,10 @@ pub struct SfmInfo {
     pub control_rms_m: Option<f64>,
     /// Site metres per model unit.
     pub model_scale: Option<f64>,
+    /// Every point's reference view is one that observed it (a sparse point's track, or
+    /// `fused.ply.vis`), so that view's photo shows it.
+    #[serde(default)]
+    pub observed: bool,
 }
 
 #[derive(Debug, Deserialize)]

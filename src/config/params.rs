@@ -107,6 +107,10 @@ pub struct CameraParams {
     pub sampling: Sampling,
     /// Multi-view fusion of the samples.
     pub fusion: Fusion,
+    /// In an image-based room whose import recorded that every point's reference view
+    /// observed it (room.toml `[sfm] observed`), the camera sees each of its view's points
+    /// there without an occlusion test (scope "scan", no fusion).
+    pub trust_observations: bool,
 }
 
 impl CameraParams {
@@ -118,6 +122,7 @@ impl CameraParams {
             scope: OccluderScope::default(),
             sampling: Sampling::default(),
             fusion: Fusion::Off,
+            trust_observations: false,
         }
     }
 

@@ -218,6 +218,7 @@ pub fn params_of(kind: OperatorKind) -> Vec<Param> {
                 p("spacing_tolerance", Range(0.0, 100.0), Number(d.spacing_tolerance), "splat: tolerance in multiples of the local point spacing"),
                 p("sampling", words(Sampling::NAMES), Word(Sampling::default().word().into()), "pixel (floor(u + 0.5), floor(v + 0.5)), or bilinear over the neighbours on the point's own surface"),
                 p("fusion", words(Fusion::NAMES), Word(Fusion::default().word().into()), "take the sample from another scan's camera of the room: most head-on view, or median sample (holds a room on one worker)"),
+                p("trust_observations", Switch, Bool(false), "image-based rooms whose every point's reference view observed it (room.toml [sfm] observed: a sparse point's track, fused.ply.vis): that view's camera sees its points without an occlusion test (scope \"scan\", no fusion)"),
             ]
         }
         OperatorKind::Elements => {
@@ -521,6 +522,14 @@ pub fn parse(path: &Path, text: &str) -> Result<Pipeline> {
     }
     let nodes: Vec<Node> = order.into_iter().map(|o| nodes[&o].clone()).collect();
     let params = stage_params(&nodes);
+    for (n, c) in nodes.iter().filter(|n| n.kind == OperatorKind::Project).map(|n| (n, params.camera(word(n, "camera")))) {
+        if c.trust_observations && (c.scope != OccluderScope::Scan || c.fusion != Fusion::Off) {
+            return Err(err(format!(
+                "operators.{}.trust_observations: needs scope = \"scan\" and fusion = \"off\" (the observations say what the point's own view sees, not the room's other views)",
+                n.name
+            )));
+        }
+    }
     let name = name.unwrap_or_else(|| path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
     Ok(Pipeline { name, params, nodes })
 }
@@ -626,6 +635,7 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                     scope: word(n, "scope"),
                     sampling: word(n, "sampling"),
                     fusion: word(n, "fusion"),
+                    trust_observations: flag(n, "trust_observations"),
                 };
                 if word::<CameraName>(n, "camera") == CameraName::Tir {
                     sp.tir = camera;
@@ -810,6 +820,10 @@ mod tests {
                 "operators.rgb.sampling = \"cubic\": expected \"nearest\" | \"bilinear\"",
             ),
             (base.replace("min_points = 50", "min_points = 0"), "operators.elements.min_points = 0 is out of range"),
+            (
+                base.replacen("fusion = \"off\"", "fusion = \"median\"\ntrust_observations = true", 1),
+                "operators.rgb.trust_observations: needs scope = \"scan\" and fusion = \"off\"",
+            ),
             (format!("{base}\n[visibility.rgb]\nscope = \"room\"\n"), "visibility: unknown key"),
         ];
         for (text, expect) in cases {

@@ -296,7 +296,8 @@ pub fn run_scans(
                     let (ctx, pool) = (ctx.clone(), pool.clone());
                     move |r| pool.install(|| r.map(|w| process::surface(&ctx, process::register(&ctx, w))))
                 });
-            let ready = if room_level { gather_rooms(surfaced, room_units.clone()) } else { surfaced };
+            let keep_rgb = ctx.params.rgb.fusion != thermoflow_operators::fusion::Fusion::Off;
+            let ready = if room_level { gather_rooms(surfaced, room_units.clone(), keep_rgb) } else { surfaced };
             let fresh = ready
                 .map({
                     let (ctx, pool) = (ctx.clone(), pool.clone());
@@ -401,6 +402,7 @@ type Surfaced = std::result::Result<process::RegisteredScan, crate::output::reco
 fn gather_rooms<'scope>(
     stream: StreamVec<'scope, u64, Surfaced>,
     room_units: Arc<HashMap<String, usize>>,
+    keep_rgb: bool,
 ) -> StreamVec<'scope, u64, Surfaced> {
     stream
         .unary_frontier(Pipeline, "Gather room", move |_cap, _info| {
@@ -426,7 +428,7 @@ fn gather_rooms<'scope>(
                     .collect();
                 for room in ready {
                     let (cap, works) = stash.remove(&room).expect("listed above");
-                    output.session(&cap).give_iterator(process::attach_room(works).into_iter());
+                    output.session(&cap).give_iterator(process::attach_room(works, keep_rgb).into_iter());
                 }
             }
         })

@@ -275,11 +275,21 @@ mod keys {
         pub fusion: Fusion,
         /// The longest mesh edge of the scan's surface, which both cameras share.
         pub mesh_max_edge_spacings: Option<f64>,
+        /// Left out when off, so that the keys of pipelines without it stay as they were.
+        #[serde(skip_serializing_if = "std::ops::Not::not")]
+        pub trust_observations: bool,
     }
 
     impl<'a> CameraOperators<'a> {
         pub fn of(c: &'a CameraParams, mesh_max_edge_spacings: Option<f64>) -> Self {
-            CameraOperators { visibility: &c.visibility, scope: c.scope, sampling: c.sampling, fusion: c.fusion, mesh_max_edge_spacings }
+            CameraOperators {
+                visibility: &c.visibility,
+                scope: c.scope,
+                sampling: c.sampling,
+                fusion: c.fusion,
+                mesh_max_edge_spacings,
+                trust_observations: c.trust_observations,
+            }
         }
     }
 
@@ -402,6 +412,10 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
                     parts.insert(format!("{}/{name} image", s.scan), image.to_string());
                     parts.insert(format!("calibration.toml [cameras.{name}]"), setup);
                     parts.insert(format!("pipeline ({name} operators)"), ops);
+                    if params.camera(name).trust_observations {
+                        let observed = room.sfm.as_ref().is_some_and(|s| s.observed);
+                        parts.insert("room.toml [sfm] observed".into(), hash_str(&observed.to_string()));
+                    }
                     if room_level {
                         parts.insert("the room's scans (room-level visibility or fusion)".into(), all(room_images));
                     }

@@ -26,8 +26,9 @@ use thermoflow_operators::radiometry::{AtmosphereModel, Celsius, Radiometry, Sce
 use thermoflow_operators::sampling::{RawImage, RgbImage};
 use thermoflow_operators::triangulation::triangulate;
 use thermoflow_operators::visibility::{
-    angular_spacing, chunks, cos_incidence, mesh_from_triangulation, project_queries, project_visible, test_room_view, Chunks, FieldOfView,
-    Frustum, Projected, RoomPart, RoomViewTest, ScanMesh, Surface, SurfacePart, Visibility, VisibilityParams,
+    angular_spacing, chunks, cos_incidence, mesh_from_triangulation, project_queries, project_visible, splat_room_view, test_room_view,
+    Chunks, FieldOfView, Frustum, Occluders, Projected, RoomPart, RoomViewTest, ScanMesh, SplatCloud, SplatMember, Surface, SurfacePart,
+    Visibility, VisibilityParams,
 };
 
 /// The registered surfaces of a room's scans, shared by the scans of that room.
@@ -46,6 +47,8 @@ struct RoomMember {
     /// Runs of its points with their bounds, made when a room or unseen-scope projection first
     /// asks.
     chunks: OnceLock<Chunks>,
+    /// Its points in Morton order for splat occluders, made when first asked.
+    splats: OnceLock<SplatCloud>,
     mesh: Option<ScanMesh>,
     rgb: Arc<RgbImage>,
     tir: Arc<RawImage>,
@@ -123,9 +126,22 @@ impl RoomMember {
     ) -> &RoomViewTest<I::Value> {
         I::seen(self).get_or_init(|| {
             let members = room.others(self);
+            let image = I::of(self);
+            let pose = setup.camera_from_lidar.matrix_parts();
+            if params.occluders == Occluders::Splat {
+                // Discs around every point of the room: no mesh, no runs of triangles.
+                let lidar_from_room = self.room_from_lidar.inverse();
+                let splats: Vec<SplatMember> = members
+                    .iter()
+                    .map(|o| SplatMember {
+                        cloud: o.splats.get_or_init(|| SplatCloud::of(&o.xyz, &o.spacing_m)),
+                        lidar_from_member: (lidar_from_room * o.room_from_lidar).matrix_parts(),
+                    })
+                    .collect();
+                return splat_room_view(&setup.camera, pose, &self.xyz, self.spacing_rad, &splats, params, |p| image.at(sampling, p));
+            }
             let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
             let lidar_from_room = self.room_from_lidar.inverse();
-            let pose = setup.camera_from_lidar.matrix_parts();
             let frustum = Frustum::of(&setup.camera, pose);
             let parts: Vec<RoomPart> = parts
                 .into_iter()
@@ -141,7 +157,6 @@ impl RoomMember {
                     RoomPart { part, loose }
                 })
                 .collect();
-            let image = I::of(self);
             test_room_view(&setup.camera, pose, &self.xyz, self.spacing_rad, self.mesh.as_ref(), &parts, params, |p| image.at(sampling, p))
         })
     }
@@ -149,7 +164,9 @@ impl RoomMember {
 
 /// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
 /// with all records of the rooms this worker holds.
-pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>) -> Vec<Result<RegisteredScan, Skipped>> {
+/// `keep_rgb`: the members keep their photos (the RGB camera fuses the room's views or tests
+/// against the room's surface); else each photo is freed once its own scan is projected.
+pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>, keep_rgb: bool) -> Vec<Result<RegisteredScan, Skipped>> {
     let mut rooms: std::collections::BTreeMap<String, RoomSurface> = Default::default();
     for w in works.iter().flatten() {
         rooms.entry(w.scan.room.clone()).or_default().members.push(RoomMember {
@@ -157,10 +174,11 @@ pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>) -> Vec<Result<Re
             room_from_lidar: w.room_from_lidar,
             xyz: w.lidar.xyz.clone(),
             spacing_rad: w.spacing_rad,
-            rgb: w.rgb.clone(),
+            rgb: if keep_rgb { w.rgb.clone() } else { Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() }) },
             tir: w.tir.clone(),
             spacing_m: w.lidar.xyz.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * w.spacing_rad).collect(),
             chunks: Default::default(),
+            splats: Default::default(),
             mesh: w.mesh.clone(),
             seen_rgb: Default::default(),
             seen_tir: Default::default(),
@@ -605,6 +623,14 @@ fn project<I: CameraImage>(
     (CameraColumns { pixel, visible, sample, n_occluded }, proj)
 }
 
+/// A camera's visibility parameters for one scan: without the occlusion test where the
+/// pipeline trusts the observations and the scan's room says its reference views observed
+/// their points ([`crate::config::params::CameraParams::trust_observations`]).
+fn trusted(ctx: &RunContext, camera: &crate::config::params::CameraParams, scan: &ScanRef) -> VisibilityParams {
+    let observed = ctx.room(&scan.room).sfm.as_ref().is_some_and(|s| s.observed);
+    VisibilityParams { occlusion: camera.visibility.occlusion && !(camera.trust_observations && observed), ..camera.visibility }
+}
+
 /// Stage "Project RGB": visibility-checked projection and nearest-pixel colour.
 pub fn project_rgb(ctx: &RunContext, mut w: RegisteredScan) -> RgbScan {
     let t0 = Instant::now();
@@ -618,7 +644,7 @@ pub fn project_rgb(ctx: &RunContext, mut w: RegisteredScan) -> RgbScan {
     }
     let (cols, _) = project(
         &ctx.campaign.calibration.rgb,
-        &ctx.params.rgb.visibility,
+        &trusted(ctx, &ctx.params.rgb, &w.scan),
         ctx.params.rgb.scope,
         ctx.params.rgb.fusion != Fusion::Off,
         &w,
@@ -678,7 +704,7 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
     }
     let (cols, proj) = project(
         &ctx.campaign.calibration.tir,
-        &ctx.params.tir.visibility,
+        &trusted(ctx, &ctx.params.tir, &w.scan),
         ctx.params.tir.scope,
         ctx.params.tir.fusion != Fusion::Off,
         &w,
@@ -710,6 +736,40 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
     ProjectedScan { rgb: w, tir_cols: cols, tir_range }
 }
 
+/// Per point of a list, the candidate views other scans' cameras add: one flat array in
+/// point order (each point's views in the room's member order), and where each point's begin.
+struct OtherViews<S> {
+    start: Vec<u32>,
+    views: Vec<(View, S)>,
+}
+
+impl<S> OtherViews<S> {
+    /// From (place in the list, view, sample) triples in member order: a counting sort by place,
+    /// which keeps that order within a point.
+    fn of(n: usize, found: Vec<(u32, View, S)>) -> Self {
+        let mut start = vec![0u32; n + 1];
+        for (k, _, _) in &found {
+            start[*k as usize + 1] += 1;
+        }
+        for k in 0..n {
+            start[k + 1] += start[k];
+        }
+        let mut next: Vec<u32> = start[..n].to_vec();
+        let mut slots: Vec<Option<(View, S)>> = std::iter::repeat_with(|| None).take(found.len()).collect();
+        for (k, v, s) in found {
+            let at = &mut next[k as usize];
+            slots[*at as usize] = Some((v, s));
+            *at += 1;
+        }
+        OtherViews { start, views: slots.into_iter().flatten().collect() }
+    }
+
+    /// The views of the list's point `k`.
+    fn at(&self, k: usize) -> &[(View, S)] {
+        &self.views[self.start[k] as usize..self.start[k + 1] as usize]
+    }
+}
+
 /// The views of a scan's points that other scans' cameras of the room add: per point of
 /// `visible`, the candidates (view, sample) besides its own camera's. With `room_occluders`,
 /// each of those cameras tests the whole room against the whole room's surface (once, for
@@ -721,9 +781,9 @@ fn other_views<I: CameraImage>(
     room_occluders: bool,
     w: &RegisteredScan,
     visible: &[usize],
-) -> Vec<Vec<(View, I::Value)>> {
-    let mut views: Vec<Vec<(View, I::Value)>> = vec![Vec::new(); visible.len()];
-    let Some(room) = &w.room else { return views };
+) -> OtherViews<I::Value> {
+    let mut found: Vec<(u32, View, I::Value)> = Vec::new();
+    let Some(room) = &w.room else { return OtherViews::of(visible.len(), found) };
     let here = w.room_from_lidar;
     let pose = setup.camera_from_lidar.matrix_parts();
     let centre_in_lidar = setup.camera_from_lidar.inverse().apply([0.0; 3]);
@@ -761,7 +821,7 @@ fn other_views<I: CameraImage>(
                 if let Some(k) = place.get(i).copied().filter(|k| *k != u32::MAX) {
                     let q = thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i]);
                     let c = thermoflow_operators::frames::apply_parts(&cam_rot, &cam_trans, q);
-                    views[k as usize].push((view(i, c, s), *s));
+                    found.push((k, view(i, c, s), *s));
                 }
             }
             continue;
@@ -772,10 +832,10 @@ fn other_views<I: CameraImage>(
         let image = I::of(m);
         for (k, p) in proj.iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible) {
             let Some(s) = image.at(sampling, p) else { continue };
-            views[k].push((view(visible[k], p.point_in_camera, &s), s));
+            found.push((k as u32, view(visible[k], p.point_in_camera, &s), s));
         }
     }
-    views
+    OtherViews::of(visible.len(), found)
 }
 
 /// Replaces the samples of a camera's visible points by the chosen view's (and returns, per
@@ -799,15 +859,19 @@ fn fuse_camera<I: CameraImage>(
     let centre = setup.camera_from_lidar.inverse().apply([0.0; 3]);
     let normals = w.mesh.as_ref().map(|m| &m.normals);
     let mut replaced = Vec::new();
+    // One list of a point's views, reused.
+    let mut views: Vec<View> = Vec::new();
     for (k, &i) in visible.iter().enumerate() {
-        if others[k].is_empty() {
+        let others = others.at(k);
+        if others.is_empty() {
             continue;
         }
         let Some(own) = cols.sample[i].filter(|_| cols.visible[i]) else {
             // Seen by other views only: their choice.
-            let views: Vec<View> = others[k].iter().map(|(v, _)| *v).collect();
+            views.clear();
+            views.extend(others.iter().map(|(v, _)| *v));
             if let Some(j) = choose(&views, mode) {
-                cols.sample[i] = Some(others[k][j].1);
+                cols.sample[i] = Some(others[j].1);
                 cols.visible[i] = true;
                 replaced.push((i, views[j].distance_m));
             }
@@ -819,11 +883,12 @@ fn fuse_camera<I: CameraImage>(
             distance_m: (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(),
             key: I::key(&own),
         };
-        let mut views = vec![own_view];
-        views.extend(others[k].iter().map(|(v, _)| *v));
+        views.clear();
+        views.push(own_view);
+        views.extend(others.iter().map(|(v, _)| *v));
         match choose(&views, mode) {
             Some(j) if j > 0 => {
-                cols.sample[i] = Some(others[k][j - 1].1);
+                cols.sample[i] = Some(others[j - 1].1);
                 replaced.push((i, views[j].distance_m));
             }
             _ => {}

@@ -619,6 +619,8 @@ fn write_room(
         }
     }
     let dropped_points = owner.iter().filter(|o| o.is_none()).count();
+    // A point's reference view is one of its observers wherever the model names any.
+    let observed = owner.iter().zip(&observed).all(|(o, v)| o.is_none() || !v.is_empty());
     // The room.
     let rdir = staging.join("rooms").join(opts.room);
     let mut room_toml = String::new();
@@ -633,7 +635,7 @@ fn write_room(
     }
     let scale = if alignment.is_some() { "metric" } else { "arbitrary" };
     room_toml += &format!(
-        "# written by thermoflow import colmap\n[sfm]\nmodel = {:?}\nscale = \"{scale}\"\nviews = {}\npoints = {}\n",
+        "# written by thermoflow import colmap\n[sfm]\nmodel = {:?}\nscale = \"{scale}\"\nviews = {}\npoints = {}\nobserved = {observed}\n",
         opts.model.display().to_string(),
         views.len(),
         points.len() - dropped_points
