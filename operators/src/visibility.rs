@@ -19,7 +19,7 @@
 //! assert_eq!(out[20 * 41 + 20].visibility, Visibility::Visible); // the wall point on the axis
 //! ```
 use crate::camera::{Camera, Pixel, ProjectionReject};
-use crate::frames::apply_parts;
+use crate::frames::{apply_parts, Camera as CameraFrame, Lidar, Transform};
 use crate::triangulation::triangulate;
 use rayon::prelude::*;
 
@@ -456,46 +456,23 @@ impl DepthBuffer {
             return;
         }
         let r2 = radius * radius;
+        let texel = Texel { depth: z as f32, slack: slack as f32, gradient: [0.0; 2] };
+        let (x0, x1) = (u0.max(0), u1.min(self.width - 1));
         for y in v0.max(0)..=v1.min(self.height - 1) {
             let dy = y as f64 + 0.5 - bv;
-            for x in u0.max(0)..=u1.min(self.width - 1) {
+            let row = &mut self.texels[(y * self.width + x0) as usize..=(y * self.width + x1) as usize];
+            for (x, t) in (x0..=x1).zip(row) {
                 let dx = x as f64 + 0.5 - bu;
                 if dx * dx + dy * dy <= r2 {
                     if let Some(j) = behind {
-                        let current = self.texels[(y * self.width + x) as usize].depth as f64;
+                        let current = t.depth as f64;
                         if current.is_finite() && current <= z + j {
                             continue;
                         }
                     }
-                    self.write(x, y, z as f32, slack as f32, [0.0; 2]);
-                }
-            }
-        }
-    }
-
-    /// [`DepthBuffer::splat`] over everything (no `behind`), for many discs: `inv_scale` is
-    /// `1 / scale`, and rows are walked as slices.
-    #[inline]
-    fn splat_flat(&mut self, px: Pixel, inv_scale: f64, z: f32, radius: f64, slack: f32) {
-        let (bu, bv) = ((px.u + 0.5) * inv_scale, (px.v + 0.5) * inv_scale);
-        let (u0, u1) = (crate::floor_i64(bu - radius).max(0), crate::floor_i64(bu + radius).min(self.width - 1));
-        let (v0, v1) = (crate::floor_i64(bv - radius).max(0), crate::floor_i64(bv + radius).min(self.height - 1));
-        if u0 > u1 || v0 > v1 {
-            return;
-        }
-        let r2 = radius * radius;
-        let texel = Texel { depth: z, slack, gradient: [0.0; 2] };
-        for y in v0..=v1 {
-            let dy = y as f64 + 0.5 - bv;
-            let rest = r2 - dy * dy;
-            if rest < 0.0 {
-                continue;
-            }
-            let row = &mut self.texels[(y * self.width + u0) as usize..=(y * self.width + u1) as usize];
-            for (x, t) in (u0..=u1).zip(row) {
-                let dx = x as f64 + 0.5 - bu;
-                if dx * dx <= rest && z < t.depth {
-                    *t = texel;
+                    if texel.depth < t.depth {
+                        *t = texel;
+                    }
                 }
             }
         }
@@ -1558,7 +1535,7 @@ pub struct SplatMember<'a> {
     /// Its points.
     pub cloud: &'a SplatCloud,
     /// Its frame into the view's LiDAR frame.
-    pub lidar_from_member: ([[f64; 3]; 3], [f64; 3]),
+    pub lidar_from_member: Transform<Lidar, Lidar>,
 }
 
 /// One member's point that can reach into the view: index, pixel, camera-frame position,
@@ -1576,14 +1553,14 @@ type Splat = (u32, Pixel, [f64; 3], f64);
 #[allow(clippy::too_many_arguments)]
 pub fn splat_room_view<T: Send>(
     camera: &Camera,
-    camera_from_lidar: ([[f64; 3]; 3], [f64; 3]),
+    camera_from_lidar: Transform<CameraFrame, Lidar>,
     points_in_lidar: &[[f64; 3]],
     angular_spacing_rad: f64,
     members: &[SplatMember<'_>],
     params: &VisibilityParams,
     keep: impl Fn(&Projected) -> Option<T> + Sync,
 ) -> RoomViewTest<T> {
-    let (rot, trans) = camera_from_lidar;
+    let (rot, trans) = camera_from_lidar.matrix_parts();
     let stage = own_stage(camera, &rot, &trans, points_in_lidar, angular_spacing_rad);
     let scale = buffer_scale(camera, &stage);
     let fx = camera.intrinsics.fx;
@@ -1598,12 +1575,12 @@ pub fn splat_room_view<T: Send>(
     // The widest disc as a share of the depth, twice over for the lens's local stretch.
     let fmin = camera.intrinsics.fx.abs().min(camera.intrinsics.fy.abs()).max(1e-9);
     let widen = if params.occlusion { 2.0 * params.max_splat_px * scale / fmin } else { 0.0 };
-    let frustum = Frustum::of(camera, camera_from_lidar).map(|f| f.widened(widen));
+    let frustum = Frustum::of(camera, (rot, trans)).map(|f| f.widened(widen));
     let staged: Vec<Vec<Splat>> = members
         .par_iter()
         .map(|m| {
-            let (r, t) = compose_parts(&camera_from_lidar, &m.lidar_from_member);
-            let (lr, lt) = m.lidar_from_member;
+            let (r, t) = (camera_from_lidar * m.lidar_from_member).matrix_parts();
+            let (lr, lt) = m.lidar_from_member.matrix_parts();
             let cloud = m.cloud;
             // The runs the frustum may hold, and room for all their points (no growing).
             let runs: Vec<std::ops::Range<usize>> = cloud
@@ -1632,15 +1609,9 @@ pub fn splat_room_view<T: Send>(
         .collect();
     let mut buffer = DepthBuffer::new(camera, scale);
     if params.occlusion {
-        let inv_scale = 1.0 / scale;
-        let tol = params.spacing_tolerance;
-        for (px, pc, s) in &stage {
-            if let Ok(px) = px {
-                buffer.splat_flat(*px, inv_scale, pc[2] as f32, disc(pc, *s), (tol * s) as f32);
-            }
-        }
-        for (_, px, pc, s) in staged.iter().flatten() {
-            buffer.splat_flat(*px, inv_scale, pc[2] as f32, disc(pc, *s), (tol * s) as f32);
+        let own = stage.iter().filter_map(|(px, pc, s)| px.as_ref().ok().map(|px| (px, pc, s)));
+        for (px, pc, s) in own.chain(staged.iter().flatten().map(|(_, px, pc, s)| (px, pc, s))) {
+            buffer.splat(*px, pc[2], disc(pc, *s), params.spacing_tolerance * s, None);
         }
     }
     let own = classify(camera, &buffer, &stage, &|_| None, params);
@@ -1663,15 +1634,6 @@ pub fn splat_room_view<T: Send>(
         })
         .collect();
     RoomViewTest { own, seen }
-}
-
-/// `a ∘ b` of two rigid transforms given as (rotation, translation).
-fn compose_parts(a: &([[f64; 3]; 3], [f64; 3]), b: &([[f64; 3]; 3], [f64; 3])) -> ([[f64; 3]; 3], [f64; 3]) {
-    let (ra, ta) = a;
-    let (rb, tb) = b;
-    let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| ra[i][0] * rb[0][j] + ra[i][1] * rb[1][j] + ra[i][2] * rb[2][j]));
-    let t = apply_parts(ra, ta, *tb);
-    (r, t)
 }
 
 #[cfg(test)]
@@ -2090,14 +2052,16 @@ mod room_view_tests {
         let other = scene(40.0, 0.002, 5);
         let (c, s) = (10f64.to_radians().cos(), 10f64.to_radians().sin());
         let shift = ([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], [0.3, 0.0, 0.05]);
+        let lidar_from_member = Transform::<Lidar, Lidar>::from_rotation_translation(shift.0, shift.1).unwrap();
         let other_here: Vec<[f64; 3]> = other.iter().map(|p| apply_parts(&shift.0, &shift.1, *p)).collect();
         let other_spacing: Vec<f64> = other.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * spacing).collect();
         let cloud = SplatCloud::of(&other, &other_spacing);
         let pose = ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [-0.08, 0.03, 0.0]);
         for occlusion in [true, false] {
             let params = VisibilityParams { occlusion, occluders: Occluders::Splat, surface_taps: false, ..Default::default() };
-            let member = [SplatMember { cloud: &cloud, lidar_from_member: shift }];
-            let test = splat_room_view(&cam, pose, &own, spacing, &member, &params, |p| Some(p.visibility));
+            let member = [SplatMember { cloud: &cloud, lidar_from_member }];
+            let camera_from_lidar = Transform::<CameraFrame, Lidar>::from_rotation_translation(pose.0, pose.1).unwrap();
+            let test = splat_room_view(&cam, camera_from_lidar, &own, spacing, &member, &params, |p| Some(p.visibility));
             let surfaces = [Surface { points_in_lidar: &other_here, spacing_m: &other_spacing, mesh: None }];
             let each = project_visible(&cam, pose, &own, spacing, None, &surfaces, &params);
             let vis = |v: &[Projected]| v.iter().map(|p| p.visibility).collect::<Vec<_>>();

@@ -135,10 +135,12 @@ impl RoomMember {
                     .iter()
                     .map(|o| SplatMember {
                         cloud: o.splats.get_or_init(|| SplatCloud::of(&o.xyz, &o.spacing_m)),
-                        lidar_from_member: (lidar_from_room * o.room_from_lidar).matrix_parts(),
+                        lidar_from_member: lidar_from_room * o.room_from_lidar,
                     })
                     .collect();
-                return splat_room_view(&setup.camera, pose, &self.xyz, self.spacing_rad, &splats, params, |p| image.at(sampling, p));
+                return splat_room_view(&setup.camera, setup.camera_from_lidar, &self.xyz, self.spacing_rad, &splats, params, |p| {
+                    image.at(sampling, p)
+                });
             }
             let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
             let lidar_from_room = self.room_from_lidar.inverse();
@@ -164,8 +166,8 @@ impl RoomMember {
 
 /// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
 /// with all records of the rooms this worker holds.
-/// `keep_rgb`: the members keep their photos (the RGB camera fuses the room's views or tests
-/// against the room's surface); else each photo is freed once its own scan is projected.
+/// `keep_rgb`: the members keep their photos (the RGB camera fuses the room's views); else each
+/// photo is freed once its own scan is projected.
 pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>, keep_rgb: bool) -> Vec<Result<RegisteredScan, Skipped>> {
     let mut rooms: std::collections::BTreeMap<String, RoomSurface> = Default::default();
     for w in works.iter().flatten() {
@@ -743,7 +745,7 @@ struct OtherViews<S> {
     views: Vec<(View, S)>,
 }
 
-impl<S> OtherViews<S> {
+impl<S: Copy> OtherViews<S> {
     /// From (place in the list, view, sample) triples in member order: a counting sort by place,
     /// which keeps that order within a point.
     fn of(n: usize, found: Vec<(u32, View, S)>) -> Self {
@@ -754,14 +756,14 @@ impl<S> OtherViews<S> {
         for k in 0..n {
             start[k + 1] += start[k];
         }
+        // Per slot of the flat array, which triple fills it.
         let mut next: Vec<u32> = start[..n].to_vec();
-        let mut slots: Vec<Option<(View, S)>> = std::iter::repeat_with(|| None).take(found.len()).collect();
-        for (k, v, s) in found {
-            let at = &mut next[k as usize];
-            slots[*at as usize] = Some((v, s));
-            *at += 1;
+        let mut from = vec![0u32; found.len()];
+        for (j, (k, _, _)) in found.iter().enumerate() {
+            from[next[*k as usize] as usize] = j as u32;
+            next[*k as usize] += 1;
         }
-        OtherViews { start, views: slots.into_iter().flatten().collect() }
+        OtherViews { start, views: from.iter().map(|&j| (found[j as usize].1, found[j as usize].2)).collect() }
     }
 
     /// The views of the list's point `k`.
