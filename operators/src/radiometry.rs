@@ -257,6 +257,38 @@ impl Radiometry {
         self.planck.temperature(s_obj)
     }
 
+    /// Whether the object temperatures of two raw counts `lo ≤ raw ≤ hi` seen through `tr`
+    /// surely differ by less than `limit` kelvin, decided without their logarithms from the
+    /// temperature `t_raw` of `raw`; `false` where it cannot tell (then compute both).
+    ///
+    /// With u = s_obj + O (so u·e·τ = count − (1 − τ)·S_atm − (1 − e)·τ·S_refl + O·e·τ, linear
+    /// in the count), A = R1/R2, g(u) = ln(A/u + F) and T = B/g:
+    /// |T'(u)| = B·A / (u·(A + F·u)·g(u)²) ≤ B / (u·g(u)²) for F ≥ 0. Where the counts span at
+    /// most a quarter of u_raw, every u between them is ≥ ¾·u_raw, and g, falling with u, is
+    /// ≥ g(u_raw) + ln 0.8 ≥ 0.7768·g(u_raw) when g(u_raw) = B/t_raw ≥ 1; so
+    /// |T(hi) − T(lo)| ≤ 2.21 · t_raw² · (hi − lo) / (B · u_raw·e·τ). The test takes 3 for 2.21.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub fn spread_surely_below(&self, lo: f64, hi: f64, raw: f64, t_raw: Kelvin, tr: &Transmission, limit: f64) -> bool {
+        let p = &self.planck;
+        let (e, tau) = (tr.emissivity, tr.tau);
+        let et = e * tau;
+        // u_raw · e · τ.
+        let w = raw - (1.0 - tau) * tr.s_atm - (1.0 - e) * tau * tr.s_refl + p.o * et;
+        let (span, t) = (hi - lo, t_raw.0);
+        p.r1 > 0.0
+            && p.r2 > 0.0
+            && p.b > 0.0
+            && p.f >= 0.0
+            && et > 0.0
+            && lo <= raw
+            && raw <= hi
+            && 4.0 * span <= w
+            && t > 0.0
+            && t <= p.b
+            && 3.0 * t * t * span < limit * p.b * w
+    }
+
     /// A 65,536-entry table raw count → object temperature for one distance and scene (the
     /// per-point path computes the same values; use it when both are constant over a scan).
     pub fn lookup_table(&self, distance_m: f64, scene: &Scene) -> Vec<Option<Kelvin>> {
@@ -370,6 +402,60 @@ mod tests {
         for raw in [0u16, 7340, 9000, 15000, 18000, 40000, 65535] {
             assert_eq!(lut[raw as usize], m.raw_to_temperature(raw as f64, 3.0, &scene), "{raw}");
         }
+    }
+
+    proptest::proptest! {
+        /// Where the spread test says "below", the exact spread is below (counts near and far
+        /// from each other, the constants of three cameras, emissivities down to 0.3, 0.5–30 m);
+        /// and it says so for the spans of a noisy, edge-free neighbourhood (≤ 30 counts
+        /// between 0 and 60 °C), so that it spares the logarithms it is for.
+        #[test]
+        fn spread_test_is_sound_and_clears_noise(
+            lo in 7400.0f64..60000.0,
+            span in proptest::prop_oneof![0.0f64..30.0, 0.0f64..20000.0],
+            at in 0.0f64..=1.0,
+            e in 0.3f64..1.0,
+            d in 0.5f64..30.0,
+            planck in 0usize..3,
+            limit in proptest::prop_oneof![proptest::strategy::Just(1.0f64), 0.01f64..5.0],
+        ) {
+            let mut m = model(AtmosphereModel::TwoPath);
+            m.planck = [
+                m.planck,
+                PlanckConstants { r1: 14364.633, r2: 0.026311325, b: 1385.4, f: 1.0, o: -5753.0 },
+                PlanckConstants { r1: 17096.453, r2: 0.046642166, b: 1428.0, f: 1.5, o: -1211.0 },
+            ][planck];
+            let hi = (lo + span).min(65535.0);
+            let raw = lo + at * (hi - lo);
+            let scene = Scene { emissivity: e, reflected: Celsius(20.0).into(), atmosphere: Celsius(18.0).into(), relative_humidity: 0.5 };
+            let tr = m.transmission(d, &scene);
+            let t = |r: f64| m.raw_to_temperature_with(r, &tr);
+            if let (Some(t_lo), Some(t_hi), Some(t_raw)) = (t(lo), t(hi), t(raw)) {
+                let exact = t_hi.0 - t_lo.0;
+                let below = m.spread_surely_below(lo, hi, raw, t_raw, &tr, limit);
+                proptest::prop_assert!(!below || exact < limit, "said below {limit} for a spread of {exact}");
+                let celsius = Celsius::from(t_raw).0;
+                if hi - lo <= 30.0 && (0.0..=60.0).contains(&celsius) && e >= 0.5 && limit == 1.0 {
+                    proptest::prop_assert!(below, "a {}-count span at {celsius} °C not cleared (spread {exact})", hi - lo);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn spread_test_refuses_what_it_cannot_bound() {
+        let m = model(AtmosphereModel::TwoPath);
+        let scene = Scene { emissivity: 0.9, reflected: Celsius(20.0).into(), atmosphere: Celsius(20.0).into(), relative_humidity: 0.5 };
+        let tr = m.transmission(2.0, &scene);
+        let raw = m.temperature_to_raw(Celsius(25.0).into(), 2.0, &scene).unwrap().round();
+        let t = m.raw_to_temperature_with(raw, &tr).unwrap();
+        assert!(m.spread_surely_below(raw - 10.0, raw + 10.0, raw, t, &tr, 1.0));
+        // The count outside its neighbours' range; a span beyond a quarter of the signal; no
+        // emissivity; a limit the spread may exceed.
+        assert!(!m.spread_surely_below(raw + 10.0, raw + 20.0, raw, t, &tr, 1.0));
+        assert!(!m.spread_surely_below(100.0, raw, raw, t, &tr, 1000.0));
+        assert!(!m.spread_surely_below(raw - 10.0, raw + 10.0, raw, t, &Transmission { emissivity: 0.0, ..tr }, 1.0));
+        assert!(!m.spread_surely_below(raw - 10.0, raw + 10.0, raw, t, &tr, 1e-3));
     }
 
     #[test]

@@ -1027,8 +1027,23 @@ pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
                         None => model.raw_to_temperature_with(r, &tr),
                     })
                 };
-                let (t, undefined) = at(raw);
-                let edge = t.is_some() && range(i).is_some_and(|(k, (lo, hi))| straddles(k, at(lo as f64).0, at(hi as f64).0));
+                let kelvin = match window {
+                    Some(win) => model.raw_to_temperature_windowed(raw, d, &scene.with_window(win)),
+                    None => model.raw_to_temperature_with(raw, &tr),
+                };
+                let (t, undefined) = to_c(kelvin);
+                let edge = t.is_some()
+                    && range(i).is_some_and(|(k, (lo, hi))| {
+                        let (lo, hi) = (lo as f64, hi as f64);
+                        // Most points lie on no edge: a bound of the spread clears them without
+                        // the two logarithms (slack for the two °C values' f32 rounding).
+                        let cleared = window.is_none()
+                            && kelvin.zip(t).is_some_and(|(kr, t)| {
+                                let slack = 1e-6 + 2.0 * (t.abs() as f64 + k) * f32::EPSILON as f64;
+                                model.spread_surely_below(lo, hi, raw, kr, &tr, k - slack)
+                            });
+                        !cleared && straddles(k, at(lo).0, at(hi).0)
+                    });
                 (t.filter(|_| !edge), undefined, edge)
             })
             .collect(),
