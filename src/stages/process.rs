@@ -12,8 +12,9 @@ use crate::output::layout::points_path;
 use crate::output::records::{ScanOutcome, ScanSummary, Skipped, StageTimes};
 use crate::output::records::{ScanThermal, ThermalPoint, ThermalPoints};
 use crate::output::schema;
-use arrow_array::builder::{Float32Builder, UInt16Builder, UInt8Builder};
-use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int32Array, RecordBatch, UInt32Array};
+use arrow_array::types::{ArrowPrimitiveType, Float32Type, UInt16Type, UInt8Type};
+use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int32Array, PrimitiveArray, RecordBatch, UInt32Array};
+use arrow_buffer::{BooleanBuffer, NullBuffer, ScalarBuffer};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -1124,8 +1125,9 @@ fn points_columns(w: &ProjectedScan, build: Recompute, geometry: bool) -> Vec<Ar
     let n = w.lidar.len();
     let mut columns: Vec<ArrayRef> = Vec::new();
     let uv = |cols: &[Option<(f32, f32)>], k: usize| {
-        Arc::new(cols.iter().map(|p| p.map(|p| if k == 0 { p.0 } else { p.1 })).collect::<Float32Array>()) as ArrayRef
+        Arc::new(nullable::<Float32Type>(n, |i| cols[i].map(|p| if k == 0 { p.0 } else { p.1 }))) as ArrayRef
     };
+    let flags = |v: &[bool]| Arc::new(BooleanArray::new(BooleanBuffer::collect_bool(n, |i| v[i]), None)) as ArrayRef;
     if geometry {
         let coord = |k: usize| Arc::new(Float64Array::from_iter_values(w.xyz_room.iter().map(|p| p[k]))) as ArrayRef;
         let intensity: ArrayRef = match &w.lidar.intensity {
@@ -1148,34 +1150,28 @@ fn points_columns(w: &ProjectedScan, build: Recompute, geometry: bool) -> Vec<Ar
     }
     if build.rgb {
         let rgb = &w.rgb_cols;
-        let mut chans = [UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n), UInt8Builder::with_capacity(n)];
-        for s in &rgb.sample {
-            for (k, b) in chans.iter_mut().enumerate() {
-                b.append_option(s.map(|c| c[k]));
-            }
-        }
-        let [mut rb, mut gb, mut bb] = chans;
-        columns.extend([
-            uv(&rgb.pixel, 0),
-            uv(&rgb.pixel, 1),
-            Arc::new(BooleanArray::from(rgb.visible.clone())),
-            Arc::new(rb.finish()),
-            Arc::new(gb.finish()),
-            Arc::new(bb.finish()),
-        ]);
+        let chan = |k: usize| Arc::new(nullable::<UInt8Type>(n, |i| rgb.sample[i].map(|c| c[k]))) as ArrayRef;
+        columns.extend([uv(&rgb.pixel, 0), uv(&rgb.pixel, 1), flags(&rgb.visible), chan(0), chan(1), chan(2)]);
     }
     if build.tir {
         let tir = &w.tir_cols;
-        let mut raw = UInt16Builder::with_capacity(n);
-        raw.extend(tir.sample.iter().map(|r| r.map(|r| r.round().clamp(0.0, 65535.0) as u16)));
-        columns.extend([uv(&tir.pixel, 0), uv(&tir.pixel, 1), Arc::new(BooleanArray::from(tir.visible.clone())), Arc::new(raw.finish())]);
+        let raw = nullable::<UInt16Type>(n, |i| tir.sample[i].map(|r| r.round().clamp(0.0, 65535.0) as u16));
+        columns.extend([uv(&tir.pixel, 0), uv(&tir.pixel, 1), flags(&tir.visible), Arc::new(raw)]);
     }
     if build.thermal {
-        let mut temp = Float32Builder::with_capacity(n);
-        temp.extend(w.temperature_c.iter().copied());
-        columns.extend([Arc::new(Float32Array::from(w.emissivity.clone())) as ArrayRef, Arc::new(temp.finish())]);
+        let temp = nullable::<Float32Type>(n, |i| w.temperature_c[i]);
+        columns.extend([Arc::new(Float32Array::from(w.emissivity.clone())) as ArrayRef, Arc::new(temp)]);
     }
     columns
+}
+
+/// A nullable column of `n` rows from each row's value (`None`: null), its values and its
+/// validity each in one pass: the builders' appends row by row were most of building a
+/// partition's columns. Without nulls it has no validity, as a builder's array.
+fn nullable<T: ArrowPrimitiveType>(n: usize, at: impl Fn(usize) -> Option<T::Native>) -> PrimitiveArray<T> {
+    let values: ScalarBuffer<T::Native> = (0..n).map(|i| at(i).unwrap_or_default()).collect();
+    let valid = NullBuffer::new(BooleanBuffer::collect_bool(n, |i| at(i).is_some()));
+    PrimitiveArray::new(values, (valid.null_count() > 0).then_some(valid))
 }
 
 /// Builds the points table of a scan (docs/tables.md).
