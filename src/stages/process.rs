@@ -1022,16 +1022,12 @@ pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
                 let scene = scene_for(w.emissivity[i] as f64);
                 // The transmission once for the point and its neighbours' counts.
                 let tr = model.transmission_with(d, &terms, scene.emissivity);
-                let at = |r: f64| {
-                    to_c(match window {
-                        Some(win) => model.raw_to_temperature_windowed(r, d, &scene.with_window(win)),
-                        None => model.raw_to_temperature_with(r, &tr),
-                    })
+                let kelvin_at = |r: f64| match window {
+                    Some(win) => model.raw_to_temperature_windowed(r, d, &scene.with_window(win)),
+                    None => model.raw_to_temperature_with(r, &tr),
                 };
-                let kelvin = match window {
-                    Some(win) => model.raw_to_temperature_windowed(raw, d, &scene.with_window(win)),
-                    None => model.raw_to_temperature_with(raw, &tr),
-                };
+                let at = |r: f64| to_c(kelvin_at(r));
+                let kelvin = kelvin_at(raw);
                 let (t, undefined) = to_c(kelvin);
                 let edge = t.is_some()
                     && range(i).is_some_and(|(k, (lo, hi))| {
