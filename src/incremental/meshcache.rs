@@ -200,10 +200,13 @@ pub fn store(
     bytes.extend_from_slice(&spacing.to_bits().to_le_bytes());
     bytes.extend_from_slice(&(points as u64).to_le_bytes());
     pack(&mut bytes, &raw)?;
-    bytes.reserve(12 * points);
-    for n in &mesh.normals {
-        for v in n {
-            bytes.extend_from_slice(&v.to_le_bytes());
+    // The normals as little-endian f32 triples, written in place (a 4-byte append per value
+    // was most of storing a mesh).
+    let start = bytes.len();
+    bytes.resize(start + 12 * points, 0);
+    for (out, n) in bytes[start..].chunks_exact_mut(12).zip(&mesh.normals) {
+        for (o, v) in out.chunks_exact_mut(4).zip(n) {
+            o.copy_from_slice(&v.to_le_bytes());
         }
     }
     write_unsynced(&path(out, room, scan), &bytes)

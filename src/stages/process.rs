@@ -619,10 +619,14 @@ fn project<I: CameraImage>(
         Some((m, room)) => m.room_view::<I>(room, setup, params, sampling).own.clone(),
         None => project_visible(&setup.camera, pose, &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), &surfaces, params),
     };
-    let pixel = proj.iter().map(|p| p.pixel.map(|px| (px.u as f32, px.v as f32))).collect();
-    let visible: Vec<bool> = proj.iter().map(|p| p.visibility == Visibility::Visible).collect();
     let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { image.at(sampling, p) } else { None }).collect();
-    let n_occluded = proj.iter().filter(|p| p.visibility == Visibility::Occluded).count() as u64;
+    // The other columns in one pass over the projections (7 MB for a 120 k-point scan).
+    let (mut pixel, mut visible, mut n_occluded) = (Vec::with_capacity(proj.len()), Vec::with_capacity(proj.len()), 0u64);
+    for p in &proj {
+        pixel.push(p.pixel.map(|px| (px.u as f32, px.v as f32)));
+        visible.push(p.visibility == Visibility::Visible);
+        n_occluded += u64::from(p.visibility == Visibility::Occluded);
+    }
     (CameraColumns { pixel, visible, sample, n_occluded }, proj)
 }
 
