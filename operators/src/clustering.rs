@@ -185,10 +185,10 @@ pub struct MergeParams {
     pub absorb_m: Option<f64>,
     /// What counts as small for `absorb_m` (the engine passes min_points).
     pub small_points: usize,
-    /// Groups that are each a line (a pipe) and together are one line, as thin as its parts,
-    /// join when the gap between them along it is at most this, metres: the two ends of a pipe
-    /// whose middle no camera sees. None: no line merging (and left out of the serialised
-    /// parameters, so the lineage keys of pipelines without it stay as they were).
+    /// Groups that are each a line (a pipe), or a line and a short piece lying on it, and
+    /// together are one line, as thin as its parts, join when the gap between them along it is
+    /// at most this, metres: the two ends of a pipe whose middle no camera sees. None: no line
+    /// merging (and left out of the serialised parameters).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub line_gap_m: Option<f64>,
 }
@@ -196,6 +196,11 @@ pub struct MergeParams {
 /// Default absorption distance: below the 1.2 m between neighbouring ceiling slots' elements
 /// of one kind in a room, enough for pipe pieces seen between occluders.
 pub const DEFAULT_ABSORB_M: f64 = 1.0;
+
+/// Default line gap: a pipe's visible pieces on either side of an occluder or of the stretch
+/// no TIR frame covers (a pair of neighbouring camera frames leaves up to about 2.5 m of a pipe
+/// under the ceiling unseen), below the room's width.
+pub const DEFAULT_LINE_GAP_M: f64 = 3.0;
 
 /// Default merge gap: bridges the strips between camera frames that no TIR image covers.
 pub const DEFAULT_MERGE_GAP_M: f64 = 0.3;
@@ -209,7 +214,7 @@ impl Default for MergeParams {
             max_dt_k: DEFAULT_MERGE_DT_K,
             absorb_m: Some(DEFAULT_ABSORB_M),
             small_points: DEFAULT_MIN_POINTS,
-            line_gap_m: None,
+            line_gap_m: Some(DEFAULT_LINE_GAP_M),
         }
     }
 }
@@ -339,6 +344,15 @@ impl Moments {
         m
     }
 
+    /// RMS spread across the direction `d` (a unit vector) through the centre.
+    fn across(&self, d: [f64; 3]) -> f64 {
+        let c = self.sum.map(|s| s / self.n);
+        let cov = |a: usize, b: usize| self.outer[a][b] / self.n - c[a] * c[b];
+        let trace = cov(0, 0) + cov(1, 1) + cov(2, 2);
+        let along: f64 = (0..3).flat_map(|a| (0..3).map(move |b| (a, b))).map(|(a, b)| d[a] * cov(a, b) * d[b]).sum();
+        (trace - along).max(0.0).sqrt()
+    }
+
     /// Centre, unit direction, RMS spread along and across the best-fitting line.
     fn line(&self) -> Option<([f64; 3], [f64; 3], f64, f64)> {
         if self.n < 2.0 {
@@ -366,10 +380,12 @@ fn off_line(p: [f64; 3], line: &([f64; 3], [f64; 3], f64, f64)) -> f64 {
 }
 
 /// The line pass of [`merge_fragments`]: groups of one kind and temperature (within
-/// `max_dt_k`) that are each thin lines of at least [`LINE_MIN_POINTS`] points join when their
-/// union is a line no wider than [`LINE_WIDEN`] × the wider part (plus [`LINE_SLACK_M`]) and
-/// the gap between their extents along it is at most `max_gap`; closest pairs first, until
-/// no pair qualifies.
+/// `max_dt_k`) of at least [`LINE_MIN_POINTS`] points join when one of them is a thin line,
+/// the other is a line too or a short piece lying on it (its centre on the line, and no wider
+/// across the line's direction than the line itself: a few visible centimetres of the pipe
+/// whose own direction says nothing), their union is a line no wider than [`LINE_WIDEN`] × the
+/// wider line (plus [`LINE_SLACK_M`]) and the gap between their extents along it is at most
+/// `max_gap`; closest pairs first, until no pair qualifies.
 fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], max_gap: f64, params: &MergeParams) {
     let mut members: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
     for (i, g) in group.iter().enumerate() {
@@ -377,8 +393,9 @@ fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], 
     }
     let moments = |ids: &[usize]| ids.iter().fold(Moments::default(), |m, &i| m.plus(&Moments::of(fragments[i].points)));
     let is_line = |m: &Moments| m.n >= LINE_MIN_POINTS as f64 && m.line().is_some_and(|(_, _, al, ac)| ac <= LINE_THINNESS * al);
+    // Every group large enough to have a centre and a spread; only the lines among them reach out.
     let mut lines: Vec<(usize, Vec<usize>, Moments)> =
-        members.into_iter().map(|(g, ids)| (g, ids.clone(), moments(&ids))).filter(|(_, _, m)| is_line(m)).collect();
+        members.into_iter().map(|(g, ids)| (g, ids.clone(), moments(&ids))).filter(|(_, _, m)| m.n >= LINE_MIN_POINTS as f64).collect();
     let extent = |ids: &[usize], c: [f64; 3], d: [f64; 3]| {
         ids.iter().flat_map(|&i| fragments[i].points.iter()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
             let t = (p[0] - c[0]) * d[0] + (p[1] - c[1]) * d[1] + (p[2] - c[2]) * d[2];
@@ -394,7 +411,19 @@ fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], 
         }
         let (c, d, along, across) = x.2.plus(&y.2).line()?;
         let (la, lb) = (x.2.line()?, y.2.line()?);
-        let width = LINE_WIDEN * la.3.max(lb.3) + LINE_SLACK_M;
+        let width = match (is_line(&x.2), is_line(&y.2)) {
+            (true, true) => LINE_WIDEN * la.3.max(lb.3) + LINE_SLACK_M,
+            // A piece on a line: no wider across the line's direction than the line.
+            (true, false) | (false, true) => {
+                let (line, piece, m) = if is_line(&x.2) { (&la, &lb, &y.2) } else { (&lb, &la, &x.2) };
+                let width = LINE_WIDEN * line.3 + LINE_SLACK_M;
+                if m.across(line.1) > width || off_line(piece.0, line) > width {
+                    return None;
+                }
+                width
+            }
+            (false, false) => return None,
+        };
         // One line: the union no wider than its parts, and the shorter part's centre on the
         // longer's line (two side-by-side pieces fit a slanted line between them; a short
         // piece's own direction is too loose to extend).
@@ -553,15 +582,17 @@ mod tests {
         fn f(p: &[[f64; 3]], t: f64) -> Fragment<'_, u8> {
             Fragment { kind: 0, points: p, median_c: t }
         }
+        // The gap and absorption passes alone (these straight pieces are lines too).
+        let plain = MergeParams { line_gap_m: None, ..Default::default() };
         // a and b: 0.21 m apart, same temperature → one; c: 0.1 m from a but 4 K colder; d: far.
         let frags = [f(&a, 10.0), f(&b, 10.5), f(&c, 14.0), f(&d, 10.0)];
-        assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 0, 2, 3]);
-        assert_eq!(merge_fragments(&frags, &MergeParams { gap_m: None, ..Default::default() }), vec![0, 1, 2, 3]);
+        assert_eq!(merge_fragments(&frags, &plain), vec![0, 0, 2, 3]);
+        assert_eq!(merge_fragments(&frags, &MergeParams { gap_m: None, ..plain }), vec![0, 1, 2, 3]);
         // A 10-point piece 0.8 m beyond d joins it (small, same temperature); 14 °C does not.
         let (e, g) = (line(4.4, 0.0)[..10].to_vec(), line(4.4, 0.2)[..10].to_vec());
         let frags = [f(&a, 10.0), f(&d, 10.0), f(&e, 10.2), f(&g, 14.0)];
-        assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 1, 1, 3]);
-        assert_eq!(merge_fragments(&frags, &MergeParams { absorb_m: None, ..Default::default() }), vec![0, 1, 2, 3]);
+        assert_eq!(merge_fragments(&frags, &plain), vec![0, 1, 1, 3]);
+        assert_eq!(merge_fragments(&frags, &MergeParams { absorb_m: None, ..plain }), vec![0, 1, 2, 3]);
     }
 
     #[test]
@@ -586,8 +617,19 @@ mod tests {
         let panel: Vec<[f64; 3]> = (0..400).map(|i| [2.0 + (i % 20) as f64 * 0.03, (i / 20) as f64 * 0.03 - 0.3, 3.0]).collect();
         let frags = [f(&a, 10.0), f(&b, 10.3), f(&c, 10.0), f(&panel, 10.0), f(&e, 10.0)];
         assert_eq!(merge_fragments(&frags, &on), vec![0, 0, 2, 3, 4]);
-        // Off by default.
-        assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 1, 2, 3, 4]);
+        // On by default; "off" keeps them apart.
+        assert_eq!(merge_fragments(&frags, &MergeParams::default()), vec![0, 0, 2, 3, 4]);
+        assert_eq!(merge_fragments(&frags, &MergeParams { line_gap_m: None, ..Default::default() }), vec![0, 1, 2, 3, 4]);
+        // A short piece 2.4 m beyond an end, on its line: too short to be a line of its own
+        // (16 points over 0.3 m of a pipe 5 cm across), it joins. The same piece 6 cm beside
+        // the line does not, nor does a blob as wide as a fixture centred on the line.
+        let piece = |y: f64| pipe(3.9, 4.2, y, 6)[..16].to_vec();
+        let (on_line, beside) = (piece(0.0), piece(0.06));
+        let blob: Vec<[f64; 3]> = (0..16).map(|i| [3.9 + (i % 4) as f64 * 0.1, (i / 4) as f64 * 0.1 - 0.15, 3.0]).collect();
+        for (p, joins) in [(&on_line, true), (&beside, false), (&blob, false)] {
+            let frags = [f(&a, 10.0), f(p, 10.2)];
+            assert_eq!(merge_fragments(&frags, &on), if joins { vec![0, 0] } else { vec![0, 1] });
+        }
         // One end and, 2.5 m on, a piece 6 cm beside the line: a slanted line fits them as
         // thinly, but neither lies on the other's line.
         let beside = pipe(4.0, 5.5, 0.06, 5);
