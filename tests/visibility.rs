@@ -157,6 +157,11 @@ fn thermal_edges_get_no_temperature() {
         let run: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
         let null = &run["counts"]["null_temperature"];
         assert_eq!(flagged as u64, null["thermal_edge"].as_u64().unwrap() + null["formula_undefined"].as_u64().unwrap());
+        // eval's own counts: every truly visible point, those without a temperature, and the
+        // points > 1 K off among all with one (the truly visible ones counted here among them).
+        assert_eq!(ev.tir_truly_visible, truth.iter().filter(|t| t.1).count() as u64);
+        assert_eq!(ev.tir_truly_visible_without_temperature, ours.iter().zip(&truth).filter(|(o, t)| t.1 && o.0.is_none()).count() as u64);
+        assert!(ev.temperature_over_1k_points >= off_by_1k as u64, "{} vs {off_by_1k}", ev.temperature_over_1k_points);
         eprintln!(
             "edge test {name}: {off_by_1k} of {} truly visible points > 1 K off, {flagged} flagged, MAE {:.4} K",
             both.len(),

@@ -52,6 +52,17 @@ pub struct EvalReport {
     pub temperature_mae_k_by_label: BTreeMap<i32, f64>,
     /// Points with a temperature.
     pub temperature_points: u64,
+    /// Of those, points more than 1 K from the truth (another surface's temperature, mostly).
+    pub temperature_over_1k_points: u64,
+    /// temperature_over_1k_points / temperature_points.
+    pub temperature_over_1k_share: f64,
+    /// Points the TIR camera truly sees (truth tir_visible).
+    pub tir_truly_visible: u64,
+    /// Of those, points without a temperature (out of view or occluded by our test, or
+    /// flagged: the thermal-edge test, no valid raw count).
+    pub tir_truly_visible_without_temperature: u64,
+    /// tir_truly_visible_without_temperature / tir_truly_visible.
+    pub tir_truly_visible_without_temperature_share: f64,
     /// Mean rotation error over scans, degrees.
     pub mrre_deg: f64,
     /// Mean translation error over scans, metres.
@@ -295,10 +306,15 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
                             c.seen_with_temperature += u64::from(temp.is_valid(i));
                         }
                     }
+                    if t_tir[p] {
+                        report.tir_truly_visible += 1;
+                        report.tir_truly_visible_without_temperature += u64::from(!temp.is_valid(i));
+                    }
                     if temp.is_valid(i) {
                         let e = (temp.value(i) as f64 - t_temp[p] as f64).abs();
                         abs_sum += e;
                         n_temp += 1;
+                        report.temperature_over_1k_points += u64::from(e > 1.0);
                         if label.is_valid(i) {
                             let s = by_label.entry(label.value(i)).or_default();
                             s.0 += e;
@@ -323,6 +339,9 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
         ..c
     });
     report.temperature_mae_k = abs_sum / n_temp.max(1) as f64;
+    report.temperature_over_1k_share = report.temperature_over_1k_points as f64 / n_temp.max(1) as f64;
+    report.tir_truly_visible_without_temperature_share =
+        report.tir_truly_visible_without_temperature as f64 / report.tir_truly_visible.max(1) as f64;
     report.temperature_mae_k_by_label = by_label.into_iter().map(|(k, (s, n))| (k, s / n.max(1) as f64)).collect();
     // Poses.
     let poses_path = gt.join("poses.csv");
@@ -396,6 +415,14 @@ impl EvalReport {
             s += &v("tir edge", t);
         }
         s += &format!("  temperature MAE {:.4} K over {} points\n", self.temperature_mae_k, self.temperature_points);
+        s += &format!(
+            "  temperature > 1 K off: {} points ({:.2e}); truly TIR-visible without a temperature: {} of {} ({:.4})\n",
+            self.temperature_over_1k_points,
+            self.temperature_over_1k_share,
+            self.tir_truly_visible_without_temperature,
+            self.tir_truly_visible,
+            self.tir_truly_visible_without_temperature_share
+        );
         for (l, m) in &self.temperature_mae_k_by_label {
             s += &format!("    label {l:>2}: {m:.4} K\n");
         }
