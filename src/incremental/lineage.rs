@@ -743,7 +743,8 @@ atm_x = 1.9
     /// stored partition is recomputed by the next run: it must come with a raise of
     /// LINEAGE_VERSION or of the package version (both are part of every key), or be a
     /// deliberate change of what a key covers (the thermal key took in the planck operator's
-    /// edge_k).
+    /// edge_k; the room key the elements' line_gap_m, on by default, so that an output made
+    /// before recomputes its elements and nothing else).
     #[test]
     fn golden_keys_of_a_fixed_campaign() {
         let t = tempfile::tempdir().unwrap();
@@ -757,7 +758,7 @@ atm_x = 1.9
             "772417c488a6537ef92189ac28221199",
             "1101d0734321fb57a56f3769311f0adb",
             "55efdf4ce62084a22fb50fc9592daa65",
-            "5995c902b678894a269dd84abac1efec",
+            "d5fc34669c423af6e3b0a8f31aa85f76",
         ];
         assert_eq!(got, want, "parts: {:#?}", s);
     }
