@@ -408,7 +408,8 @@ mod tests {
         /// Where the spread test says "below", the exact spread is below (counts near and far
         /// from each other, the constants of three cameras, emissivities down to 0.3, 0.5–30 m);
         /// and it says so for the spans of a noisy, edge-free neighbourhood (≤ 30 counts
-        /// between 0 and 60 °C), so that it spares the logarithms it is for.
+        /// between 0 and 60 °C, spreads below a quarter of the limit), so that it spares the
+        /// logarithms it is for.
         #[test]
         fn spread_test_is_sound_and_clears_noise(
             lo in 7400.0f64..60000.0,
@@ -435,7 +436,10 @@ mod tests {
                 let below = m.spread_surely_below(lo, hi, raw, t_raw, &tr, limit);
                 proptest::prop_assert!(!below || exact < limit, "said below {limit} for a spread of {exact}");
                 let celsius = Celsius::from(t_raw).0;
-                if hi - lo <= 30.0 && (0.0..=60.0).contains(&celsius) && e >= 0.5 && limit == 1.0 {
+                // The bound is about 3 (1 + F·u·R2/R1) times the spread it bounds (≤ 3.3 for
+                // these constants): it clears what lies well below the limit, not all below it
+                // (30 counts of a cold scene are 0.43 K for the second camera, bounded by 1.3 K).
+                if hi - lo <= 30.0 && (0.0..=60.0).contains(&celsius) && e >= 0.5 && limit == 1.0 && exact < 0.25 * limit {
                     proptest::prop_assert!(below, "a {}-count span at {celsius} °C not cleared (spread {exact})", hi - lo);
                 }
             }
