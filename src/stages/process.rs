@@ -55,11 +55,37 @@ struct RoomMember {
     tir: Arc<RawImage>,
     /// What each of its cameras sees of the whole room (its own points, and every other
     /// point it sees with the sample it offers), made when fusion with room occluders first
-    /// asks.
-    seen_rgb: OnceLock<RoomViewTest<[u8; 3]>>,
-    seen_tir: OnceLock<RoomViewTest<f64>>,
+    /// asks, each part handed out once.
+    seen_rgb: OnceLock<HeldTest<[u8; 3]>>,
+    seen_tir: OnceLock<HeldTest<f64>>,
     /// Its points on no triangle, found when first asked.
     loose: OnceLock<Vec<u32>>,
+}
+
+/// A camera's test of the room whose parts are each read by one consumer only: its own points
+/// by its own scan's projection, the points of each other member by that member's fusion. Each
+/// part is handed over, not copied, and its memory goes with it (in an image-based room of 40
+/// views the tests held until the room was done were a third of the run's peak memory).
+#[derive(Debug)]
+struct HeldTest<T> {
+    own: std::sync::Mutex<Vec<Projected>>,
+    seen: Vec<std::sync::Mutex<Vec<(u32, T)>>>,
+}
+
+impl<T> HeldTest<T> {
+    fn of(test: RoomViewTest<T>) -> Self {
+        HeldTest { own: std::sync::Mutex::new(test.own), seen: test.seen.into_iter().map(std::sync::Mutex::new).collect() }
+    }
+
+    /// The view's own points (empty once taken).
+    fn take_own(&self) -> Vec<Projected> {
+        std::mem::take(&mut *self.own.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// What the view sees of part `j` (empty once taken).
+    fn take_seen(&self, j: usize) -> Vec<(u32, T)> {
+        self.seen.get(j).map(|m| std::mem::take(&mut *m.lock().unwrap_or_else(|e| e.into_inner()))).unwrap_or_default()
+    }
 }
 
 impl RoomSurface {
@@ -117,51 +143,61 @@ impl RoomMember {
 
     /// What this scan's camera (`setup`, its image `I`) sees of the whole room, against the
     /// whole room's surface: its own points, and each other member's points it sees with the
-    /// sample it offers them. Made once; `params` as [`sampled_params`] gives them.
+    /// sample it offers them. Made once, each part handed out once ([`HeldTest`]); `params`
+    /// as [`sampled_params`] gives them.
     fn room_view<I: CameraImage>(
         &self,
         room: &RoomSurface,
         setup: &CameraSetup,
         params: &VisibilityParams,
         sampling: Sampling,
-    ) -> &RoomViewTest<I::Value> {
-        I::seen(self).get_or_init(|| {
-            let members = room.others(self);
-            let image = I::of(self);
-            let pose = setup.camera_from_lidar.matrix_parts();
-            if params.occluders == Occluders::Splat {
-                // Discs around every point of the room: no mesh, no runs of triangles.
-                let lidar_from_room = self.room_from_lidar.inverse();
-                let splats: Vec<SplatMember> = members
-                    .iter()
-                    .map(|o| SplatMember {
-                        cloud: o.splats.get_or_init(|| SplatCloud::of(&o.xyz, &o.spacing_m)),
-                        lidar_from_member: lidar_from_room * o.room_from_lidar,
-                    })
-                    .collect();
-                return splat_room_view(&setup.camera, setup.camera_from_lidar, &self.xyz, self.spacing_rad, &splats, params, |p| {
-                    image.at(sampling, p)
-                });
-            }
-            let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
+    ) -> &HeldTest<I::Value> {
+        I::seen(self).get_or_init(|| HeldTest::of(self.test_room::<I>(room, setup, params, sampling)))
+    }
+
+    /// That test, made.
+    fn test_room<I: CameraImage>(
+        &self,
+        room: &RoomSurface,
+        setup: &CameraSetup,
+        params: &VisibilityParams,
+        sampling: Sampling,
+    ) -> RoomViewTest<I::Value> {
+        let members = room.others(self);
+        let image = I::of(self);
+        let pose = setup.camera_from_lidar.matrix_parts();
+        if params.occluders == Occluders::Splat {
+            // Discs around every point of the room: no mesh, no runs of triangles.
             let lidar_from_room = self.room_from_lidar.inverse();
-            let frustum = Frustum::of(&setup.camera, pose);
-            let parts: Vec<RoomPart> = parts
-                .into_iter()
-                .zip(&members)
-                .map(|(part, o)| {
-                    let (r, t) = (lidar_from_room * o.room_from_lidar).matrix_parts();
-                    let loose = o
-                        .loose()
-                        .iter()
-                        .map(|&i| (i, thermoflow_operators::frames::apply_parts(&r, &t, o.xyz[i as usize])))
-                        .filter(|(_, q)| frustum.as_ref().is_none_or(|f| f.near(q, 0.0)))
-                        .collect();
-                    RoomPart { part, loose }
+            let splats: Vec<SplatMember> = members
+                .iter()
+                .map(|o| SplatMember {
+                    cloud: o.splats.get_or_init(|| SplatCloud::of(&o.xyz, &o.spacing_m)),
+                    lidar_from_member: lidar_from_room * o.room_from_lidar,
                 })
                 .collect();
-            test_room_view(&setup.camera, pose, &self.xyz, self.spacing_rad, self.mesh.as_ref(), &parts, params, |p| image.at(sampling, p))
-        })
+            return splat_room_view(&setup.camera, setup.camera_from_lidar, &self.xyz, self.spacing_rad, &splats, params, |p| {
+                image.at(sampling, p)
+            });
+        }
+        let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
+        let lidar_from_room = self.room_from_lidar.inverse();
+        let frustum = Frustum::of(&setup.camera, pose);
+        let parts: Vec<RoomPart> = parts
+            .into_iter()
+            .zip(&members)
+            .map(|(part, o)| {
+                let (r, t) = (lidar_from_room * o.room_from_lidar).matrix_parts();
+                let loose = o
+                    .loose()
+                    .iter()
+                    .map(|&i| (i, thermoflow_operators::frames::apply_parts(&r, &t, o.xyz[i as usize])))
+                    .filter(|(_, q)| frustum.as_ref().is_none_or(|f| f.near(q, 0.0)))
+                    .collect();
+                RoomPart { part, loose }
+            })
+            .collect();
+        test_room_view(&setup.camera, pose, &self.xyz, self.spacing_rad, self.mesh.as_ref(), &parts, params, |p| image.at(sampling, p))
     }
 }
 
@@ -538,7 +574,7 @@ trait CameraImage: Sync + Sized {
     /// The member's image from this camera.
     fn of(m: &RoomMember) -> &Self;
     /// The member's view of the room from this camera.
-    fn seen(m: &RoomMember) -> &OnceLock<RoomViewTest<Self::Value>>;
+    fn seen(m: &RoomMember) -> &OnceLock<HeldTest<Self::Value>>;
     /// What ranks a sample for the median.
     fn key(s: &Self::Value) -> f64;
 }
@@ -554,7 +590,7 @@ impl CameraImage for RgbImage {
     fn of(m: &RoomMember) -> &Self {
         &m.rgb
     }
-    fn seen(m: &RoomMember) -> &OnceLock<RoomViewTest<[u8; 3]>> {
+    fn seen(m: &RoomMember) -> &OnceLock<HeldTest<[u8; 3]>> {
         &m.seen_rgb
     }
     fn key(c: &[u8; 3]) -> f64 {
@@ -574,7 +610,7 @@ impl CameraImage for RawImage {
     fn of(m: &RoomMember) -> &Self {
         &m.tir
     }
-    fn seen(m: &RoomMember) -> &OnceLock<RoomViewTest<f64>> {
+    fn seen(m: &RoomMember) -> &OnceLock<HeldTest<f64>> {
         &m.seen_tir
     }
     fn key(r: &f64) -> f64 {
@@ -616,7 +652,7 @@ fn project<I: CameraImage>(
     let surfaces: Vec<Surface> = parts.iter().filter(|p| !p.points_in_lidar.is_empty()).map(SurfacePart::surface).collect();
     let pose = setup.camera_from_lidar.matrix_parts();
     let proj = match own {
-        Some((m, room)) => m.room_view::<I>(room, setup, params, sampling).own.clone(),
+        Some((m, room)) => m.room_view::<I>(room, setup, params, sampling).take_own(),
         None => project_visible(&setup.camera, pose, &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), &surfaces, params),
     };
     let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { image.at(sampling, p) } else { None }).collect();
@@ -823,12 +859,12 @@ fn other_views<I: CameraImage>(
             // each point seen mapped into that camera as the test mapped it.
             let test = m.room_view::<I>(room, setup, &sampled, sampling);
             let part = room.others(m).iter().position(|o| o.scan == w.scan.scan);
-            for (i, s) in part.and_then(|j| test.seen.get(j)).into_iter().flatten() {
-                let i = *i as usize;
+            for (i, s) in part.map(|j| test.take_seen(j)).into_iter().flatten() {
+                let i = i as usize;
                 if let Some(k) = place.get(i).copied().filter(|k| *k != u32::MAX) {
                     let q = thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i]);
                     let c = thermoflow_operators::frames::apply_parts(&cam_rot, &cam_trans, q);
-                    found.push((k, view(i, c, s), *s));
+                    found.push((k, view(i, c, &s), s));
                 }
             }
             continue;
