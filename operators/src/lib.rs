@@ -10,6 +10,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod borrowed;
 pub mod camera;
 pub mod chessboard;
 pub mod clustering;

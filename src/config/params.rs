@@ -137,6 +137,9 @@ impl CameraParams {
 /// point more than 1 K off when its pixel sees the other side.
 pub const DEFAULT_THERMAL_EDGE_K: f64 = 1.0;
 
+/// The default of [`StageParams::occluder_edge_k`]: the same step as the edge test's.
+pub const DEFAULT_OCCLUDER_EDGE_K: f64 = 1.0;
+
 /// Pipeline parameters the stages read.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StageParams {
@@ -150,6 +153,12 @@ pub struct StageParams {
     /// surface; counted in run.json as `thermal_edge`). None: every visible point keeps the
     /// temperature of its pixel.
     pub thermal_edge_k: Option<f64>,
+    /// Stage "Planck": a point whose temperature matches the nearer surface beside it in the
+    /// thermal image rather than its own surface's, the two more than this many kelvin apart,
+    /// gets no temperature (a silhouette the depth test put a few pixels off lets it see the
+    /// occluder; `thermoflow_operators::borrowed`; counted in run.json as `occluder_edge`).
+    /// None: not tested. Not applied where the TIR camera fuses views.
+    pub occluder_edge_k: Option<f64>,
     /// Find elements (the elements and element_points tables).
     pub elements: bool,
     /// Hot/cold selection of the element recognition.
@@ -177,6 +186,7 @@ impl Default for StageParams {
             rgb: CameraParams::enabled(),
             tir: CameraParams::enabled(),
             thermal_edge_k: Some(DEFAULT_THERMAL_EDGE_K),
+            occluder_edge_k: Some(DEFAULT_OCCLUDER_EDGE_K),
             elements: true,
             selection: SelectionParams::default(),
             clustering: ClusterParams::default(),

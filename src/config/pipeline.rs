@@ -269,12 +269,20 @@ pub fn params_of(kind: OperatorKind) -> Vec<Param> {
                 ),
             ]
         }
-        OperatorKind::Planck => vec![p(
-            "edge_k",
-            Threshold(0.01, 1000.0),
-            threshold(Some(crate::config::params::DEFAULT_THERMAL_EDGE_K)),
-            "no temperature (null, counted as thermal_edge) where the point's four nearest TIR pixels span more than this (K): its pixel may see the surface across an edge",
-        )],
+        OperatorKind::Planck => vec![
+            p(
+                "edge_k",
+                Threshold(0.01, 1000.0),
+                threshold(Some(crate::config::params::DEFAULT_THERMAL_EDGE_K)),
+                "no temperature (null, counted as thermal_edge) where the point's four nearest TIR pixels span more than this (K): its pixel may see the surface across an edge",
+            ),
+            p(
+                "occluder_k",
+                Threshold(0.01, 1000.0),
+                threshold(Some(crate::config::params::DEFAULT_OCCLUDER_EDGE_K)),
+                "no temperature (null, counted as occluder_edge) where the point's temperature matches the nearer surface beside it in the TIR image (within 3 px) rather than its own surface's (within 4 px), the two medians more than this apart (K); not with TIR fusion",
+            ),
+        ],
         OperatorKind::ReadScans | OperatorKind::Surface | OperatorKind::WritePoints => Vec::new(),
     }
 }
@@ -663,7 +671,10 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                     line_gap_m: opt(n, "line_gap_m"),
                 };
             }
-            OperatorKind::Planck => sp.thermal_edge_k = opt(n, "edge_k"),
+            OperatorKind::Planck => {
+                sp.thermal_edge_k = opt(n, "edge_k");
+                sp.occluder_edge_k = opt(n, "occluder_k");
+            }
             OperatorKind::ReadScans | OperatorKind::Surface | OperatorKind::WritePoints => {}
         }
     }

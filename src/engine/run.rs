@@ -139,6 +139,9 @@ pub struct NullTemperature {
     /// Visible, but the four nearest TIR pixels span more than the pipeline's `edge_k`: the
     /// point's pixel may see the surface across a temperature or occlusion edge.
     pub thermal_edge: u64,
+    /// Visible, but its temperature matches the nearer surface beside it in the thermal image
+    /// rather than its own surface's (the pipeline's `occluder_k`): it likely sees the occluder.
+    pub occluder_edge: u64,
 }
 
 fn add_times(a: &mut StageTimes, b: &StageTimes) {
@@ -625,6 +628,7 @@ pub(crate) fn finish(
         counts.null_temperature.not_tir_visible += s.n_points - s.n_tir_visible;
         counts.null_temperature.formula_undefined += s.n_temperature_undefined;
         counts.null_temperature.thermal_edge += s.n_temperature_edge;
+        counts.null_temperature.occluder_edge += s.n_temperature_occluder;
         counts.temperature_min_c = [counts.temperature_min_c, s.t_min_c].into_iter().flatten().reduce(f32::min);
         counts.temperature_max_c = [counts.temperature_max_c, s.t_max_c].into_iter().flatten().reduce(f32::max);
         add_times(&mut stage, &s.times);
@@ -662,8 +666,11 @@ impl RunReport {
         );
         s += &format!("  points       {} (rgb visible {:.1}%, tir visible {:.1}%)\n", c.points, pct(c.rgb_visible), pct(c.tir_visible));
         s += &format!(
-            "  temperature  {temp} (null: {} not tir-visible, {} undefined, {} on thermal edges)\n",
-            c.null_temperature.not_tir_visible, c.null_temperature.formula_undefined, c.null_temperature.thermal_edge
+            "  temperature  {temp} (null: {} not tir-visible, {} undefined, {} on thermal edges, {} beside occluders)\n",
+            c.null_temperature.not_tir_visible,
+            c.null_temperature.formula_undefined,
+            c.null_temperature.thermal_edge,
+            c.null_temperature.occluder_edge
         );
         s += &format!(
             "  elements     {} hot, {} cold (selected points: {} hot, {} cold)\n",

@@ -435,7 +435,7 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
                     key_hash(&(&cal.radiometry.planck, &cal.radiometry.atmosphere)),
                 );
                 thermal.insert("[thermal] (campaign.toml, room.toml)".into(), key_hash(&room.thermal));
-                thermal.insert("pipeline (planck operator: edge_k)".into(), key_hash(&p.thermal_edge_k));
+                thermal.insert("pipeline (planck operator: edge_k, occluder_k)".into(), key_hash(&(&p.thermal_edge_k, &p.occluder_edge_k)));
             }
             let keys = ScanKeys { geometry, rgb, tir, thermal: Group::new(thermal) };
             out.scans.insert((s.room.clone(), s.scan.clone()), keys);
@@ -743,8 +743,9 @@ atm_x = 1.9
     /// stored partition is recomputed by the next run: it must come with a raise of
     /// LINEAGE_VERSION or of the package version (both are part of every key), or be a
     /// deliberate change of what a key covers (the thermal key took in the planck operator's
-    /// edge_k; the room key the elements' line_gap_m, on by default, so that an output made
-    /// before recomputes its elements and nothing else).
+    /// edge_k, later its occluder_k, so that an output made before recomputes its temperatures
+    /// and elements; the room key the elements' line_gap_m, on by default, so that an output
+    /// made before recomputes its elements and nothing else).
     #[test]
     fn golden_keys_of_a_fixed_campaign() {
         let t = tempfile::tempdir().unwrap();
@@ -757,8 +758,8 @@ atm_x = 1.9
             "e99215c1352ebecd25e99ddfa1d66c8d",
             "772417c488a6537ef92189ac28221199",
             "1101d0734321fb57a56f3769311f0adb",
-            "55efdf4ce62084a22fb50fc9592daa65",
-            "d5fc34669c423af6e3b0a8f31aa85f76",
+            "ef198e14b804bb5c04f238d40fdaff3f",
+            "9283998fb5cc82c032b6e65c2023abaf",
         ];
         assert_eq!(got, want, "parts: {:#?}", s);
     }

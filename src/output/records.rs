@@ -108,6 +108,10 @@ pub struct ScanSummary {
     /// more than the pipeline's `edge_k` (stage "Planck").
     #[serde(default)]
     pub n_temperature_edge: u64,
+    /// TIR-visible points without a temperature because it matches the nearer surface beside
+    /// them rather than their own (stage "Planck", the pipeline's `occluder_k`).
+    #[serde(default)]
+    pub n_temperature_occluder: u64,
     /// Lowest temperature, °C (None without any).
     pub t_min_c: Option<f32>,
     /// Highest temperature, °C.

@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::OnceLock;
 use std::time::Instant;
+use thermoflow_operators::borrowed::{borrowed, BorrowParams};
 use thermoflow_operators::camera::Pixel;
 use thermoflow_operators::frames::{Lidar, Room, Transform, World};
 use thermoflow_operators::fusion::{choose, Fusion, View};
@@ -292,6 +293,9 @@ pub struct ScanWork {
     n_undefined: u64,
     /// TIR-visible points whose temperature the edge test dropped (stage "Planck").
     n_edge: u64,
+    /// TIR-visible points whose temperature matched the nearer surface beside them (stage
+    /// "Planck", `occluder_k`).
+    n_occluder: u64,
     thermal: Option<Arc<ScanThermal>>,
     times: StageTimes,
     /// A rerun that recomputes only some column groups: which, the scan's stored summary,
@@ -394,6 +398,8 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
     // New temperatures from kept raw counts still test their pixels' neighbours (the edge
     // test of stage "Planck") in the image.
     let edges = ctx.params.thermal_edge_k.is_some();
+    // ... and the stored pixels (its edge test, and its occluder test).
+    let pixels = edges || ctx.params.occluder_edge_k.is_some();
     type Tir = (Arc<RawImage>, Option<crate::input::flir::FlirConstants>);
     let read = || -> Result<(Pose, LidarPoints, Arc<RgbImage>, Tir)> {
         let pose = read_pose(&scan.dir.join("pose.toml"))?;
@@ -423,7 +429,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         Some((what, old)) => {
             let path = points_path(&ctx.out, &scan.room, &scan.scan);
             let file = std::fs::read(&path).map(bytes::Bytes::from).map_err(|e| skip(Error::input(&path, e)))?;
-            let columns = read_kept(&path, file.clone(), what, edges, n).map_err(skip)?;
+            let columns = read_kept(&path, file.clone(), what, pixels, n).map_err(skip)?;
             Some(Redo { what, old, columns, file })
         }
     };
@@ -450,6 +456,7 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         temperature_c: Vec::new(),
         n_undefined: 0,
         n_edge: 0,
+        n_occluder: 0,
         thermal: None,
         times: StageTimes { load: t0.elapsed().as_secs_f64(), ..Default::default() },
         redo,
@@ -476,14 +483,15 @@ pub const THERMAL_COLUMNS: [&str; 2] = ["emissivity", "temperature_c"];
 /// What the stages of a partial recomputation read from the scan's partition (`file`, the
 /// bytes of `path`), in one batch of `n` rows; with `edges` (stage "Planck"'s edge test), the
 /// kept TIR pixels too.
-fn read_kept(path: &Path, file: bytes::Bytes, what: Recompute, edges: bool, n: usize) -> Result<RecordBatch> {
+/// `pixels`: the Planck stage reads the stored TIR pixels (its edge or occluder test is on).
+fn read_kept(path: &Path, file: bytes::Bytes, what: Recompute, pixels: bool, n: usize) -> Result<RecordBatch> {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     use parquet::arrow::ProjectionMask;
     // Kept columns are copied into the new partition undecoded; the stages need only the raw
     // counts (for new temperatures) and the temperatures (for the element recognition).
     // In the table's column order.
     let mut names: Vec<&str> = Vec::new();
-    if !what.tir && what.thermal && edges {
+    if !what.tir && what.thermal && pixels {
         names.extend(["tir_u", "tir_v"]);
     }
     if !what.tir {
@@ -976,6 +984,13 @@ pub fn fuse(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     w
 }
 
+/// A kept partition's stored pixels (f32 as written), when it holds both columns.
+fn stored_pixels(columns: &RecordBatch, u: &str, v: &str) -> Option<Vec<Option<(f32, f32)>>> {
+    use arrow_array::{cast::AsArray, Array};
+    let (u, v) = (columns.column_by_name(u)?.as_primitive::<Float32Type>(), columns.column_by_name(v)?.as_primitive::<Float32Type>());
+    Some((0..u.len()).map(|i| (u.is_valid(i) && v.is_valid(i)).then(|| (u.value(i), v.value(i)))).collect())
+}
+
 /// Stage "Planck": per-point emissivity (by label) and object temperature (two-path or
 /// single-path, docs/radiometry.md). Undefined results are null and counted.
 pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
@@ -983,10 +998,10 @@ pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let kept = w.redo.as_ref().filter(|r| !r.what.thermal).map(|r| {
         use arrow_array::{cast::AsArray, types::Float32Type};
         let t = r.columns.column_by_name("temperature_c").expect("read_kept reads temperature_c").as_primitive::<Float32Type>();
-        (t.iter().collect(), r.old.n_temperature_undefined, r.old.n_temperature_edge)
+        (t.iter().collect(), r.old.n_temperature_undefined, r.old.n_temperature_edge, r.old.n_temperature_occluder)
     });
-    if let Some((temperature_c, n_undefined, n_edge)) = kept {
-        (w.temperature_c, w.n_undefined, w.n_edge) = (temperature_c, n_undefined, n_edge);
+    if let Some((temperature_c, n_undefined, n_edge, n_occluder)) = kept {
+        (w.temperature_c, w.n_undefined, w.n_edge, w.n_occluder) = (temperature_c, n_undefined, n_edge, n_occluder);
         w.times.planck = t0.elapsed().as_secs_f64();
         return w;
     }
@@ -1088,6 +1103,23 @@ pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     w.n_undefined = temps.iter().filter(|t| t.1).count() as u64;
     w.n_edge = temps.iter().filter(|t| t.2).count() as u64;
     w.temperature_c = temps.into_iter().map(|t| t.0).collect();
+    w.n_occluder = 0;
+    if let Some(k) = ctx.params.occluder_edge_k.filter(|_| ctx.params.tir.fusion == Fusion::Off) {
+        // The pixels as the table stores them (f32), so that a rerun reading them back tests
+        // the same neighbourhoods.
+        let stored = w.redo.as_ref().and_then(|r| stored_pixels(&r.columns, "tir_u", "tir_v"));
+        let pixel = stored.as_deref().unwrap_or(&w.tir_cols.pixel);
+        let vis = &ctx.params.tir.visibility;
+        let params = BorrowParams::with(k, vis.abs_tolerance_m, vis.rel_tolerance);
+        let flags = borrowed(pixel, &w.tir_distance, &w.temperature_c, &params);
+        let mut n_occluder = 0;
+        for (t, b) in w.temperature_c.iter_mut().zip(flags) {
+            if b && t.take().is_some() {
+                n_occluder += 1;
+            }
+        }
+        w.n_occluder = n_occluder;
+    }
     w.times.planck = t0.elapsed().as_secs_f64();
     w
 }
@@ -1244,6 +1276,7 @@ pub fn write_points(ctx: &RunContext, mut w: ProjectedScan, committer: Option<&c
         n_tir_occluded: tir.n_occluded,
         n_temperature_undefined: w.n_undefined,
         n_temperature_edge: w.n_edge,
+        n_temperature_occluder: w.n_occluder,
         t_min_c: t_min,
         t_max_c: t_max,
         lidar_to_world: w.room_from_lidar.to_row_major().to_vec(),
