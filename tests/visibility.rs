@@ -135,7 +135,10 @@ fn thermal_columns(dir: &std::path::Path, scans: &[(String, String)]) -> Vec<(Op
 /// A point whose TIR pixel sees the surface across an edge (a light's rim, a pipe on a wall)
 /// gets no temperature rather than one kelvins off: with the edge test off, dozens of truly
 /// visible points are more than 1 K off; with the default `edge_k` almost none, for under 1 %
-/// of the visible points flagged (counted in run.json), and a lower MAE.
+/// of the visible points flagged (counted in run.json), and a lower MAE. The occluder test
+/// (`occluder_k`) then takes the temperature from points the depth test calls visible beside
+/// a silhouette that hold the occluder's: fewer points with a temperature more than 1 K off,
+/// for a few more flagged.
 #[test]
 fn thermal_edges_get_no_temperature() {
     let t = tempfile::tempdir().unwrap();
@@ -144,9 +147,11 @@ fn thermal_edges_get_no_temperature() {
     write_campaign(&c, &cfg).unwrap();
     let scans: Vec<(String, String)> = (0..cfg.poses).map(|k| ("room00".to_string(), format!("s{k:03}"))).collect();
     let truth = thermal_columns(&c.join("ground_truth/points"), &scans);
-    let off_spec = spec_with(t.path(), "off", &[("temperature.edge_k", "\"off\"")]);
+    let off_spec = spec_with(t.path(), "off", &[("temperature.edge_k", "\"off\""), ("temperature.occluder_k", "\"off\"")]);
+    let edge_spec = spec_with(t.path(), "edge", &[("temperature.occluder_k", "\"off\"")]);
     let mut figures = Vec::new();
-    for (name, spec) in [("off", Some(off_spec.as_path())), ("on", None)] {
+    let mut over_1k = Vec::new();
+    for (name, spec) in [("off", Some(off_spec.as_path())), ("edge", Some(edge_spec.as_path())), ("on", None)] {
         let out = t.path().join(name);
         let ev = eval(&c, &out, spec);
         let ours = thermal_columns(&out.join("points"), &scans);
@@ -156,7 +161,9 @@ fn thermal_edges_get_no_temperature() {
         let flagged = ours.iter().filter(|o| o.1 && o.0.is_none()).count();
         let run: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
         let null = &run["counts"]["null_temperature"];
-        assert_eq!(flagged as u64, null["thermal_edge"].as_u64().unwrap() + null["formula_undefined"].as_u64().unwrap());
+        let counted = ["thermal_edge", "formula_undefined", "occluder_edge"].map(|k| null[k].as_u64().unwrap());
+        assert_eq!(flagged as u64, counted.iter().sum::<u64>());
+        assert!(name == "on" || counted[2] == 0, "{name}: the occluder test is off");
         // eval's own counts: every truly visible point, those without a temperature, and the
         // points > 1 K off among all with one (the truly visible ones counted here among them).
         assert_eq!(ev.tir_truly_visible, truth.iter().filter(|t| t.1).count() as u64);
@@ -167,11 +174,20 @@ fn thermal_edges_get_no_temperature() {
             both.len(),
             ev.temperature_mae_k
         );
+        eprintln!("  {} of all points with a temperature > 1 K off", ev.temperature_over_1k_points);
         figures.push((off_by_1k, flagged, both.len(), ev.temperature_mae_k));
+        over_1k.push(ev.temperature_over_1k_points);
     }
     let ((off_bad, off_flagged, _, off_mae), (on_bad, on_flagged, n, on_mae)) = (figures[0], figures[1]);
     assert!(off_bad >= 20 && off_flagged == 0, "the campaign has too few edge points to test: {off_bad}");
     assert!((on_bad as f64) <= (1e-4 * n as f64).max(2.0), "{on_bad} of {n} still more than 1 K off");
     assert!(on_flagged > 0 && (on_flagged as f64) < 0.01 * n as f64, "{on_flagged} of {n} flagged");
     assert!(on_mae < off_mae, "{on_mae} vs {off_mae}");
+    // The occluder test on top of the edge test.
+    let ((_, edge_flagged, _, _), (_, all_flagged, _, _)) = (figures[1], figures[2]);
+    assert!(over_1k[2] < over_1k[1], "occluder test: {} > 1 K off against {} without", over_1k[2], over_1k[1]);
+    assert!(
+        all_flagged > edge_flagged && ((all_flagged - edge_flagged) as f64) < 0.002 * n as f64,
+        "{all_flagged} vs {edge_flagged} flagged"
+    );
 }

@@ -17,8 +17,6 @@
 //! A point with no nearer surface beside it, or no such point of its own surface, keeps its
 //! temperature.
 
-use rayon::prelude::*;
-
 /// Parameters of [`borrowed`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BorrowParams {
@@ -68,15 +66,17 @@ fn median(v: &mut [f32]) -> Option<f64> {
 /// `pixel`: the point's pixel in the thermal image (None outside); `depth_m`: its distance
 /// from the thermal camera; `temperature_c`: its temperature (None without one: such points
 /// are neither tested nor neighbours). The result depends on the points only, not on their
-/// order or the threads.
+/// order. One thread: a scan's points take a few milliseconds, and the scans run side by side.
 pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[Option<f32>], params: &BorrowParams) -> Vec<bool> {
     let n = pixel.len().min(depth_m.len()).min(temperature_c.len());
     let mut flags = vec![false; pixel.len()];
-    let cell = params.own_px.max(params.occluder_px);
+    // Cells of half the larger radius, five by five around a point's own: a tighter bound of
+    // the least depth around it than three by three cells of the whole radius.
+    let cell = 0.5 * params.own_px.max(params.occluder_px);
     if n == 0 || !(cell > 0.0) || !cell.is_finite() {
         return flags;
     }
-    // The points that take part, bucketed by cells of the larger radius (row-major).
+    // The points that take part, bucketed by cells (row-major).
     let at = |i: usize| -> Option<(f64, f64)> {
         let (u, v) = pixel[i]?;
         temperature_c[i]?;
@@ -87,7 +87,8 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
     if members.is_empty() {
         return flags;
     }
-    let cell_of = |x: f64| (x / cell).floor() as i64;
+    let per_cell = 1.0 / cell;
+    let cell_of = |x: f64| (x * per_cell).floor() as i64;
     let (mut c0, mut c1, mut r0, mut r1) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
     for &(_, u, v) in &members {
         (c0, c1, r0, r1) = (c0.min(cell_of(u)), c1.max(cell_of(u)), r0.min(cell_of(v)), r1.max(cell_of(v)));
@@ -113,9 +114,9 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
     // The members within `r2` (squared pixels) of member `(u, v)`, by their cells.
     let around = |u: f64, v: f64, r2: f64, visit: &mut dyn FnMut(usize)| {
         let (c, r) = (cell_of(u) - c0, cell_of(v) - r0);
-        for rr in (r - 1).max(0)..=(r + 1).min(rows as i64 - 1) {
+        for rr in (r - 2).max(0)..=(r + 2).min(rows as i64 - 1) {
             let row = rr as usize * cols;
-            let (a, b) = (row + (c - 1).max(0) as usize, row + (c + 1).min(cols as i64 - 1) as usize);
+            let (a, b) = (row + (c - 2).max(0) as usize, row + (c + 2).min(cols as i64 - 1) as usize);
             for &(j, uj, vj) in &sorted[start[a] as usize..start[b + 1] as usize] {
                 if (uj - u) * (uj - u) + (vj - v) * (vj - v) <= r2 {
                     visit(j as usize);
@@ -123,41 +124,58 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
             }
         }
     };
-    // First, per member (in `sorted` order), the median temperature of the nearer surface's
-    // points beside it, if any.
-    let nearer: Vec<Option<f64>> = sorted
-        .par_iter()
-        .map(|&(i, u, v)| {
-            let d = depth_m[i as usize];
-            let mut temps = Vec::new();
-            around(u, v, occ2, &mut |j| {
-                if depth_m[j] < d - tolerance(d) {
-                    temps.extend(temperature_c[j]);
-                }
-            });
-            median(&mut temps)
+    // Per cell, its members' least depth and their temperatures' span: most points lie where
+    // no cell around holds a nearer point or another temperature, and are passed over after
+    // 25 lookups.
+    let span = |k: usize| {
+        sorted[start[k] as usize..start[k + 1] as usize].iter().fold((f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY), |(d, lo, hi), m| {
+            let (j, t) = (m.0 as usize, temperature_c[m.0 as usize].map_or(f64::NAN, f64::from));
+            (d.min(depth_m[j]), lo.min(t), hi.max(t))
         })
-        .collect();
+    };
+    let cells: Vec<(f64, f64, f64)> = (0..cols * rows).map(span).collect();
+    let any_cell = |u: f64, v: f64, test: &dyn Fn(&(f64, f64, f64)) -> bool| {
+        let (c, r) = (cell_of(u) - c0, cell_of(v) - r0);
+        ((r - 2).max(0)..=(r + 2).min(rows as i64 - 1))
+            .any(|rr| ((c - 2).max(0)..=(c + 2).min(cols as i64 - 1)).any(|cc| test(&cells[rr as usize * cols + cc as usize])))
+    };
+    // Which members have a nearer surface's point beside them.
     let mut beside = vec![false; n];
-    for (&(i, _, _), m) in sorted.iter().zip(&nearer) {
-        beside[i as usize] = m.is_some();
+    for &(i, u, v) in &sorted {
+        let d = depth_m[i as usize];
+        let below = d - tolerance(d);
+        if any_cell(u, v, &|c| c.0 < below) {
+            let mut found = false;
+            around(u, v, occ2, &mut |j| found |= depth_m[j] < below);
+            beside[i as usize] = found;
+        }
     }
-    // Then the own surface's median from its points with no nearer surface beside them (those
-    // with one may hold it themselves).
+    // A flagged point's temperature is more than half the contrast from its own surface's
+    // median (|tn − to| > k and |t − tn| < |t − to| give |t − to| > k/2), so some point
+    // around it holds such a temperature: the others are not tested.
+    let half = 0.5 * params.contrast_k;
     let found: Vec<u32> = sorted
-        .par_iter()
-        .zip(&nearer)
-        .filter_map(|(&(i, u, v), tn)| {
-            let tn = (*tn)?;
+        .iter()
+        .filter(|m| beside[m.0 as usize])
+        .filter_map(|&(i, u, v)| {
             let i = i as usize;
             let (t, d) = (temperature_c[i]? as f64, depth_m[i]);
-            let mut own = Vec::new();
-            around(u, v, own2, &mut |j| {
-                if j != i && !beside[j] && (depth_m[j] - d).abs() <= tolerance(d) {
+            if !any_cell(u, v, &|c| c.1 < t - half || c.2 > t + half) {
+                return None;
+            }
+            let (mut nearer, mut own) = (Vec::new(), Vec::new());
+            around(u, v, occ2.max(own2), &mut |j| {
+                let e2 = {
+                    let (uj, vj) = pixel[j].map_or((f64::NAN, f64::NAN), |(a, b)| (a as f64, b as f64));
+                    (uj - u) * (uj - u) + (vj - v) * (vj - v)
+                };
+                if e2 <= occ2 && depth_m[j] < d - tolerance(d) {
+                    nearer.extend(temperature_c[j]);
+                } else if e2 <= own2 && j != i && !beside[j] && (depth_m[j] - d).abs() <= tolerance(d) {
                     own.extend(temperature_c[j]);
                 }
             });
-            let to = median(&mut own)?;
+            let (tn, to) = (median(&mut nearer)?, median(&mut own)?);
             ((tn - to).abs() > params.contrast_k && (t - tn).abs() < (t - to).abs()).then_some(i as u32)
         })
         .collect();
@@ -175,7 +193,10 @@ mod tests {
     /// A wall at 5 m and 20 °C behind a panel at 3 m and 40 °C covering the image's left half
     /// (u < 100), every point visible. The silhouette is taken to lie 2 px off: the wall's
     /// points at 100 ≤ u < 102 hold the panel's temperature.
-    fn scene(rng: &mut XorShift, panel_c: f32) -> (Vec<Option<(f32, f32)>>, Vec<f64>, Vec<Option<f32>>, Vec<bool>) {
+    /// Pixels, depths, temperatures, and which temperatures are borrowed.
+    type Scene = (Vec<Option<(f32, f32)>>, Vec<f64>, Vec<Option<f32>>, Vec<bool>);
+
+    fn scene(rng: &mut XorShift, panel_c: f32) -> Scene {
         let (mut px, mut depth, mut temp, mut wrong) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..20_000 {
             let (u, v) = (rng.unit() * 200.0, rng.unit() * 100.0);

@@ -58,5 +58,7 @@ def test_pandas_reads_the_dataset(run_out):
     assert report["format_version"] == 1 and report["counts"]["points"] == len(df)
     # Every TIR-visible point has a temperature but those run.json counts apart.
     null = report["counts"]["null_temperature"]
-    assert df["temperature_c"].notna().sum() == df["tir_visible"].sum() - null["formula_undefined"] - null["thermal_edge"]
+    assert df["temperature_c"].notna().sum() == (
+        df["tir_visible"].sum() - null["formula_undefined"] - null["thermal_edge"] - null["occluder_edge"]
+    )
     assert null["not_tir_visible"] == (~df["tir_visible"]).sum()
