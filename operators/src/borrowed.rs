@@ -62,6 +62,68 @@ fn median(v: &mut [f32]) -> Option<f64> {
     Some(0.5 * (lower + m))
 }
 
+/// A point that takes part: its place in the input, pixel, depth and temperature.
+#[derive(Debug, Clone, Copy)]
+struct Member {
+    i: u32,
+    u: f64,
+    v: f64,
+    d: f64,
+    t: f64,
+}
+
+/// The members bucketed by square cells of the image (row-major), each cell's members
+/// contiguous; a neighbourhood is the five by five cells around a member's own.
+struct Grid {
+    members: Vec<Member>,
+    start: Vec<u32>,
+    cols: usize,
+    rows: usize,
+    /// The least pixel coordinates: cells count from them, so that a cast truncates as floor
+    /// would (no call to floor: it is not an instruction on the baseline x86-64 target).
+    u0: f64,
+    v0: f64,
+    per_cell: f64,
+}
+
+impl Grid {
+    fn new(mut members: Vec<Member>, cell: f64) -> Self {
+        let per_cell = 1.0 / cell;
+        let (u0, v0) = members.iter().fold((f64::INFINITY, f64::INFINITY), |(u, v), m| (u.min(m.u), v.min(m.v)));
+        let (u1, v1) = members.iter().fold((f64::NEG_INFINITY, f64::NEG_INFINITY), |(u, v), m| (u.max(m.u), v.max(m.v)));
+        let (cols, rows) = (((u1 - u0) * per_cell) as usize + 1, ((v1 - v0) * per_cell) as usize + 1);
+        let key = |m: &Member| ((m.v - v0) * per_cell) as usize * cols + ((m.u - u0) * per_cell) as usize;
+        let mut start = vec![0u32; cols * rows + 1];
+        for m in &members {
+            start[key(m) + 1] += 1;
+        }
+        for k in 0..cols * rows {
+            start[k + 1] += start[k];
+        }
+        // A stable counting sort: within a cell, the input's order.
+        let mut next = start.clone();
+        let mut sorted = members.clone();
+        for m in members.drain(..) {
+            let k = key(&m);
+            sorted[next[k] as usize] = m;
+            next[k] += 1;
+        }
+        Grid { members: sorted, start, cols, rows, u0, v0, per_cell }
+    }
+
+    /// Per row of the neighbourhood of `(u, v)`, the range of cells it spans.
+    fn rows_around(&self, u: f64, v: f64) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let (c, r) = (((u - self.u0) * self.per_cell) as i64, ((v - self.v0) * self.per_cell) as i64);
+        let (ca, cb) = ((c - 2).max(0) as usize, (c + 2).min(self.cols as i64 - 1) as usize);
+        ((r - 2).max(0)..=(r + 2).min(self.rows as i64 - 1)).map(move |rr| (rr as usize * self.cols + ca, rr as usize * self.cols + cb))
+    }
+
+    /// The members of the neighbourhood of `(u, v)` (their places in `members`).
+    fn around(&self, u: f64, v: f64) -> impl Iterator<Item = usize> + '_ {
+        self.rows_around(u, v).flat_map(|(a, b)| self.start[a] as usize..self.start[b + 1] as usize)
+    }
+}
+
 /// Per point, true where its temperature is taken to be a nearer surface's (see the module).
 /// `pixel`: the point's pixel in the thermal image (None outside); `depth_m`: its distance
 /// from the thermal camera; `temperature_c`: its temperature (None without one: such points
@@ -71,116 +133,71 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
     let n = pixel.len().min(depth_m.len()).min(temperature_c.len());
     let mut flags = vec![false; pixel.len()];
     // Cells of half the larger radius, five by five around a point's own: a tighter bound of
-    // the least depth around it than three by three cells of the whole radius.
+    // what lies around it than three by three cells of the whole radius.
     let cell = 0.5 * params.own_px.max(params.occluder_px);
     if n == 0 || !(cell > 0.0) || !cell.is_finite() {
         return flags;
     }
-    // The points that take part, bucketed by cells (row-major).
-    let at = |i: usize| -> Option<(f64, f64)> {
-        let (u, v) = pixel[i]?;
-        temperature_c[i]?;
-        let (u, v) = (u as f64, v as f64);
-        (u.is_finite() && v.is_finite() && depth_m[i].is_finite()).then_some((u, v))
-    };
-    let members: Vec<(u32, f64, f64)> = (0..n).filter_map(|i| at(i).map(|(u, v)| (i as u32, u, v))).collect();
+    let members: Vec<Member> = (0..n)
+        .filter_map(|i| {
+            let ((u, v), t, d) = (pixel[i]?, temperature_c[i]?, depth_m[i]);
+            let (u, v) = (u as f64, v as f64);
+            (u.is_finite() && v.is_finite() && d.is_finite()).then_some(Member { i: i as u32, u, v, d, t: t as f64 })
+        })
+        .collect();
     if members.is_empty() {
         return flags;
     }
-    let per_cell = 1.0 / cell;
-    let cell_of = |x: f64| (x * per_cell).floor() as i64;
-    let (mut c0, mut c1, mut r0, mut r1) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
-    for &(_, u, v) in &members {
-        (c0, c1, r0, r1) = (c0.min(cell_of(u)), c1.max(cell_of(u)), r0.min(cell_of(v)), r1.max(cell_of(v)));
-    }
-    let (cols, rows) = ((c1 - c0 + 1) as usize, (r1 - r0 + 1) as usize);
-    let key = |u: f64, v: f64| (cell_of(v) - r0) as usize * cols + (cell_of(u) - c0) as usize;
-    let mut start = vec![0u32; cols * rows + 1];
-    for &(_, u, v) in &members {
-        start[key(u, v) + 1] += 1;
-    }
-    for k in 0..cols * rows {
-        start[k + 1] += start[k];
-    }
-    let mut next = start.clone();
-    let mut sorted = vec![(0u32, 0.0f64, 0.0f64); members.len()];
-    for &m in &members {
-        let k = key(m.1, m.2);
-        sorted[next[k] as usize] = m;
-        next[k] += 1;
-    }
+    let grid = Grid::new(members, cell);
+    let m = &grid.members;
     let (occ2, own2) = (params.occluder_px * params.occluder_px, params.own_px * params.own_px);
     let tolerance = |d: f64| params.abs_tolerance_m + params.rel_tolerance * d;
-    // The members within `r2` (squared pixels) of member `(u, v)`, by their cells.
-    let around = |u: f64, v: f64, r2: f64, visit: &mut dyn FnMut(usize)| {
-        let (c, r) = (cell_of(u) - c0, cell_of(v) - r0);
-        for rr in (r - 2).max(0)..=(r + 2).min(rows as i64 - 1) {
-            let row = rr as usize * cols;
-            let (a, b) = (row + (c - 2).max(0) as usize, row + (c + 2).min(cols as i64 - 1) as usize);
-            for &(j, uj, vj) in &sorted[start[a] as usize..start[b + 1] as usize] {
-                if (uj - u) * (uj - u) + (vj - v) * (vj - v) <= r2 {
-                    visit(j as usize);
-                }
-            }
-        }
-    };
+    let e2 = |a: &Member, b: &Member| (a.u - b.u) * (a.u - b.u) + (a.v - b.v) * (a.v - b.v);
     // Per cell, its members' least depth and their temperatures' span: most points lie where
     // no cell around holds a nearer point or another temperature, and are passed over after
     // 25 lookups.
-    let span = |k: usize| {
-        sorted[start[k] as usize..start[k + 1] as usize].iter().fold((f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY), |(d, lo, hi), m| {
-            let (j, t) = (m.0 as usize, temperature_c[m.0 as usize].map_or(f64::NAN, f64::from));
-            (d.min(depth_m[j]), lo.min(t), hi.max(t))
+    let cells: Vec<(f64, f64, f64)> = (0..grid.cols * grid.rows)
+        .map(|k| {
+            m[grid.start[k] as usize..grid.start[k + 1] as usize]
+                .iter()
+                .fold((f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY), |(d, lo, hi), x| (d.min(x.d), lo.min(x.t), hi.max(x.t)))
         })
-    };
-    let cells: Vec<(f64, f64, f64)> = (0..cols * rows).map(span).collect();
-    let any_cell = |u: f64, v: f64, test: &dyn Fn(&(f64, f64, f64)) -> bool| {
-        let (c, r) = (cell_of(u) - c0, cell_of(v) - r0);
-        ((r - 2).max(0)..=(r + 2).min(rows as i64 - 1))
-            .any(|rr| ((c - 2).max(0)..=(c + 2).min(cols as i64 - 1)).any(|cc| test(&cells[rr as usize * cols + cc as usize])))
-    };
-    // Which members have a nearer surface's point beside them.
-    let mut beside = vec![false; n];
-    for &(i, u, v) in &sorted {
-        let d = depth_m[i as usize];
-        let below = d - tolerance(d);
-        if any_cell(u, v, &|c| c.0 < below) {
-            let mut found = false;
-            around(u, v, occ2, &mut |j| found |= depth_m[j] < below);
-            beside[i as usize] = found;
-        }
-    }
+        .collect();
+    let any_cell =
+        |x: &Member, test: &dyn Fn(&(f64, f64, f64)) -> bool| grid.rows_around(x.u, x.v).any(|(a, b)| cells[a..=b].iter().any(test));
+    // Which members (in grid order) have a nearer surface's point beside them.
+    let beside: Vec<bool> = m
+        .iter()
+        .map(|x| {
+            let below = x.d - tolerance(x.d);
+            any_cell(x, &|c| c.0 < below) && grid.around(x.u, x.v).any(|j| m[j].d < below && e2(x, &m[j]) <= occ2)
+        })
+        .collect();
     // A flagged point's temperature is more than half the contrast from its own surface's
     // median (|tn − to| > k and |t − tn| < |t − to| give |t − to| > k/2), so some point
     // around it holds such a temperature: the others are not tested.
     let half = 0.5 * params.contrast_k;
-    let found: Vec<u32> = sorted
-        .iter()
-        .filter(|m| beside[m.0 as usize])
-        .filter_map(|&(i, u, v)| {
-            let i = i as usize;
-            let (t, d) = (temperature_c[i]? as f64, depth_m[i]);
-            if !any_cell(u, v, &|c| c.1 < t - half || c.2 > t + half) {
-                return None;
+    let (mut nearer, mut own) = (Vec::new(), Vec::new());
+    for (k, x) in m.iter().enumerate() {
+        if !beside[k] || !any_cell(x, &|c| c.1 < x.t - half || c.2 > x.t + half) {
+            continue;
+        }
+        let tol = tolerance(x.d);
+        nearer.clear();
+        own.clear();
+        for j in grid.around(x.u, x.v) {
+            let y = &m[j];
+            let e = e2(x, y);
+            if e <= occ2 && y.d < x.d - tol {
+                nearer.push(y.t as f32);
+            } else if e <= own2 && j != k && !beside[j] && (y.d - x.d).abs() <= tol {
+                own.push(y.t as f32);
             }
-            let (mut nearer, mut own) = (Vec::new(), Vec::new());
-            around(u, v, occ2.max(own2), &mut |j| {
-                let e2 = {
-                    let (uj, vj) = pixel[j].map_or((f64::NAN, f64::NAN), |(a, b)| (a as f64, b as f64));
-                    (uj - u) * (uj - u) + (vj - v) * (vj - v)
-                };
-                if e2 <= occ2 && depth_m[j] < d - tolerance(d) {
-                    nearer.extend(temperature_c[j]);
-                } else if e2 <= own2 && j != i && !beside[j] && (depth_m[j] - d).abs() <= tolerance(d) {
-                    own.extend(temperature_c[j]);
-                }
-            });
-            let (tn, to) = (median(&mut nearer)?, median(&mut own)?);
-            ((tn - to).abs() > params.contrast_k && (t - tn).abs() < (t - to).abs()).then_some(i as u32)
-        })
-        .collect();
-    for i in found {
-        flags[i as usize] = true;
+        }
+        let (Some(tn), Some(to)) = (median(&mut nearer), median(&mut own)) else { continue };
+        if (tn - to).abs() > params.contrast_k && (x.t - tn).abs() < (x.t - to).abs() {
+            flags[x.i as usize] = true;
+        }
     }
     flags
 }
