@@ -65,8 +65,8 @@ struct RoomMember {
 
 /// A camera's test of the room whose parts are each read by one consumer only: its own points
 /// by its own scan's projection, the points of each other member by that member's fusion. Each
-/// part is handed over, not copied, and its memory goes with it (in an image-based room of 40
-/// views the tests held until the room was done were a third of the run's peak memory).
+/// part is handed over, not copied, and its memory goes with it (2 image-based rooms of 40
+/// views × 16 000 points: peak RSS 529 → 499 MB).
 #[derive(Debug)]
 struct HeldTest<T> {
     own: std::sync::Mutex<Vec<Projected>>,
