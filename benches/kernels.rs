@@ -1,4 +1,5 @@
-//! Per-stage kernel benches: projection alone, projection + occlusion + sampling, raw→temperature.
+//! Per-stage kernel benches: projection alone, projection + occlusion + sampling, raw→temperature,
+//! the occluder test of the temperatures.
 //! Data come from the seeded synthetic generator; sizes follow the realistic scan shape
 //! (1 M points, 464×348 TIR, 3840×2160 RGB intrinsics). Run: `cargo bench --bench kernels`.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
@@ -83,6 +84,52 @@ fn bench_planck(c: &mut Criterion) {
     g.finish();
 }
 
+/// The Planck stage's occluder test on one scan's worth of points in a 464×348 TIR image
+/// (120 k points, about 0.75 per pixel): a wall at 20 °C, a panel at 40 °C in front of its
+/// upper left quarter whose silhouette is 2 px off (a band of the wall holds the panel's
+/// temperature), and a floor in the lower third whose depth changes 5 cm per pixel row (every
+/// floor point has nearer points beside it).
+fn bench_occluder_test(c: &mut Criterion) {
+    use thermoflow_operators::borrowed::{borrowed, BorrowParams};
+    let n = 120_000;
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut unit = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let pixel: Vec<Option<(f32, f32)>> = (0..n).map(|_| Some(((unit() * 464.0) as f32, (unit() * 348.0) as f32))).collect();
+    let panel = |u: f32, v: f32| u < 200.0 && v < 150.0;
+    let depth: Vec<f64> = pixel
+        .iter()
+        .map(|p| {
+            let (u, v) = p.expect("all inside");
+            if panel(u, v) {
+                2.0
+            } else if v > 232.0 {
+                3.0 + 0.05 * (348.0 - v as f64)
+            } else {
+                5.0
+            }
+        })
+        .collect();
+    let temperature: Vec<Option<f32>> = pixel
+        .iter()
+        .map(|p| {
+            let (u, v) = p.expect("all inside");
+            Some(if panel(u - 2.0, v - 2.0) { 40.0 } else { 20.0 + 0.001 * u })
+        })
+        .collect();
+    let params = BorrowParams::with(1.0, 0.02, 0.005);
+    let mut g = c.benchmark_group("occluder test");
+    g.throughput(Throughput::Elements(n as u64));
+    g.bench_function("120k points, 464×348 TIR, one thread", |b| {
+        b.iter(|| borrowed(black_box(&pixel), &depth, &temperature, &params).iter().filter(|f| **f).count())
+    });
+    g.finish();
+}
+
 /// One scan of the held-out campaign's shape (a synthetic room's scan at pose s002, 120 k
 /// points in scan order, 1920×1080 RGB, 464×348 TIR, cameras 8 cm from the LiDAR): its
 /// surface (triangulation and mesh) and its occlusion test in each camera, as a run does them.
@@ -124,5 +171,5 @@ fn bench_scan_visibility(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_projection, bench_planck, bench_scan_visibility);
+criterion_group!(benches, bench_projection, bench_planck, bench_occluder_test, bench_scan_visibility);
 criterion_main!(benches);
