@@ -312,6 +312,9 @@ struct Redo {
     /// The partition's bytes, read once: the decoded columns above come from them and the
     /// rewrite copies the kept chunks out of them.
     file: bytes::Bytes,
+    /// The stored TIR pixels (f32 as written), when the columns hold them: stage "Planck"'s
+    /// edge and occluder tests read them where the TIR projection is kept.
+    pixels: Option<Vec<Option<(f32, f32)>>>,
 }
 
 #[derive(Debug)]
@@ -430,7 +433,8 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
             let path = points_path(&ctx.out, &scan.room, &scan.scan);
             let file = std::fs::read(&path).map(bytes::Bytes::from).map_err(|e| skip(Error::input(&path, e)))?;
             let columns = read_kept(&path, file.clone(), what, pixels, n).map_err(skip)?;
-            Some(Redo { what, old, columns, file })
+            let pixels = stored_pixels(&columns);
+            Some(Redo { what, old, columns, file, pixels })
         }
     };
     // The cached surface when a projection will need it: read here, with the scan's files.
@@ -717,22 +721,19 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
     }
     let edges = ctx.params.thermal_edge_k.is_some();
     let kept = w.redo.as_ref().filter(|r| !r.what.tir).map(|r| {
-        use arrow_array::{cast::AsArray, types::Float32Type, types::UInt16Type, Array};
+        use arrow_array::{cast::AsArray, types::UInt16Type};
         // Kept: the stored columns are copied; the raw counts feed new temperatures.
         let raw = r.columns.column_by_name("tir_raw").expect("read_kept reads tir_raw").as_primitive::<UInt16Type>();
         let sample: Vec<Option<f64>> = raw.iter().map(|v| v.map(f64::from)).collect();
         // The stored pixels (f32, as the projection rounds them) of the sampled points.
-        let range = match (r.columns.column_by_name("tir_u"), r.columns.column_by_name("tir_v")) {
-            (Some(u), Some(v)) if edges && r.what.thermal => {
-                let (u, v) = (u.as_primitive::<Float32Type>(), v.as_primitive::<Float32Type>());
-                (0..sample.len())
-                    .into_par_iter()
-                    .map(|i| {
-                        let px = Pixel { u: u.is_valid(i).then(|| u.value(i))? as f64, v: v.is_valid(i).then(|| v.value(i))? as f64 };
-                        sample[i].and_then(|_| w.tir.block_range(px))
-                    })
-                    .collect()
-            }
+        let range = match &r.pixels {
+            Some(pixels) if edges && r.what.thermal => (0..sample.len())
+                .into_par_iter()
+                .map(|i| {
+                    let (u, v) = pixels[i]?;
+                    sample[i].and_then(|_| w.tir.block_range(Pixel { u: u as f64, v: v as f64 }))
+                })
+                .collect(),
             _ => Vec::new(),
         };
         (CameraColumns { sample, n_occluded: r.old.n_tir_occluded, ..Default::default() }, range)
@@ -984,10 +985,11 @@ pub fn fuse(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     w
 }
 
-/// A kept partition's stored pixels (f32 as written), when it holds both columns.
-fn stored_pixels(columns: &RecordBatch, u: &str, v: &str) -> Option<Vec<Option<(f32, f32)>>> {
+/// A kept partition's stored TIR pixels (f32 as written), when it holds both columns.
+fn stored_pixels(columns: &RecordBatch) -> Option<Vec<Option<(f32, f32)>>> {
     use arrow_array::{cast::AsArray, Array};
-    let (u, v) = (columns.column_by_name(u)?.as_primitive::<Float32Type>(), columns.column_by_name(v)?.as_primitive::<Float32Type>());
+    let (u, v) =
+        (columns.column_by_name("tir_u")?.as_primitive::<Float32Type>(), columns.column_by_name("tir_v")?.as_primitive::<Float32Type>());
     Some((0..u.len()).map(|i| (u.is_valid(i) && v.is_valid(i)).then(|| (u.value(i), v.value(i)))).collect())
 }
 
@@ -1105,15 +1107,14 @@ pub fn planck(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     w.temperature_c = temps.into_iter().map(|t| t.0).collect();
     w.n_occluder = 0;
     if let Some(k) = ctx.params.occluder_edge_k.filter(|_| ctx.params.tir.fusion == Fusion::Off) {
-        // The pixels as the table stores them (f32), so that a rerun reading them back tests
-        // the same neighbourhoods.
-        let stored = w.redo.as_ref().and_then(|r| stored_pixels(&r.columns, "tir_u", "tir_v"));
-        let pixel = stored.as_deref().unwrap_or(&w.tir_cols.pixel);
+        // The pixels as the table stores them (f32; the kept ones where the TIR projection is
+        // kept), so that a rerun tests the same neighbourhoods as the run before.
+        let pixel = w.redo.as_ref().and_then(|r| r.pixels.as_deref()).unwrap_or(&w.tir_cols.pixel);
         let vis = &ctx.params.tir.visibility;
-        let params = BorrowParams::with(k, vis.abs_tolerance_m, vis.rel_tolerance);
-        let flags = borrowed(pixel, &w.tir_distance, &w.temperature_c, &params);
+        let flags = borrowed(pixel, &w.tir_distance, &w.temperature_c, &BorrowParams::with(k, vis.abs_tolerance_m, vis.rel_tolerance));
         let mut n_occluder = 0;
         for (t, b) in w.temperature_c.iter_mut().zip(flags) {
+            // A flagged point holds a temperature (only those take part).
             if b && t.take().is_some() {
                 n_occluder += 1;
             }
