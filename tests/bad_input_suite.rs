@@ -44,7 +44,19 @@ fn none() -> Vec<String> {
 
 const S: Option<(&str, &str)> = Some(("room00", "s001"));
 
+/// A real E57 file that holds images and no point cloud (the shared reference data beside the
+/// repository; its case is left out, with a line saying so, where that data is not there).
+const IMAGES_ONLY_E57: &str = "reference/e57_libe57format_testdata/PinholeImageWithDistortionParameters.e57";
+
 fn cases() -> Vec<Case> {
+    let mut cases = all_cases();
+    if shared(IMAGES_ONLY_E57).is_none() {
+        cases.retain(|c| c.name != "an E57 file of images only");
+    }
+    cases
+}
+
+fn all_cases() -> Vec<Case> {
     vec![
         // LiDAR files.
         Case {
@@ -244,9 +256,7 @@ fn cases() -> Vec<Case> {
                 let f = scan(c, "room00", "s001", "lidar.ply");
                 std::fs::remove_file(&f).unwrap();
                 let e57 = f.with_extension("e57");
-                let real = Path::new(env!("CARGO_MANIFEST_DIR"))
-                    .join("../shared/reference/e57_libe57format_testdata/PinholeImageWithDistortionParameters.e57");
-                std::fs::copy(real, &e57).unwrap();
+                std::fs::copy(shared(IMAGES_ONLY_E57).expect("the case is listed only with the file"), &e57).unwrap();
                 (e57, none())
             },
             skipped: S,
