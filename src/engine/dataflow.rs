@@ -297,11 +297,29 @@ pub fn run_scans(
                     move |r| pool.install(|| r.map(|w| process::surface(&ctx, process::register(&ctx, w))))
                 });
             let keep_rgb = ctx.params.rgb.fusion != thermoflow_operators::fusion::Fusion::Off;
-            let ready = if room_level { gather_rooms(surfaced, room_units.clone(), keep_rgb) } else { surfaced };
-            let fresh = ready
+            let rgb = {
+                let (ctx, pool) = (ctx.clone(), pool.clone());
+                move |r: Surfaced| pool.install(|| r.map(|w| process::project_rgb(&ctx, w)))
+            };
+            // A room's scans wait in "Gather room" for each other: an RGB camera that needs no
+            // room projects each scan before (its photo freed as it goes), else after.
+            let projected_rgb = if !room_level {
+                surfaced.map(rgb)
+            } else if ctx.params.rgb.needs_room() {
+                gather_rooms(surfaced, room_units.clone(), keep_rgb).map(rgb)
+            } else {
+                gather_rooms(surfaced.map(rgb), room_units.clone(), keep_rgb)
+            };
+            let fresh = projected_rgb
                 .map({
                     let (ctx, pool) = (ctx.clone(), pool.clone());
-                    move |r| pool.install(|| r.map(|w| process::fuse(&ctx, process::project_tir(&ctx, process::project_rgb(&ctx, w)))))
+                    move |r| pool.install(|| r.map(|w| process::project_tir(&ctx, w)))
+                })
+                // Every scan of a room is projected before any is fused: a view's projection
+                // makes its test of the room, its own points handed over at once.
+                .map({
+                    let (ctx, pool) = (ctx.clone(), pool.clone());
+                    move |r| pool.install(|| r.map(|w| process::fuse(&ctx, w)))
                 })
                 .map({
                     let (ctx, pool) = (ctx.clone(), pool.clone());
@@ -395,24 +413,31 @@ pub fn run_scans(
 }
 
 /// A registered scan with its surface (or why it was skipped).
-type Surfaced = std::result::Result<process::RegisteredScan, crate::output::records::Skipped>;
+type Surfaced = Outcome<process::RegisteredScan>;
+
+/// A scan at some stage, or why it was skipped.
+type Outcome<S> = std::result::Result<S, crate::output::records::Skipped>;
 
 /// Operator "Gather room": holds a room's scans until all of its units arrived (or the input
 /// ends), then attaches the room's surfaces to each of them (see [`process::attach_room`]).
-fn gather_rooms<'scope>(
-    stream: StreamVec<'scope, u64, Surfaced>,
+/// The records are registered scans, or scans already projected into the RGB camera.
+fn gather_rooms<'scope, S>(
+    stream: StreamVec<'scope, u64, Outcome<S>>,
     room_units: Arc<HashMap<String, usize>>,
     keep_rgb: bool,
-) -> StreamVec<'scope, u64, Surfaced> {
+) -> StreamVec<'scope, u64, Outcome<S>>
+where
+    S: std::borrow::BorrowMut<process::RegisteredScan> + 'static,
+{
     stream
         .unary_frontier(Pipeline, "Gather room", move |_cap, _info| {
-            let mut stash: BTreeMap<String, (Capability<u64>, Vec<Surfaced>)> = BTreeMap::new();
+            let mut stash: BTreeMap<String, (Capability<u64>, Vec<Outcome<S>>)> = BTreeMap::new();
             move |(input, frontier), output| {
                 input.for_each_stamp(|cap, data| {
                     if let Some(cap) = cap.retain_least(output.output_index()) {
                         for w in data.flat_map(|d| d.drain(..)) {
                             let room = match &w {
-                                Ok(w) => w.scan.room.clone(),
+                                Ok(w) => w.borrow().scan.room.clone(),
                                 Err(s) => s.room.clone(),
                             };
                             stash.entry(room).or_insert_with(|| (cap.clone(), Vec::new())).1.push(w);

@@ -205,10 +205,15 @@ impl RoomMember {
 /// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
 /// with all records of the rooms this worker holds.
 /// `keep_rgb`: the members keep their photos (the RGB camera fuses the room's views); else each
-/// photo is freed once its own scan is projected.
-pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>, keep_rgb: bool) -> Vec<Result<RegisteredScan, Skipped>> {
+/// photo is freed once its own scan is projected. The records are registered scans, or scans
+/// already projected into an RGB camera that does not need the room (`S`: either).
+pub fn attach_room<S>(works: Vec<Result<S, Skipped>>, keep_rgb: bool) -> Vec<Result<S, Skipped>>
+where
+    S: std::borrow::BorrowMut<RegisteredScan>,
+{
     let mut rooms: std::collections::BTreeMap<String, RoomSurface> = Default::default();
     for w in works.iter().flatten() {
+        let w: &RegisteredScan = w.borrow();
         rooms.entry(w.scan.room.clone()).or_default().members.push(RoomMember {
             scan: w.scan.scan.clone(),
             room_from_lidar: w.room_from_lidar,
@@ -230,7 +235,8 @@ pub fn attach_room(works: Vec<Result<RegisteredScan, Skipped>>, keep_rgb: bool) 
         .into_iter()
         .map(|r| {
             r.map(|mut w| {
-                w.room = rooms.get(&w.scan.room).cloned();
+                let r: &mut RegisteredScan = w.borrow_mut();
+                r.room = rooms.get(&r.scan.room).cloned();
                 w
             })
         })
@@ -385,6 +391,20 @@ macro_rules! extends {
 extends!(RegisteredScan, work, ScanWork);
 extends!(RgbScan, registered, RegisteredScan);
 extends!(ProjectedScan, rgb, RgbScan);
+
+/// A scan projected into its RGB camera before its room is gathered (when that camera does
+/// not need the room) is gathered as its registered scan.
+impl std::borrow::Borrow<RegisteredScan> for RgbScan {
+    fn borrow(&self) -> &RegisteredScan {
+        &self.registered
+    }
+}
+
+impl std::borrow::BorrowMut<RegisteredScan> for RgbScan {
+    fn borrow_mut(&mut self) -> &mut RegisteredScan {
+        &mut self.registered
+    }
+}
 
 /// Stage "Load scan": pose, LiDAR and the images the pipeline uses, validated against the
 /// calibration.
