@@ -204,6 +204,18 @@ impl StageParams {
         self.rgb.needs_room() || self.tir.needs_room()
     }
 
+    /// True when every camera that needs the room reads the other scans only as splat clouds
+    /// (splat occluders, room scope, fusion): then a room member keeps its points only there.
+    pub fn room_in_splats(&self) -> bool {
+        let cams: Vec<&CameraParams> = [&self.rgb, &self.tir].into_iter().filter(|c| c.needs_room()).collect();
+        !cams.is_empty()
+            && cams.iter().all(|c| {
+                c.visibility.occluders == thermoflow_operators::visibility::Occluders::Splat
+                    && c.scope == OccluderScope::Room
+                    && c.fusion != Fusion::Off
+            })
+    }
+
     /// The parameters of one camera.
     pub fn camera(&self, name: CameraName) -> &CameraParams {
         match name {

@@ -297,6 +297,7 @@ pub fn run_scans(
                     move |r| pool.install(|| r.map(|w| process::surface(&ctx, process::register(&ctx, w))))
                 });
             let keep_rgb = ctx.params.rgb.fusion != thermoflow_operators::fusion::Fusion::Off;
+            let in_cloud = ctx.params.room_in_splats();
             let rgb = {
                 let (ctx, pool) = (ctx.clone(), pool.clone());
                 move |r: Surfaced| pool.install(|| r.map(|w| process::project_rgb(&ctx, w)))
@@ -306,9 +307,9 @@ pub fn run_scans(
             let projected_rgb = if !room_level {
                 surfaced.map(rgb)
             } else if ctx.params.rgb.needs_room() {
-                gather_rooms(surfaced, room_units.clone(), keep_rgb).map(rgb)
+                gather_rooms(surfaced, room_units.clone(), keep_rgb, in_cloud).map(rgb)
             } else {
-                gather_rooms(surfaced.map(rgb), room_units.clone(), keep_rgb)
+                gather_rooms(surfaced.map(rgb), room_units.clone(), keep_rgb, in_cloud)
             };
             let fresh = projected_rgb
                 .map({
@@ -425,6 +426,7 @@ fn gather_rooms<'scope, S>(
     stream: StreamVec<'scope, u64, Outcome<S>>,
     room_units: Arc<HashMap<String, usize>>,
     keep_rgb: bool,
+    in_cloud: bool,
 ) -> StreamVec<'scope, u64, Outcome<S>>
 where
     S: std::borrow::BorrowMut<process::RegisteredScan> + 'static,
@@ -453,7 +455,7 @@ where
                     .collect();
                 for room in ready {
                     let (cap, works) = stash.remove(&room).expect("listed above");
-                    output.session(&cap).give_iterator(process::attach_room(works, keep_rgb).into_iter());
+                    output.session(&cap).give_iterator(process::attach_room(works, keep_rgb, in_cloud).into_iter());
                 }
             }
         })

@@ -43,13 +43,19 @@ pub struct RoomSurface {
 struct RoomMember {
     scan: String,
     room_from_lidar: Transform<Room, Lidar>,
+    /// Its points (LiDAR frame, scan order) and their spacing in metres; both empty where its
+    /// splat cloud holds them instead (see [`attach_room`]): read through
+    /// [`RoomMember::points`] and [`RoomMember::spacings`].
     xyz: Vec<[f64; 3]>,
     spacing_rad: f64,
     spacing_m: Vec<f64>,
+    /// The points are in `splats` only.
+    in_cloud: bool,
     /// Runs of its points with their bounds, made when a room or unseen-scope projection first
     /// asks.
     chunks: OnceLock<Chunks>,
-    /// Its points in Morton order for splat occluders, made when first asked.
+    /// Its points in Morton order for splat occluders, made when first asked (or with the
+    /// member, when they are kept only there).
     splats: OnceLock<SplatCloud>,
     mesh: Option<ScanMesh>,
     rgb: Arc<RgbImage>,
@@ -70,8 +76,11 @@ struct RoomMember {
 #[derive(Debug)]
 struct HeldTest<T> {
     own: std::sync::Mutex<Vec<Projected>>,
-    seen: Vec<std::sync::Mutex<Vec<(u32, T)>>>,
+    seen: Vec<std::sync::Mutex<Seen<T>>>,
 }
+
+/// What a view sees of another member's points: index among them, sample.
+type Seen<T> = Vec<(u32, T)>;
 
 impl<T> HeldTest<T> {
     fn of(test: RoomViewTest<T>) -> Self {
@@ -84,7 +93,7 @@ impl<T> HeldTest<T> {
     }
 
     /// What the view sees of part `j` (empty once taken).
-    fn take_seen(&self, j: usize) -> Vec<(u32, T)> {
+    fn take_seen(&self, j: usize) -> Seen<T> {
         self.seen.get(j).map(|m| std::mem::take(&mut *m.lock().unwrap_or_else(|e| e.into_inner()))).unwrap_or_default()
     }
 }
@@ -111,15 +120,16 @@ impl RoomSurface {
         members
             .par_iter()
             .map(|m| {
+                let (xyz, spacing_m) = (m.points(), m.spacings());
                 SurfacePart::outside(
                     fov,
                     frustum.as_ref(),
                     params.max_edge_spacings,
                     (lidar_from_room * m.room_from_lidar).matrix_parts(),
-                    &m.xyz,
-                    &m.spacing_m,
+                    &xyz,
+                    &spacing_m,
                     m.mesh.as_ref(),
-                    Some(m.chunks.get_or_init(|| chunks(&m.xyz, &m.spacing_m, m.mesh.as_ref()))),
+                    Some(m.chunks.get_or_init(|| chunks(&xyz, &spacing_m, m.mesh.as_ref()))),
                 )
             })
             .collect()
@@ -127,18 +137,53 @@ impl RoomSurface {
 }
 
 impl RoomMember {
+    /// Its points, LiDAR frame, in scan order (put back from the splat cloud where only that
+    /// holds them: the same values).
+    fn points(&self) -> std::borrow::Cow<'_, [[f64; 3]]> {
+        match self.splats.get().filter(|_| self.in_cloud) {
+            Some(cloud) => {
+                let mut xyz = vec![[0.0; 3]; cloud.points.len()];
+                for (p, &i) in cloud.points.iter().zip(&cloud.source) {
+                    xyz[i as usize] = *p;
+                }
+                std::borrow::Cow::Owned(xyz)
+            }
+            None => std::borrow::Cow::Borrowed(&self.xyz),
+        }
+    }
+
+    /// Its points' spacing in metres, in scan order (as [`RoomMember::points`]).
+    fn spacings(&self) -> std::borrow::Cow<'_, [f64]> {
+        match self.splats.get().filter(|_| self.in_cloud) {
+            Some(cloud) => {
+                let mut spacing = vec![0.0; cloud.spacing_m.len()];
+                for (s, &i) in cloud.spacing_m.iter().zip(&cloud.source) {
+                    spacing[i as usize] = *s;
+                }
+                std::borrow::Cow::Owned(spacing)
+            }
+            None => std::borrow::Cow::Borrowed(&self.spacing_m),
+        }
+    }
+
+    /// Its splat cloud.
+    fn cloud(&self) -> &SplatCloud {
+        self.splats.get_or_init(|| SplatCloud::of(&self.xyz, &self.spacing_m))
+    }
+
     /// Its points on no triangle of its mesh (none without a mesh: then the surface is its
     /// points): tested, though they occlude nothing.
     fn loose(&self) -> &[u32] {
         self.loose.get_or_init(|| {
             let Some(mesh) = &self.mesh else { return Vec::new() };
-            let mut on = vec![false; self.xyz.len()];
+            let n = self.points().len();
+            let mut on = vec![false; n];
             for &i in mesh.triangles.iter().flatten() {
                 if let Some(o) = on.get_mut(i as usize) {
                     *o = true;
                 }
             }
-            (0..self.xyz.len() as u32).filter(|&i| !on[i as usize]).collect()
+            (0..n as u32).filter(|&i| !on[i as usize]).collect()
         })
     }
 
@@ -170,18 +215,14 @@ impl RoomMember {
         if params.occluders == Occluders::Splat {
             // Discs around every point of the room: no mesh, no runs of triangles.
             let lidar_from_room = self.room_from_lidar.inverse();
-            let splats: Vec<SplatMember> = members
-                .iter()
-                .map(|o| SplatMember {
-                    cloud: o.splats.get_or_init(|| SplatCloud::of(&o.xyz, &o.spacing_m)),
-                    lidar_from_member: lidar_from_room * o.room_from_lidar,
-                })
-                .collect();
-            return splat_room_view(&setup.camera, setup.camera_from_lidar, &self.xyz, self.spacing_rad, &splats, params, |p| {
+            let splats: Vec<SplatMember> =
+                members.iter().map(|o| SplatMember { cloud: o.cloud(), lidar_from_member: lidar_from_room * o.room_from_lidar }).collect();
+            return splat_room_view(&setup.camera, setup.camera_from_lidar, &self.points(), self.spacing_rad, &splats, params, |p| {
                 image.at(sampling, p)
             });
         }
         let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
+        let own = self.points();
         let lidar_from_room = self.room_from_lidar.inverse();
         let frustum = Frustum::of(&setup.camera, pose);
         let parts: Vec<RoomPart> = parts
@@ -189,41 +230,51 @@ impl RoomMember {
             .zip(&members)
             .map(|(part, o)| {
                 let (r, t) = (lidar_from_room * o.room_from_lidar).matrix_parts();
+                let xyz = o.points();
                 let loose = o
                     .loose()
                     .iter()
-                    .map(|&i| (i, thermoflow_operators::frames::apply_parts(&r, &t, o.xyz[i as usize])))
+                    .map(|&i| (i, thermoflow_operators::frames::apply_parts(&r, &t, xyz[i as usize])))
                     .filter(|(_, q)| frustum.as_ref().is_none_or(|f| f.near(q, 0.0)))
                     .collect();
                 RoomPart { part, loose }
             })
             .collect();
-        test_room_view(&setup.camera, pose, &self.xyz, self.spacing_rad, self.mesh.as_ref(), &parts, params, |p| image.at(sampling, p))
+        test_room_view(&setup.camera, pose, &own, self.spacing_rad, self.mesh.as_ref(), &parts, params, |p| image.at(sampling, p))
     }
 }
 
 /// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
 /// with all records of the rooms this worker holds.
 /// `keep_rgb`: the members keep their photos (the RGB camera fuses the room's views); else each
-/// photo is freed once its own scan is projected. The records are registered scans, or scans
-/// already projected into an RGB camera that does not need the room (`S`: either).
-pub fn attach_room<S>(works: Vec<Result<S, Skipped>>, keep_rgb: bool) -> Vec<Result<S, Skipped>>
+/// photo is freed once its own scan is projected. `in_cloud`: the members keep their points
+/// only in their splat clouds ([`crate::config::params::StageParams::room_in_splats`]). The
+/// records are registered scans, or scans already projected into an RGB camera that does not
+/// need the room (`S`: either).
+pub fn attach_room<S>(works: Vec<Result<S, Skipped>>, keep_rgb: bool, in_cloud: bool) -> Vec<Result<S, Skipped>>
 where
     S: std::borrow::BorrowMut<RegisteredScan>,
 {
     let mut rooms: std::collections::BTreeMap<String, RoomSurface> = Default::default();
     for w in works.iter().flatten() {
         let w: &RegisteredScan = w.borrow();
+        let spacing_m: Vec<f64> = w.lidar.xyz.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * w.spacing_rad).collect();
+        let (xyz, spacing_m, splats) = if in_cloud {
+            (Vec::new(), Vec::new(), OnceLock::from(SplatCloud::of(&w.lidar.xyz, &spacing_m)))
+        } else {
+            (w.lidar.xyz.clone(), spacing_m, OnceLock::new())
+        };
         rooms.entry(w.scan.room.clone()).or_default().members.push(RoomMember {
             scan: w.scan.scan.clone(),
             room_from_lidar: w.room_from_lidar,
-            xyz: w.lidar.xyz.clone(),
+            xyz,
             spacing_rad: w.spacing_rad,
+            in_cloud,
             rgb: if keep_rgb { w.rgb.clone() } else { Arc::new(RgbImage { width: 0, height: 0, data: Vec::new() }) },
             tir: w.tir.clone(),
-            spacing_m: w.lidar.xyz.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * w.spacing_rad).collect(),
+            spacing_m,
             chunks: Default::default(),
-            splats: Default::default(),
+            splats,
             mesh: w.mesh.clone(),
             seen_rgb: Default::default(),
             seen_tir: Default::default(),
@@ -285,7 +336,6 @@ pub struct ScanWork {
     tir: Arc<RawImage>,
     /// Constants embedded in a radiometric tir.jpg.
     embedded: Option<crate::input::flir::FlirConstants>,
-    xyz_room: Vec<[f64; 3]>,
     range_m: Vec<f32>,
     spacing_rad: f64,
     /// The scan's cached surface, read by the loader when a projection will need it.
@@ -351,6 +401,15 @@ impl<S: Clone> CameraColumns<S> {
 pub struct RegisteredScan {
     work: ScanWork,
     room_from_lidar: Transform<Room, Lidar>,
+}
+
+impl RegisteredScan {
+    /// Its points in the room frame (made when asked: the writer and the thermal points read
+    /// them once each, and a room's scans wait for each other without them).
+    fn room_points(&self) -> Vec<[f64; 3]> {
+        let (r, t) = self.room_from_lidar.matrix_parts();
+        self.lidar.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect()
+    }
 }
 
 /// A scan after stage "Project RGB": its RGB columns (null ones when the pipeline does not
@@ -469,7 +528,6 @@ pub fn load(ctx: &RunContext, scan: ScanRef, redo: Option<(Recompute, Box<ScanSu
         rgb,
         tir,
         embedded,
-        xyz_room: Vec::new(),
         range_m: Vec::new(),
         spacing_rad: 0.0,
         cached,
@@ -555,8 +613,6 @@ pub fn register(ctx: &RunContext, mut w: ScanWork) -> RegisteredScan {
         None => w.pose.explicit().unwrap_or_else(|| rig.world_from_lidar(w.pose.yaw_rad, w.pose.pitch_rad)),
     };
     let room_from_lidar = room.room_from_world * world_from_lidar;
-    let (r, t) = room_from_lidar.matrix_parts();
-    w.xyz_room = w.lidar.xyz.par_iter().map(|p| thermoflow_operators::frames::apply_parts(&r, &t, *p)).collect();
     // The range is a geometry column: a partial recomputation keeps the stored one.
     if w.redo.is_none() {
         w.range_m = w.lidar.xyz.par_iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() as f32).collect();
@@ -601,7 +657,7 @@ pub fn surface(ctx: &RunContext, mut w: RegisteredScan) -> RegisteredScan {
 /// nearest pixel, or bilinear over the taps on the point's own surface), and found in each
 /// room member with what that member's camera sees of the room.
 trait CameraImage: Sync + Sized {
-    type Value: Copy + Send + Sync;
+    type Value: Copy + Default + Send + Sync;
     fn at(&self, sampling: Sampling, p: &Projected) -> Option<Self::Value>;
     /// The member's image from this camera.
     fn of(m: &RoomMember) -> &Self;
@@ -874,37 +930,69 @@ fn other_views<I: CameraImage>(
         });
     }
     let (cam_rot, cam_trans) = pose;
-    for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
-        // That camera's centre in this scan's LiDAR frame, for the incidence angle.
+    // That camera's centre in this scan's LiDAR frame (for the incidence angle), and the
+    // transform from this scan's LiDAR frame into that scan's.
+    let frames = |m: &RoomMember| {
         let centre = (here.inverse() * m.room_from_lidar).apply(centre_in_lidar);
-        let (r, t) = (m.room_from_lidar.inverse() * here).matrix_parts();
-        let view = |i: usize, c: [f64; 3], s: &I::Value| View {
-            cos_incidence: normals.and_then(|n| cos_incidence(n[i], w.lidar.xyz[i], centre)),
-            distance_m: (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(),
-            key: I::key(s),
-        };
-        if room_occluders {
-            // That camera's test of the room, whose parts are its room's other members in turn;
-            // each point seen mapped into that camera as the test mapped it.
-            let test = m.room_view::<I>(room, setup, &sampled, sampling);
-            let part = room.others(m).iter().position(|o| o.scan == w.scan.scan);
-            for (i, s) in part.map(|j| test.take_seen(j)).into_iter().flatten() {
-                let i = i as usize;
-                if let Some(k) = place.get(i).copied().filter(|k| *k != u32::MAX) {
-                    let q = thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i]);
-                    let c = thermoflow_operators::frames::apply_parts(&cam_rot, &cam_trans, q);
-                    found.push((k, view(i, c, &s), s));
+        (centre, (m.room_from_lidar.inverse() * here).matrix_parts())
+    };
+    let view = |i: usize, c: [f64; 3], s: &I::Value, centre: [f64; 3]| View {
+        cos_incidence: normals.and_then(|n| cos_incidence(n[i], w.lidar.xyz[i], centre)),
+        distance_m: (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt(),
+        key: I::key(s),
+    };
+    if room_occluders {
+        // Each other camera's test of the room, whose parts are its room's other members in
+        // turn: the part that is this scan, handed over. The views go straight into their
+        // place in the flat array (counted, then filled in member order), each point seen
+        // mapped into that camera as the test mapped it.
+        let parts: Vec<(&RoomMember, Seen<I::Value>)> = room
+            .members
+            .iter()
+            .filter(|m| m.scan != w.scan.scan)
+            .map(|m| {
+                let test = m.room_view::<I>(room, setup, &sampled, sampling);
+                let part = room.others(m).iter().position(|o| o.scan == w.scan.scan);
+                (m, part.map(|j| test.take_seen(j)).unwrap_or_default())
+            })
+            .collect();
+        let place_of = |i: u32| place.get(i as usize).copied().filter(|k| *k != u32::MAX);
+        let mut start = vec![0u32; visible.len() + 1];
+        for (_, seen) in &parts {
+            for (i, _) in seen {
+                if let Some(k) = place_of(*i) {
+                    start[k as usize + 1] += 1;
                 }
             }
-            continue;
         }
+        for k in 0..visible.len() {
+            start[k + 1] += start[k];
+        }
+        let mut next: Vec<u32> = start[..visible.len()].to_vec();
+        let unset = (View { cos_incidence: None, distance_m: 0.0, key: 0.0 }, I::Value::default());
+        let mut views = vec![unset; start[visible.len()] as usize];
+        for (m, seen) in parts {
+            let (centre, (r, t)) = frames(m);
+            for (i, s) in seen {
+                let Some(k) = place_of(i) else { continue };
+                let i = i as usize;
+                let q = thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i]);
+                let c = thermoflow_operators::frames::apply_parts(&cam_rot, &cam_trans, q);
+                views[next[k as usize] as usize] = (view(i, c, &s, centre), s);
+                next[k as usize] += 1;
+            }
+        }
+        return OtherViews { start, views };
+    }
+    for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
+        let (centre, (r, t)) = frames(m);
         let queries: Vec<[f64; 3]> =
             visible.par_iter().map(|&i| thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i])).collect();
-        let proj = project_queries(&setup.camera, pose, &m.xyz, m.spacing_rad, m.mesh.as_ref(), &[], &queries, params);
+        let proj = project_queries(&setup.camera, pose, &m.points(), m.spacing_rad, m.mesh.as_ref(), &[], &queries, params);
         let image = I::of(m);
         for (k, p) in proj.iter().enumerate().filter(|(_, p)| p.visibility == Visibility::Visible) {
             let Some(s) = image.at(sampling, p) else { continue };
-            found.push((k as u32, view(visible[k], p.point_in_camera, &s), s));
+            found.push((k as u32, view(visible[k], p.point_in_camera, &s, centre), s));
         }
     }
     OtherViews::of(visible.len(), found)
@@ -1152,7 +1240,7 @@ pub fn thermal_points(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let room = ctx.room_index(&w.scan.room);
     let scan = ctx.campaign.rooms[room as usize].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
     let room_from_lidar = w.room_from_lidar;
-    let points = ThermalPoints::from_scan(&w.temperature_c, &w.lidar.xyz, &w.xyz_room, room_from_lidar.matrix_parts());
+    let points = ThermalPoints::from_scan(&w.temperature_c, &w.lidar.xyz, &w.room_points(), room_from_lidar.matrix_parts());
     let origin = room_from_lidar.apply([0.0, 0.0, 0.0]);
     w.thermal =
         Some(Arc::new(ScanThermal { room, scan: scan as u32, name: w.scan.scan.clone(), origin, spacing_rad: w.spacing_rad, points }));
@@ -1218,7 +1306,8 @@ fn points_columns(w: &ProjectedScan, build: Recompute, geometry: bool) -> Vec<Ar
     };
     let flags = |v: &[bool]| Arc::new(BooleanArray::new(BooleanBuffer::collect_bool(n, |i| v[i]), None)) as ArrayRef;
     if geometry {
-        let coord = |k: usize| Arc::new(Float64Array::from_iter_values(w.xyz_room.iter().map(|p| p[k]))) as ArrayRef;
+        let xyz_room = w.room_points();
+        let coord = |k: usize| Arc::new(Float64Array::from_iter_values(xyz_room.iter().map(|p| p[k]))) as ArrayRef;
         let intensity: ArrayRef = match &w.lidar.intensity {
             Some(v) => Arc::new(Float32Array::from(v.clone())),
             None => Arc::new(Float32Array::new_null(n)),
