@@ -432,6 +432,12 @@ impl DepthBuffer {
         DepthBuffer { width, height, scale, texels: vec![Texel { depth: f32::INFINITY, slack: 0.0, gradient: [0.0; 2] }; n] }
     }
 
+    /// The buffer of a projection without the occlusion test, which reads none (the RGB
+    /// camera of an image-based room allocated and filled a 4.9 MB buffer per view for it).
+    fn unread() -> Self {
+        DepthBuffer { width: 0, height: 0, scale: 1.0, texels: Vec::new() }
+    }
+
     /// Buffer coordinates (pixel centres at +0.5) of an image pixel.
     #[inline]
     fn to_buf(&self, px: Pixel) -> (f64, f64) {
@@ -1335,9 +1341,13 @@ fn fill_staged(
     tested: Option<&[&[Stage]]>,
     params: &VisibilityParams,
 ) -> DepthBuffer {
+    if !params.occlusion {
+        // No test reads it: neither its pixels nor its scale.
+        return DepthBuffer::unread();
+    }
     let fx = camera.intrinsics.fx;
     let mut buffer = DepthBuffer::new(camera, buffer_scale(camera, stage));
-    if params.occlusion {
+    {
         let cull = tested.and_then(|t| Cull::new(&buffer, camera, t, params)).map(|mut c| {
             c.read_by_silhouettes(&buffer, stage, mesh, fx, params);
             for (st, m) in others {
@@ -1618,17 +1628,16 @@ pub fn splat_room_view<T: Send>(
     let seen = staged
         .par_iter()
         .map(|part| {
-            let mut seen: Vec<(u32, T)> = part
-                .iter()
-                .filter_map(|(i, px, pc, _)| {
-                    let p = classify_one(camera, &buffer, &Ok(*px), pc, None, params);
-                    if p.visibility != Visibility::Visible {
-                        return None;
-                    }
-                    keep(&p).map(|t| (*i, t))
-                })
-                .collect();
-            // Kept until the room is done: no spare room.
+            // Room for all (most are seen) rather than growing by copies; kept until the room
+            // is done, so no spare room after.
+            let mut seen: Vec<(u32, T)> = Vec::with_capacity(part.len());
+            seen.extend(part.iter().filter_map(|(i, px, pc, _)| {
+                let p = classify_one(camera, &buffer, &Ok(*px), pc, None, params);
+                if p.visibility != Visibility::Visible {
+                    return None;
+                }
+                keep(&p).map(|t| (*i, t))
+            }));
             seen.shrink_to_fit();
             seen
         })
