@@ -142,6 +142,26 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
     assert!(ev.mrre_deg < 0.7 * e_head.0, "ICP does not improve on the head: {e_head:?} → {}", ev.mrre_deg);
 }
 
+/// Where the head is exact and the angles true, registering costs little: the encoder
+/// registration's poses stay within 0.045° and 1 mm of the truth (25 scans of 15 k points:
+/// 0.031° and 0.7 mm measured, 0.069° before the prior on the corrections' mean, which now
+/// decides their common turn about the yaw axis that the reference scan's view of the ceiling
+/// hardly holds; what is left comes with the head's estimated pitch axis, 0.025° off).
+#[test]
+fn encoder_registration_keeps_exact_poses() {
+    let t = tempfile::tempdir().unwrap();
+    let c = t.path().join("campaign");
+    let cfg = SynthConfig { rooms: 1, seed: 7, poses: 25, points_per_scan: 15_000, ..SynthConfig::default() };
+    write_campaign(&c, &cfg).unwrap();
+    let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-encoders.toml");
+    let out = t.path().join("out");
+    let o = common::run(&c, &out, &["--pipeline", spec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ev = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
+    eprintln!("exact head and angles: trimodal-360-encoders mRRE {:.4}°, mRTE {:.5} m", ev.mrre_deg, ev.mrte_m);
+    assert!(ev.mrre_deg <= 0.045 && ev.mrte_m <= 0.001, "{}° {} m", ev.mrre_deg, ev.mrte_m);
+}
+
 /// Encoder errors of a degree on a head built 4 cm / 2° off (25 scans of 15 k points): pipeline
 /// trimodal-360-encoders estimates the head and each scan's yaw and pitch correction together,
 /// pinned by the scan at yaw 0 / pitch 0, and reports them per scan in run.json. The head's

@@ -10,6 +10,10 @@
 //! angles and the axes, and nothing slides along a plane. The scan recorded at yaw 0, pitch 0
 //! defines the station frame (DESIGN §3) and keeps its angles; it pins the station's free
 //! rotation about the yaw axis. Without such a scan a weak prior on the corrections does.
+//! Where the reference scan sees little but ceiling, its overlaps hold that rotation weakly,
+//! so a last round adds the prior the error model gives on the mean yaw and the mean pitch
+//! correction: independent errors of spread s over n scans have a mean of about s/√n, with s
+//! the corrections' own spread.
 //!
 //! The solve is coarse to fine: the first round pairs points within `max_distance_m` (about
 //! what a degree makes at the scans' ranges, plus the head's error), each later round within
@@ -22,6 +26,13 @@ use crate::registration::{
 };
 use nalgebra::{DMatrix, DVector, Vector3};
 use rayon::prelude::*;
+
+/// Scans besides the reference that the prior on their mean yaw correction needs (their
+/// spread estimates the encoders' error).
+const MIN_COMMON_SCANS: usize = 3;
+/// The smallest spread of the yaw corrections that prior assumes (0.001°): corrections that
+/// agree to less than that are taken to agree to that.
+const MIN_COMMON_SPREAD_RAD: f64 = 1.745_329_251_994_33e-5;
 
 /// Settings of [`register_station`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -297,8 +308,25 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
     let (mut iterations, mut converged) = (0, false);
     let mut probes_of_station: Vec<Probe> = Vec::new();
     const H: f64 = 1e-6;
-    for round in 0..rounds {
-        let dmax = round_distance(p.max_distance_m, p.min_distance_m, round, rounds);
+    // The yaw and the pitch corrections' slots, for the priors on their means (`common`).
+    let angle_slots: [Vec<usize>; 2] = [0, 1].map(|c| slot.iter().flatten().map(|s| s + c).collect());
+    let extra = usize::from(reference.is_some() && angle_slots[0].len() >= MIN_COMMON_SCANS);
+    // Empirical-Bayes priors on the mean yaw and the mean pitch correction, in a last round:
+    // λ (per unit of the mean, in pairs of residual `huber`) from the corrections' own spread.
+    let mut common: [Option<f64>; 2] = [None; 2];
+    for round in 0..rounds + extra {
+        let last = round >= rounds;
+        let dmax = round_distance(p.max_distance_m, p.min_distance_m, round.min(rounds - 1), rounds);
+        if last {
+            let huber = (p.huber_share * dmax).max(p.min_huber_m);
+            for (c, slots) in angle_slots.iter().enumerate() {
+                let nc = slots.len() as f64;
+                let mean = slots.iter().map(|&s| x[s]).sum::<f64>() / nc;
+                let spread = (slots.iter().map(|&s| (x[s] - mean).powi(2)).sum::<f64>() / (nc - 1.0)).sqrt();
+                let sigma_mean = spread.max(MIN_COMMON_SPREAD_RAD) / nc.sqrt();
+                common[c] = Some((huber / sigma_mean).powi(2));
+            }
+        }
         let poses = poses_at(&x);
         if round == 0 {
             let mut among = overlaps(scans, &trees, &poses, dmax, p.partners, &(0..n).collect::<Vec<_>>());
@@ -418,6 +446,19 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
             for k in nh..m {
                 h[(k, k)] += lp;
                 g[k] += lp * x[k];
+            }
+            // ½·λ·(mean correction)²: its gradient λ·mean/n and curvature λ/n² on every slot
+            // of that angle.
+            for (slots, lc) in angle_slots.iter().zip(common) {
+                let Some(lc) = lc else { continue };
+                let nc = slots.len() as f64;
+                let mean = slots.iter().map(|&s| x[s]).sum::<f64>() / nc;
+                for &a in slots {
+                    g[a] += lc * mean / nc;
+                    for &b in slots {
+                        h[(a, b)] += lc / (nc * nc);
+                    }
+                }
             }
             let damping = 1e-9 * h.trace() / m as f64;
             for k in 0..m {
