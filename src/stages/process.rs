@@ -141,13 +141,7 @@ impl RoomMember {
     /// holds them: the same values).
     fn points(&self) -> std::borrow::Cow<'_, [[f64; 3]]> {
         match self.splats.get().filter(|_| self.in_cloud) {
-            Some(cloud) => {
-                let mut xyz = vec![[0.0; 3]; cloud.points.len()];
-                for (p, &i) in cloud.points.iter().zip(&cloud.source) {
-                    xyz[i as usize] = *p;
-                }
-                std::borrow::Cow::Owned(xyz)
-            }
+            Some(cloud) => std::borrow::Cow::Owned(in_scan_order(&cloud.points, &cloud.source)),
             None => std::borrow::Cow::Borrowed(&self.xyz),
         }
     }
@@ -155,14 +149,16 @@ impl RoomMember {
     /// Its points' spacing in metres, in scan order (as [`RoomMember::points`]).
     fn spacings(&self) -> std::borrow::Cow<'_, [f64]> {
         match self.splats.get().filter(|_| self.in_cloud) {
-            Some(cloud) => {
-                let mut spacing = vec![0.0; cloud.spacing_m.len()];
-                for (s, &i) in cloud.spacing_m.iter().zip(&cloud.source) {
-                    spacing[i as usize] = *s;
-                }
-                std::borrow::Cow::Owned(spacing)
-            }
+            Some(cloud) => std::borrow::Cow::Owned(in_scan_order(&cloud.spacing_m, &cloud.source)),
             None => std::borrow::Cow::Borrowed(&self.spacing_m),
+        }
+    }
+
+    /// Its number of points.
+    fn len(&self) -> usize {
+        match self.splats.get().filter(|_| self.in_cloud) {
+            Some(cloud) => cloud.points.len(),
+            None => self.xyz.len(),
         }
     }
 
@@ -176,7 +172,7 @@ impl RoomMember {
     fn loose(&self) -> &[u32] {
         self.loose.get_or_init(|| {
             let Some(mesh) = &self.mesh else { return Vec::new() };
-            let n = self.points().len();
+            let n = self.len();
             let mut on = vec![false; n];
             for &i in mesh.triangles.iter().flatten() {
                 if let Some(o) = on.get_mut(i as usize) {
@@ -242,6 +238,16 @@ impl RoomMember {
             .collect();
         test_room_view(&setup.camera, pose, &own, self.spacing_rad, self.mesh.as_ref(), &parts, params, |p| image.at(sampling, p))
     }
+}
+
+/// Values of a splat cloud (in its Morton order) put back in their scan's order: `source[k]`
+/// is the scan index of the cloud's `k`-th point, and every index occurs once.
+fn in_scan_order<T: Copy + Default>(values: &[T], source: &[u32]) -> Vec<T> {
+    let mut out = vec![T::default(); values.len()];
+    for (v, &i) in values.iter().zip(source) {
+        out[i as usize] = *v;
+    }
+    out
 }
 
 /// Stage "Gather room": attaches to every scan the surfaces of its room's scans. Called once
@@ -1432,4 +1438,24 @@ pub fn write_points(ctx: &RunContext, mut w: ProjectedScan, committer: Option<&c
     summary.times = std::mem::take(&mut w.times);
     summary.thermal = w.thermal.take();
     ScanOutcome::Done(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A room member that keeps its points only in its splat cloud gives back its scan's
+    /// points and spacings bit for bit, in scan order.
+    #[test]
+    fn a_splat_cloud_gives_back_the_scan_order() {
+        let mut rng = thermoflow_operators::rng::XorShift::new(5);
+        let points: Vec<[f64; 3]> = (0..5000).map(|_| [rng.unit() * 8.0 - 4.0, rng.unit() * 6.0 - 3.0, rng.unit() * 3.0]).collect();
+        let spacing: Vec<f64> = points.iter().map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() * 0.002).collect();
+        let cloud = SplatCloud::of(&points, &spacing);
+        assert_ne!(cloud.points, points, "a Morton order that changes nothing tests nothing");
+        let back = in_scan_order(&cloud.points, &cloud.source);
+        assert!(back.iter().zip(&points).all(|(a, b)| a.map(f64::to_bits) == b.map(f64::to_bits)));
+        let back = in_scan_order(&cloud.spacing_m, &cloud.source);
+        assert!(back.iter().zip(&spacing).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
 }
