@@ -168,6 +168,16 @@ fn bench_scan_visibility(c: &mut Criterion) {
             })
         });
     }
+    // The same test with a disc around each point instead of the mesh (`occluders = "splat"`,
+    // the image-based pipeline's surface): mostly the drawing of small discs.
+    let splats = VisibilityParams { occluders: thermoflow_operators::visibility::Occluders::Splat, ..params };
+    let pose = calib.tir.camera_from_lidar.matrix_parts();
+    g.bench_function("occlusion test, TIR 464x348, splat occluders", |b| {
+        b.iter(|| {
+            let out = project_visible(&calib.tir.camera, pose, black_box(&pts), spacing, None, &[], &splats);
+            out.iter().filter(|o| o.visibility == thermoflow_operators::visibility::Visibility::Visible).count()
+        })
+    });
     g.finish();
 }
 
