@@ -466,33 +466,18 @@ impl DepthBuffer {
         let (x0, x1) = (u0.max(0), u1.min(self.width - 1));
         for y in v0.max(0)..=v1.min(self.height - 1) {
             let dy = y as f64 + 0.5 - bv;
-            let dy2 = dy * dy;
             let row = &mut self.texels[(y * self.width + x0) as usize..=(y * self.width + x1) as usize];
-            match behind {
-                // Most discs are one to three texels across with their edges anywhere, so the
-                // tests of the disc and of the depth are chosen by masks, not branches, which
-                // the compiler would otherwise make of them (a random disc took 70 ns, 57 with
-                // masks; 320×240 buffer, radii 0.5–1.8 texels).
-                None => {
-                    for (x, t) in (x0..=x1).zip(row) {
-                        let dx = x as f64 + 0.5 - bu;
-                        let take = (dx * dx + dy2 <= r2) & (texel.depth < t.depth);
-                        let m = u32::from(take).wrapping_neg();
-                        let pick = |new: f32, old: f32| f32::from_bits((new.to_bits() & m) | (old.to_bits() & !m));
-                        *t = Texel {
-                            depth: pick(texel.depth, t.depth),
-                            slack: pick(texel.slack, t.slack),
-                            gradient: [pick(0.0, t.gradient[0]), pick(0.0, t.gradient[1])],
-                        };
-                    }
-                }
-                Some(j) => {
-                    for (x, t) in (x0..=x1).zip(row) {
-                        let dx = x as f64 + 0.5 - bu;
+            for (x, t) in (x0..=x1).zip(row) {
+                let dx = x as f64 + 0.5 - bu;
+                if dx * dx + dy * dy <= r2 {
+                    if let Some(j) = behind {
                         let current = t.depth as f64;
-                        if dx * dx + dy2 <= r2 && !(current.is_finite() && current <= z + j) && texel.depth < t.depth {
-                            *t = texel;
+                        if current.is_finite() && current <= z + j {
+                            continue;
                         }
+                    }
+                    if texel.depth < t.depth {
+                        *t = texel;
                     }
                 }
             }
@@ -1663,69 +1648,6 @@ pub fn splat_room_view<T: Send>(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The disc as the test of every pixel of its bounding box draws it, with branches (the
-    /// writer before the masks).
-    fn splat_per_pixel(b: &mut DepthBuffer, px: Pixel, z: f64, radius: f64, slack: f64, behind: Option<f64>) {
-        let (bu, bv) = b.to_buf(px);
-        let (u0, u1) = (crate::floor_i64(bu - radius), crate::floor_i64(bu + radius));
-        let (v0, v1) = (crate::floor_i64(bv - radius), crate::floor_i64(bv + radius));
-        if u1 < 0 || v1 < 0 || u0 >= b.width || v0 >= b.height {
-            return;
-        }
-        let texel = Texel { depth: z as f32, slack: slack as f32, gradient: [0.0; 2] };
-        for y in v0.max(0)..=v1.min(b.height - 1) {
-            for x in u0.max(0)..=u1.min(b.width - 1) {
-                let (dx, dy) = (x as f64 + 0.5 - bu, y as f64 + 0.5 - bv);
-                let t = &mut b.texels[(y * b.width + x) as usize];
-                if dx * dx + dy * dy <= radius * radius
-                    && !behind.is_some_and(|j| t.depth.is_finite() && t.depth as f64 <= z + j)
-                    && texel.depth < t.depth
-                {
-                    *t = texel;
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn a_splat_writes_the_texels_the_per_pixel_test_does() {
-        // Discs from a tenth of a texel to 12 across, centred anywhere (on texel centres and
-        // edges too, and off the buffer), over each other, with and without the behind rule,
-        // on buffers of 1, 2 and 3 pixels a texel, some texels holding a mesh's gradient.
-        let intrinsics = crate::camera::Intrinsics { width: 40, height: 30, fx: 100.0, fy: 100.0, cx: 20.0, cy: 15.0 };
-        let camera = Camera::new(intrinsics, crate::camera::LensModel::Pinhole).unwrap();
-        let mut rng = crate::rng::XorShift::new(0x5eed);
-        for scale in [1.0, 2.0, 3.0] {
-            let fresh = || {
-                let mut b = DepthBuffer::new(&camera, scale);
-                for (k, t) in b.texels.iter_mut().enumerate().filter(|(k, _)| k % 7 == 0) {
-                    *t = Texel { depth: 3.0 + (k % 5) as f32, slack: 0.02, gradient: [0.1, -0.2] };
-                }
-                b
-            };
-            let (mut a, mut b) = (fresh(), fresh());
-            for k in 0..20_000 {
-                let snap = |v: f64| if k % 3 == 0 { (v * 2.0).round() / 2.0 } else { v };
-                let px = Pixel { u: snap(rng.unit() * 56.0 - 8.0), v: snap(rng.unit() * 46.0 - 8.0) };
-                let radius = if k % 5 == 0 { (rng.unit() * 24.0).round() / 2.0 } else { 0.1 + rng.unit() * 12.0 };
-                let z = 1.0 + rng.unit() * 9.0;
-                let behind = (k % 2 == 0).then(|| rng.unit());
-                a.splat(px, z, radius, 0.01 * z, behind);
-                splat_per_pixel(&mut b, px, z, radius, 0.01 * z, behind);
-                if k % 1000 == 999 {
-                    let same = a.texels.iter().zip(&b.texels).all(|(p, q)| {
-                        [p.depth, p.slack, p.gradient[0], p.gradient[1]].map(f32::to_bits)
-                            == [q.depth, q.slack, q.gradient[0], q.gradient[1]].map(f32::to_bits)
-                    });
-                    assert!(same, "scale {scale}, disc {k}");
-                    if k % 4000 == 3999 {
-                        (a, b) = (fresh(), fresh());
-                    }
-                }
-            }
-        }
-    }
 
     #[test]
     fn the_grazing_cosine_has_its_digits() {
