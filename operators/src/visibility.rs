@@ -1347,22 +1347,20 @@ fn fill_staged(
     }
     let fx = camera.intrinsics.fx;
     let mut buffer = DepthBuffer::new(camera, buffer_scale(camera, stage));
-    {
-        let cull = tested.and_then(|t| Cull::new(&buffer, camera, t, params)).map(|mut c| {
-            c.read_by_silhouettes(&buffer, stage, mesh, fx, params);
-            for (st, m) in others {
-                c.read_by_silhouettes(&buffer, st, *m, fx, params);
-            }
-            c
-        });
-        rasterize(&mut buffer, stage, mesh, true, fx, params, cull.as_ref());
+    let cull = tested.and_then(|t| Cull::new(&buffer, camera, t, params)).map(|mut c| {
+        c.read_by_silhouettes(&buffer, stage, mesh, fx, params);
         for (st, m) in others {
-            rasterize(&mut buffer, st, *m, false, fx, params, cull.as_ref());
+            c.read_by_silhouettes(&buffer, st, *m, fx, params);
         }
-        extend_silhouettes(&mut buffer, stage, mesh, fx, params);
-        for (st, m) in others {
-            extend_silhouettes(&mut buffer, st, *m, fx, params);
-        }
+        c
+    });
+    rasterize(&mut buffer, stage, mesh, true, fx, params, cull.as_ref());
+    for (st, m) in others {
+        rasterize(&mut buffer, st, *m, false, fx, params, cull.as_ref());
+    }
+    extend_silhouettes(&mut buffer, stage, mesh, fx, params);
+    for (st, m) in others {
+        extend_silhouettes(&mut buffer, st, *m, fx, params);
     }
     buffer
 }
