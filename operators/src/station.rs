@@ -27,11 +27,11 @@ use crate::registration::{
 use nalgebra::{DMatrix, DVector, Vector3};
 use rayon::prelude::*;
 
-/// Scans besides the reference that the prior on their mean yaw correction needs (their
-/// spread estimates the encoders' error).
+/// Scans besides the reference that the priors on their mean yaw and mean pitch correction
+/// need (their spread estimates the encoders' error).
 const MIN_COMMON_SCANS: usize = 3;
-/// The smallest spread of the yaw corrections that prior assumes (0.001°): corrections that
-/// agree to less than that are taken to agree to that.
+/// The smallest spread of the corrections those priors assume (0.001°): corrections that agree
+/// to less than that are taken to agree to that.
 const MIN_COMMON_SPREAD_RAD: f64 = 1.745_329_251_994_33e-5;
 
 /// Settings of [`register_station`].
@@ -314,6 +314,7 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
     // Empirical-Bayes priors on the mean yaw and the mean pitch correction, in a last round:
     // λ (per unit of the mean, in pairs of residual `huber`) from the corrections' own spread.
     let mut common: [Option<f64>; 2] = [None; 2];
+    let mean_of = |slots: &[usize], x: &DVector<f64>| slots.iter().map(|&s| x[s]).sum::<f64>() / slots.len() as f64;
     for round in 0..rounds + extra {
         let last = round >= rounds;
         let dmax = round_distance(p.max_distance_m, p.min_distance_m, round.min(rounds - 1), rounds);
@@ -321,7 +322,7 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
             let huber = (p.huber_share * dmax).max(p.min_huber_m);
             for (c, slots) in angle_slots.iter().enumerate() {
                 let nc = slots.len() as f64;
-                let mean = slots.iter().map(|&s| x[s]).sum::<f64>() / nc;
+                let mean = mean_of(slots, &x);
                 let spread = (slots.iter().map(|&s| (x[s] - mean).powi(2)).sum::<f64>() / (nc - 1.0)).sqrt();
                 let sigma_mean = spread.max(MIN_COMMON_SPREAD_RAD) / nc.sqrt();
                 common[c] = Some((huber / sigma_mean).powi(2));
@@ -452,7 +453,7 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
             for (slots, lc) in angle_slots.iter().zip(common) {
                 let Some(lc) = lc else { continue };
                 let nc = slots.len() as f64;
-                let mean = slots.iter().map(|&s| x[s]).sum::<f64>() / nc;
+                let mean = mean_of(slots, &x);
                 for &a in slots {
                     g[a] += lc * mean / nc;
                     for &b in slots {
