@@ -111,9 +111,15 @@ impl Grid {
         Grid { members: sorted, start, cols, rows, u0, v0, per_cell }
     }
 
+    /// The cell of `(u, v)`, as column and row (a member's own lies in the grid).
+    #[inline]
+    fn cell_of(&self, u: f64, v: f64) -> (i64, i64) {
+        (((u - self.u0) * self.per_cell) as i64, ((v - self.v0) * self.per_cell) as i64)
+    }
+
     /// Per row of the neighbourhood of `(u, v)`, the range of cells it spans.
     fn rows_around(&self, u: f64, v: f64) -> impl Iterator<Item = (usize, usize)> + '_ {
-        let (c, r) = (((u - self.u0) * self.per_cell) as i64, ((v - self.v0) * self.per_cell) as i64);
+        let (c, r) = self.cell_of(u, v);
         let (ca, cb) = ((c - 2).max(0) as usize, (c + 2).min(self.cols as i64 - 1) as usize);
         ((r - 2).max(0)..=(r + 2).min(self.rows as i64 - 1)).map(move |rr| (rr as usize * self.cols + ca, rr as usize * self.cols + cb))
     }
@@ -122,6 +128,29 @@ impl Grid {
     fn around(&self, u: f64, v: f64) -> impl Iterator<Item = usize> + '_ {
         self.rows_around(u, v).flat_map(|(a, b)| self.start[a] as usize..self.start[b + 1] as usize)
     }
+}
+
+/// Per cell of a `cols` × `rows` grid, the least depth, least temperature and greatest
+/// temperature of `cells` over the five by five cells around it (clipped to the grid): a row
+/// pass, then a column pass.
+fn neighbourhood(cells: &[(f64, f64, f64)], cols: usize, rows: usize) -> Vec<(f64, f64, f64)> {
+    let join = |a: (f64, f64, f64), b: &(f64, f64, f64)| (a.0.min(b.0), a.1.min(b.1), a.2.max(b.2));
+    let empty = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let window = |k: usize, n: usize| k.saturating_sub(2)..(k + 3).min(n);
+    let mut by_row = vec![empty; cols * rows];
+    for r in 0..rows {
+        let row = &cells[r * cols..(r + 1) * cols];
+        for c in 0..cols {
+            by_row[r * cols + c] = row[window(c, cols)].iter().fold(empty, join);
+        }
+    }
+    let mut out = vec![empty; cols * rows];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[r * cols + c] = window(r, rows).map(|rr| &by_row[rr * cols + c]).fold(empty, join);
+        }
+    }
+    out
 }
 
 /// Per point, true where its temperature is taken to be a nearer surface's (see the module).
@@ -163,14 +192,19 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
                 .fold((f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY), |(d, lo, hi), x| (d.min(x.d), lo.min(x.t), hi.max(x.t)))
         })
         .collect();
-    let any_cell =
-        |x: &Member, test: &dyn Fn(&(f64, f64, f64)) -> bool| grid.rows_around(x.u, x.v).any(|(a, b)| cells[a..=b].iter().any(test));
+    // The same over each cell's neighbourhood (the five by five cells around it, clipped to the
+    // grid), so that a member's test of its neighbourhood is one lookup, not 25.
+    let around = neighbourhood(&cells, grid.cols, grid.rows);
+    let around_of = |x: &Member| {
+        let (c, r) = grid.cell_of(x.u, x.v);
+        &around[r as usize * grid.cols + c as usize]
+    };
     // Which members (in grid order) have a nearer surface's point beside them.
     let beside: Vec<bool> = m
         .iter()
         .map(|x| {
             let below = x.d - tolerance(x.d);
-            any_cell(x, &|c| c.0 < below) && grid.around(x.u, x.v).any(|j| m[j].d < below && e2(x, &m[j]) <= occ2)
+            around_of(x).0 < below && grid.around(x.u, x.v).any(|j| m[j].d < below && e2(x, &m[j]) <= occ2)
         })
         .collect();
     // A flagged point's temperature is more than half the contrast from its own surface's
@@ -179,7 +213,8 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
     let half = 0.5 * params.contrast_k;
     let (mut nearer, mut own) = (Vec::new(), Vec::new());
     for (k, x) in m.iter().enumerate() {
-        if !beside[k] || !any_cell(x, &|c| c.1 < x.t - half || c.2 > x.t + half) {
+        let (_, lo, hi) = *around_of(x);
+        if !beside[k] || !(lo < x.t - half || hi > x.t + half) {
             continue;
         }
         let tol = tolerance(x.d);
@@ -273,6 +308,38 @@ mod tests {
         let flags2 = borrowed(&px2, &depth2, &temp2, &p);
         assert!(order.iter().enumerate().all(|(k, &i)| flags2[k] == flags[i]));
         assert!(flags.iter().any(|f| *f));
+    }
+
+    #[test]
+    fn a_cells_neighbourhood_is_the_five_by_five_cells_around_it() {
+        // Grids narrower and wider than the window, empty cells among them: each cell's
+        // neighbourhood equals the fold over the 5 × 5 cells around it, clipped to the grid.
+        let mut rng = XorShift::new(8);
+        for (cols, rows) in [(1, 1), (1, 7), (3, 2), (6, 9), (17, 5)] {
+            let cells: Vec<(f64, f64, f64)> = (0..cols * rows)
+                .map(|_| {
+                    if rng.unit() < 0.3 {
+                        (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY)
+                    } else {
+                        let (a, b) = (rng.unit() * 40.0, rng.unit() * 40.0);
+                        (rng.unit() * 10.0, a.min(b), a.max(b))
+                    }
+                })
+                .collect();
+            let around = neighbourhood(&cells, cols, rows);
+            for r in 0..rows as i64 {
+                for c in 0..cols as i64 {
+                    let mut want = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+                    for rr in (r - 2).max(0)..=(r + 2).min(rows as i64 - 1) {
+                        for cc in (c - 2).max(0)..=(c + 2).min(cols as i64 - 1) {
+                            let x = cells[rr as usize * cols + cc as usize];
+                            want = (want.0.min(x.0), want.1.min(x.1), want.2.max(x.2));
+                        }
+                    }
+                    assert_eq!(around[r as usize * cols + c as usize], want, "{cols}×{rows} at ({c}, {r})");
+                }
+            }
+        }
     }
 
     #[test]
