@@ -1318,8 +1318,22 @@ fn fill_buffer(
 }
 
 /// The depth buffer's pixel size in image pixels: half the scan's median point spacing in the
-/// image (`stage`: its own points projected), at least one.
-fn buffer_scale(camera: &Camera, stage: &[Stage]) -> f64 {
+/// image (`stage`: its own points projected), at least one; rounded down to whole image
+/// pixels for a mesh. Splats are not: a disc of `splat_scale` = 0.8 spacings then has a radius
+/// of 1.6 buffer pixels at the median spacing, where whole pixels gave 1.6–3.2 (half spacings
+/// of 1–2 image pixels), and an image-based room's views draw four or five discs over each
+/// surface (docs/image-based.md, "Throughput").
+fn buffer_scale(camera: &Camera, stage: &[Stage], params: &VisibilityParams) -> f64 {
+    let half = half_spacing_px(camera, stage);
+    match params.occluders {
+        Occluders::Splat => half.max(1.0),
+        _ => half.floor().max(1.0),
+    }
+}
+
+/// Half the median spacing in the image of `stage`'s points that fall inside it, pixels (1
+/// where none does).
+fn half_spacing_px(camera: &Camera, stage: &[Stage]) -> f64 {
     let fx = camera.intrinsics.fx;
     let mut spacing_px: Vec<f64> =
         stage.iter().filter_map(|(px, pc, s)| px.ok().filter(|p| camera.contains(*p)).map(|_| fx * s / pc[2])).collect();
@@ -1328,7 +1342,7 @@ fn buffer_scale(camera: &Camera, stage: &[Stage]) -> f64 {
     }
     let mid = spacing_px.len() / 2;
     let (_, m, _) = spacing_px.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-    (*m / 2.0).floor().max(1.0)
+    *m / 2.0
 }
 
 /// [`fill_buffer`] of surfaces already projected; `tested`: every set of points that will be
@@ -1346,7 +1360,7 @@ fn fill_staged(
         return DepthBuffer::unread();
     }
     let fx = camera.intrinsics.fx;
-    let mut buffer = DepthBuffer::new(camera, buffer_scale(camera, stage));
+    let mut buffer = DepthBuffer::new(camera, buffer_scale(camera, stage, params));
     let cull = tested.and_then(|t| Cull::new(&buffer, camera, t, params)).map(|mut c| {
         c.read_by_silhouettes(&buffer, stage, mesh, fx, params);
         for (st, m) in others {
@@ -1570,7 +1584,7 @@ pub fn splat_room_view<T: Send>(
 ) -> RoomViewTest<T> {
     let (rot, trans) = camera_from_lidar.matrix_parts();
     let stage = own_stage(camera, &rot, &trans, points_in_lidar, angular_spacing_rad);
-    let scale = buffer_scale(camera, &stage);
+    let scale = buffer_scale(camera, &stage, params);
     let fx = camera.intrinsics.fx;
     let disc = |pc: &[f64; 3], s: f64| (params.splat_scale * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
     let (w, h) = (camera.intrinsics.width as f64, camera.intrinsics.height as f64);
