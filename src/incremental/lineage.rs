@@ -194,7 +194,7 @@ mod keys {
     use thermoflow_operators::fusion::Fusion;
     use thermoflow_operators::rig::RigAxes;
     use thermoflow_operators::selection::SelectionParams;
-    use thermoflow_operators::visibility::VisibilityParams;
+    use thermoflow_operators::visibility::{Occluders, VisibilityParams};
 
     /// A scan's recorded angles (pose.toml).
     #[derive(Serialize)]
@@ -278,6 +278,12 @@ mod keys {
         /// Left out when off, so that the keys of pipelines without it stay as they were.
         #[serde(skip_serializing_if = "std::ops::Not::not")]
         pub trust_observations: bool,
+        /// With splat occluders, the rule of the depth buffer's pixel: "half_spacing" (half the
+        /// median point spacing, unrounded) since the splat buffers stopped rounding it down to
+        /// whole image pixels, so that splat outputs of earlier builds are recomputed. Left out
+        /// for a mesh (whose rule did not change) and without the occlusion test.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub splat_buffer: Option<&'static str>,
     }
 
     impl<'a> CameraOperators<'a> {
@@ -289,6 +295,7 @@ mod keys {
                 fusion: c.fusion,
                 mesh_max_edge_spacings,
                 trust_observations: c.trust_observations,
+                splat_buffer: (c.visibility.occlusion && c.visibility.occluders == Occluders::Splat).then_some("half_spacing"),
             }
         }
     }
@@ -737,6 +744,21 @@ atm_x = 1.9
         let p = StageParams::default();
         let ops = serde_json::to_string(&keys::ElementOperators::of(&p)).unwrap();
         assert!(ops.starts_with(r#"{"selection":{"hot_delta_k":"#), "{ops}");
+    }
+
+    /// Only a projection with splat occluders names the splat buffer's rule, so a mesh
+    /// pipeline's keys stay as they were and a splat pipeline's earlier outputs recompute.
+    #[test]
+    fn only_splat_projections_name_the_splat_buffer() {
+        let p = StageParams::default();
+        let mesh = serde_json::to_string(&keys::CameraOperators::of(&p.tir, None)).unwrap();
+        assert!(!mesh.contains("splat_buffer"), "{mesh}");
+        let mut splat = p.tir;
+        splat.visibility.occluders = Occluders::Splat;
+        let with = serde_json::to_string(&keys::CameraOperators::of(&splat, None)).unwrap();
+        assert!(with.ends_with(r#","splat_buffer":"half_spacing"}"#), "{with}");
+        splat.visibility.occlusion = false;
+        assert!(!serde_json::to_string(&keys::CameraOperators::of(&splat, None)).unwrap().contains("splat_buffer"));
     }
 
     /// The keys of a fixed campaign under the default pipeline. A change here means every
