@@ -5,6 +5,16 @@
 mod common;
 use thermoflow_datasets::synth::{write_campaign, SynthConfig};
 
+/// Runs `pipeline` (a file of `pipelines/`; the default pipeline when None) on `campaign` into
+/// `out`, and evaluates the output against the campaign's truth.
+fn run_and_evaluate(campaign: &std::path::Path, out: &std::path::Path, pipeline: Option<&str>) -> thermoflow::tools::eval::EvalReport {
+    let spec = pipeline.map(|p| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines").join(p).display().to_string());
+    let args: Vec<&str> = spec.iter().flat_map(|s| ["--pipeline", s.as_str()]).collect();
+    let o = common::run(campaign, out, &args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    thermoflow::tools::eval::evaluate(out, campaign).unwrap()
+}
+
 fn pose_errors(head_offset_m: f64, head_tilt_deg: f64) -> thermoflow::tools::eval::EvalReport {
     let t = tempfile::tempdir().unwrap();
     let c = t.path().join("campaign");
@@ -13,10 +23,7 @@ fn pose_errors(head_offset_m: f64, head_tilt_deg: f64) -> thermoflow::tools::eva
     write_campaign(&c, &cfg).unwrap();
     let rig = std::fs::read_to_string(c.join("ground_truth/rig.toml")).unwrap();
     assert!(rig.contains("yaw_axis_point_m"));
-    let out = t.path().join("out");
-    let o = common::run(&c, &out, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    thermoflow::tools::eval::evaluate(&out, &c).unwrap()
+    run_and_evaluate(&c, &t.path().join("out"), None)
 }
 
 /// Seed 51, 12 scans of 40 k points, the head built 3 cm / 1.5° off, with the given angle
@@ -78,18 +85,11 @@ fn head_self_calibration_recovers_the_head_as_built() {
         before[0], dirs[0], before_l[0], lines[0], before[1], dirs[1], before_l[1], lines[1], report.rms_before_m, report.rms_after_m, report.pairs
     );
     // The pipeline stage does the same within a run, calibration.toml untouched.
-    let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-selfcal.toml");
-    let staged = t.path().join("staged");
-    let o = common::run(&c, &staged, &["--pipeline", spec.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ev = thermoflow::tools::eval::evaluate(&staged, &c).unwrap();
+    let ev = run_and_evaluate(&c, &t.path().join("staged"), Some("trimodal-360-selfcal.toml"));
     eprintln!("trimodal-360-selfcal: mRRE {:.4}°, mRTE {:.4} m, OR(0.05) {:.3}", ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]);
     assert!(ev.mrre_deg <= 0.2 && ev.mrte_m <= 0.01, "{} {}", ev.mrre_deg, ev.mrte_m);
     report.write(&c.join("calibration.toml")).unwrap();
-    let out = t.path().join("out");
-    let o = common::run(&c, &out, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ev = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
+    let ev = run_and_evaluate(&c, &t.path().join("out"), None);
     eprintln!(
         "registered with the estimated head: mRRE {:.4}°, mRTE {:.4} m, OR(0.05) {:.3}",
         ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]
@@ -129,11 +129,7 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
         st.angles.iter().map(|(y, p)| (room.room_from_world * rig.world_from_lidar(*y, *p)).to_row_major()).collect();
     let e_head = mean_error(&head);
     // The pipeline stage end to end.
-    let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-icp.toml");
-    let out = t.path().join("out");
-    let o = common::run(&c, &out, &["--pipeline", spec.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ev = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
+    let ev = run_and_evaluate(&c, &t.path().join("out"), Some("trimodal-360-icp.toml"));
     eprintln!(
         "encoder errors 0.2°: self-calibrated head mRRE {:.4}°, mRTE {:.4} m; trimodal-360-icp (head + ICP) {:.4}°, {:.4} m, OR(0.05) {:.3}",
         e_head.0, e_head.1, ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]
@@ -153,11 +149,7 @@ fn encoder_registration_keeps_exact_poses() {
     let c = t.path().join("campaign");
     let cfg = SynthConfig { rooms: 1, seed: 7, poses: 25, points_per_scan: 15_000, ..SynthConfig::default() };
     write_campaign(&c, &cfg).unwrap();
-    let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-encoders.toml");
-    let out = t.path().join("out");
-    let o = common::run(&c, &out, &["--pipeline", spec.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ev = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
+    let ev = run_and_evaluate(&c, &t.path().join("out"), Some("trimodal-360-encoders.toml"));
     eprintln!("exact head and angles: trimodal-360-encoders mRRE {:.4}°, mRTE {:.5} m", ev.mrre_deg, ev.mrte_m);
     assert!(ev.mrre_deg <= 0.045 && ev.mrte_m <= 0.001, "{}° {} m", ev.mrre_deg, ev.mrte_m);
 }
@@ -183,15 +175,9 @@ fn encoder_registration_recovers_degree_errors() {
         ..SynthConfig::default()
     };
     write_campaign(&c, &cfg).unwrap();
-    let design = t.path().join("design");
-    let o = common::run(&c, &design, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let before = thermoflow::tools::eval::evaluate(&design, &c).unwrap();
-    let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/trimodal-360-encoders.toml");
+    let before = run_and_evaluate(&c, &t.path().join("design"), None);
     let out = t.path().join("out");
-    let o = common::run(&c, &out, &["--pipeline", spec.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ev = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
+    let ev = run_and_evaluate(&c, &out, Some("trimodal-360-encoders.toml"));
     eprintln!(
         "encoder errors 1°, head 4 cm / 2°: design poses mRRE {:.3}°, mRTE {:.4} m; trimodal-360-encoders {:.4}°, {:.4} m, OR(0.05) {:.3}",
         before.mrre_deg, before.mrte_m, ev.mrre_deg, ev.mrte_m, ev.overlap_ratio["0.05"]
