@@ -111,10 +111,32 @@ pub struct ElementMetrics {
     pub false_positives: Vec<ElementRow>,
     /// True elements without a match.
     pub missed: Vec<ElementRow>,
+    /// The matched pairs, largest centroid error first.
+    pub matches: Vec<ElementMatch>,
+}
+
+/// A detection and the true element it matched.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ElementMatch {
+    /// Room.
+    pub room: String,
+    /// "hot" or "cold".
+    pub kind: String,
+    /// The detection's number within the room (the `elements` table's `element`).
+    pub detected: u32,
+    /// The true element's number (`ground_truth/elements.csv`).
+    pub truth: u32,
+    /// Detected minus true centroid, room frame, metres.
+    pub offset_m: [f64; 3],
+    /// Its length, metres.
+    pub distance_m: f64,
 }
 
 /// Match distance of the element metrics (docs/campaign-format.md), metres.
 pub const ELEMENT_MATCH_M: f64 = 0.5;
+
+/// Matched elements the text report lists, largest centroid error first (`--json` has all).
+pub const LARGEST_ERRORS_SHOWN: usize = 3;
 
 /// An element as a table or the ground truth lists it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -187,14 +209,26 @@ pub fn match_elements(detected: &[ElementRow], truth: &[ElementRow]) -> ElementM
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
     let (mut used_d, mut used_t) = (vec![false; detected.len()], vec![false; truth.len()]);
     let (mut matched, mut sq) = (0u64, 0.0);
+    let mut matches = Vec::new();
     for (e, i, j) in pairs {
         if !used_d[i] && !used_t[j] {
             used_d[i] = true;
             used_t[j] = true;
             matched += 1;
             sq += e * e;
+            let (d, t) = (&detected[i], &truth[j]);
+            matches.push(ElementMatch {
+                room: d.room.clone(),
+                kind: d.kind.clone(),
+                detected: d.element,
+                truth: t.element,
+                offset_m: [0, 1, 2].map(|k| d.centroid[k] - t.centroid[k]),
+                distance_m: e,
+            });
         }
     }
+    // Largest error first; ties in the order the pairs were taken.
+    matches.sort_by(|a, b| b.distance_m.total_cmp(&a.distance_m));
     let ratio = |a: u64, b: usize| if b == 0 { 1.0 } else { a as f64 / b as f64 };
     ElementMetrics {
         detected: detected.len() as u64,
@@ -205,6 +239,7 @@ pub fn match_elements(detected: &[ElementRow], truth: &[ElementRow]) -> ElementM
         centroid_rmse_m: if matched == 0 { 0.0 } else { (sq / matched as f64).sqrt() },
         false_positives: detected.iter().zip(&used_d).filter(|(_, u)| !**u).map(|(d, _)| d.clone()).collect(),
         missed: truth.iter().zip(&used_t).filter(|(_, u)| !**u).map(|(t, _)| t.clone()).collect(),
+        matches,
     }
 }
 
@@ -446,6 +481,13 @@ impl EvalReport {
             "\n  elements        precision {:.3}, recall {:.3}, centroid RMSE {:.3} m ({} detected, {} true, {} matched)",
             e.precision, e.recall, e.centroid_rmse_m, e.detected, e.truth, e.matched
         );
+        for m in e.matches.iter().take(LARGEST_ERRORS_SHOWN) {
+            let o = m.offset_m;
+            s += &format!(
+                "\n    off by {:.3} m  {} {} element {} (true {}): ({:+.3}, {:+.3}, {:+.3})",
+                m.distance_m, m.room, m.kind, m.detected, m.truth, o[0], o[1], o[2]
+            );
+        }
         for (what, rows) in [("false positive", &e.false_positives), ("missed        ", &e.missed)] {
             for r in rows {
                 let c = r.centroid;
@@ -453,5 +495,46 @@ impl EvalReport {
             }
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(room: &str, element: u32, kind: &str, c: [f64; 3]) -> ElementRow {
+        ElementRow { room: room.into(), element, kind: kind.into(), centroid: c }
+    }
+
+    #[test]
+    fn matches_are_one_to_one_by_room_and_kind_and_listed_worst_first() {
+        let truth = [
+            row("r0", 0, "hot", [0.0, 0.0, 2.8]),
+            row("r0", 1, "cold", [2.0, 0.0, 2.8]),
+            row("r1", 0, "hot", [0.0, 0.0, 2.8]),
+            row("r1", 1, "hot", [5.0, 5.0, 2.8]),
+        ];
+        let detected = [
+            // r0's hot element, 3 cm off; a cold detection 10 cm from r0's cold element.
+            row("r0", 0, "hot", [0.03, 0.0, 2.8]),
+            row("r0", 1, "cold", [2.0, 0.1, 2.8]),
+            // Near r0's hot element but in r1: matches r1's element 0, 1 cm off.
+            row("r1", 0, "hot", [0.0, -0.01, 2.8]),
+            // A second detection beside r1's element 0: that one is taken (false positive).
+            row("r1", 1, "hot", [0.0, 0.2, 2.8]),
+            // The wrong kind beside r1's element 1: no match.
+            row("r1", 2, "cold", [5.0, 5.0, 2.8]),
+        ];
+        let m = match_elements(&detected, &truth);
+        assert_eq!((m.detected, m.truth, m.matched), (5, 4, 3));
+        let order: Vec<(&str, u32, u32)> = m.matches.iter().map(|x| (x.room.as_str(), x.detected, x.truth)).collect();
+        assert_eq!(order, [("r0", 1, 1), ("r0", 0, 0), ("r1", 0, 0)]);
+        let worst = &m.matches[0];
+        assert!((worst.distance_m - 0.1).abs() < 1e-12 && (worst.offset_m[1] - 0.1).abs() < 1e-12, "{worst:?}");
+        assert_eq!(m.matches[2].offset_m.map(|v| (v * 1e3).round()), [0.0, -10.0, 0.0]);
+        let rmse = ((0.1f64.powi(2) + 0.03f64.powi(2) + 0.01f64.powi(2)) / 3.0).sqrt();
+        assert!((m.centroid_rmse_m - rmse).abs() < 1e-12);
+        assert_eq!(m.false_positives.iter().map(|r| (r.room.as_str(), r.element)).collect::<Vec<_>>(), [("r1", 1), ("r1", 2)]);
+        assert_eq!(m.missed.iter().map(|r| (r.room.as_str(), r.element)).collect::<Vec<_>>(), [("r1", 1)]);
     }
 }
