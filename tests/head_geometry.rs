@@ -138,20 +138,24 @@ fn icp_refinement_absorbs_angle_encoder_errors() {
     assert!(ev.mrre_deg < 0.7 * e_head.0, "ICP does not improve on the head: {e_head:?} → {}", ev.mrre_deg);
 }
 
-/// Where the head is exact and the angles true, registering costs little: the encoder
-/// registration's poses stay within 0.045° and 1 mm of the truth (25 scans of 15 k points:
-/// 0.031° and 0.7 mm measured, 0.069° before the prior on the corrections' mean, which now
-/// decides their common turn about the yaw axis that the reference scan's view of the ceiling
-/// hardly holds; what is left comes with the head's estimated pitch axis, 0.025° off).
+/// Where the head is exact and the angles true, registering costs nothing: the head estimated
+/// from the scans fits them no better than the design, so the design head is kept (run.json
+/// says so) and the poses stay within 0.02° and 1 mm of the truth, the registration issue's
+/// figures (25 scans of 15 k points; with the estimated head kept they were 0.031° and 0.7 mm,
+/// the estimated pitch axis's own error).
 #[test]
 fn encoder_registration_keeps_exact_poses() {
     let t = tempfile::tempdir().unwrap();
     let c = t.path().join("campaign");
     let cfg = SynthConfig { rooms: 1, seed: 7, poses: 25, points_per_scan: 15_000, ..SynthConfig::default() };
     write_campaign(&c, &cfg).unwrap();
-    let ev = run_and_evaluate(&c, &t.path().join("out"), Some("trimodal-360-encoders.toml"));
+    let out = t.path().join("out");
+    let ev = run_and_evaluate(&c, &out, Some("trimodal-360-encoders.toml"));
     eprintln!("exact head and angles: trimodal-360-encoders mRRE {:.4}°, mRTE {:.5} m", ev.mrre_deg, ev.mrte_m);
-    assert!(ev.mrre_deg <= 0.045 && ev.mrte_m <= 0.001, "{}° {} m", ev.mrre_deg, ev.mrte_m);
+    assert!(ev.mrre_deg <= 0.02 && ev.mrte_m <= 0.001, "{}° {} m", ev.mrre_deg, ev.mrte_m);
+    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["registration"][0]["head_estimated"], false, "{}", run["registration"][0]);
+    assert_eq!(run["registration"][0]["head_tilt_deg"], serde_json::json!([0.0, 0.0]));
 }
 
 /// Encoder errors of a degree on a head built 4 cm / 2° off (25 scans of 15 k points): pipeline
@@ -186,6 +190,8 @@ fn encoder_registration_recovers_degree_errors() {
     assert!(ev.mrre_deg <= 0.45 && ev.mrte_m <= 0.005, "{}° {} m", ev.mrre_deg, ev.mrte_m);
     let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     let reg = &run["registration"][0];
+    // A head 2° off is estimated, not replaced by the design.
+    assert_eq!(reg["head_estimated"], true, "{reg}");
     let scans = reg["scans"].as_array().unwrap();
     assert_eq!(scans.len(), 25);
     assert_eq!(scans.iter().filter(|s| s["reference"] == true).count(), 1);

@@ -266,6 +266,19 @@ fn dot6(a: &[f64; 6], b: &[f64; 6]) -> f64 {
 /// pitch corrections, from the scans' points and normals (LiDAR frame), their recorded angles
 /// (radians) and the design axes. None with fewer than 2 scans or too few pairs.
 pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &HeadAxes, p: &StationParams) -> Option<StationFit> {
+    register_station_from(scans, angles, design, p, None)
+}
+
+/// [`register_station`] with the encoder corrections starting at `start` (radians, one per scan;
+/// the reference scan's is ignored) instead of zero: another solve's corrections, refined with
+/// other settings (the priors still hold the corrections themselves, not what is added to them).
+pub fn register_station_from(
+    scans: &[ScanSurface],
+    angles: &[(f64, f64)],
+    design: &HeadAxes,
+    p: &StationParams,
+    start: Option<&[(f64, f64)]>,
+) -> Option<StationFit> {
     let n = scans.len();
     if n < 2 || angles.len() != n || n > usize::from(u16::MAX) {
         return None;
@@ -303,6 +316,13 @@ pub fn register_station(scans: &[ScanSurface], angles: &[(f64, f64)], design: &H
     };
     let trees = scan_trees(scans);
     let mut x = DVector::<f64>::zeros(m);
+    if let Some(start) = start.filter(|s| s.len() == n) {
+        for (k, s) in slot.iter().enumerate() {
+            if let Some(s) = *s {
+                (x[s], x[s + 1]) = start[k];
+            }
+        }
+    }
     let rounds = p.rounds.max(1);
     let (mut rms_before, mut pairs) = (None, Vec::new());
     let (mut iterations, mut converged) = (0, false);

@@ -231,6 +231,18 @@ mod keys {
         pub encoder_corrections: bool,
         /// Hash of every scan's LiDAR file and pose, in scan order.
         pub scans: &'a str,
+        /// With the head and the encoder corrections estimated together, the rule that keeps
+        /// the design head where the estimate fits no better ("rms_1pct", docs/registration.md),
+        /// so that such registrations of earlier builds are redone. Left out elsewhere.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pub design_test: Option<&'static str>,
+    }
+
+    impl RoomRegistration<'_> {
+        /// The design test's rule for a registration that estimates these.
+        pub fn design_test(head_self_calibrated: bool, encoder_corrections: bool) -> Option<&'static str> {
+            (head_self_calibrated && encoder_corrections).then_some("rms_1pct")
+        }
     }
 
     /// One camera of calibration.toml.
@@ -386,6 +398,7 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
                 refined_by_icp: params.register_icp,
                 encoder_corrections: params.register_encoders,
                 scans: &all(&|i| format!("{} {}", i.lidar, i.pose)),
+                design_test: keys::RoomRegistration::design_test(params.register_head, params.register_encoders),
             })
         } else {
             key_hash(&keys::Rig::of(&cal.rig))
@@ -759,6 +772,27 @@ atm_x = 1.9
         assert!(with.ends_with(r#","splat_buffer":"half_spacing"}"#), "{with}");
         splat.visibility.occlusion = false;
         assert!(!serde_json::to_string(&keys::CameraOperators::of(&splat, None)).unwrap().contains("splat_buffer"));
+    }
+
+    /// Only a registration that estimates the head and the encoder corrections together names
+    /// the design test, so the other pipelines' keys stay as they were.
+    #[test]
+    fn only_encoder_registrations_with_a_head_name_the_design_test() {
+        let key = |head: bool, icp: bool, encoders: bool| {
+            let r = keys::RoomRegistration {
+                design: keys::Rig { yaw_axis: [0.0; 3], yaw_axis_point_m: [0.0; 3], pitch_axis: [0.0; 3], pitch_axis_point_m: [0.0; 3] },
+                head_self_calibrated: head,
+                refined_by_icp: icp,
+                encoder_corrections: encoders,
+                scans: "h",
+                design_test: keys::RoomRegistration::design_test(head, encoders),
+            };
+            serde_json::to_string(&r).unwrap()
+        };
+        assert!(key(true, false, true).ends_with(r#","design_test":"rms_1pct"}"#), "{}", key(true, false, true));
+        for (h, i, e) in [(true, false, false), (true, true, false), (false, false, true), (false, false, false)] {
+            assert!(!key(h, i, e).contains("design_test"), "{}", key(h, i, e));
+        }
     }
 
     /// The keys of a fixed campaign under the default pipeline. A change here means every

@@ -285,6 +285,48 @@ pub fn register_room(
     out
 }
 
+/// A head estimated within this of its design (each axis's tilt, degrees)…
+pub const DESIGN_TEST_TILT_DEG: f64 = 0.25;
+/// …and this (each axis's shift, metres) is tested against the design: at the scans' ranges it
+/// moves their points by about the closest pairing distance or less, so the design's solve
+/// starts where the estimated head's ended.
+pub const DESIGN_TEST_SHIFT_M: f64 = 0.01;
+/// The estimated head is kept where it brings the last round's RMS more than this share below
+/// the design head's. On the synthetic campaigns the two differ by −0.08…+0.05 % where the head
+/// is exact, and the design's is 5–11 times the estimated one's where the head is 2° / 4 cm off.
+pub const DESIGN_RMS_SHARE: f64 = 0.01;
+/// Rounds of the design's solve (each pairs the points anew), before the priors' round.
+pub const DESIGN_TEST_ROUNDS: usize = 1;
+
+/// The station registered with the design head, when the head estimated in `fit` lies near the
+/// design and fits the scans no better than it (see [`DESIGN_RMS_SHARE`]): an estimated head
+/// brings its own error where the true one is the design (exact-head campaigns: mRRE 0.013 /
+/// 0.009 / 0.024° with it, 0.004–0.007° without). The design's solve starts from `fit`'s
+/// corrections at the closest pairing distance, a few rounds.
+fn design_as_good(
+    st: &Station,
+    axes: &[[f64; 3]; 4],
+    fit: &thermoflow_operators::station::StationFit,
+    params: &thermoflow_operators::station::StationParams,
+) -> Option<thermoflow_operators::station::StationFit> {
+    use thermoflow_operators::registration::HeadCalibration;
+    use thermoflow_operators::station::{register_station_from, StationParams};
+    let estimated = HeadCalibration { axes: fit.axes, rms_before_m: fit.rms_before_m, rms_after_m: fit.rms_after_m, pairs: fit.pairs };
+    let h = HeadReport::new(Vec::new(), *axes, &estimated);
+    if h.tilt_deg.iter().any(|t| !(t.abs() <= DESIGN_TEST_TILT_DEG)) || h.shift_m.iter().any(|s| !(s.abs() <= DESIGN_TEST_SHIFT_M)) {
+        return None;
+    }
+    let start: Vec<(f64, f64)> = fit.scans.iter().map(|s| s.correction_rad).collect();
+    let p = StationParams { estimate_head: false, max_distance_m: params.min_distance_m, rounds: DESIGN_TEST_ROUNDS, ..*params };
+    let design = register_station_from(&st.surfaces, &st.angles, axes, &p, Some(&start))?;
+    (design.rms_after_m <= fit.rms_after_m * (1.0 + DESIGN_RMS_SHARE)).then(|| thermoflow_operators::station::StationFit {
+        // From the head's poses, as the estimated head's solve was.
+        rms_before_m: fit.rms_before_m,
+        iterations: fit.iterations + design.iterations,
+        ..design
+    })
+}
+
 /// Stage "Encoders": the room's scans registered by their encoder errors, with the head's axes
 /// when `with_head` (thermoflow_operators::station). A scan the surfaces do not hold keeps the
 /// head's pose with a warning; a solve that leaves the scans farther apart than the head's
@@ -313,6 +355,16 @@ fn register_encoders(
         ));
         return;
     }
+    let (fit, with_head) = match with_head.then(|| design_as_good(st, &axes, &fit, &params)).flatten() {
+        Some(design) => {
+            out.notes.push(format!(
+                "{}: the head estimated from its scans (axes within {DESIGN_TEST_TILT_DEG}° and {DESIGN_TEST_SHIFT_M} m of the design) fits them no better than the design (RMS {:.5} m against {:.5} m): the design head is kept",
+                room.name, fit.rms_after_m, design.rms_after_m
+            ));
+            (design, false)
+        }
+        None => (fit, with_head),
+    };
     if !fit.converged {
         out.warnings.push(format!("{}: registration still moving after {} steps; its last poses are used", room.name, fit.iterations));
     }
