@@ -302,7 +302,7 @@ pub const DESIGN_TEST_ROUNDS: usize = 1;
 /// design and fits the scans no better than it (see [`DESIGN_RMS_SHARE`]): an estimated head
 /// brings its own error where the true one is the design (exact-head campaigns: mRRE 0.013 /
 /// 0.009 / 0.024° with it, 0.004–0.007° without). The design's solve starts from `fit`'s
-/// corrections at the closest pairing distance, a few rounds.
+/// corrections at the closest pairing distance: [`DESIGN_TEST_ROUNDS`], then the priors' round.
 fn design_as_good(
     st: &Station,
     axes: &[[f64; 3]; 4],
