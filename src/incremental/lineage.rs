@@ -238,10 +238,12 @@ mod keys {
         pub design_test: Option<&'static str>,
     }
 
-    impl RoomRegistration<'_> {
-        /// The design test's rule for a registration that estimates these.
-        pub fn design_test(head_self_calibrated: bool, encoder_corrections: bool) -> Option<&'static str> {
-            (head_self_calibrated && encoder_corrections).then_some("rms_1pct")
+    impl<'a> RoomRegistration<'a> {
+        /// The key record of a registration that estimates what the flags say; the design test
+        /// follows from them.
+        pub fn new(design: Rig, head_self_calibrated: bool, refined_by_icp: bool, encoder_corrections: bool, scans: &'a str) -> Self {
+            let design_test = (head_self_calibrated && encoder_corrections).then_some("rms_1pct");
+            RoomRegistration { design, head_self_calibrated, refined_by_icp, encoder_corrections, scans, design_test }
         }
     }
 
@@ -392,14 +394,13 @@ pub fn campaign_keys(campaign: &Campaign, params: &StageParams, only: Option<&Sc
             hash_str(&room.scans.iter().map(|s| format!("{}:{}\n", s.scan, f(of(s)))).collect::<String>())
         };
         let rig = if params.registers_from_room() {
-            key_hash(&keys::RoomRegistration {
-                design: keys::Rig::of(&cal.rig),
-                head_self_calibrated: params.register_head,
-                refined_by_icp: params.register_icp,
-                encoder_corrections: params.register_encoders,
-                scans: &all(&|i| format!("{} {}", i.lidar, i.pose)),
-                design_test: keys::RoomRegistration::design_test(params.register_head, params.register_encoders),
-            })
+            key_hash(&keys::RoomRegistration::new(
+                keys::Rig::of(&cal.rig),
+                params.register_head,
+                params.register_icp,
+                params.register_encoders,
+                &all(&|i| format!("{} {}", i.lidar, i.pose)),
+            ))
         } else {
             key_hash(&keys::Rig::of(&cal.rig))
         };
@@ -779,15 +780,8 @@ atm_x = 1.9
     #[test]
     fn only_encoder_registrations_with_a_head_name_the_design_test() {
         let key = |head: bool, icp: bool, encoders: bool| {
-            let r = keys::RoomRegistration {
-                design: keys::Rig { yaw_axis: [0.0; 3], yaw_axis_point_m: [0.0; 3], pitch_axis: [0.0; 3], pitch_axis_point_m: [0.0; 3] },
-                head_self_calibrated: head,
-                refined_by_icp: icp,
-                encoder_corrections: encoders,
-                scans: "h",
-                design_test: keys::RoomRegistration::design_test(head, encoders),
-            };
-            serde_json::to_string(&r).unwrap()
+            let rig = keys::Rig { yaw_axis: [0.0; 3], yaw_axis_point_m: [0.0; 3], pitch_axis: [0.0; 3], pitch_axis_point_m: [0.0; 3] };
+            serde_json::to_string(&keys::RoomRegistration::new(rig, head, icp, encoders, "h")).unwrap()
         };
         assert!(key(true, false, true).ends_with(r#","design_test":"rms_1pct"}"#), "{}", key(true, false, true));
         for (h, i, e) in [(true, false, false), (true, true, false), (false, false, true), (false, false, false)] {

@@ -298,6 +298,17 @@ pub const DESIGN_RMS_SHARE: f64 = 0.01;
 /// Rounds of the design's solve (each pairs the points anew), before the priors' round.
 pub const DESIGN_TEST_ROUNDS: usize = 1;
 
+/// The head of a station fit against the design `axes` (its tilt and shift per axis).
+fn fit_report(rooms: Vec<String>, axes: [[f64; 3]; 4], fit: &thermoflow_operators::station::StationFit) -> HeadReport {
+    let calibration = thermoflow_operators::registration::HeadCalibration {
+        axes: fit.axes,
+        rms_before_m: fit.rms_before_m,
+        rms_after_m: fit.rms_after_m,
+        pairs: fit.pairs,
+    };
+    HeadReport::new(rooms, axes, &calibration)
+}
+
 /// The station registered with the design head, when the head estimated in `fit` lies near the
 /// design and fits the scans no better than it (see [`DESIGN_RMS_SHARE`]): an estimated head
 /// brings its own error where the true one is the design (exact-head campaigns: mRRE 0.013 /
@@ -309,10 +320,8 @@ fn design_as_good(
     fit: &thermoflow_operators::station::StationFit,
     params: &thermoflow_operators::station::StationParams,
 ) -> Option<thermoflow_operators::station::StationFit> {
-    use thermoflow_operators::registration::HeadCalibration;
     use thermoflow_operators::station::{register_station_from, StationParams};
-    let estimated = HeadCalibration { axes: fit.axes, rms_before_m: fit.rms_before_m, rms_after_m: fit.rms_after_m, pairs: fit.pairs };
-    let h = HeadReport::new(Vec::new(), *axes, &estimated);
+    let h = fit_report(Vec::new(), *axes, fit);
     if h.tilt_deg.iter().any(|t| !(t.abs() <= DESIGN_TEST_TILT_DEG)) || h.shift_m.iter().any(|s| !(s.abs() <= DESIGN_TEST_SHIFT_M)) {
         return None;
     }
@@ -405,16 +414,7 @@ fn register_encoders(
         .zip(&fit.poses)
         .filter_map(|(scan, (rot, tr))| Some((scan.clone(), Transform::<World, Lidar>::from_rotation_translation(*rot, *tr)?)));
     out.poses = Some(poses.collect());
-    let h = HeadReport::new(
-        vec![room.name.clone()],
-        axes,
-        &thermoflow_operators::registration::HeadCalibration {
-            axes: fit.axes,
-            rms_before_m: fit.rms_before_m,
-            rms_after_m: fit.rms_after_m,
-            pairs: fit.pairs,
-        },
-    );
+    let h = fit_report(vec![room.name.clone()], axes, &fit);
     let worst = scans.iter().map(|s| s.yaw_correction_deg.hypot(s.pitch_correction_deg)).fold(0.0, f64::max);
     let seconds = t.elapsed().as_secs_f64();
     out.notes.push(format!(
