@@ -294,6 +294,8 @@ pub const DESIGN_TEST_SHIFT_M: f64 = 0.01;
 /// The estimated head is kept where it brings the last round's RMS more than this share below
 /// the design head's. On the synthetic campaigns the two differ by −0.08…+0.05 % where the head
 /// is exact, and the design's is 5–11 times the estimated one's where the head is 2° / 4 cm off.
+/// The lineage key names this rule "rms_1pct" (`incremental::lineage`): a new value needs a new
+/// name there, so that registrations of the old rule are redone.
 pub const DESIGN_RMS_SHARE: f64 = 0.01;
 /// Rounds of the design's solve (each pairs the points anew), before the priors' round.
 pub const DESIGN_TEST_ROUNDS: usize = 1;
