@@ -188,6 +188,17 @@ fn encoder_registration_recovers_degree_errors() {
     );
     assert!(before.mrre_deg > 1.0, "the campaign's errors are too small to test: {}", before.mrre_deg);
     assert!(ev.mrre_deg <= 0.45 && ev.mrte_m <= 0.005, "{}° {} m", ev.mrre_deg, ev.mrte_m);
+    // What is left is one turn of the scans together (eval's split of the room's error); the
+    // design poses' errors are each scan's own.
+    let (split, design) = (&ev.poses_by_room[0], &before.poses_by_room[0]);
+    eprintln!(
+        "shared turn {:.4}° (axis {:.1}° from vertical), each scan about it {:.4}°; design poses {:.3}° about {:.3}°",
+        split.common_rotation_deg, split.common_axis_from_vertical_deg, split.scatter_deg, design.scatter_deg, design.common_rotation_deg
+    );
+    assert_eq!(ev.poses_by_room.len(), 1);
+    assert!(split.scatter_deg < 0.05 && split.scatter_deg < 0.2 * split.common_rotation_deg, "{split:?}");
+    assert!(split.common_axis_from_vertical_deg < 10.0, "{split:?}");
+    assert!(design.scatter_deg > 1.0, "{design:?}");
     let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     let reg = &run["registration"][0];
     // A head 2° off is estimated, not replaced by the design.

@@ -9,7 +9,7 @@ use arrow_array::Array;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
-use thermoflow_operators::metrics::{overlap_ratio, pose_error, BinaryCounts};
+use thermoflow_operators::metrics::{common_rotation, overlap_ratio, pose_error, world_rotation_error, BinaryCounts};
 
 /// Overlap-ratio distances (docs/campaign-format.md), metres.
 pub const OVERLAP_LAMBDAS_M: [f64; 3] = [0.05, 0.10, 0.15];
@@ -67,6 +67,8 @@ pub struct EvalReport {
     pub mrre_deg: f64,
     /// Mean translation error over scans, metres.
     pub mrte_m: f64,
+    /// Per room, the rotation error its scans share and their scatter about it.
+    pub poses_by_room: Vec<RoomPoseError>,
     /// Overlap ratio per λ (keys "0.05", "0.10", "0.15"), over all rooms' reference points.
     pub overlap_ratio: BTreeMap<String, f64>,
     /// Element recognition against ground_truth/elements.csv.
@@ -74,6 +76,27 @@ pub struct EvalReport {
     /// Image-based truths (a `tir_views` column): how many points some thermal view truly
     /// sees, and how many of those got a temperature.
     pub thermal_coverage: Option<ThermalCoverage>,
+}
+
+/// A room's pose errors split into what its scans share and what is each scan's own: a
+/// registration that aligns the scans with each other but turns them all together (about the
+/// yaw axis, where only the reference scan's overlaps hold the station) shows a large common
+/// rotation and a small scatter.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RoomPoseError {
+    /// Room name.
+    pub room: String,
+    /// Scans compared.
+    pub scans: u64,
+    /// Mean rotation error of its scans, degrees.
+    pub mrre_deg: f64,
+    /// The mean of its scans' world-frame rotation errors (rotation vectors), the reference scan
+    /// (yaw 0, pitch 0) left out: its angle, degrees…
+    pub common_rotation_deg: f64,
+    /// …and its axis's angle from the world's vertical (0 for a turn about it), degrees.
+    pub common_axis_from_vertical_deg: f64,
+    /// RMS distance of each scan's rotation error from that mean, degrees.
+    pub scatter_deg: f64,
 }
 
 /// Thermal view coverage of an image-based campaign.
@@ -262,6 +285,25 @@ pub fn read_scan_poses(out: &Path) -> Result<Vec<(String, String, [f64; 16])>> {
     Ok(rows)
 }
 
+/// The scans of the run in `out` recorded at yaw 0, pitch 0: the references that define their
+/// stations' frames (room, scan).
+fn read_reference_scans(out: &Path) -> Result<std::collections::BTreeSet<(String, String)>> {
+    let path = out.join("scans").join("part-0.parquet");
+    let mut refs = std::collections::BTreeSet::new();
+    for b in read_batches(&path)? {
+        let room = column(&path, &b, "room")?.as_string::<i32>();
+        let scan = column(&path, &b, "scan")?.as_string::<i32>();
+        let yaw = column(&path, &b, "yaw_deg")?.as_primitive::<Float64Type>();
+        let pitch = column(&path, &b, "pitch_deg")?.as_primitive::<Float64Type>();
+        for i in 0..b.num_rows() {
+            if yaw.value(i) == 0.0 && pitch.value(i) == 0.0 {
+                refs.insert((room.value(i).to_string(), scan.value(i).to_string()));
+            }
+        }
+    }
+    Ok(refs)
+}
+
 /// Computes the metrics of the run in `out` against `truth`'s ground_truth folder.
 pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
     let gt = truth.join("ground_truth");
@@ -391,16 +433,43 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
         truth_poses.insert((f[0].to_string(), f[1].to_string()), <[f64; 16]>::try_from(m).expect("16 values"));
     }
     let (mut rre, mut rte, mut n_pose) = (0.0, 0.0, 0u64);
+    // Per room: the scans' angle errors and world rotation errors.
+    let mut by_room: BTreeMap<String, (Vec<f64>, Vec<[f64; 3]>)> = BTreeMap::new();
+    let references = read_reference_scans(out)?;
     for (room, scan, est) in read_scan_poses(out)? {
-        if let Some(t) = truth_poses.get(&(room, scan)) {
+        let key = (room, scan);
+        if let Some(t) = truth_poses.get(&key) {
             let (r, tr) = pose_error(&est, t);
             rre += r;
             rte += tr;
             n_pose += 1;
+            // The reference keeps its pose by definition: what the others share is measured
+            // against it.
+            let reference = references.contains(&key);
+            let e = by_room.entry(key.0).or_default();
+            e.0.push(r);
+            if !reference {
+                e.1.push(world_rotation_error(&est, t));
+            }
         }
     }
     report.mrre_deg = rre / n_pose.max(1) as f64;
     report.mrte_m = rte / n_pose.max(1) as f64;
+    report.poses_by_room = by_room
+        .into_iter()
+        .filter_map(|(room, (angles, errors))| {
+            let (mean, scatter) = common_rotation(&errors)?;
+            let norm = (mean[0] * mean[0] + mean[1] * mean[1] + mean[2] * mean[2]).sqrt();
+            Some(RoomPoseError {
+                room,
+                scans: angles.len() as u64,
+                mrre_deg: angles.iter().sum::<f64>() / angles.len() as f64,
+                common_rotation_deg: norm.to_degrees(),
+                common_axis_from_vertical_deg: if norm > 0.0 { (mean[2].abs() / norm).clamp(0.0, 1.0).acos().to_degrees() } else { 0.0 },
+                scatter_deg: scatter.to_degrees(),
+            })
+        })
+        .collect();
     // Overlap ratio against the reference ("TLS") cloud (image-based truths have none).
     let truth_has_no_reference = !gt.join("reference").is_dir();
     let mut hits = [0.0f64; 3];
@@ -462,6 +531,12 @@ impl EvalReport {
             s += &format!("    label {l:>2}: {m:.4} K\n");
         }
         s += &format!("  poses           mRRE {:.4}°, mRTE {:.4} m\n", self.mrre_deg, self.mrte_m);
+        for r in &self.poses_by_room {
+            s += &format!(
+                "    {}: mRRE {:.4}°: the scans turned together by {:.4}° (axis {:.1}° from vertical), each about that by {:.4}° RMS\n",
+                r.room, r.mrre_deg, r.common_rotation_deg, r.common_axis_from_vertical_deg, r.scatter_deg
+            );
+        }
         if self.overlap_ratio.is_empty() {
             s += "  overlap ratio   (no reference cloud in the truth)";
         } else {
