@@ -43,6 +43,11 @@ fn an_image_based_campaign_against_its_truth() {
     assert!(e.temperature_mae_k < 0.05, "MAE {}", e.temperature_mae_k);
     assert!(e.temperature_points as f64 > 0.97 * cov.seen as f64);
     assert!(e.mrre_deg < 0.05 && e.mrte_m < 0.005, "poses {} ° {} m", e.mrre_deg, e.mrte_m);
+    // No view is a station's reference: the exact model's views share the one rotation the
+    // control points leave, all of them counted.
+    let split = &e.poses_by_room[0];
+    assert!(e.poses_by_room.len() == 1 && split.scans == 16, "{:?}", e.poses_by_room);
+    assert!(split.scatter_deg < 1e-3 && (split.common_rotation_deg - split.mrre_deg).abs() < 1e-3, "{split:?}");
     // A sparse capture (about 2 thermal views per point): the discs of the room's points hide
     // some points their neighbours' discs overhang (0.984 here; 0.993 with the views' meshes,
     // at a higher temperature error); the photo of the view that observed a point shows it.

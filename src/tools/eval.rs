@@ -285,11 +285,12 @@ pub fn read_scan_poses(out: &Path) -> Result<Vec<(String, String, [f64; 16])>> {
     Ok(rows)
 }
 
-/// The scans of the run in `out` recorded at yaw 0, pitch 0: the references that define their
-/// stations' frames (room, scan).
+/// The scans of the run in `out` that define their stations' frames (room, scan): a room's one
+/// scan recorded at yaw 0, pitch 0. A room with several such scans (the views of an
+/// image-based room, which no head turns) has none.
 fn read_reference_scans(out: &Path) -> Result<std::collections::BTreeSet<(String, String)>> {
     let path = out.join("scans").join("part-0.parquet");
-    let mut refs = std::collections::BTreeSet::new();
+    let mut at_zero: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for b in read_batches(&path)? {
         let room = column(&path, &b, "room")?.as_string::<i32>();
         let scan = column(&path, &b, "scan")?.as_string::<i32>();
@@ -297,11 +298,11 @@ fn read_reference_scans(out: &Path) -> Result<std::collections::BTreeSet<(String
         let pitch = column(&path, &b, "pitch_deg")?.as_primitive::<Float64Type>();
         for i in 0..b.num_rows() {
             if yaw.value(i) == 0.0 && pitch.value(i) == 0.0 {
-                refs.insert((room.value(i).to_string(), scan.value(i).to_string()));
+                at_zero.entry(room.value(i).to_string()).or_default().push(scan.value(i).to_string());
             }
         }
     }
-    Ok(refs)
+    Ok(at_zero.into_iter().filter(|(_, scans)| scans.len() == 1).map(|(room, mut scans)| (room, scans.remove(0))).collect())
 }
 
 /// Computes the metrics of the run in `out` against `truth`'s ground_truth folder.
