@@ -28,7 +28,8 @@ pub fn pose_error(estimate: &[f64; 16], truth: &[f64; 16]) -> (f64, f64) {
 pub fn world_rotation_error(estimate: &[f64; 16], truth: &[f64; 16]) -> [f64; 3] {
     let part = |m: &[f64; 16]| nalgebra::Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
     let d = part(estimate) * part(truth).transpose();
-    let v = nalgebra::Rotation3::from_matrix(&d).scaled_axis();
+    // A product of two rotations is one: no re-orthonormalisation needed.
+    let v = nalgebra::Rotation3::from_matrix_unchecked(d).scaled_axis();
     [v[0], v[1], v[2]]
 }
 

@@ -266,43 +266,52 @@ pub fn match_elements(detected: &[ElementRow], truth: &[ElementRow]) -> ElementM
     }
 }
 
-/// (room, scan, lidar_to_world row-major) of every row of a run's scans table.
-pub fn read_scan_poses(out: &Path) -> Result<Vec<(String, String, [f64; 16])>> {
+/// One row of a run's scans table, as the metrics read it.
+struct ScanRow {
+    room: String,
+    scan: String,
+    /// The scan was recorded at yaw 0, pitch 0.
+    at_zero: bool,
+    /// lidar_to_world, row-major.
+    pose: [f64; 16],
+}
+
+/// Every row of a run's scans table.
+fn read_scan_rows(out: &Path) -> Result<Vec<ScanRow>> {
     let path = out.join("scans").join("part-0.parquet");
     let mut rows = Vec::new();
     for b in read_batches(&path)? {
         let room = column(&path, &b, "room")?.as_string::<i32>();
         let scan = column(&path, &b, "scan")?.as_string::<i32>();
+        let yaw = column(&path, &b, "yaw_deg")?.as_primitive::<Float64Type>();
+        let pitch = column(&path, &b, "pitch_deg")?.as_primitive::<Float64Type>();
         let m = column(&path, &b, "lidar_to_world")?.as_list::<i32>();
         for i in 0..b.num_rows() {
             let vals = m.value(i);
             let Ok(pose) = <[f64; 16]>::try_from(vals.as_primitive::<Float64Type>().values().to_vec()) else {
                 return Err(Error::input(&path, format!("row {i}: lidar_to_world must hold 16 values")));
             };
-            rows.push((room.value(i).to_string(), scan.value(i).to_string(), pose));
+            let at_zero = yaw.value(i) == 0.0 && pitch.value(i) == 0.0;
+            rows.push(ScanRow { room: room.value(i).to_string(), scan: scan.value(i).to_string(), at_zero, pose });
         }
     }
     Ok(rows)
 }
 
-/// The scans of the run in `out` that define their stations' frames (room, scan): a room's one
-/// scan recorded at yaw 0, pitch 0. A room with several such scans (the views of an
-/// image-based room, which no head turns) has none.
-fn read_reference_scans(out: &Path) -> Result<std::collections::BTreeSet<(String, String)>> {
-    let path = out.join("scans").join("part-0.parquet");
-    let mut at_zero: BTreeMap<String, Vec<String>> = BTreeMap::new();
-    for b in read_batches(&path)? {
-        let room = column(&path, &b, "room")?.as_string::<i32>();
-        let scan = column(&path, &b, "scan")?.as_string::<i32>();
-        let yaw = column(&path, &b, "yaw_deg")?.as_primitive::<Float64Type>();
-        let pitch = column(&path, &b, "pitch_deg")?.as_primitive::<Float64Type>();
-        for i in 0..b.num_rows() {
-            if yaw.value(i) == 0.0 && pitch.value(i) == 0.0 {
-                at_zero.entry(room.value(i).to_string()).or_default().push(scan.value(i).to_string());
-            }
-        }
+/// (room, scan, lidar_to_world row-major) of every row of a run's scans table.
+pub fn read_scan_poses(out: &Path) -> Result<Vec<(String, String, [f64; 16])>> {
+    Ok(read_scan_rows(out)?.into_iter().map(|r| (r.room, r.scan, r.pose)).collect())
+}
+
+/// The scans that define their stations' frames (room, scan): a room's one scan recorded at
+/// yaw 0, pitch 0. A room with several such scans (the views of an image-based room, which no
+/// head turns) has none.
+fn reference_scans(rows: &[ScanRow]) -> std::collections::BTreeSet<(&str, &str)> {
+    let mut at_zero: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+    for r in rows.iter().filter(|r| r.at_zero) {
+        at_zero.entry(&r.room).or_default().push(&r.scan);
     }
-    Ok(at_zero.into_iter().filter(|(_, scans)| scans.len() == 1).map(|(room, mut scans)| (room, scans.remove(0))).collect())
+    at_zero.into_iter().filter(|(_, scans)| scans.len() == 1).map(|(room, scans)| (room, scans[0])).collect()
 }
 
 /// Computes the metrics of the run in `out` against `truth`'s ground_truth folder.
@@ -436,21 +445,20 @@ pub fn evaluate(out: &Path, truth: &Path) -> Result<EvalReport> {
     let (mut rre, mut rte, mut n_pose) = (0.0, 0.0, 0u64);
     // Per room: the scans' angle errors and world rotation errors.
     let mut by_room: BTreeMap<String, (Vec<f64>, Vec<[f64; 3]>)> = BTreeMap::new();
-    let references = read_reference_scans(out)?;
-    for (room, scan, est) in read_scan_poses(out)? {
-        let key = (room, scan);
-        if let Some(t) = truth_poses.get(&key) {
-            let (r, tr) = pose_error(&est, t);
+    let rows = read_scan_rows(out)?;
+    let references = reference_scans(&rows);
+    for row in &rows {
+        if let Some(t) = truth_poses.get(&(row.room.clone(), row.scan.clone())) {
+            let (r, tr) = pose_error(&row.pose, t);
             rre += r;
             rte += tr;
             n_pose += 1;
+            let e = by_room.entry(row.room.clone()).or_default();
+            e.0.push(r);
             // The reference keeps its pose by definition: what the others share is measured
             // against it.
-            let reference = references.contains(&key);
-            let e = by_room.entry(key.0).or_default();
-            e.0.push(r);
-            if !reference {
-                e.1.push(world_rotation_error(&est, t));
+            if !references.contains(&(row.room.as_str(), row.scan.as_str())) {
+                e.1.push(world_rotation_error(&row.pose, t));
             }
         }
     }
