@@ -5,7 +5,7 @@
 //! update when the 25th scan arrives. Run: `cargo bench --bench clustering`.
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::time::{Duration, Instant};
-use thermoflow::elements::{IncrementalClusters, ScanSelection, SelectedPoint};
+use thermoflow::elements::{IncrementalClusters, ScanSelection, SelectedPoint, Selection};
 use thermoflow_operators::clustering::{components, ClusterParams};
 use thermoflow_operators::selection::Kind;
 
@@ -47,7 +47,14 @@ fn room(points_per_scan: usize) -> Vec<ScanSelection> {
                     points.push(SelectedPoint { point: points.len() as u32, position: p, temperature_c: 30.0, kind });
                 }
             }
-            ScanSelection { room: 0, scan: k, name: format!("s{k:03}"), origin: [3.6, 4.5, 1.5], spacing_rad: 0.004, points }
+            ScanSelection {
+                room: 0,
+                scan: k,
+                name: format!("s{k:03}"),
+                origin: [3.6, 4.5, 1.5],
+                spacing_rad: 0.004,
+                points: Selection { selected: points, unmeasured: Vec::new() },
+            }
         })
         .collect()
 }
@@ -70,7 +77,7 @@ fn bench_clustering(c: &mut Criterion) {
     let params = ClusterParams::default();
     let mut g = c.benchmark_group("clustering");
     g.sample_size(10).measurement_time(Duration::from_secs(8));
-    let all: Vec<[f64; 3]> = scans.iter().flat_map(|s| s.points.iter().map(|p| p.position)).collect();
+    let all: Vec<[f64; 3]> = scans.iter().flat_map(|s| s.points.selected.iter().map(|p| p.position)).collect();
     g.bench_function("batch kernel, 25 scans (200k points)", |b| b.iter(|| components(&all, &params)));
     let scans_for = scans.clone();
     g.bench_function("differential from scratch, 25 scans", |b| {
@@ -138,7 +145,7 @@ fn bench_clustering(c: &mut Criterion) {
 fn large() {
     let scans = room(points_per_scan());
     let params = ClusterParams::default();
-    let all: Vec<[f64; 3]> = scans.iter().flat_map(|s| s.points.iter().map(|p| p.position)).collect();
+    let all: Vec<[f64; 3]> = scans.iter().flat_map(|s| s.points.selected.iter().map(|p| p.position)).collect();
     let t = Instant::now();
     let labels = components(&all, &params);
     let clusters = labels.iter().flatten().max().map_or(0, |m| m + 1);

@@ -4,7 +4,7 @@
 mod common;
 
 use std::collections::BTreeMap;
-use thermoflow::elements::{IncrementalClusters, ScanSelection, SelectedPoint};
+use thermoflow::elements::{IncrementalClusters, ScanSelection, SelectedPoint, Selection};
 use thermoflow_datasets::rng::Rng;
 use thermoflow_operators::clustering::{components, same_partition, ClusterParams, Grid};
 use thermoflow_operators::selection::Kind;
@@ -33,7 +33,14 @@ fn random_scan(rng: &mut Rng, room: u32, scan: u32) -> ScanSelection {
         let kind = if rng.unit() < 0.5 { Kind::Hot } else { Kind::Cold };
         points.push(SelectedPoint { point: points.len() as u32, position: p, temperature_c: 30.0, kind });
     }
-    ScanSelection { room, scan, name: format!("s{scan:03}"), origin: [1.5, 1.5, 1.4], spacing_rad: 0.004, points }
+    ScanSelection {
+        room,
+        scan,
+        name: format!("s{scan:03}"),
+        origin: [1.5, 1.5, 1.4],
+        spacing_rad: 0.004,
+        points: Selection { selected: points, unmeasured: Vec::new() },
+    }
 }
 
 /// Batch clustering of every current point, per (room, kind), vs the incremental labels.
@@ -42,7 +49,7 @@ fn check(current: &BTreeMap<(u32, u32), ScanSelection>, inc: &IncrementalCluster
     let labels = inc.labels();
     let mut groups: BTreeMap<(u32, Kind), Vec<[f64; 3]>> = BTreeMap::new();
     for sel in current.values() {
-        for p in &sel.points {
+        for p in &sel.points.selected {
             groups.entry((sel.room, p.kind)).or_default().push(p.position);
         }
     }

@@ -111,6 +111,37 @@ impl Grid {
     }
 }
 
+/// For each of `points`, the group holding the member nearest to it if that member is within
+/// `radius_m` (ties: the first group), else None. How the points a TIR camera sees without a
+/// temperature join the element whose selected points they lie among.
+pub fn nearest_group(groups: &[&[[f64; 3]]], points: &[[f64; 3]], radius_m: f64) -> Vec<Option<usize>> {
+    let grid = Grid::new(radius_m);
+    let mut cells: HashMap<Cell, Vec<(usize, [f64; 3])>> = HashMap::default();
+    for (g, members) in groups.iter().enumerate() {
+        for p in members.iter() {
+            cells.entry(grid.cell(p)).or_default().push((g, *p));
+        }
+    }
+    let d2 = |p: &[f64; 3], q: &[f64; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+    points
+        .iter()
+        .map(|p| {
+            let c = grid.cell(p);
+            let mut best: Option<(f64, usize)> = None;
+            for o in std::iter::once(&[0, 0, 0]).chain(grid.neighbour_offsets()) {
+                let Some(here) = cells.get(&[c[0] + o[0], c[1] + o[1], c[2] + o[2]]) else { continue };
+                for (g, q) in here {
+                    let d = d2(p, q);
+                    if grid.within(p, q) && best.is_none_or(|(bd, bg)| (d, *g) < (bd, bg)) {
+                        best = Some((d, *g));
+                    }
+                }
+            }
+            best.map(|(_, g)| g)
+        })
+        .collect()
+}
+
 fn find(parent: &mut [usize], mut i: usize) -> usize {
     while parent[i] != i {
         parent[i] = parent[parent[i]];
@@ -191,6 +222,13 @@ pub struct MergeParams {
     /// merging (and left out of the serialised parameters).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub line_gap_m: Option<f64>,
+    /// After the merge, the points the TIR camera sees without a temperature join the group
+    /// with a point within the link radius ([`nearest_group`]): they are the element's visible
+    /// surface and count towards its size and centroid, not its temperatures. Not a step of
+    /// [`merge_fragments`] itself (the engine holds those points); false: left out of the
+    /// serialised parameters.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub unmeasured: bool,
 }
 
 /// Default absorption distance: below the 1.2 m between neighbouring ceiling slots' elements
@@ -215,6 +253,7 @@ impl Default for MergeParams {
             absorb_m: Some(DEFAULT_ABSORB_M),
             small_points: DEFAULT_MIN_POINTS,
             line_gap_m: Some(DEFAULT_LINE_GAP_M),
+            unmeasured: true,
         }
     }
 }
@@ -300,6 +339,9 @@ pub fn merge_fragments<K: PartialEq>(fragments: &[Fragment<'_, K>], params: &Mer
 
 /// Points a group needs before it has a direction for [`join_lines`].
 pub const LINE_MIN_POINTS: usize = 10;
+/// Points a piece needs to join a line in [`join_lines`] (its centre and spread across the
+/// line are then defined; the few visible points of a pipe's far end past an occluder).
+pub const PIECE_MIN_POINTS: usize = 3;
 /// A line's spread across it (RMS) is at most this share of its spread along it (a 1 m piece
 /// of pipe up to 6 cm across; a 1.2 m × 0.6 m panel is 0.5).
 const LINE_THINNESS: f64 = 0.2;
@@ -308,6 +350,9 @@ const LINE_THINNESS: f64 = 0.2;
 const LINE_WIDEN: f64 = 1.25;
 /// Absolute slack of the width test, metres (noise of a few millimetres).
 const LINE_SLACK_M: f64 = 0.005;
+/// A line's direction is known to about (spread across) / (spread along · √points) radians;
+/// a union whose direction is within this many of those of each line part's is one line.
+const LINE_DIRECTION_SIGMAS: f64 = 3.0;
 
 /// Point count, sum and sum of outer products of a set of points: the moments a line fit needs.
 #[derive(Debug, Clone, Copy, Default)]
@@ -380,8 +425,8 @@ fn off_line(p: [f64; 3], line: &([f64; 3], [f64; 3], f64, f64)) -> f64 {
 }
 
 /// The line pass of [`merge_fragments`]: groups of one kind and temperature (within
-/// `max_dt_k`) of at least [`LINE_MIN_POINTS`] points join when one of them is a thin line,
-/// the other is a line too or a short piece lying on it (its centre on the line, and no wider
+/// `max_dt_k`) join when one of them is a thin line of at least [`LINE_MIN_POINTS`] points,
+/// the other is a line too or a piece of at least [`PIECE_MIN_POINTS`] lying on it (its centre on the line, and no wider
 /// across the line's direction than the line itself: a few visible centimetres of the pipe
 /// whose own direction says nothing), their union is a line no wider than [`LINE_WIDEN`] × the
 /// wider line (plus [`LINE_SLACK_M`]) and the gap between their extents along it is at most
@@ -395,7 +440,7 @@ fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], 
     let is_line = |m: &Moments| m.n >= LINE_MIN_POINTS as f64 && m.line().is_some_and(|(_, _, al, ac)| ac <= LINE_THINNESS * al);
     // Every group large enough to have a centre and a spread; only the lines among them reach out.
     let mut lines: Vec<(usize, Vec<usize>, Moments)> =
-        members.into_iter().map(|(g, ids)| (g, ids.clone(), moments(&ids))).filter(|(_, _, m)| m.n >= LINE_MIN_POINTS as f64).collect();
+        members.into_iter().map(|(g, ids)| (g, ids.clone(), moments(&ids))).filter(|(_, _, m)| m.n >= PIECE_MIN_POINTS as f64).collect();
     let extent = |ids: &[usize], c: [f64; 3], d: [f64; 3]| {
         ids.iter().flat_map(|&i| fragments[i].points.iter()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
             let t = (p[0] - c[0]) * d[0] + (p[1] - c[1]) * d[1] + (p[2] - c[2]) * d[2];
@@ -411,13 +456,23 @@ fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], 
         }
         let (c, d, along, across) = x.2.plus(&y.2).line()?;
         let (la, lb) = (x.2.line()?, y.2.line()?);
+        // A part's centre off the other's line passes when the union's direction lies within
+        // the scatter of each line part's own (a 30 cm piece of pipe has a direction only to a
+        // few degrees, which misses its other end 3 m on by more than the pipe's width); two
+        // side-by-side pieces fit a slanted line between them, but not within that scatter.
+        let aligned = || {
+            [(&x.2, &la), (&y.2, &lb)].into_iter().filter(|(m, _)| is_line(m)).all(|(m, l)| {
+                let cos = (l.1[0] * d[0] + l.1[1] * d[1] + l.1[2] * d[2]).abs().min(1.0);
+                (1.0 - cos * cos).sqrt() <= LINE_DIRECTION_SIGMAS * l.3 / (l.2 * m.n.sqrt())
+            })
+        };
         let width = match (is_line(&x.2), is_line(&y.2)) {
             (true, true) => LINE_WIDEN * la.3.max(lb.3) + LINE_SLACK_M,
             // A piece on a line: no wider across the line's direction than the line.
             (true, false) | (false, true) => {
                 let (line, piece, m) = if is_line(&x.2) { (&la, &lb, &y.2) } else { (&lb, &la, &x.2) };
                 let width = LINE_WIDEN * line.3 + LINE_SLACK_M;
-                if m.across(line.1) > width || off_line(piece.0, line) > width {
+                if m.across(line.1) > width || (off_line(piece.0, line) > width && !aligned()) {
                     return None;
                 }
                 width
@@ -425,10 +480,9 @@ fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], 
             (false, false) => return None,
         };
         // One line: the union no wider than its parts, and the shorter part's centre on the
-        // longer's line (two side-by-side pieces fit a slanted line between them; a short
-        // piece's own direction is too loose to extend).
+        // longer's line, or aligned as above.
         let (short, long) = if la.2 <= lb.2 { (&la, &lb) } else { (&lb, &la) };
-        if across > width || across > LINE_THINNESS * along || off_line(short.0, long) > width {
+        if across > width || across > LINE_THINNESS * along || (off_line(short.0, long) > width && !aligned()) {
             return None;
         }
         let (ea, eb) = (extent(&x.1, c, d), extent(&y.1, c, d));
@@ -557,6 +611,47 @@ mod tests {
         (*seed >> 11) as f64 / (1u64 << 53) as f64
     }
 
+    /// The grid's nearest group equals a scan of every member, on random groups whose points
+    /// lie among each other's (ties of equal distance: the first group).
+    #[test]
+    fn nearest_group_equals_brute_force() {
+        let (mut hits, mut misses) = (0, 0);
+        for trial in 0..20u64 {
+            let mut s = trial + 100;
+            let groups: Vec<Vec<[f64; 3]>> = (0..4)
+                .map(|_| {
+                    let c = [lcg(&mut s) * 0.3, lcg(&mut s) * 0.3, lcg(&mut s) * 0.1];
+                    let n = 1 + (lcg(&mut s) * 40.0) as usize;
+                    // On a 1 cm lattice now and then, so that equal distances occur.
+                    let snap = |x: f64| if trial % 3 == 0 { (x * 100.0).round() / 100.0 } else { x };
+                    (0..n).map(|_| [0, 1, 2].map(|k| snap(c[k] + lcg(&mut s) * 0.1))).collect()
+                })
+                .collect();
+            let refs: Vec<&[[f64; 3]]> = groups.iter().map(|g| g.as_slice()).collect();
+            let points: Vec<[f64; 3]> = (0..200).map(|_| [lcg(&mut s) * 0.45, lcg(&mut s) * 0.45, lcg(&mut s) * 0.2]).collect();
+            let radius = 0.01 + lcg(&mut s) * 0.05;
+            let got = nearest_group(&refs, &points, radius);
+            for (p, g) in points.iter().zip(&got) {
+                let mut best: Option<(f64, usize)> = None;
+                for (k, members) in groups.iter().enumerate() {
+                    for q in members {
+                        let d: f64 = (0..3).map(|a| (p[a] - q[a]).powi(2)).sum();
+                        if d <= radius * radius && best.is_none_or(|b| (d, k) < b) {
+                            best = Some((d, k));
+                        }
+                    }
+                }
+                assert_eq!(*g, best.map(|b| b.1), "trial {trial}: {p:?}");
+                if g.is_some() {
+                    hits += 1;
+                } else {
+                    misses += 1;
+                }
+            }
+        }
+        assert!(hits > 500 && misses > 500, "{hits} points near a group, {misses} not");
+    }
+
     #[test]
     fn grid_equals_brute_force_on_random_clouds() {
         for trial in 0..20u64 {
@@ -635,6 +730,22 @@ mod tests {
         let beside = pipe(4.0, 5.5, 0.06, 5);
         let frags = [f(&a, 10.0), f(&beside, 10.0)];
         assert_eq!(merge_fragments(&frags, &on), vec![0, 1]);
+        // The few visible points of a far end, on the line: four join, two do not (no spread
+        // to test them by).
+        for (n, joins) in [(4, true), (2, false)] {
+            let far = pipe(3.6, 3.7, 0.0, 7)[..n].to_vec();
+            let frags = [f(&a, 10.0), f(&far, 10.0)];
+            assert_eq!(merge_fragments(&frags, &on), if joins { vec![0, 0] } else { vec![0, 1] }, "{n} points");
+        }
+        // A 40 cm piece (50 points) and, 2.3 m on, a 50 cm piece of the same pipe: the first's
+        // fitted direction (tilted by how its half circumference happens to be sampled) misses
+        // the second by more than the pipe's width, but it is known only to a degree or two,
+        // and the union is as thin as its parts. (Pieces this short cannot tell a pipe 15 cm
+        // beside from a slanted one; the long ends 6 cm apart above stay apart.)
+        let (first, second) = (pipe(0.0, 0.4, 0.0, 8)[..50].to_vec(), pipe(2.7, 3.2, 0.0, 9)[..60].to_vec());
+        let miss = off_line(Moments::of(&second).line().expect("a line").0, &Moments::of(&first).line().expect("a line"));
+        assert!(miss > 0.04, "{miss}");
+        assert_eq!(merge_fragments(&[f(&first, 10.0), f(&second, 10.0)], &on), vec![0, 0]);
         // Another temperature stays apart; a gap beyond the limit too.
         let frags = [f(&a, 10.0), f(&b, 14.0)];
         assert_eq!(merge_fragments(&frags, &on), vec![0, 1]);

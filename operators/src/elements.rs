@@ -15,7 +15,7 @@
 //!         for j in 0..100 {
 //!             let p = [i as f64 * 0.01 - 0.2, j as f64 * 0.01 - 0.5, 1.5];
 //!             if scan == 0 || p[0] < 0.3 {
-//!                 samples.push(Sample { position: p, temperature_c: 30.0, scan, origin: [0.0; 3], spacing_rad: 0.0067 });
+//!                 samples.push(Sample { position: p, temperature_c: Some(30.0), scan, origin: [0.0; 3], spacing_rad: 0.0067 });
 //!             }
 //!         }
 //!     }
@@ -55,8 +55,10 @@ pub struct ElementStats {
 pub struct Sample {
     /// Position, room frame.
     pub position: [f64; 3],
-    /// Temperature, °C.
-    pub temperature_c: f32,
+    /// Temperature, °C; None for a point the TIR camera sees without a temperature (its pixels
+    /// straddle a thermal edge, or it took an occluder's): it is part of the element's surface
+    /// (centroid, box, points) but not of its temperatures.
+    pub temperature_c: Option<f32>,
     /// Scan that measured it.
     pub scan: u32,
     /// That scan's LiDAR origin, room frame.
@@ -127,7 +129,7 @@ pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
 ///     if i % every == 0 {
 ///         for j in 0..rows {
 ///             let y = j as f64 * 0.1 / rows as f64;
-///             samples.push(Sample { position: [x, y, 0.0], temperature_c: 20.0, scan: 0, origin: [0.0; 3], spacing_rad: 0.0 });
+///             samples.push(Sample { position: [x, y, 0.0], temperature_c: Some(20.0), scan: 0, origin: [0.0; 3], spacing_rad: 0.0 });
 ///         }
 ///     }
 /// }
@@ -185,7 +187,8 @@ pub fn summarise(samples: &[Sample]) -> ElementStats {
 }
 
 /// Summarises an element from its samples and their [`surface_weights`] `w` (computed
-/// earlier: they depend on the samples' geometry, not on their temperatures).
+/// earlier: they depend on the samples' geometry, not on their temperatures). Centroid, box,
+/// points and scans are of all samples; the temperatures of those that have one.
 pub fn summarise_weighted(samples: &[Sample], w: &[f64]) -> ElementStats {
     assert_eq!(w.len(), samples.len(), "one weight per sample");
     let total: f64 = w.iter().sum();
@@ -199,7 +202,8 @@ pub fn summarise_weighted(samples: &[Sample], w: &[f64]) -> ElementStats {
             max[k] = max[k].max(s.position[k]);
         }
     }
-    let t_sum: f64 = samples.iter().map(|s| s.temperature_c as f64).sum();
+    let temps = || samples.iter().filter_map(|s| s.temperature_c);
+    let t_sum: f64 = temps().map(f64::from).sum();
     let mut distinct: Vec<u32> = samples.iter().map(|s| s.scan).collect();
     distinct.sort_unstable();
     distinct.dedup();
@@ -208,9 +212,9 @@ pub fn summarise_weighted(samples: &[Sample], w: &[f64]) -> ElementStats {
         centroid,
         min,
         max,
-        t_mean_c: (t_sum / samples.len().max(1) as f64) as f32,
-        t_min_c: samples.iter().map(|s| s.temperature_c).fold(f32::INFINITY, f32::min),
-        t_max_c: samples.iter().map(|s| s.temperature_c).fold(f32::NEG_INFINITY, f32::max),
+        t_mean_c: (t_sum / temps().count().max(1) as f64) as f32,
+        t_min_c: temps().fold(f32::INFINITY, f32::min),
+        t_max_c: temps().fold(f32::NEG_INFINITY, f32::max),
         n_scans: distinct.len() as u32,
     }
 }
@@ -338,7 +342,7 @@ mod tests {
                 let spacing = if scan == 0 { 0.004 } else { 0.0015 };
                 samples.push(Sample {
                     position: [x, y, 2.0 + 0.1 * x * x],
-                    temperature_c: 30.0,
+                    temperature_c: Some(30.0),
                     scan,
                     origin: [0.1, 0.1, 0.0],
                     spacing_rad: spacing,
@@ -357,7 +361,7 @@ mod tests {
         let samples: Vec<Sample> = (0..400)
             .map(|i| Sample {
                 position: [(i % 20) as f64 * 0.05, (i / 20) as f64 * 0.05, 2.0],
-                temperature_c: 30.0 + (i % 2) as f32,
+                temperature_c: Some(30.0 + (i % 2) as f32),
                 scan: (i % 3) as u32,
                 origin: [0.475, 0.475, 0.0],
                 spacing_rad: 0.025,
@@ -368,6 +372,23 @@ mod tests {
         assert_eq!(s.min, [0.0, 0.0, 2.0]);
         assert!((s.max[0] - 0.95).abs() < 1e-12);
         assert_eq!((s.t_min_c, s.t_max_c, s.t_mean_c, s.n_scans, s.n_points), (30.0, 31.0, 30.5, 3, 400));
+    }
+
+    /// Samples without a temperature shape the centroid and the box but not the temperatures.
+    #[test]
+    fn samples_without_a_temperature_count_for_the_surface_only() {
+        let samples: Vec<Sample> = (0..4)
+            .map(|i| Sample {
+                position: [i as f64, 0.0, 2.0],
+                temperature_c: (i < 2).then_some(10.0 + i as f32),
+                scan: i,
+                origin: [0.0; 3],
+                spacing_rad: 0.01,
+            })
+            .collect();
+        let s = summarise_weighted(&samples, &[1.0; 4]);
+        assert_eq!((s.n_points, s.n_scans, s.centroid, s.max[0]), (4, 4, [1.5, 0.0, 2.0], 3.0));
+        assert_eq!((s.t_min_c, s.t_max_c, s.t_mean_c), (10.0, 11.0, 10.5));
     }
 
     /// A 2 m pipe (radius 3 cm) seen from a rig 2 m to its side, sampled at a fixed angular
@@ -393,7 +414,7 @@ mod tests {
                     let t = (-b - disc.sqrt()) / (2.0 * qa);
                     let p = [t * d[0], t * d[1], t * d[2]];
                     if (0.0..=2.0).contains(&p[1]) {
-                        samples.push(Sample { position: p, temperature_c: 10.0, scan: 0, origin, spacing_rad: spacing });
+                        samples.push(Sample { position: p, temperature_c: Some(10.0), scan: 0, origin, spacing_rad: spacing });
                     }
                 }
                 e += spacing;

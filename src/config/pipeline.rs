@@ -267,6 +267,12 @@ pub fn params_of(kind: OperatorKind) -> Vec<Param> {
                     threshold(m.line_gap_m),
                     "groups that are each a thin line and together one (a pipe's two ends) join across a gap along it up to this",
                 ),
+                p(
+                    "unmeasured",
+                    Switch,
+                    Bool(m.unmeasured),
+                    "the points the TIR camera sees without a temperature (a thermal or occluder edge) within radius_m of an element's points join it: they count towards min_points, the centroid and the box, not the temperatures",
+                ),
             ]
         }
         OperatorKind::Planck => vec![
@@ -669,6 +675,7 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                     absorb_m: opt(n, "absorb_m"),
                     small_points: sp.clustering.min_points,
                     line_gap_m: opt(n, "line_gap_m"),
+                    unmeasured: flag(n, "unmeasured"),
                 };
             }
             OperatorKind::Planck => {

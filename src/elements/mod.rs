@@ -25,7 +25,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::rc::Rc;
 use std::sync::Arc;
-use thermoflow_operators::clustering::{merge_fragments, Cell, ClusterParams, Fragment, Grid, MergeParams};
+use thermoflow_operators::clustering::{merge_fragments, nearest_group, Cell, ClusterParams, Fragment, Grid, MergeParams};
 use thermoflow_operators::elements::{summarise_weighted, ElementStats, Sample};
 use thermoflow_operators::incremental::{CubeUpdate, IncrementalComponents};
 use thermoflow_operators::selection::{median, Kind, SelectionParams};
@@ -47,8 +47,18 @@ pub struct SelectedPoint {
     pub kind: Kind,
 }
 
-/// The selected points of one scan.
-pub type ScanSelection = ScanPoints<Vec<SelectedPoint>>;
+/// The selected points of a scan, and its points the TIR camera sees without a temperature
+/// (for the elements they lie on: [`MergeParams::unmeasured`]).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Selection {
+    /// The hot and cold points.
+    pub selected: Vec<SelectedPoint>,
+    /// Row and room-frame position of each point with a TIR sample but no temperature.
+    pub unmeasured: Vec<crate::output::records::Unmeasured>,
+}
+
+/// The selection of one scan.
+pub type ScanSelection = ScanPoints<Selection>;
 
 /// The hot/cold selection of a room (docs/radiometry.md) over all its scans: the neighbourhood of a
 /// point holds the room's points, not only its own scan's (a frame filled by one cooling
@@ -65,15 +75,15 @@ pub fn select_room(scans: &[&ScanThermal], params: &SelectionParams) -> Vec<Scan
         .map(|s| {
             let k = &kinds[at..at + s.points.len()];
             at += s.points.len();
-            s.with_points(
-                s.points
-                    .iter()
-                    .zip(k)
-                    .filter_map(|(p, k)| {
-                        Some(SelectedPoint { point: p.point, position: p.position, temperature_c: p.temperature_c, kind: (*k)? })
-                    })
-                    .collect(),
-            )
+            let selected = s
+                .points
+                .iter()
+                .zip(k)
+                .filter_map(|(p, k)| {
+                    Some(SelectedPoint { point: p.point, position: p.position, temperature_c: p.temperature_c, kind: (*k)? })
+                })
+                .collect();
+            s.with_points(Selection { selected, unmeasured: s.points.unmeasured().to_vec() })
         })
         .collect()
 }
@@ -96,7 +106,7 @@ pub struct CubeRecord {
 pub fn records(sel: &ScanSelection, params: &ClusterParams) -> Vec<(GridKey, CubeRecord)> {
     let grid = Grid::new(params.radius_m);
     let mut cubes: BTreeMap<(Kind, Cell), Vec<[u64; 3]>> = BTreeMap::new();
-    for p in &sel.points {
+    for p in &sel.points.selected {
         cubes.entry((p.kind, grid.cell(&p.position))).or_default().push(p.position.map(f64::to_bits));
     }
     cubes.into_iter().map(|((kind, cube), points)| ((sel.room, kind, cube), CubeRecord { cube, scan: sel.scan, points })).collect()
@@ -266,8 +276,9 @@ pub fn component_params(clustering: &ClusterParams, merge: &MergeParams) -> Clus
 type Members = (Vec<Sample>, Vec<(String, u32)>);
 
 /// The elements of one room from its scans' selections and the cube → component labels:
-/// components merged by [`merge_fragments`], elements below `min_points` dropped, numbered by
-/// (kind, smallest cube): hot first.
+/// components merged by [`merge_fragments`], the points sampled without a temperature
+/// attached where [`MergeParams::unmeasured`] says so, elements below `min_points` (of both)
+/// dropped, numbered by (kind, smallest cube): hot first.
 /// The surface weights come from `weights` (a room's cache, or [`Weights::none`]).
 pub fn room_elements(
     selections: &[&ScanSelection],
@@ -282,12 +293,12 @@ pub fn room_elements(
     sorted.sort_by(|a, b| a.name.cmp(&b.name));
     for sel in sorted {
         let name = &sel.name;
-        for p in &sel.points {
+        for p in &sel.points.selected {
             let Some(label) = labels.get(&(sel.room, p.kind, grid.cell(&p.position))) else { continue };
             let g = groups.entry(*label).or_default();
             g.0.push(Sample {
                 position: p.position,
-                temperature_c: p.temperature_c,
+                temperature_c: Some(p.temperature_c),
                 scan: sel.scan,
                 origin: sel.origin,
                 spacing_rad: sel.spacing_rad,
@@ -301,7 +312,7 @@ pub fn room_elements(
         .iter()
         .zip(&positions)
         .map(|((key, (samples, _)), pts)| {
-            let mut t: Vec<f32> = samples.iter().map(|s| s.temperature_c).collect();
+            let mut t: Vec<f32> = samples.iter().filter_map(|s| s.temperature_c).collect();
             Fragment { kind: key.1, points: pts, median_c: median(&mut t).expect("groups are non-empty") }
         })
         .collect();
@@ -314,6 +325,9 @@ pub fn room_elements(
         e.0.extend(samples);
         e.1.extend(members);
     }
+    if merge.unmeasured {
+        attach_unmeasured(&mut merged, selections, params.radius_m);
+    }
     merged
         .into_iter()
         .filter(|(_, (samples, _))| samples.len() >= params.min_points)
@@ -323,6 +337,30 @@ pub fn room_elements(
             Element { element: i as u32, kind, stats: summarise_weighted(&samples, &weights.of(&samples)), members }
         })
         .collect()
+}
+
+/// The points of `selections` sampled by the TIR camera without a temperature join the
+/// group with a point within `radius_m` of them (the nearest: [`nearest_group`]), as samples
+/// without a temperature; in scan-name order, so the groups' order of members is the same
+/// however the scans arrived.
+fn attach_unmeasured(groups: &mut BTreeMap<GridKey, Members>, selections: &[&ScanSelection], radius_m: f64) {
+    let mut sorted: Vec<&&ScanSelection> = selections.iter().filter(|s| !s.points.unmeasured.is_empty()).collect();
+    if sorted.is_empty() || groups.is_empty() {
+        return;
+    }
+    sorted.sort_by(|a, b| a.name.cmp(&b.name));
+    let positions: Vec<Vec<[f64; 3]>> = groups.values().map(|(s, _)| s.iter().map(|x| x.position).collect()).collect();
+    let refs: Vec<&[[f64; 3]]> = positions.iter().map(Vec::as_slice).collect();
+    let points: Vec<[f64; 3]> = sorted.iter().flat_map(|s| s.points.unmeasured.iter().map(|(_, p)| *p)).collect();
+    let found = nearest_group(&refs, &points, radius_m);
+    let mut slots: Vec<&mut Members> = groups.values_mut().collect();
+    let rows = sorted.iter().flat_map(|s| s.points.unmeasured.iter().map(move |u| (*s, u)));
+    for ((sel, (point, position)), g) in rows.zip(found) {
+        let Some(g) = g else { continue };
+        let (samples, members) = &mut *slots[g];
+        samples.push(Sample { position: *position, temperature_c: None, scan: sel.scan, origin: sel.origin, spacing_rad: sel.spacing_rad });
+        members.push((sel.name.clone(), *point));
+    }
 }
 
 /// The `elements` partition of a room.
@@ -424,11 +462,14 @@ pub fn cluster_points(points: &[[f64; 3]], params: ClusterParams, chunk: usize) 
                 name: format!("chunk{k}"),
                 origin: [0.0; 3],
                 spacing_rad: 0.0,
-                points: part
-                    .iter()
-                    .enumerate()
-                    .map(|(i, p)| SelectedPoint { point: i as u32, position: *p, temperature_c: 0.0, kind: Kind::Hot })
-                    .collect(),
+                points: Selection {
+                    selected: part
+                        .iter()
+                        .enumerate()
+                        .map(|(i, p)| SelectedPoint { point: i as u32, position: *p, temperature_c: 0.0, kind: Kind::Hot })
+                        .collect(),
+                    unmeasured: Vec::new(),
+                },
             };
             inc.upsert(&sel);
             inc.settle(worker);

@@ -142,7 +142,7 @@ fn room_elements<'scope>(
                         let mut r = RoomElements { room, ..Default::default() };
                         let mut sels: Vec<&ScanSelection> = sels.iter().map(|s| s.as_ref()).collect();
                         sels.sort_by_key(|s| s.scan);
-                        for p in sels.iter().flat_map(|s| &s.points) {
+                        for p in sels.iter().flat_map(|s| &s.points.selected) {
                             match p.kind {
                                 Kind::Hot => r.hot_points += 1,
                                 Kind::Cold => r.cold_points += 1,

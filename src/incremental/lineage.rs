@@ -794,8 +794,8 @@ atm_x = 1.9
     /// LINEAGE_VERSION or of the package version (both are part of every key), or be a
     /// deliberate change of what a key covers (the thermal key took in the planck operator's
     /// edge_k, later its occluder_k, so that an output made before recomputes its temperatures
-    /// and elements; the room key the elements' line_gap_m, on by default, so that an output
-    /// made before recomputes its elements and nothing else).
+    /// and elements; the room key the elements' line_gap_m, on by default, later their
+    /// `unmeasured`, so that an output made before recomputes its elements and nothing else).
     #[test]
     fn golden_keys_of_a_fixed_campaign() {
         let t = tempfile::tempdir().unwrap();
@@ -809,7 +809,7 @@ atm_x = 1.9
             "772417c488a6537ef92189ac28221199",
             "1101d0734321fb57a56f3769311f0adb",
             "ef198e14b804bb5c04f238d40fdaff3f",
-            "9283998fb5cc82c032b6e65c2023abaf",
+            "5bbedf885417d4eb122ad5d3c2b9f1f4",
         ];
         assert_eq!(got, want, "parts: {:#?}", s);
     }

@@ -124,7 +124,7 @@ mod tests {
         (0..n)
             .map(|i| Sample {
                 position: [(i % 20) as f64 * 0.01, (i / 20) as f64 * 0.01 + 0.001 * (i % 3) as f64, 2.5],
-                temperature_c: 30.0,
+                temperature_c: Some(30.0),
                 scan,
                 origin: [0.0, 0.0, 1.4],
                 spacing_rad: 0.004,
@@ -148,7 +148,7 @@ mod tests {
         assert_eq!(wa, surface_weights(&a));
         // A temperature is not part of the key; a moved point or another scan is.
         let mut warmer = b.clone();
-        warmer[7].temperature_c = 41.0;
+        warmer[7].temperature_c = Some(41.0);
         assert_eq!(second.of(&warmer), wb);
         assert_eq!(second.hits, 2);
         let mut moved = b.clone();

@@ -151,6 +151,10 @@ pub struct ThermalPoint {
     pub temperature_c: f32,
 }
 
+/// A point the TIR camera sampled without giving it a temperature: its row in the scan's
+/// points table and its room-frame position (metres).
+pub type Unmeasured = (u32, [f64; 3]);
+
 /// Some of a scan's points with what the element recognition needs of the scan.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ScanPoints<C> {
@@ -176,8 +180,8 @@ impl<C> ScanPoints<C> {
 }
 
 /// The points of a scan that have a temperature, held until their room is complete (the
-/// room-level selection needs them all): 16 bytes per point where a list of [`ThermalPoint`]
-/// takes 32. Rows are a bit set over the scan's points; positions are the LiDAR's own f32
+/// room-level selection needs them all), and those its TIR camera sees without one (for the
+/// elements they lie on): 16 bytes per point where a list of [`ThermalPoint`] takes 32. Rows are a bit set over the scan's points; positions are the LiDAR's own f32
 /// coordinates with the scan's room-from-LiDAR transform when those reproduce the room-frame
 /// positions bit for bit (checked when built), else the room-frame positions themselves.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -188,6 +192,10 @@ pub struct ThermalPoints {
     temperature_c: Vec<f32>,
     /// Per row with a temperature.
     positions: Positions,
+    /// The rows with a TIR sample but no temperature, room frame (a thermal or occluder edge:
+    /// a few per thousand).
+    #[serde(default)]
+    unmeasured: Vec<Unmeasured>,
 }
 
 /// Positions of [`ThermalPoints`].
@@ -208,9 +216,11 @@ impl Default for Positions {
 impl ThermalPoints {
     /// The rows of `temperature_c` that have one, at their room-frame positions `room`, which
     /// `room_from_lidar` made of `lidar` (docs/campaign-format.md; `room[i] = R·lidar[i] + t`, as
-    /// [`thermoflow_operators::frames::apply_parts`] computes it).
+    /// [`thermoflow_operators::frames::apply_parts`] computes it); and the rows `sampled` by the
+    /// TIR camera (a raw count) that have none.
     pub fn from_scan(
         temperature_c: &[Option<f32>],
+        sampled: &[bool],
         lidar: &[[f64; 3]],
         room: &[[f64; 3]],
         room_from_lidar: ([[f64; 3]; 3], [f64; 3]),
@@ -235,12 +245,20 @@ impl ThermalPoints {
         } else {
             Positions::Room(temperature_c.iter().zip(room).filter(|(t, _)| t.is_some()).map(|(_, p)| *p).collect())
         };
-        ThermalPoints { rows, temperature_c: temps, positions }
+        let unmeasured = temperature_c
+            .iter()
+            .zip(sampled)
+            .enumerate()
+            .filter(|(_, (t, s))| t.is_none() && **s)
+            .map(|(i, _)| (i as u32, room[i]))
+            .collect();
+        ThermalPoints { rows, temperature_c: temps, positions, unmeasured }
     }
 
-    /// Points given in the room frame; None unless `point` is strictly increasing (the rows
-    /// are a bit set, so in row order).
-    pub fn from_points(points: &[ThermalPoint]) -> Option<Self> {
+    /// Points given in the room frame, with the rows sampled without a temperature
+    /// (`unmeasured`, room frame); None unless `point` is strictly increasing (the rows are a
+    /// bit set, so in row order).
+    pub fn from_points(points: &[ThermalPoint], unmeasured: Vec<Unmeasured>) -> Option<Self> {
         if points.windows(2).any(|w| w[1].point <= w[0].point) {
             return None;
         }
@@ -250,7 +268,12 @@ impl ThermalPoints {
             rows[p.point as usize / 64] |= 1 << (p.point % 64);
         }
         let temperature_c = points.iter().map(|p| p.temperature_c).collect();
-        Some(ThermalPoints { rows, temperature_c, positions: Positions::Room(points.iter().map(|p| p.position).collect()) })
+        Some(ThermalPoints { rows, temperature_c, positions: Positions::Room(points.iter().map(|p| p.position).collect()), unmeasured })
+    }
+
+    /// The rows sampled by the TIR camera without a temperature, room frame, in row order.
+    pub fn unmeasured(&self) -> &[Unmeasured] {
+        &self.unmeasured
     }
 
     /// Number of points.
@@ -331,7 +354,13 @@ mod tests {
     fn thermal_points_give_back_the_room_positions_bit_for_bit() {
         for narrow in [true, false] {
             let (temps, lidar, room, parts) = scan(1000, narrow);
-            let held = ThermalPoints::from_scan(&temps, &lidar, &room, parts);
+            // Every row sampled: the rows without a temperature are the unmeasured ones.
+            let sampled: Vec<bool> = (0..temps.len()).map(|i| i % 5 != 0).collect();
+            let held = ThermalPoints::from_scan(&temps, &sampled, &lidar, &room, parts);
+            let unmeasured: Vec<Unmeasured> =
+                (0..temps.len()).filter(|&i| temps[i].is_none() && sampled[i]).map(|i| (i as u32, room[i])).collect();
+            assert!(!unmeasured.is_empty());
+            assert_eq!(held.unmeasured(), unmeasured.as_slice());
             // f32 LiDAR coordinates are held as such; others as room-frame positions.
             assert_eq!(matches!(held.positions, Positions::Lidar { .. }), narrow);
             let expected = plain(&temps, &room);
@@ -342,9 +371,10 @@ mod tests {
                 assert_eq!(a.position.map(f64::to_bits), b.position.map(f64::to_bits));
             }
             assert_eq!(got.len(), expected.len());
-            let again: Vec<ThermalPoint> = ThermalPoints::from_points(&expected).expect("increasing").iter().collect();
-            assert_eq!(again, expected);
-            assert!(ThermalPoints::from_points(&[expected[1].clone(), expected[0].clone()]).is_none());
+            let again = ThermalPoints::from_points(&expected, unmeasured.clone()).expect("increasing");
+            assert_eq!(again.iter().collect::<Vec<_>>(), expected);
+            assert_eq!(again.unmeasured(), unmeasured.as_slice());
+            assert!(ThermalPoints::from_points(&[expected[1].clone(), expected[0].clone()], Vec::new()).is_none());
         }
     }
 
@@ -352,7 +382,7 @@ mod tests {
     fn a_room_position_the_transform_does_not_reproduce_keeps_the_room_frame() {
         let (temps, lidar, mut room, parts) = scan(200, true);
         room[5][2] += 1e-12;
-        let held = ThermalPoints::from_scan(&temps, &lidar, &room, parts);
+        let held = ThermalPoints::from_scan(&temps, &vec![true; temps.len()], &lidar, &room, parts);
         assert!(matches!(held.positions, Positions::Room(_)));
         assert_eq!(held.iter().collect::<Vec<_>>(), plain(&temps, &room));
     }

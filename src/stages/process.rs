@@ -10,7 +10,7 @@ use crate::input::lidar::read_lidar;
 use crate::input::points::LidarPoints;
 use crate::output::layout::points_path;
 use crate::output::records::{ScanOutcome, ScanSummary, Skipped, StageTimes};
-use crate::output::records::{ScanThermal, ThermalPoint, ThermalPoints};
+use crate::output::records::{ScanThermal, ThermalPoint, ThermalPoints, Unmeasured};
 use crate::output::schema;
 use arrow_array::types::{ArrowPrimitiveType, Float32Type, UInt16Type, UInt8Type};
 use arrow_array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int32Array, PrimitiveArray, RecordBatch, UInt32Array};
@@ -1246,7 +1246,8 @@ pub fn thermal_points(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let room = ctx.room_index(&w.scan.room);
     let scan = ctx.campaign.rooms[room as usize].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
     let room_from_lidar = w.room_from_lidar;
-    let points = ThermalPoints::from_scan(&w.temperature_c, &w.lidar.xyz, &w.room_points(), room_from_lidar.matrix_parts());
+    let sampled: Vec<bool> = w.tir_cols.sample.iter().map(Option::is_some).collect();
+    let points = ThermalPoints::from_scan(&w.temperature_c, &sampled, &w.lidar.xyz, &w.room_points(), room_from_lidar.matrix_parts());
     let origin = room_from_lidar.apply([0.0, 0.0, 0.0]);
     w.thermal =
         Some(Arc::new(ScanThermal { room, scan: scan as u32, name: w.scan.scan.clone(), origin, spacing_rad: w.spacing_rad, points }));
@@ -1262,9 +1263,9 @@ pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> 
     let t0 = Instant::now();
     let path = points_path(&ctx.out, &scan.room, &scan.scan);
     let skip = |e: Error| ScanOutcome::Skipped(Skipped::new(&scan.room, &scan.scan, &e));
-    let points = match read_thermal_points(&path)
-        .and_then(|p| ThermalPoints::from_points(&p).ok_or_else(|| Error::input(&path, "column point is not increasing")))
-    {
+    let points = match read_thermal_points(&path).and_then(|(p, unmeasured)| {
+        ThermalPoints::from_points(&p, unmeasured).ok_or_else(|| Error::input(&path, "column point is not increasing"))
+    }) {
         Ok(p) => p,
         Err(e) => return skip(e),
     };
@@ -1278,13 +1279,14 @@ pub fn read_back(ctx: &RunContext, scan: &ScanRef, mut summary: ScanSummary) -> 
     ScanOutcome::Done(summary)
 }
 
-/// The rows of a points partition that have a temperature.
-fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
+/// The rows of a points partition that have a temperature, and the positions of those with a
+/// TIR raw count but none (the unmeasured rows of [`ThermalPoints`]).
+fn read_thermal_points(path: &Path) -> Result<(Vec<ThermalPoint>, Vec<Unmeasured>)> {
     use crate::output::read::{column, read_batches};
     use arrow_array::cast::AsArray;
-    use arrow_array::types::{Float32Type, Float64Type, UInt32Type};
+    use arrow_array::types::{Float32Type, Float64Type, UInt16Type, UInt32Type};
     use arrow_array::Array;
-    let mut out = Vec::new();
+    let (mut out, mut unmeasured) = (Vec::new(), Vec::new());
     for b in read_batches(path)? {
         let typed = |name: &str| -> Result<&dyn Array> { column(path, &b, name) };
         let bad = |name: &str| Error::input(path, format!("column {name} has the wrong type"));
@@ -1293,13 +1295,17 @@ fn read_thermal_points(path: &Path) -> Result<Vec<ThermalPoint>> {
         let [x, y, z] = xyz;
         let (x, y, z) = (x?, y?, z?);
         let t = typed("temperature_c")?.as_primitive_opt::<Float32Type>().ok_or_else(|| bad("temperature_c"))?;
+        let raw = typed("tir_raw")?.as_primitive_opt::<UInt16Type>().ok_or_else(|| bad("tir_raw"))?;
         out.extend((0..b.num_rows()).filter(|i| t.is_valid(*i)).map(|i| ThermalPoint {
             point: point.value(i),
             position: [x.value(i), y.value(i), z.value(i)],
             temperature_c: t.value(i),
         }));
+        unmeasured.extend(
+            (0..b.num_rows()).filter(|i| t.is_null(*i) && raw.is_valid(*i)).map(|i| (point.value(i), [x.value(i), y.value(i), z.value(i)])),
+        );
     }
-    Ok(out)
+    Ok((out, unmeasured))
 }
 
 /// Builds the columns of a scan's points table (docs/tables.md) of the groups in `build`, in
