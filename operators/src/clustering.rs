@@ -426,9 +426,9 @@ fn off_line(p: [f64; 3], line: &([f64; 3], [f64; 3], f64, f64)) -> f64 {
 
 /// The line pass of [`merge_fragments`]: groups of one kind and temperature (within
 /// `max_dt_k`) join when one of them is a thin line of at least [`LINE_MIN_POINTS`] points,
-/// the other is a line too or a piece of at least [`PIECE_MIN_POINTS`] lying on it (its centre on the line, and no wider
-/// across the line's direction than the line itself: a few visible centimetres of the pipe
-/// whose own direction says nothing), their union is a line no wider than [`LINE_WIDEN`] × the
+/// the other is a line too or a piece of at least [`PIECE_MIN_POINTS`] lying on it (its
+/// centre on the line, and no wider across the line's direction than the line itself: a few
+/// visible centimetres of the pipe whose own direction says nothing), their union is a line no wider than [`LINE_WIDEN`] × the
 /// wider line (plus [`LINE_SLACK_M`]) and the gap between their extents along it is at most
 /// `max_gap`; closest pairs first, until no pair qualifies.
 fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], max_gap: f64, params: &MergeParams) {
@@ -458,8 +458,9 @@ fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], 
         let (la, lb) = (x.2.line()?, y.2.line()?);
         // A part's centre off the other's line passes when the union's direction lies within
         // the scatter of each line part's own (a 30 cm piece of pipe has a direction only to a
-        // few degrees, which misses its other end 3 m on by more than the pipe's width); two
-        // side-by-side pieces fit a slanted line between them, but not within that scatter.
+        // few degrees, which misses its other end 3 m on by more than the pipe's width). Two
+        // long parts side by side fit a slanted line between them, but not within their
+        // scatter; two short ones may (docs/elements.md).
         let aligned = || {
             [(&x.2, &la), (&y.2, &lb)].into_iter().filter(|(m, _)| is_line(m)).all(|(m, l)| {
                 let cos = (l.1[0] * d[0] + l.1[1] * d[1] + l.1[2] * d[2]).abs().min(1.0);
