@@ -181,7 +181,8 @@ impl<C> ScanPoints<C> {
 
 /// The points of a scan that have a temperature, held until their room is complete (the
 /// room-level selection needs them all), and those its TIR camera sees without one (for the
-/// elements they lie on): 16 bytes per point where a list of [`ThermalPoint`] takes 32. Rows are a bit set over the scan's points; positions are the LiDAR's own f32
+/// elements they lie on): 16 bytes per point where a list of [`ThermalPoint`] takes 32. Rows
+/// are a bit set over the scan's points; positions are the LiDAR's own f32
 /// coordinates with the scan's room-from-LiDAR transform when those reproduce the room-frame
 /// positions bit for bit (checked when built), else the room-frame positions themselves.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -354,7 +355,7 @@ mod tests {
     fn thermal_points_give_back_the_room_positions_bit_for_bit() {
         for narrow in [true, false] {
             let (temps, lidar, room, parts) = scan(1000, narrow);
-            // Every row sampled: the rows without a temperature are the unmeasured ones.
+            // Four rows in five sampled: those of them without a temperature are unmeasured.
             let sampled: Vec<bool> = (0..temps.len()).map(|i| i % 5 != 0).collect();
             let held = ThermalPoints::from_scan(&temps, &sampled, &lidar, &room, parts);
             let unmeasured: Vec<Unmeasured> =
