@@ -130,9 +130,9 @@ pub fn nearest_group(groups: &[&[[f64; 3]]], points: &[[f64; 3]], radius_m: f64)
             let mut best: Option<(f64, usize)> = None;
             for o in std::iter::once(&[0, 0, 0]).chain(grid.neighbour_offsets()) {
                 let Some(here) = cells.get(&[c[0] + o[0], c[1] + o[1], c[2] + o[2]]) else { continue };
-                for (g, q) in here {
+                for (g, q) in here.iter().filter(|(_, q)| grid.within(p, q)) {
                     let d = d2(p, q);
-                    if grid.within(p, q) && best.is_none_or(|(bd, bg)| (d, *g) < (bd, bg)) {
+                    if best.is_none_or(|(bd, bg)| (d, *g) < (bd, bg)) {
                         best = Some((d, *g));
                     }
                 }

@@ -14,7 +14,7 @@
 //! on the same points after every change.
 use crate::error::{Error, Result};
 use crate::incremental::weightcache::Weights;
-use crate::output::records::{ScanPoints, ScanThermal};
+use crate::output::records::{ScanPoints, ScanThermal, Unmeasured};
 use crate::output::schema;
 use arrow_array::{ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, UInt32Array};
 use differential_dataflow::input::{Input, InputSession};
@@ -54,7 +54,7 @@ pub struct Selection {
     /// The hot and cold points.
     pub selected: Vec<SelectedPoint>,
     /// Row and room-frame position of each point with a TIR sample but no temperature.
-    pub unmeasured: Vec<crate::output::records::Unmeasured>,
+    pub unmeasured: Vec<Unmeasured>,
 }
 
 /// The selection of one scan.
@@ -291,7 +291,7 @@ pub fn room_elements(
     let mut groups: BTreeMap<GridKey, Members> = BTreeMap::new();
     let mut sorted: Vec<&&ScanSelection> = selections.iter().collect();
     sorted.sort_by(|a, b| a.name.cmp(&b.name));
-    for sel in sorted {
+    for sel in &sorted {
         let name = &sel.name;
         for p in &sel.points.selected {
             let Some(label) = labels.get(&(sel.room, p.kind, grid.cell(&p.position))) else { continue };
@@ -326,7 +326,7 @@ pub fn room_elements(
         e.1.extend(members);
     }
     if merge.unmeasured {
-        attach_unmeasured(&mut merged, selections, params.radius_m);
+        attach_unmeasured(&mut merged, &sorted, params.radius_m);
     }
     merged
         .into_iter()
@@ -339,16 +339,14 @@ pub fn room_elements(
         .collect()
 }
 
-/// The points of `selections` sampled by the TIR camera without a temperature join the
-/// group with a point within `radius_m` of them (the nearest: [`nearest_group`]), as samples
-/// without a temperature; in scan-name order, so the groups' order of members is the same
-/// however the scans arrived.
-fn attach_unmeasured(groups: &mut BTreeMap<GridKey, Members>, selections: &[&ScanSelection], radius_m: f64) {
-    let mut sorted: Vec<&&ScanSelection> = selections.iter().filter(|s| !s.points.unmeasured.is_empty()).collect();
-    if sorted.is_empty() || groups.is_empty() {
+/// The points of `sorted` (the selections in scan-name order, so that the groups' order of
+/// members is the same however the scans arrived) sampled by the TIR camera without a
+/// temperature join the group with a point within `radius_m` of them (the nearest:
+/// [`nearest_group`]), as samples without a temperature.
+fn attach_unmeasured(groups: &mut BTreeMap<GridKey, Members>, sorted: &[&&ScanSelection], radius_m: f64) {
+    if groups.is_empty() || sorted.iter().all(|s| s.points.unmeasured.is_empty()) {
         return;
     }
-    sorted.sort_by(|a, b| a.name.cmp(&b.name));
     let positions: Vec<Vec<[f64; 3]>> = groups.values().map(|(s, _)| s.iter().map(|x| x.position).collect()).collect();
     let refs: Vec<&[[f64; 3]]> = positions.iter().map(Vec::as_slice).collect();
     let points: Vec<[f64; 3]> = sorted.iter().flat_map(|s| s.points.unmeasured.iter().map(|(_, p)| *p)).collect();

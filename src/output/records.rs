@@ -221,7 +221,7 @@ impl ThermalPoints {
     /// TIR camera (a raw count) that have none.
     pub fn from_scan(
         temperature_c: &[Option<f32>],
-        sampled: &[bool],
+        sampled: impl IntoIterator<Item = bool>,
         lidar: &[[f64; 3]],
         room: &[[f64; 3]],
         room_from_lidar: ([[f64; 3]; 3], [f64; 3]),
@@ -250,7 +250,7 @@ impl ThermalPoints {
             .iter()
             .zip(sampled)
             .enumerate()
-            .filter(|(_, (t, s))| t.is_none() && **s)
+            .filter(|(_, (t, s))| t.is_none() && *s)
             .map(|(i, _)| (i as u32, room[i]))
             .collect();
         ThermalPoints { rows, temperature_c: temps, positions, unmeasured }
@@ -357,7 +357,7 @@ mod tests {
             let (temps, lidar, room, parts) = scan(1000, narrow);
             // Four rows in five sampled: those of them without a temperature are unmeasured.
             let sampled: Vec<bool> = (0..temps.len()).map(|i| i % 5 != 0).collect();
-            let held = ThermalPoints::from_scan(&temps, &sampled, &lidar, &room, parts);
+            let held = ThermalPoints::from_scan(&temps, sampled.iter().copied(), &lidar, &room, parts);
             let unmeasured: Vec<Unmeasured> =
                 (0..temps.len()).filter(|&i| temps[i].is_none() && sampled[i]).map(|i| (i as u32, room[i])).collect();
             assert!(!unmeasured.is_empty());
@@ -383,7 +383,7 @@ mod tests {
     fn a_room_position_the_transform_does_not_reproduce_keeps_the_room_frame() {
         let (temps, lidar, mut room, parts) = scan(200, true);
         room[5][2] += 1e-12;
-        let held = ThermalPoints::from_scan(&temps, &vec![true; temps.len()], &lidar, &room, parts);
+        let held = ThermalPoints::from_scan(&temps, std::iter::repeat(true), &lidar, &room, parts);
         assert!(matches!(held.positions, Positions::Room(_)));
         assert_eq!(held.iter().collect::<Vec<_>>(), plain(&temps, &room));
     }

@@ -1246,8 +1246,8 @@ pub fn thermal_points(ctx: &RunContext, mut w: ProjectedScan) -> ProjectedScan {
     let room = ctx.room_index(&w.scan.room);
     let scan = ctx.campaign.rooms[room as usize].scans.iter().position(|s| s.scan == w.scan.scan).unwrap_or(0);
     let room_from_lidar = w.room_from_lidar;
-    let sampled: Vec<bool> = w.tir_cols.sample.iter().map(Option::is_some).collect();
-    let points = ThermalPoints::from_scan(&w.temperature_c, &sampled, &w.lidar.xyz, &w.room_points(), room_from_lidar.matrix_parts());
+    let sampled = w.tir_cols.sample.iter().map(Option::is_some);
+    let points = ThermalPoints::from_scan(&w.temperature_c, sampled, &w.lidar.xyz, &w.room_points(), room_from_lidar.matrix_parts());
     let origin = room_from_lidar.apply([0.0, 0.0, 0.0]);
     w.thermal =
         Some(Arc::new(ScanThermal { room, scan: scan as u32, name: w.scan.scan.clone(), origin, spacing_rad: w.spacing_rad, points }));
