@@ -62,14 +62,23 @@ fn median(v: &mut [f32]) -> Option<f64> {
     Some(0.5 * (lower + m))
 }
 
-/// A point that takes part: its place in the input, pixel, depth and temperature.
+/// A point that takes part: its depth, pixel, temperature and place in the input. The pixel
+/// and the temperature stay f32 as given (each test widens them to f64, as exactly as the
+/// caller's values allow), so that a member takes 24 bytes.
 #[derive(Debug, Clone, Copy)]
 struct Member {
-    i: u32,
-    u: f64,
-    v: f64,
     d: f64,
-    t: f64,
+    u: f32,
+    v: f32,
+    t: f32,
+    i: u32,
+}
+
+impl Member {
+    #[inline]
+    fn uv(&self) -> (f64, f64) {
+        (self.u as f64, self.v as f64)
+    }
 }
 
 /// The members bucketed by square cells of the image (row-major), each cell's members
@@ -87,46 +96,82 @@ struct Grid {
 }
 
 impl Grid {
-    fn new(mut members: Vec<Member>, cell: f64) -> Self {
-        let per_cell = 1.0 / cell;
-        let (u0, v0) = members.iter().fold((f64::INFINITY, f64::INFINITY), |(u, v), m| (u.min(m.u), v.min(m.v)));
-        let (u1, v1) = members.iter().fold((f64::NEG_INFINITY, f64::NEG_INFINITY), |(u, v), m| (u.max(m.u), v.max(m.v)));
-        let (cols, rows) = (((u1 - u0) * per_cell) as usize + 1, ((v1 - v0) * per_cell) as usize + 1);
-        let key = |m: &Member| ((m.v - v0) * per_cell) as usize * cols + ((m.u - u0) * per_cell) as usize;
-        let mut start = vec![0u32; cols * rows + 1];
-        for m in &members {
-            start[key(m) + 1] += 1;
+    /// The points that take part (a pixel, a temperature, all finite), bucketed by a counting
+    /// sort straight from the inputs: stable, so within a cell in the input's order.
+    fn new(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[Option<f32>], n: usize, cell: f64) -> Option<Self> {
+        let member = |i: usize| -> Option<Member> {
+            let ((u, v), t, d) = (pixel[i]?, temperature_c[i]?, depth_m[i]);
+            (u.is_finite() && v.is_finite() && d.is_finite()).then_some(Member { d, u, v, t, i: i as u32 })
+        };
+        let (mut u0, mut v0, mut u1, mut v1, mut count) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, 0usize);
+        for m in (0..n).filter_map(member) {
+            let (u, v) = m.uv();
+            (u0, v0, u1, v1, count) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v), count + 1);
         }
+        if count == 0 {
+            return None;
+        }
+        let per_cell = 1.0 / cell;
+        let (cols, rows) = (((u1 - u0) * per_cell) as usize + 1, ((v1 - v0) * per_cell) as usize + 1);
+        let key = |m: &Member| {
+            let (u, v) = m.uv();
+            ((v - v0) * per_cell) as usize * cols + ((u - u0) * per_cell) as usize
+        };
+        // Each member's cell, computed once (u32::MAX: not a member).
+        let mut start = vec![0u32; cols * rows + 1];
+        let keys: Vec<u32> = (0..n)
+            .map(|i| match member(i) {
+                Some(m) => {
+                    let k = key(&m);
+                    start[k + 1] += 1;
+                    k as u32
+                }
+                None => u32::MAX,
+            })
+            .collect();
         for k in 0..cols * rows {
             start[k + 1] += start[k];
         }
-        // A stable counting sort: within a cell, the input's order.
         let mut next = start.clone();
-        let mut sorted = members.clone();
-        for m in members.drain(..) {
-            let k = key(&m);
-            sorted[next[k] as usize] = m;
-            next[k] += 1;
+        let mut members = vec![Member { d: 0.0, u: 0.0, v: 0.0, t: 0.0, i: 0 }; count];
+        for (i, &k) in keys.iter().enumerate() {
+            if let (Some(m), true) = (member(i), k != u32::MAX) {
+                members[next[k as usize] as usize] = m;
+                next[k as usize] += 1;
+            }
         }
-        Grid { members: sorted, start, cols, rows, u0, v0, per_cell }
+        Some(Grid { members, start, cols, rows, u0, v0, per_cell })
     }
 
     /// The cell of `(u, v)`, as column and row (a member's own lies in the grid).
     #[inline]
-    fn cell_of(&self, u: f64, v: f64) -> (i64, i64) {
+    fn cell_of(&self, (u, v): (f64, f64)) -> (i64, i64) {
         (((u - self.u0) * self.per_cell) as i64, ((v - self.v0) * self.per_cell) as i64)
     }
 
-    /// Per row of the neighbourhood of `(u, v)`, the range of cells it spans.
-    fn rows_around(&self, u: f64, v: f64) -> impl Iterator<Item = (usize, usize)> + '_ {
-        let (c, r) = self.cell_of(u, v);
-        let (ca, cb) = ((c - 2).max(0) as usize, (c + 2).min(self.cols as i64 - 1) as usize);
-        ((r - 2).max(0)..=(r + 2).min(self.rows as i64 - 1)).map(move |rr| (rr as usize * self.cols + ca, rr as usize * self.cols + cb))
+    /// The cells that may hold a point within `radius` pixels of `(u, v)` (at most the five
+    /// by five around its own when the radius is at most two cells), as a range of columns
+    /// and one of rows, clipped to the grid.
+    #[inline]
+    fn reach(&self, (u, v): (f64, f64), radius: f64) -> (std::ops::RangeInclusive<usize>, std::ops::RangeInclusive<usize>) {
+        // A negative coordinate truncates towards zero, to the first cell, as clipping would.
+        let cell = |x: f64, x0: f64| ((x - x0) * self.per_cell).max(0.0) as usize;
+        let (ca, cb) = (cell(u - radius, self.u0), cell(u + radius, self.u0).min(self.cols - 1));
+        let (ra, rb) = (cell(v - radius, self.v0), cell(v + radius, self.v0).min(self.rows - 1));
+        (ca..=cb, ra..=rb)
     }
 
-    /// The members of the neighbourhood of `(u, v)` (their places in `members`).
-    fn around(&self, u: f64, v: f64) -> impl Iterator<Item = usize> + '_ {
-        self.rows_around(u, v).flat_map(|(a, b)| self.start[a] as usize..self.start[b + 1] as usize)
+    /// The members of cell `k`.
+    #[inline]
+    fn in_cell(&self, k: usize) -> &[Member] {
+        &self.members[self.start[k] as usize..self.start[k + 1] as usize]
+    }
+
+    /// The members (their places in `members`) of the cells that may hold a point within
+    /// `radius` of `(u, v)`.
+    fn around(&self, uv: (f64, f64), radius: f64) -> impl Iterator<Item = usize> + '_ {
+        let (cs, rs) = self.reach(uv, radius);
+        rs.flat_map(move |r| self.start[r * self.cols + cs.start()] as usize..self.start[r * self.cols + cs.end() + 1] as usize)
     }
 }
 
@@ -167,44 +212,52 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
     if n == 0 || !(cell > 0.0) || !cell.is_finite() {
         return flags;
     }
-    let members: Vec<Member> = (0..n)
-        .filter_map(|i| {
-            let ((u, v), t, d) = (pixel[i]?, temperature_c[i]?, depth_m[i]);
-            let (u, v) = (u as f64, v as f64);
-            (u.is_finite() && v.is_finite() && d.is_finite()).then_some(Member { i: i as u32, u, v, d, t: t as f64 })
-        })
-        .collect();
-    if members.is_empty() {
-        return flags;
-    }
-    let grid = Grid::new(members, cell);
+    let Some(grid) = Grid::new(pixel, depth_m, temperature_c, n, cell) else { return flags };
     let m = &grid.members;
     let (occ2, own2) = (params.occluder_px * params.occluder_px, params.own_px * params.own_px);
     let tolerance = |d: f64| params.abs_tolerance_m + params.rel_tolerance * d;
-    let e2 = |a: &Member, b: &Member| (a.u - b.u) * (a.u - b.u) + (a.v - b.v) * (a.v - b.v);
+    let e2 = |a: &Member, b: &Member| {
+        let ((au, av), (bu, bv)) = (a.uv(), b.uv());
+        (au - bu) * (au - bu) + (av - bv) * (av - bv)
+    };
     // Per cell, its members' least depth and their temperatures' span: most points lie where
     // no cell around holds a nearer point or another temperature, and are passed over after
-    // 25 lookups.
+    // one lookup of their cell's neighbourhood (below).
     let cells: Vec<(f64, f64, f64)> = (0..grid.cols * grid.rows)
         .map(|k| {
-            m[grid.start[k] as usize..grid.start[k + 1] as usize]
-                .iter()
-                .fold((f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY), |(d, lo, hi), x| (d.min(x.d), lo.min(x.t), hi.max(x.t)))
+            grid.in_cell(k).iter().fold((f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY), |(d, lo, hi), x| {
+                let t = x.t as f64;
+                (d.min(x.d), lo.min(t), hi.max(t))
+            })
         })
         .collect();
     // The same over each cell's neighbourhood (the five by five cells around it, clipped to the
     // grid), so that a member's test of its neighbourhood is one lookup, not 25.
     let around = neighbourhood(&cells, grid.cols, grid.rows);
     let around_of = |x: &Member| {
-        let (c, r) = grid.cell_of(x.u, x.v);
+        let (c, r) = grid.cell_of(x.uv());
         &around[r as usize * grid.cols + c as usize]
     };
-    // Which members (in grid order) have a nearer surface's point beside them.
+    // Which members (in grid order) have a nearer surface's point beside them: only the cells
+    // within the radius whose least depth is nearer are searched.
+    let least: Vec<f64> = cells.iter().map(|c| c.0).collect();
     let beside: Vec<bool> = m
         .iter()
         .map(|x| {
             let below = x.d - tolerance(x.d);
-            around_of(x).0 < below && grid.around(x.u, x.v).any(|j| m[j].d < below && e2(x, &m[j]) <= occ2)
+            if around_of(x).0 >= below {
+                return false;
+            }
+            let (cs, rs) = grid.reach(x.uv(), params.occluder_px);
+            for r in rs {
+                let row = r * grid.cols;
+                for k in row + cs.start()..=row + cs.end() {
+                    if least[k] < below && grid.in_cell(k).iter().any(|y| y.d < below && e2(x, y) <= occ2) {
+                        return true;
+                    }
+                }
+            }
+            false
         })
         .collect();
     // A flagged point's temperature is more than half the contrast from its own surface's
@@ -214,23 +267,24 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
     let (mut nearer, mut own) = (Vec::new(), Vec::new());
     for (k, x) in m.iter().enumerate() {
         let (_, lo, hi) = *around_of(x);
-        if !beside[k] || !(lo < x.t - half || hi > x.t + half) {
+        let t = x.t as f64;
+        if !beside[k] || !(lo < t - half || hi > t + half) {
             continue;
         }
         let tol = tolerance(x.d);
         nearer.clear();
         own.clear();
-        for j in grid.around(x.u, x.v) {
+        for j in grid.around(x.uv(), params.own_px.max(params.occluder_px)) {
             let y = &m[j];
             let e = e2(x, y);
             if e <= occ2 && y.d < x.d - tol {
-                nearer.push(y.t as f32);
+                nearer.push(y.t);
             } else if e <= own2 && j != k && !beside[j] && (y.d - x.d).abs() <= tol {
-                own.push(y.t as f32);
+                own.push(y.t);
             }
         }
         let (Some(tn), Some(to)) = (median(&mut nearer), median(&mut own)) else { continue };
-        if (tn - to).abs() > params.contrast_k && (x.t - tn).abs() < (x.t - to).abs() {
+        if (tn - to).abs() > params.contrast_k && (t - tn).abs() < (t - to).abs() {
             flags[x.i as usize] = true;
         }
     }
@@ -340,6 +394,94 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The definition written out over all pairs of points, without the grid, the cells'
+    /// bounds or the half-contrast shortcut.
+    fn borrowed_by_brute_force(
+        pixel: &[Option<(f32, f32)>],
+        depth_m: &[f64],
+        temperature_c: &[Option<f32>],
+        p: &BorrowParams,
+    ) -> Vec<bool> {
+        let n = pixel.len();
+        let takes_part = |i: usize| {
+            pixel[i]
+                .zip(temperature_c[i])
+                .filter(|((u, v), _)| u.is_finite() && v.is_finite() && depth_m[i].is_finite())
+                .map(|((u, v), t)| (u as f64, v as f64, t))
+        };
+        let tol = |d: f64| p.abs_tolerance_m + p.rel_tolerance * d;
+        let e2 = |a: (f64, f64, f32), b: (f64, f64, f32)| (a.0 - b.0) * (a.0 - b.0) + (a.1 - b.1) * (a.1 - b.1);
+        let nearer_of = |i: usize| -> Vec<f32> {
+            let Some(x) = takes_part(i) else { return Vec::new() };
+            (0..n)
+                .filter_map(|j| takes_part(j).map(|y| (j, y)))
+                .filter(|&(j, y)| e2(x, y) <= p.occluder_px * p.occluder_px && depth_m[j] < depth_m[i] - tol(depth_m[i]))
+                .map(|(_, y)| y.2)
+                .collect()
+        };
+        let beside: Vec<bool> = (0..n).map(|i| !nearer_of(i).is_empty()).collect();
+        (0..n)
+            .map(|i| {
+                let Some(x) = takes_part(i) else { return false };
+                let mut own: Vec<f32> = (0..n)
+                    .filter_map(|j| takes_part(j).map(|y| (j, y)))
+                    .filter(|&(j, y)| {
+                        j != i && e2(x, y) <= p.own_px * p.own_px && !beside[j] && (depth_m[j] - depth_m[i]).abs() <= tol(depth_m[i])
+                    })
+                    .map(|(_, y)| y.2)
+                    .collect();
+                let (Some(tn), Some(to)) = (median(&mut nearer_of(i)), median(&mut own)) else { return false };
+                let t = x.2 as f64;
+                (tn - to).abs() > p.contrast_k && (t - tn).abs() < (t - to).abs()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_flags_are_the_definitions_over_all_pairs() {
+        // Three surfaces at random depths in layers, with random temperatures per surface and
+        // pixels clustered so that neighbourhoods hold several; some points without a pixel,
+        // a temperature or a finite depth.
+        let mut rng = XorShift::new(11);
+        let mut total = 0;
+        for round in 0..6 {
+            let n = 2500;
+            let (mut px, mut depth, mut temp) = (Vec::new(), Vec::new(), Vec::new());
+            let plates: Vec<(f64, f64, f64, f32)> =
+                (0..6).map(|_| (rng.unit() * 60.0, rng.unit() * 40.0, 1.0 + rng.unit() * 6.0, (15.0 + rng.unit() * 30.0) as f32)).collect();
+            for _ in 0..n {
+                let (u, v) = (rng.unit() * 60.0 - 2.0, rng.unit() * 40.0 - 2.0);
+                // The nearest plate whose disc of radius 12 px holds the pixel, else the wall.
+                let hit = plates.iter().filter(|q| (q.0 - u).hypot(q.1 - v) < 12.0).min_by(|a, b| a.2.total_cmp(&b.2));
+                let (d, t) = match hit {
+                    Some(q) => (q.2 + 0.01 * rng.unit(), q.3),
+                    None => (8.0 + 0.05 * u, 20.0),
+                };
+                // A band of wrongly called visible points beside each plate borrows its value.
+                let borrowed_from = plates.iter().find(|q| {
+                    let r = (q.0 - u).hypot(q.1 - v);
+                    (12.0..13.5).contains(&r) && q.2 < d
+                });
+                let t = borrowed_from.map_or(t, |q| q.3) + (rng.unit() as f32 - 0.5) * 0.2;
+                let k = rng.unit();
+                px.push(if k < 0.02 {
+                    None
+                } else if k < 0.03 {
+                    Some((f32::NAN, v as f32))
+                } else {
+                    Some((u as f32, v as f32))
+                });
+                depth.push(if (0.03..0.04).contains(&k) { f64::NAN } else { d });
+                temp.push(if (0.04..0.06).contains(&k) { None } else { Some(t) });
+            }
+            let p = BorrowParams { contrast_k: 1.0 + round as f64 * 0.5, ..BorrowParams::with(1.0, 0.02, 0.005) };
+            let want = borrowed_by_brute_force(&px, &depth, &temp, &p);
+            assert_eq!(borrowed(&px, &depth, &temp, &p), want, "round {round}");
+            total += want.iter().filter(|f| **f).count();
+        }
+        assert!(total > 50, "the scenes hold borrowed temperatures: {total}");
     }
 
     #[test]
