@@ -251,6 +251,9 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
             let (cs, rs) = grid.reach(x.uv(), params.occluder_px);
             for r in rs {
                 let row = r * grid.cols;
+                // Indexed: the cell's number is needed beside its least depth (a zip of the two
+                // was 8 % slower in the kernel bench).
+                #[allow(clippy::needless_range_loop)]
                 for k in row + cs.start()..=row + cs.end() {
                     if least[k] < below && grid.in_cell(k).iter().any(|y| y.d < below && e2(x, y) <= occ2) {
                         return true;
