@@ -134,11 +134,10 @@ impl Grid {
         }
         let mut next = start.clone();
         let mut members = vec![Member { d: 0.0, u: 0.0, v: 0.0, t: 0.0, i: 0 }; count];
-        for (i, &k) in keys.iter().enumerate() {
-            if let (Some(m), true) = (member(i), k != u32::MAX) {
-                members[next[k as usize] as usize] = m;
-                next[k as usize] += 1;
-            }
+        for (i, &k) in keys.iter().enumerate().filter(|(_, k)| **k != u32::MAX) {
+            let k = k as usize;
+            members[next[k] as usize] = member(i).expect("a point with a cell takes part");
+            next[k] += 1;
         }
         Some(Grid { members, start, cols, rows, u0, v0, per_cell })
     }
@@ -240,6 +239,7 @@ pub fn borrowed(pixel: &[Option<(f32, f32)>], depth_m: &[f64], temperature_c: &[
     };
     // Which members (in grid order) have a nearer surface's point beside them: only the cells
     // within the radius whose least depth is nearer are searched.
+    // The cells' least depths apart (8 bytes a cell, not 24): the search reads only them.
     let least: Vec<f64> = cells.iter().map(|c| c.0).collect();
     let beside: Vec<bool> = m
         .iter()

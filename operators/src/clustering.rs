@@ -428,9 +428,9 @@ fn off_line(p: [f64; 3], line: &([f64; 3], [f64; 3], f64, f64)) -> f64 {
 /// `max_dt_k`) join when one of them is a thin line of at least [`LINE_MIN_POINTS`] points,
 /// the other is a line too or a piece of at least [`PIECE_MIN_POINTS`] lying on it (its
 /// centre on the line, and no wider across the line's direction than the line itself: a few
-/// visible centimetres of the pipe whose own direction says nothing), their union is a line no wider than [`LINE_WIDEN`] × the
-/// wider line (plus [`LINE_SLACK_M`]) and the gap between their extents along it is at most
-/// `max_gap`; closest pairs first, until no pair qualifies.
+/// visible centimetres of the pipe whose own direction says nothing), their union is a line
+/// no wider than [`LINE_WIDEN`] × the wider line (plus [`LINE_SLACK_M`]) and the gap between
+/// their extents along it is at most `max_gap`; closest pairs first, until no pair qualifies.
 fn join_lines<K: PartialEq>(fragments: &[Fragment<'_, K>], group: &mut [usize], max_gap: f64, params: &MergeParams) {
     let mut members: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
     for (i, g) in group.iter().enumerate() {

@@ -48,8 +48,8 @@ const MIN_MEAN_LINE: f64 = 6.0;
 pub fn triangulate(points_in_lidar: &[[f64; 3]]) -> Triangulation {
     let plane = angular_plane(points_in_lidar);
     let zip = |lines: Lines| match lines.axis {
-        0 => zip_lines::<0, 1>(points_in_lidar, &plane, &lines),
-        _ => zip_lines::<1, 0>(points_in_lidar, &plane, &lines),
+        0 => zip_lines::<0>(points_in_lidar, &plane, &lines),
+        _ => zip_lines::<1>(points_in_lidar, &plane, &lines),
     };
     match scan_lines(&plane).map(zip) {
         Some(indices) => Triangulation { indices: order_by_first_vertex(indices, plane.len()), method: Method::ScanLines },
@@ -202,12 +202,11 @@ fn scan_lines(plane: &[[f64; 2]]) -> Option<Lines> {
 /// choice could bridge both triangles to the far one (measured against the synthetic truth:
 /// RGB visibility within 10 px of occlusion edges 0.9718 → 0.9735 with cameras 25 cm off).
 ///
-/// `PA` is the axis along the lines and `QA` the other (`lines.axis` and 1 − it), as constants
-/// so that the orientation test indexes the plane without a bounds check (a fifth of the
-/// triangulation's time went to it).
-fn zip_lines<const PA: usize, const QA: usize>(points: &[[f64; 3]], plane: &[[f64; 2]], lines: &Lines) -> Vec<usize> {
-    debug_assert!(PA == lines.axis && QA == 1 - PA);
-    let (pa, qa) = (PA, QA);
+/// `PA` is the axis along the lines (`lines.axis`), a constant so that the orientation test
+/// indexes the plane without a bounds check (a fifth of the triangulation's time went to it).
+fn zip_lines<const PA: usize>(points: &[[f64; 3]], plane: &[[f64; 2]], lines: &Lines) -> Vec<usize> {
+    debug_assert_eq!(PA, lines.axis);
+    let (pa, qa) = (PA, 1 - PA);
     let line = |&(s, e, up): &(usize, usize, bool)| -> Vec<usize> {
         if up {
             (s..e).collect()

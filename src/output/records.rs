@@ -182,9 +182,9 @@ impl<C> ScanPoints<C> {
 /// The points of a scan that have a temperature, held until their room is complete (the
 /// room-level selection needs them all), and those its TIR camera sees without one (for the
 /// elements they lie on): 16 bytes per point where a list of [`ThermalPoint`] takes 32. Rows
-/// are a bit set over the scan's points; positions are the LiDAR's own f32
-/// coordinates with the scan's room-from-LiDAR transform when those reproduce the room-frame
-/// positions bit for bit (checked when built), else the room-frame positions themselves.
+/// are a bit set over the scan's points; positions are the LiDAR's own f32 coordinates with
+/// the scan's room-from-LiDAR transform when those reproduce the room-frame positions bit for
+/// bit (checked when built), else the room-frame positions themselves.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ThermalPoints {
     /// Bit `i % 64` of word `i / 64`: row `i` has a temperature.
