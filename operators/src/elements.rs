@@ -78,16 +78,38 @@ pub const MIN_COS_INCIDENCE: f64 = 0.25;
 /// the dense patch near the rig, nor grazing views, nor two overlapping scans pull the
 /// centroid. Elements of ≤ NORMAL_NEIGHBOURS points have no normals: equal weights.
 pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
-    let points: Vec<[f64; 3]> = samples.iter().map(|s| s.position).collect();
+    let all: Vec<usize> = (0..samples.len()).collect();
+    surface_weights_at(samples, &all).into_iter().map(|w| w.weight).collect()
+}
+
+/// A sample's [`surface_weights`] weight, with how far from the sample the element's other
+/// samples decide it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceWeight {
+    /// The weight.
+    pub weight: f64,
+    /// Squared distance (m²) within which the element's samples are all the weight depends
+    /// on: the 1.5 footprints whose samples give the scans and, where they are at least
+    /// NORMAL_NEIGHBOURS, the normal; else the farthest of the NORMAL_NEIGHBOURS nearest.
+    /// Within it the samples' order does not matter either, except where two neighbours lie
+    /// at the same distance: then, and in an element too small for normals (its weights
+    /// depend on its size), it is infinite.
+    pub reach_m2: f64,
+}
+
+/// The [`surface_weights`] of the samples at indices `at` (the same bits as over all of
+/// them), with their reach.
+pub fn surface_weights_at(samples: &[Sample], at: &[usize]) -> Vec<SurfaceWeight> {
     if samples.len() <= NORMAL_NEIGHBOURS {
-        return vec![1.0; samples.len()];
+        return vec![SurfaceWeight { weight: 1.0, reach_m2: f64::INFINITY }; at.len()];
     }
+    let points: Vec<[f64; 3]> = samples.iter().map(|s| s.position).collect();
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&points).expect("non-empty");
     let k = NonZeroUsize::new(NORMAL_NEIGHBOURS).expect("non-zero");
     // Each sample on its own: in parallel (a room's last step, often with cores idle).
-    samples
-        .par_iter()
-        .map(|s| {
+    at.par_iter()
+        .map(|&i| {
+            let s = &samples[i];
             let p = s.position;
             let (v, range, side) = footprint(s);
             let reach = (1.5 * side).powi(2);
@@ -98,18 +120,71 @@ pub fn surface_weights(samples: &[Sample]) -> Vec<f64> {
             scans.sort_unstable();
             scans.dedup();
             // The normal's neighbours: the nearest of those within reach when there are
-            // enough (they are then the nearest of all), else a query of their own.
-            let nb: Vec<[f64; 3]> = if around.len() >= k.get() {
+            // enough (they are then the nearest of all), else a query of its own (one more,
+            // to see a tie at the last place). Where two of them, or the last and the next,
+            // lie at the same distance, which is taken, and the order of the sums, follow the
+            // samples' order: such a weight has no reach.
+            let k = k.get();
+            let tied = |d: &[f64]| d.windows(2).any(|w| w[0] == w[1]);
+            let (nb, reach_m2): (Vec<[f64; 3]>, f64) = if around.len() >= k {
                 let nearest = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-                around.select_nth_unstable_by(k.get() - 1, nearest);
-                around[..k.get()].sort_unstable_by(nearest);
-                around[..k.get()].iter().map(|(_, i)| points[*i as usize]).collect()
+                around.select_nth_unstable_by(k - 1, nearest);
+                let last = around[k - 1].0;
+                let tie = around[k..].iter().any(|(d, _)| *d == last);
+                around[..k].sort_unstable_by(nearest);
+                let d: Vec<f64> = around[..k].iter().map(|(d, _)| *d).collect();
+                let reach_m2 = if tie || tied(&d) { f64::INFINITY } else { reach };
+                (around[..k].iter().map(|(_, i)| points[*i as usize]).collect(), reach_m2)
             } else {
-                tree.query(&p).nearest_n::<SquaredEuclidean<f64>>(k).execute().iter().map(|n| points[n.item as usize]).collect()
+                let nearest = tree.query(&p).nearest_n::<SquaredEuclidean<f64>>(NonZeroUsize::new(k + 1).expect("non-zero")).execute();
+                let d: Vec<f64> = nearest.iter().map(|n| n.distance).collect();
+                // Those are all within the farthest of them (and the scans' reach is nearer).
+                let reach_m2 = if tied(&d) { f64::INFINITY } else { d[..k].iter().copied().fold(reach, f64::max) };
+                (nearest[..k].iter().map(|n| points[n.item as usize]).collect(), reach_m2)
             };
-            side * side / incidence_cos(&nb, v, range) / scans.len().max(1) as f64
+            SurfaceWeight { weight: side * side / incidence_cos(&nb, v, range) / scans.len().max(1) as f64, reach_m2 }
         })
         .collect()
+}
+
+/// Relative slack of the reuse test of [`surface_weights_reusing`]: a changed sample this
+/// close to a weight's reach counts as within it.
+const REUSE_SLACK: f64 = 1e-9;
+
+/// The [`surface_weights`] of `samples`, taking over weights computed before where nothing
+/// they depend on changed. `previous[i]`: sample `i`'s weight in an earlier element (its
+/// group `g`) with the same sample at the same place; `changed[g]`: the samples by which that
+/// element and this one differ (positions of those only one of them holds). A weight is
+/// taken over when no changed sample lies within its (finite) reach; the others are
+/// computed. The result is the bits [`surface_weights_at`] gives over all, with the number
+/// of weights taken over.
+pub fn surface_weights_reusing(
+    samples: &[Sample],
+    previous: &[Option<(SurfaceWeight, usize)>],
+    changed: &[Vec<[f64; 3]>],
+) -> (Vec<SurfaceWeight>, usize) {
+    assert_eq!(previous.len(), samples.len(), "one previous weight (or none) per sample");
+    let trees: Vec<Option<ImmutableKdTree<f64, 3>>> =
+        changed.iter().map(|c| (!c.is_empty()).then(|| ImmutableKdTree::new_from_slice(c).expect("non-empty"))).collect();
+    let kept: Vec<Option<SurfaceWeight>> = samples
+        .par_iter()
+        .zip(previous)
+        .map(|(s, prev)| {
+            let (w, g) = (*prev)?;
+            match trees.get(g)? {
+                _ if !w.reach_m2.is_finite() => None,
+                None => Some(w),
+                Some(t) => {
+                    let nearest = t.query(&s.position).nearest_one::<SquaredEuclidean<f64>>().execute().distance;
+                    (nearest > w.reach_m2 * (1.0 + REUSE_SLACK)).then_some(w)
+                }
+            }
+        })
+        .collect();
+    let redo: Vec<usize> = (0..samples.len()).filter(|&i| kept[i].is_none()).collect();
+    let reused = samples.len() - redo.len();
+    let mut fresh = if redo.is_empty() { Vec::new() } else { surface_weights_at(samples, &redo) }.into_iter();
+    (kept.into_iter().map(|k| k.unwrap_or_else(|| fresh.next().expect("one fresh weight per sample redone"))).collect(), reused)
 }
 
 /// Area weights from the points themselves, for points no scanner footprint describes (an
@@ -327,6 +402,79 @@ mod tests {
                 side * side / incidence_cos(&nb, v, range) / scans.len().max(1) as f64
             })
             .collect()
+    }
+
+    /// Weights taken over from an earlier element are the bits a fresh computation gives:
+    /// elements that lost samples, gained samples (some between the old ones, some farther
+    /// away), and one made of two earlier elements, each against [`surface_weights`] of the
+    /// new samples; and most weights are taken over when little changed.
+    #[test]
+    fn reused_weights_are_the_fresh_ones() {
+        let mut rng = crate::rng::XorShift::new(0x77e1_9c3b);
+        let patch = |n: usize, x0: f64, scan: u32, rng: &mut crate::rng::XorShift| -> Vec<Sample> {
+            (0..n)
+                .map(|_| {
+                    let (x, y) = (x0 + rng.unit() * 0.3, rng.unit() * 0.3);
+                    Sample {
+                        position: [x, y, 2.5 + 0.05 * x * y],
+                        temperature_c: Some(30.0),
+                        scan,
+                        origin: [0.2, 0.1, 0.0],
+                        spacing_rad: 0.003,
+                    }
+                })
+                .collect()
+        };
+        for trial in 0..12 {
+            let mut old: Vec<Sample> = patch(700, 0.0, 0, &mut rng);
+            old.extend(patch(500, 0.1, 1, &mut rng));
+            let other = patch(400, 0.25, 2, &mut rng);
+            let all: Vec<usize> = (0..old.len()).collect();
+            let (w_old, w_other) = (surface_weights_at(&old, &all), surface_weights_at(&other, &(0..other.len()).collect::<Vec<_>>()));
+            // The new element: the old one with every 50th sample dropped, new samples spliced
+            // in, and (every third trial) the other element appended.
+            let mut new = Vec::new();
+            let mut previous = Vec::new();
+            let mut changed = vec![Vec::new(), Vec::new()];
+            let extra = patch(if trial % 2 == 0 { 3 } else { 30 }, if trial % 4 < 2 { 0.0 } else { 0.5 }, 1, &mut rng);
+            for (i, s) in old.iter().enumerate() {
+                if i % 50 == 7 {
+                    changed[0].push(s.position);
+                    continue;
+                }
+                new.push(*s);
+                previous.push(Some((w_old[i], 0)));
+                if i % 97 == 3 && !extra.is_empty() {
+                    let e = extra[i % extra.len()];
+                    new.push(e);
+                    previous.push(None);
+                }
+            }
+            let merged = trial % 3 == 0;
+            if merged {
+                for (s, w) in other.iter().zip(&w_other) {
+                    new.push(*s);
+                    previous.push(Some((*w, 1)));
+                }
+            }
+            // What each earlier element lacks of the new one.
+            for (s, p) in new.iter().zip(&previous) {
+                match p {
+                    Some((_, 0)) => changed[1].push(s.position),
+                    Some((_, _)) => changed[0].push(s.position),
+                    None => changed.iter_mut().for_each(|c| c.push(s.position)),
+                }
+            }
+            if !merged {
+                changed[1].clear();
+            }
+            let (got, reused) = surface_weights_reusing(&new, &previous, &changed);
+            let fresh = surface_weights(&new);
+            for (i, (a, b)) in got.iter().zip(&fresh).enumerate() {
+                assert_eq!(a.weight.to_bits(), b.to_bits(), "trial {trial}, sample {i}: {} against {b}", a.weight);
+            }
+            assert!(reused > new.len() / 2 && reused < new.len(), "trial {trial}: {reused} of {} taken over", new.len());
+        }
     }
 
     /// Two scans over a jittered, gently curved patch: spots with more than NORMAL_NEIGHBOURS
