@@ -35,6 +35,87 @@ pub struct Triangulation {
     pub indices: Vec<usize>,
     /// How it was made.
     pub method: Method,
+    /// A scan-line triangulation's lines and the zipper's choices, from which
+    /// [`ZipSteps::replay`] makes it again without the points.
+    pub steps: Option<ZipSteps>,
+}
+
+/// What a scan-line triangulation is made of besides the points: the lines (the axis along
+/// them, each line's index range and direction) and, for each step of the zipper where both
+/// lines go on, whether it advanced on the first. About one bit per triangle (30 KB for a
+/// 120 k-point scan, against 5.8 MB of indices), so a cache can keep it where keeping the
+/// indices cost their compression.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ZipSteps {
+    axis: u8,
+    runs: Vec<(u32, u32, bool)>,
+    /// The choices, eight a byte from the lowest bit.
+    choices: Vec<u8>,
+    count: usize,
+}
+
+impl ZipSteps {
+    /// The triangulation these steps make of `n` points, as [`triangulate`] made it; `None`
+    /// when they do not fit `n` points (a line beyond them, choices left over or missing).
+    pub fn replay(&self, n: usize) -> Option<Triangulation> {
+        let runs: Vec<(usize, usize, bool)> = self.runs.iter().map(|&(s, e, up)| (s as usize, e as usize, up)).collect();
+        if runs.len() < 2 || runs.iter().any(|&(s, e, _)| s >= e || e > n) {
+            return None;
+        }
+        let mut choices = (0..self.count).map(|k| self.choices[k / 8] >> (k % 8) & 1 == 1);
+        let indices = zip_with(&runs, n, |_, _, _, _, _| choices.next())?;
+        choices.next().is_none().then(|| Triangulation {
+            indices: order_by_first_vertex(indices, n),
+            method: Method::ScanLines,
+            steps: Some(self.clone()),
+        })
+    }
+
+    /// The steps as bytes: the axis (one byte), the number of lines (u32 LE), per line its
+    /// first and end index (u32 LE) and direction (one byte), the number of choices (u64 LE)
+    /// and the choices' bytes.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(13 + 9 * self.runs.len() + self.choices.len());
+        out.push(self.axis);
+        out.extend((self.runs.len() as u32).to_le_bytes());
+        for &(s, e, up) in &self.runs {
+            out.extend(s.to_le_bytes());
+            out.extend(e.to_le_bytes());
+            out.push(u8::from(up));
+        }
+        out.extend((self.count as u64).to_le_bytes());
+        out.extend(&self.choices);
+        out
+    }
+
+    /// Steps from [`ZipSteps::to_bytes`]'s bytes, and the bytes after them; `None` when
+    /// they are not such steps.
+    pub fn from_bytes(bytes: &[u8]) -> Option<(ZipSteps, &[u8])> {
+        let (&axis, mut rest) = bytes.split_first()?;
+        let mut take = |n: usize| -> Option<&[u8]> {
+            let (head, tail) = (rest.get(..n)?, rest.get(n..)?);
+            rest = tail;
+            Some(head)
+        };
+        let lines = u32::from_le_bytes(take(4)?.try_into().ok()?) as usize;
+        let mut runs = Vec::with_capacity(lines.min(1 << 20));
+        for _ in 0..lines {
+            let r = take(9)?;
+            let (s, e) = (u32::from_le_bytes(r[..4].try_into().ok()?), u32::from_le_bytes(r[4..8].try_into().ok()?));
+            runs.push((
+                s,
+                e,
+                match r[8] {
+                    0 => false,
+                    1 => true,
+                    _ => return None,
+                },
+            ));
+        }
+        let count = usize::try_from(u64::from_le_bytes(take(8)?.try_into().ok()?)).ok()?;
+        let choices = take(count.div_ceil(8))?.to_vec();
+        (axis < 2).then_some((ZipSteps { axis, runs, choices, count }, rest))
+    }
 }
 
 /// Shortest mean scan line, points, for the scan-line structure to be used: points in random
@@ -47,15 +128,25 @@ const MIN_MEAN_LINE: f64 = 6.0;
 /// Delaunay.
 pub fn triangulate(points_in_lidar: &[[f64; 3]]) -> Triangulation {
     let plane = angular_plane(points_in_lidar);
-    let zip = |lines: Lines| match lines.axis {
-        0 => zip_lines::<0>(points_in_lidar, &plane, &lines),
-        _ => zip_lines::<1>(points_in_lidar, &plane, &lines),
+    let zip = |lines: Lines| {
+        let (indices, choices, count) = match lines.axis {
+            0 => zip_lines::<0>(points_in_lidar, &plane, &lines),
+            _ => zip_lines::<1>(points_in_lidar, &plane, &lines),
+        };
+        let runs = lines.runs.iter().map(|&(s, e, up)| (s as u32, e as u32, up)).collect();
+        (indices, ZipSteps { axis: lines.axis as u8, runs, choices, count })
     };
-    match scan_lines(&plane).map(zip) {
-        Some(indices) => Triangulation { indices: order_by_first_vertex(indices, plane.len()), method: Method::ScanLines },
+    match scan_lines(&plane).filter(|_| plane.len() <= u32::MAX as usize).map(zip) {
+        Some((indices, steps)) => {
+            Triangulation { indices: order_by_first_vertex(indices, plane.len()), method: Method::ScanLines, steps: Some(steps) }
+        }
         None => {
             let pts: Vec<delaunator::Point> = plane.iter().map(|p| delaunator::Point { x: p[0], y: p[1] }).collect();
-            Triangulation { indices: order_by_first_vertex(delaunator::triangulate(&pts).triangles, plane.len()), method: Method::Delaunay }
+            Triangulation {
+                indices: order_by_first_vertex(delaunator::triangulate(&pts).triangles, plane.len()),
+                method: Method::Delaunay,
+                steps: None,
+            }
         }
     }
 }
@@ -204,9 +295,51 @@ fn scan_lines(plane: &[[f64; 2]]) -> Option<Lines> {
 ///
 /// `PA` is the axis along the lines (`lines.axis`), a constant so that the orientation test
 /// indexes the plane without a bounds check (a fifth of the triangulation's time went to it).
-fn zip_lines<const PA: usize>(points: &[[f64; 3]], plane: &[[f64; 2]], lines: &Lines) -> Vec<usize> {
+fn zip_lines<const PA: usize>(points: &[[f64; 3]], plane: &[[f64; 2]], lines: &Lines) -> (Vec<usize>, Vec<u8>, usize) {
     debug_assert_eq!(PA, lines.axis);
     let (pa, qa) = (PA, 1 - PA);
+    let d2 = |i: usize, j: usize| (0..3).map(|k| (points[i][k] - points[j][k]).powi(2)).sum::<f64>();
+    // Orientation of (i, j, k) in (along, across) coordinates.
+    let orient = |i: usize, j: usize, k: usize| {
+        let (p, q) = (plane[i], [plane[j], plane[k]]);
+        (q[0][pa] - p[pa]) * (q[1][qa] - p[qa]) - (q[0][qa] - p[qa]) * (q[1][pa] - p[pa])
+    };
+    // Per pair of lines: B lies beyond A across the lines, so both kinds of triangle turn the
+    // same way.
+    let first = |&(s, e, up): &(usize, usize, bool)| if up { s } else { e - 1 };
+    let senses: Vec<f64> =
+        lines.runs.windows(2).map(|w| if plane[first(&w[1])][qa] > plane[first(&w[0])][qa] { 1.0 } else { -1.0 }).collect();
+    let (mut choices, mut count) = (Vec::with_capacity(plane.len() / 4), 0usize);
+    let indices = zip_with(&lines.runs, plane.len(), |k, a, b, i, j| {
+        let sense = senses[k];
+        let prefer_a = d2(a[i + 1], b[j]) <= d2(a[i], b[j + 1]);
+        let a_ok = orient(a[i], a[i + 1], b[j]) * sense > 0.0;
+        let b_ok = orient(a[i], b[j + 1], b[j]) * sense > 0.0;
+        let take_a = match (a_ok, b_ok) {
+            (true, false) => true,
+            (false, true) => false,
+            _ => prefer_a,
+        };
+        if count % 8 == 0 {
+            choices.push(0);
+        }
+        choices[count / 8] |= u8::from(take_a) << (count % 8);
+        count += 1;
+        Some(take_a)
+    })
+    .expect("the geometric choice is always made");
+    (indices, choices, count)
+}
+
+/// The zipper walk over each pair of neighbouring lines (index ranges with their direction),
+/// with `choose(k, a, b, i, j)` deciding whether a step of pair `k` where both lines go on
+/// advances on line `a` (at its `i`-th point, `b` at its `j`-th); `None` from it ends the
+/// walk with `None`.
+fn zip_with(
+    runs: &[(usize, usize, bool)],
+    n: usize,
+    mut choose: impl FnMut(usize, &[usize], &[usize], usize, usize) -> Option<bool>,
+) -> Option<Vec<usize>> {
     let line = |&(s, e, up): &(usize, usize, bool)| -> Vec<usize> {
         if up {
             (s..e).collect()
@@ -214,19 +347,11 @@ fn zip_lines<const PA: usize>(points: &[[f64; 3]], plane: &[[f64; 2]], lines: &L
             (s..e).rev().collect()
         }
     };
-    let mut out = Vec::with_capacity(plane.len() * 6);
-    let d2 = |i: usize, j: usize| (0..3).map(|k| (points[i][k] - points[j][k]).powi(2)).sum::<f64>();
-    // Orientation of (i, j, k) in (along, across) coordinates.
-    let orient = |i: usize, j: usize, k: usize| {
-        let (p, q) = (plane[i], [plane[j], plane[k]]);
-        (q[0][pa] - p[pa]) * (q[1][qa] - p[qa]) - (q[0][qa] - p[qa]) * (q[1][pa] - p[pa])
-    };
-    let mut prev = line(&lines.runs[0]);
-    for run in &lines.runs[1..] {
+    let mut out = Vec::with_capacity(n * 6);
+    let mut prev = line(&runs[0]);
+    for (k, run) in runs[1..].iter().enumerate() {
         let next = line(run);
         let (a, b) = (&prev, &next);
-        // B lies beyond A across the lines: both kinds of triangle turn the same way.
-        let sense = if plane[b[0]][qa] > plane[a[0]][qa] { 1.0 } else { -1.0 };
         let (mut i, mut j) = (0, 0);
         while i + 1 < a.len() || j + 1 < b.len() {
             let take_a = if i + 1 >= a.len() {
@@ -234,14 +359,7 @@ fn zip_lines<const PA: usize>(points: &[[f64; 3]], plane: &[[f64; 2]], lines: &L
             } else if j + 1 >= b.len() {
                 true
             } else {
-                let prefer_a = d2(a[i + 1], b[j]) <= d2(a[i], b[j + 1]);
-                let a_ok = orient(a[i], a[i + 1], b[j]) * sense > 0.0;
-                let b_ok = orient(a[i], b[j + 1], b[j]) * sense > 0.0;
-                match (a_ok, b_ok) {
-                    (true, false) => true,
-                    (false, true) => false,
-                    _ => prefer_a,
-                }
+                choose(k, a, b, i, j)?
             };
             if take_a {
                 out.extend([a[i], a[i + 1], b[j]]);
@@ -253,7 +371,7 @@ fn zip_lines<const PA: usize>(points: &[[f64; 3]], plane: &[[f64; 2]], lines: &L
         }
         prev = next;
     }
-    out
+    Some(out)
 }
 
 /// Triangles (three indices each, below `n`) reordered by their smallest index, ties in their
@@ -358,6 +476,34 @@ mod tests {
         for (by_columns, back_and_forth) in [(false, false), (true, false), (false, true), (true, true)] {
             assert_tiles(&raster(60, 40, 0.8, by_columns, back_and_forth), 60, 40);
         }
+    }
+
+    /// The recorded steps make the same triangulation again without the points, through
+    /// their bytes; steps that do not fit the points are refused.
+    #[test]
+    fn zipper_steps_replay_the_triangulation() {
+        for (by_columns, back_and_forth) in [(false, false), (true, false), (false, true), (true, true)] {
+            let pts = raster(60, 40, 0.8, by_columns, back_and_forth);
+            let t = triangulate(&pts);
+            let steps = t.steps.clone().expect("a scan-line triangulation keeps its steps");
+            let bytes = steps.to_bytes();
+            assert!(bytes.len() < t.indices.len() / 8 + 64 + 9 * 60, "{} bytes", bytes.len());
+            let (back, rest) = ZipSteps::from_bytes(&bytes).unwrap();
+            assert!(rest.is_empty());
+            assert_eq!(back.replay(pts.len()), Some(t.clone()));
+            assert_eq!(back.replay(pts.len() - 1), None, "a line beyond the points");
+            let mut short = bytes.clone();
+            short.pop();
+            assert!(ZipSteps::from_bytes(&short).is_none());
+            let mut fewer = back.clone();
+            fewer.count -= 1;
+            assert_eq!(fewer.replay(pts.len()), None, "choices missing");
+        }
+        let mut pts = raster(60, 40, 0.8, false, false);
+        pts.reverse();
+        pts.swap(5, 900);
+        let t = triangulate(&pts);
+        assert_eq!(t.method == Method::Delaunay, t.steps.is_none());
     }
 
     #[test]

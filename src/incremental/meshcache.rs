@@ -9,12 +9,13 @@
 //! depends on the longest edge and the point spacing: with other values only the
 //! triangulation is used. Entries are written aside and renamed, as every output.
 //!
-//! Format: `TFMESH3\n`, the key's length (u32 LE) and bytes, how the triangulation was made
-//! (one byte: 0 Delaunay, 1 scan lines), its length (u64 LE), and for Delaunay the length of
+//! Format: `TFMESH4\n`, the key's length (u32 LE) and bytes, how the triangulation was made
+//! (one byte: 0 Delaunay, 1 scan lines), its length (u64 LE), then for Delaunay the length of
 //! its packed bytes (u64 LE) and zstd of the index deltas (zigzag, u32 LE: neighbouring
-//! triangles share vertices, so the deltas are small). A scan-line triangulation is not
-//! stored: the loader makes it again from the points (about 10 ms per 120 k points, and the same indices; an
-//! entry whose count differs is ignored), which saves compressing 3 MB per scan. Then the mesh:
+//! triangles share vertices, so the deltas are small), for scan lines the lines and the
+//! zipper's choices ([`ZipSteps::to_bytes`], about a bit per triangle), from which the loader
+//! makes the triangulation again without testing a triangle (an entry whose count differs is
+//! ignored). Then the mesh:
 //! the longest edge and the spacing (f64 bits, u64 LE), the point count (u64 LE), zstd of one
 //! bit per triangle (kept) and one bit per triangle (skirt), and the normals as they are (f32
 //! LE, x y z per point): zstd packed them by a fifth only, for 1.7 ms of a scan's 120 k points.
@@ -22,10 +23,10 @@
 //! it is a cache, and one torn by a crash fails the length checks and is made again.
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
-use thermoflow_operators::triangulation::{triangulate, Method, Triangulation};
+use thermoflow_operators::triangulation::{Method, Triangulation, ZipSteps};
 use thermoflow_operators::visibility::ScanMesh;
 
-const MAGIC: &[u8] = b"TFMESH3\n";
+const MAGIC: &[u8] = b"TFMESH4\n";
 
 /// The cache entry of a scan.
 pub fn path(out: &Path, room: &str, scan: &str) -> PathBuf {
@@ -81,7 +82,7 @@ fn pack(out: &mut Vec<u8>, raw: &[u8]) -> Result<()> {
 }
 
 /// The cached surface of a scan whose LiDAR file hashes to `lidar_hash`, if any; `xyz` are
-/// the scan's LiDAR points (a scan-line triangulation is made again from them).
+/// the scan's LiDAR points.
 pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3]]) -> Option<Entry> {
     let bytes = std::fs::read(path(out, room, scan)).ok()?;
     let mut rest = bytes.strip_prefix(MAGIC)?;
@@ -92,6 +93,7 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
     let method = take(&mut rest, 1)?[0];
     let n = take_u64(&mut rest)? as usize;
     // A scan-line triangulation is made again only once the entry has proved whole.
+    let mut steps = None;
     let stored = match method {
         0 => {
             let raw = unpack(&mut rest, n.checked_mul(4)?)?;
@@ -104,9 +106,14 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
                     prev as usize
                 })
                 .collect();
-            Some(Triangulation { indices, method: Method::Delaunay })
+            Some(Triangulation { indices, method: Method::Delaunay, steps: None })
         }
-        1 => None,
+        1 => {
+            let (z, tail) = ZipSteps::from_bytes(rest)?;
+            rest = tail;
+            steps = Some(z);
+            None
+        }
         _ => return None,
     };
     let edge = f64::from_bits(take_u64(&mut rest)?);
@@ -119,9 +126,10 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
     if points != xyz.len() || !rest.is_empty() {
         return None;
     }
-    let triangulation = match stored {
-        Some(t) => t,
-        None => Some(triangulate(xyz)).filter(|t| t.method == Method::ScanLines && t.indices.len() == n)?,
+    let triangulation = match (stored, steps) {
+        (Some(t), _) => t,
+        (None, Some(z)) => z.replay(points).filter(|t| t.indices.len() == n)?,
+        (None, None) => return None,
     };
     if triangulation.indices.iter().any(|&i| i >= points) {
         return None;
@@ -145,7 +153,7 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
     Some(Entry { triangulation, mesh: Some((edge, spacing, mesh)) })
 }
 
-/// Stores a scan's triangulation (a Delaunay one; a scan-line one is only marked) and the
+/// Stores a scan's triangulation (a Delaunay one's indices, a scan-line one's steps) and the
 /// mesh derived from it (`mesh_from_triangulation` of it with this longest edge and
 /// spacing). A failure to write only costs a later rerun the time.
 pub fn store(
@@ -167,7 +175,10 @@ pub fn store(
         Method::ScanLines => 1,
     });
     bytes.extend_from_slice(&(tri.len() as u64).to_le_bytes());
-    if triangulation.method == Method::Delaunay {
+    if triangulation.method == Method::ScanLines {
+        let steps = triangulation.steps.as_ref().ok_or_else(|| Error::Internal("a scan-line triangulation without its steps".into()))?;
+        bytes.extend_from_slice(&steps.to_bytes());
+    } else {
         let mut raw = Vec::with_capacity(tri.len() * 4);
         let mut prev = 0i64;
         for &i in tri {
@@ -228,6 +239,7 @@ fn write_unsynced(path: &Path, bytes: &[u8]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use thermoflow_operators::triangulation::triangulate;
     use thermoflow_operators::visibility::{angular_spacing, mesh_from_triangulation};
 
     #[test]
