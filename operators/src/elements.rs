@@ -125,21 +125,20 @@ pub fn surface_weights_at(samples: &[Sample], at: &[usize]) -> Vec<SurfaceWeight
             // lie at the same distance, which is taken, and the order of the sums, follow the
             // samples' order: such a weight has no reach.
             let k = k.get();
-            let tied = |d: &[f64]| d.windows(2).any(|w| w[0] == w[1]);
             let (nb, reach_m2): (Vec<[f64; 3]>, f64) = if around.len() >= k {
                 let nearest = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
                 around.select_nth_unstable_by(k - 1, nearest);
                 let last = around[k - 1].0;
                 let tie = around[k..].iter().any(|(d, _)| *d == last);
                 around[..k].sort_unstable_by(nearest);
-                let d: Vec<f64> = around[..k].iter().map(|(d, _)| *d).collect();
-                let reach_m2 = if tie || tied(&d) { f64::INFINITY } else { reach };
+                let tie = tie || around[..k].windows(2).any(|w| w[0].0 == w[1].0);
+                let reach_m2 = if tie { f64::INFINITY } else { reach };
                 (around[..k].iter().map(|(_, i)| points[*i as usize]).collect(), reach_m2)
             } else {
                 let nearest = tree.query(&p).nearest_n::<SquaredEuclidean<f64>>(NonZeroUsize::new(k + 1).expect("non-zero")).execute();
-                let d: Vec<f64> = nearest.iter().map(|n| n.distance).collect();
                 // Those are all within the farthest of them (and the scans' reach is nearer).
-                let reach_m2 = if tied(&d) { f64::INFINITY } else { d[..k].iter().copied().fold(reach, f64::max) };
+                let tie = nearest.windows(2).any(|w| w[0].distance == w[1].distance);
+                let reach_m2 = if tie { f64::INFINITY } else { nearest[..k].iter().map(|n| n.distance).fold(reach, f64::max) };
                 (nearest[..k].iter().map(|n| points[n.item as usize]).collect(), reach_m2)
             };
             SurfaceWeight { weight: side * side / incidence_cos(&nb, v, range) / scans.len().max(1) as f64, reach_m2 }

@@ -14,7 +14,7 @@
 //! // A 30 × 20 raster, row by row, in front of the LiDAR.
 //! let pts: Vec<[f64; 3]> = (0..20).flat_map(|j| (0..30).map(move |i| [i as f64 * 0.01 - 0.15, j as f64 * 0.01 - 0.1, 1.0])).collect();
 //! let t = triangulate(&pts);
-//! assert_eq!(t.method, Method::ScanLines);
+//! assert_eq!(t.method(), Method::ScanLines);
 //! assert_eq!(t.indices.len() / 3, 2 * 29 * 19); // two triangles per grid cell
 //! ```
 
@@ -33,11 +33,20 @@ pub enum Method {
 pub struct Triangulation {
     /// Three point indices per triangle.
     pub indices: Vec<usize>,
-    /// How it was made.
-    pub method: Method,
     /// A scan-line triangulation's lines and the zipper's choices, from which
-    /// [`ZipSteps::replay`] makes it again without the points.
+    /// [`ZipSteps::replay`] makes it again without the points; `None` for Delaunay.
     pub steps: Option<ZipSteps>,
+}
+
+impl Triangulation {
+    /// How it was made.
+    pub fn method(&self) -> Method {
+        if self.steps.is_some() {
+            Method::ScanLines
+        } else {
+            Method::Delaunay
+        }
+    }
 }
 
 /// What a scan-line triangulation is made of besides the points: the lines (the axis along
@@ -57,18 +66,15 @@ pub struct ZipSteps {
 impl ZipSteps {
     /// The triangulation these steps make of `n` points, as [`triangulate`] made it; `None`
     /// when they do not fit `n` points (a line beyond them, choices left over or missing).
-    pub fn replay(&self, n: usize) -> Option<Triangulation> {
+    pub fn replay(self, n: usize) -> Option<Triangulation> {
         let runs: Vec<(usize, usize, bool)> = self.runs.iter().map(|&(s, e, up)| (s as usize, e as usize, up)).collect();
         if runs.len() < 2 || runs.iter().any(|&(s, e, _)| s >= e || e > n) {
             return None;
         }
         let mut choices = (0..self.count).map(|k| self.choices[k / 8] >> (k % 8) & 1 == 1);
         let indices = zip_with(&runs, n, |_, _, _, _, _| choices.next())?;
-        choices.next().is_none().then(|| Triangulation {
-            indices: order_by_first_vertex(indices, n),
-            method: Method::ScanLines,
-            steps: Some(self.clone()),
-        })
+        let whole = choices.next().is_none();
+        whole.then(|| Triangulation { indices: order_by_first_vertex(indices, n), steps: Some(self) })
     }
 
     /// The steps as bytes: the axis (one byte), the number of lines (u32 LE), per line its
@@ -137,16 +143,10 @@ pub fn triangulate(points_in_lidar: &[[f64; 3]]) -> Triangulation {
         (indices, ZipSteps { axis: lines.axis as u8, runs, choices, count })
     };
     match scan_lines(&plane).filter(|_| plane.len() <= u32::MAX as usize).map(zip) {
-        Some((indices, steps)) => {
-            Triangulation { indices: order_by_first_vertex(indices, plane.len()), method: Method::ScanLines, steps: Some(steps) }
-        }
+        Some((indices, steps)) => Triangulation { indices: order_by_first_vertex(indices, plane.len()), steps: Some(steps) },
         None => {
             let pts: Vec<delaunator::Point> = plane.iter().map(|p| delaunator::Point { x: p[0], y: p[1] }).collect();
-            Triangulation {
-                indices: order_by_first_vertex(delaunator::triangulate(&pts).triangles, plane.len()),
-                method: Method::Delaunay,
-                steps: None,
-            }
+            Triangulation { indices: order_by_first_vertex(delaunator::triangulate(&pts).triangles, plane.len()), steps: None }
         }
     }
 }
@@ -438,7 +438,7 @@ mod tests {
     /// the folds.
     fn assert_tiles(pts: &[[f64; 3]], cols: usize, rows: usize) {
         let t = triangulate(pts);
-        assert_eq!(t.method, Method::ScanLines);
+        assert_eq!(t.method(), Method::ScanLines);
         let plane = angular_plane(pts);
         let mut used = vec![false; pts.len()];
         t.indices.iter().for_each(|&i| used[i] = true);
@@ -490,8 +490,8 @@ mod tests {
             assert!(bytes.len() < t.indices.len() / 8 + 64 + 9 * 60, "{} bytes", bytes.len());
             let (back, rest) = ZipSteps::from_bytes(&bytes).unwrap();
             assert!(rest.is_empty());
-            assert_eq!(back.replay(pts.len()), Some(t.clone()));
-            assert_eq!(back.replay(pts.len() - 1), None, "a line beyond the points");
+            assert_eq!(back.clone().replay(pts.len()), Some(t.clone()));
+            assert_eq!(back.clone().replay(pts.len() - 1), None, "a line beyond the points");
             let mut short = bytes.clone();
             short.pop();
             assert!(ZipSteps::from_bytes(&short).is_none());
@@ -499,11 +499,11 @@ mod tests {
             fewer.count -= 1;
             assert_eq!(fewer.replay(pts.len()), None, "choices missing");
         }
+        // Lines taken the other way round are lines too, and keep their steps.
         let mut pts = raster(60, 40, 0.8, false, false);
         pts.reverse();
-        pts.swap(5, 900);
         let t = triangulate(&pts);
-        assert_eq!(t.method == Method::Delaunay, t.steps.is_none());
+        assert_eq!(t.steps.clone().expect("scan lines").replay(pts.len()), Some(t));
     }
 
     #[test]
@@ -529,7 +529,7 @@ mod tests {
             pts.swap(i, (rng.unit() * (i + 1) as f64) as usize % (i + 1));
         }
         let t = triangulate(&pts);
-        assert_eq!(t.method, Method::Delaunay);
+        assert_eq!(t.method(), Method::Delaunay);
         assert!(t.indices.len() / 3 > pts.len());
     }
 

@@ -93,7 +93,10 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
     let method = take(&mut rest, 1)?[0];
     let n = take_u64(&mut rest)? as usize;
     // A scan-line triangulation is made again only once the entry has proved whole.
-    let mut steps = None;
+    enum Stored {
+        Indices(Vec<usize>),
+        Steps(ZipSteps),
+    }
     let stored = match method {
         0 => {
             let raw = unpack(&mut rest, n.checked_mul(4)?)?;
@@ -106,13 +109,12 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
                     prev as usize
                 })
                 .collect();
-            Some(Triangulation { indices, method: Method::Delaunay, steps: None })
+            Stored::Indices(indices)
         }
         1 => {
             let (z, tail) = ZipSteps::from_bytes(rest)?;
             rest = tail;
-            steps = Some(z);
-            None
+            Stored::Steps(z)
         }
         _ => return None,
     };
@@ -126,10 +128,9 @@ pub fn load(out: &Path, room: &str, scan: &str, lidar_hash: &str, xyz: &[[f64; 3
     if points != xyz.len() || !rest.is_empty() {
         return None;
     }
-    let triangulation = match (stored, steps) {
-        (Some(t), _) => t,
-        (None, Some(z)) => z.replay(points).filter(|t| t.indices.len() == n)?,
-        (None, None) => return None,
+    let triangulation = match stored {
+        Stored::Indices(indices) => Triangulation { indices, steps: None },
+        Stored::Steps(z) => z.replay(points).filter(|t| t.indices.len() == n)?,
     };
     if triangulation.indices.iter().any(|&i| i >= points) {
         return None;
@@ -170,13 +171,12 @@ pub fn store(
     bytes.extend_from_slice(MAGIC);
     bytes.extend_from_slice(&(key.len() as u32).to_le_bytes());
     bytes.extend_from_slice(key.as_bytes());
-    bytes.push(match triangulation.method {
+    bytes.push(match triangulation.method() {
         Method::Delaunay => 0,
         Method::ScanLines => 1,
     });
     bytes.extend_from_slice(&(tri.len() as u64).to_le_bytes());
-    if triangulation.method == Method::ScanLines {
-        let steps = triangulation.steps.as_ref().ok_or_else(|| Error::Internal("a scan-line triangulation without its steps".into()))?;
+    if let Some(steps) = &triangulation.steps {
         bytes.extend_from_slice(&steps.to_bytes());
     } else {
         let mut raw = Vec::with_capacity(tri.len() * 4);
@@ -262,7 +262,7 @@ mod tests {
         for (pts, method) in [(pts, Method::ScanLines), (shuffled, Method::Delaunay)] {
             let dir = tempfile::tempdir().unwrap();
             let tri = triangulate(&pts);
-            assert_eq!(tri.method, method);
+            assert_eq!(tri.method(), method);
             let spacing = angular_spacing(&pts);
             let mesh = mesh_from_triangulation(&pts, spacing, 8.0, &tri.indices);
             assert!(!mesh.skirts.is_empty() && mesh.silhouette.iter().any(|s| *s) && mesh.triangles.len() < tri.indices.len() / 3);

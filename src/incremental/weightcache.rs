@@ -215,8 +215,9 @@ impl Weights {
         }
         if sources.len() > MAX_SOURCES {
             sources.clear();
+            source_of.clear();
         }
-        let source = |a: &Option<(u32, u32)>| a.and_then(|(e, j)| source_of.get(&e).filter(|g| **g < sources.len()).map(|g| (*g, j)));
+        let source = |a: &Option<(u32, u32)>| a.and_then(|(e, j)| source_of.get(&e).map(|g| (*g, j)));
         // Per source, the samples only one of it and this element holds (a sample listed
         // twice here counts as new the second time).
         let mut changed: Vec<Vec<[f64; 3]>> = vec![Vec::new(); sources.len()];
