@@ -158,15 +158,28 @@ where
     let cell_of = |p: &[f64; 3]| p.map(|c| crate::floor_i64(c / side));
     // Each point's cell looked up once; the temperatures grouped by cell in one array (a
     // counting sort), not one growing vector per cell.
+    // Points come in scan order, and neighbours in a scan mostly share a cell: the last
+    // point's cell is checked before the map (the ids are those of the map alone).
     let mut index: HashMap<[i64; 3], u32> = HashMap::default();
     let mut keys: Vec<[i64; 3]> = Vec::new();
+    let mut last: Option<([i64; 3], u32)> = None;
     let cell_ids: Vec<u32> = points
         .clone()
         .map(|(p, t)| match t {
-            Some(_) => *index.entry(cell_of(&p)).or_insert_with_key(|k| {
-                keys.push(*k);
-                (keys.len() - 1) as u32
-            }),
+            Some(_) => {
+                let cell = cell_of(&p);
+                match last {
+                    Some((c, id)) if c == cell => id,
+                    _ => {
+                        let id = *index.entry(cell).or_insert_with_key(|k| {
+                            keys.push(*k);
+                            (keys.len() - 1) as u32
+                        });
+                        last = Some((cell, id));
+                        id
+                    }
+                }
+            }
             None => NO_CELL,
         })
         .collect();
@@ -187,10 +200,10 @@ where
         }
     }
     drop(next);
-    let cell_median: HashMap<[i64; 3], f32> =
-        keys.iter().enumerate().filter_map(|(c, k)| median(&mut grouped[start[c]..start[c + 1]]).map(|m| (*k, m as f32))).collect();
+    let medians: Vec<f32> = (0..keys.len()).map(|c| median(&mut grouped[start[c]..start[c + 1]]).map_or(f32::NAN, |m| m as f32)).collect();
     drop(grouped);
     let reach = CELLS_PER_RADIUS as i64;
+    let cell_median = CellMedians::new(&keys, &medians, reach);
     let offsets: Vec<[i64; 3]> = (-reach..=reach)
         .flat_map(|i| (-reach..=reach).flat_map(move |j| (-reach..=reach).map(move |k| [i, j, k])))
         .filter(|o| ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) as f64) <= CELLS_PER_RADIUS * CELLS_PER_RADIUS)
@@ -200,11 +213,58 @@ where
         .iter()
         .map(|c| {
             around.clear();
-            around.extend(offsets.iter().filter_map(|o| cell_median.get(&[c[0] + o[0], c[1] + o[1], c[2] + o[2]])));
+            around.extend(offsets.iter().filter_map(|o| cell_median.get([c[0] + o[0], c[1] + o[1], c[2] + o[2]])));
             median(&mut around)
         })
         .collect();
     (cell_ids, reference)
+}
+
+/// The cells' medians by cell: a dense box of cells where the cells (widened by the
+/// neighbourhood's reach) fit in [`CellMedians::DENSE_CELLS`], else a map. A median is
+/// finite (the temperatures are), so NaN marks a cell without one.
+enum CellMedians {
+    Dense { low: [i64; 3], size: [i64; 3], medians: Vec<f32> },
+    Sparse(HashMap<[i64; 3], f32>),
+}
+
+impl CellMedians {
+    /// Cells in a dense box, at most (16 MB).
+    const DENSE_CELLS: i64 = 1 << 22;
+
+    fn new(keys: &[[i64; 3]], medians: &[f32], reach: i64) -> CellMedians {
+        let mut low = [i64::MAX; 3];
+        let mut high = [i64::MIN; 3];
+        for k in keys {
+            for a in 0..3 {
+                low[a] = low[a].min(k[a] - reach);
+                high[a] = high[a].max(k[a] + reach);
+            }
+        }
+        let size = [0, 1, 2].map(|a| high[a].saturating_sub(low[a]).saturating_add(1).max(0));
+        let cells = size.iter().try_fold(1i64, |n, s| n.checked_mul(*s));
+        match cells {
+            Some(n) if !keys.is_empty() && n <= Self::DENSE_CELLS => {
+                let mut dense = vec![f32::NAN; n as usize];
+                for (k, m) in keys.iter().zip(medians) {
+                    dense[((k[0] - low[0]) * size[1] + (k[1] - low[1])) as usize * size[2] as usize + (k[2] - low[2]) as usize] = *m;
+                }
+                CellMedians::Dense { low, size, medians: dense }
+            }
+            _ => CellMedians::Sparse(keys.iter().zip(medians).filter(|(_, m)| !m.is_nan()).map(|(k, m)| (*k, *m)).collect()),
+        }
+    }
+
+    /// The median of cell `c`, if it has one (`c` within the keys' cells widened by the reach).
+    fn get(&self, c: [i64; 3]) -> Option<&f32> {
+        match self {
+            CellMedians::Dense { low, size, medians } => {
+                let at = ((c[0] - low[0]) * size[1] + (c[1] - low[1])) as usize * size[2] as usize + (c[2] - low[2]) as usize;
+                medians.get(at).filter(|m| !m.is_nan())
+            }
+            CellMedians::Sparse(map) => map.get(&c),
+        }
+    }
 }
 
 /// Selects the hot and cold points of a scan or room: `points` in the room frame, `temps`
@@ -316,6 +376,14 @@ mod tests {
         let points: Vec<[f64; 3]> = (0..3000).map(|_| [next() * 3.0 - 1.0, next() * 2.0, next() * 0.6]).collect();
         let temps: Vec<Option<f32>> = (0..3000).map(|i| (i % 11 != 0).then(|| 15.0 + 10.0 * next() as f32)).collect();
         assert_eq!(neighbourhood_median(&points, &temps, 0.8), reference_median(&points, &temps, 0.8));
+        // In scan-like order (runs of points in one cell) and with a second group 10 km away
+        // (too many cells between them for the dense box: the map).
+        let mut ordered: Vec<([f64; 3], Option<f32>)> = points.iter().copied().zip(temps.iter().copied()).collect();
+        ordered.sort_by(|a, b| a.0.partial_cmp(&b.0).expect("finite"));
+        let far = ordered.iter().map(|(p, t)| ([p[0] + 1e4, p[1] - 1e4, p[2] + 1e4], t.map(|t| t + 3.0)));
+        let (points, temps): (Vec<[f64; 3]>, Vec<Option<f32>>) = ordered.iter().copied().chain(far).unzip();
+        assert_eq!(neighbourhood_median(&points, &temps, 0.8), reference_median(&points, &temps, 0.8));
+        assert_eq!(neighbourhood_median(&points[..3000], &temps[..3000], 0.8), reference_median(&points[..3000], &temps[..3000], 0.8));
     }
 
     #[test]
