@@ -12,6 +12,7 @@
 
 pub mod borrowed;
 pub mod camera;
+mod cells;
 pub mod chessboard;
 pub mod clustering;
 pub mod elements;
