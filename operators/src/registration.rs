@@ -99,41 +99,83 @@ pub fn absolute_orientation(src: &[[f64; 3]], dst: &[[f64; 3]], with_scale: bool
 /// eigenvector of the smallest eigenvalue), oriented towards `viewpoint`; None where the
 /// neighbourhood is not a plane (its two smallest spreads within a factor 0.3).
 pub fn estimate_normals(points: &[[f64; 3]], k: usize, viewpoint: [f64; 3]) -> Vec<Option<[f64; 3]>> {
-    use kiddo::SquaredEuclidean;
     use rayon::prelude::*;
     if points.len() < 3 {
         return vec![None; points.len()];
     }
     let tree: kiddo::ImmutableKdTree<f64, 3> = kiddo::ImmutableKdTree::new_from_slice(points).expect("non-empty");
+    (0..points.len()).into_par_iter().map(|i| normal_at(&tree, points, i, k, viewpoint)).collect()
+}
+
+/// The normal of [`estimate_normals`] at point `i`, from `tree` (of `points`).
+fn normal_at(tree: &kiddo::ImmutableKdTree<f64, 3>, points: &[[f64; 3]], i: usize, k: usize, viewpoint: [f64; 3]) -> Option<[f64; 3]> {
+    use kiddo::SquaredEuclidean;
+    let p = &points[i];
     let k = k.clamp(3, points.len());
-    points
-        .par_iter()
-        .map(|p| {
-            let nn = tree.query(p).nearest_n::<SquaredEuclidean<f64>>(std::num::NonZero::new(k).expect("k ≥ 3")).execute();
-            let mu = nn.iter().map(|n| Vector3::from(points[n.item as usize])).sum::<Vector3<f64>>() / nn.len() as f64;
-            let mut c = Matrix3::zeros();
-            for n in &nn {
-                let d = Vector3::from(points[n.item as usize]) - mu;
-                c += d * d.transpose();
-            }
-            let e = c.symmetric_eigen();
-            let mut idx = [0usize, 1, 2];
-            idx.sort_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]));
-            let (l0, l1) = (e.eigenvalues[idx[0]], e.eigenvalues[idx[1]]);
-            if l1 <= 0.0 || l0 > 0.3 * l1 {
-                return None;
-            }
-            let mut n = e.eigenvectors.column(idx[0]).into_owned();
-            if n.dot(&(Vector3::from(viewpoint) - Vector3::from(*p))) < 0.0 {
-                n = -n;
-            }
-            Some([n[0], n[1], n[2]])
-        })
-        .collect()
+    let nn = tree.query(p).nearest_n::<SquaredEuclidean<f64>>(std::num::NonZero::new(k).expect("k ≥ 3")).execute();
+    let mu = nn.iter().map(|n| Vector3::from(points[n.item as usize])).sum::<Vector3<f64>>() / nn.len() as f64;
+    let mut c = Matrix3::zeros();
+    for n in &nn {
+        let d = Vector3::from(points[n.item as usize]) - mu;
+        c += d * d.transpose();
+    }
+    let e = c.symmetric_eigen();
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]));
+    let (l0, l1) = (e.eigenvalues[idx[0]], e.eigenvalues[idx[1]]);
+    if l1 <= 0.0 || l0 > 0.3 * l1 {
+        return None;
+    }
+    let mut n = e.eigenvectors.column(idx[0]).into_owned();
+    if n.dot(&(Vector3::from(viewpoint) - Vector3::from(*p))) < 0.0 {
+        n = -n;
+    }
+    Some([n[0], n[1], n[2]])
+}
+
+/// A scan's normals: given, or those of [`estimate_normals`] computed where first asked for.
+/// A station's registration reads the normals of its probes (a tenth of a scan's points) and
+/// of the points they pair with, not of every point: computed on demand, the normals that
+/// were most of reading a station are mostly never computed, and each is the same bits
+/// whenever (and on whichever thread) it is.
+#[derive(Debug)]
+pub struct Normals(NormalsOf);
+
+#[derive(Debug)]
+enum NormalsOf {
+    /// One per point (None where not planar).
+    Given(Vec<Option<[f64; 3]>>),
+    /// [`estimate_normals`] with `k` neighbours towards `viewpoint`, point by point.
+    Lazy { tree: Box<kiddo::ImmutableKdTree<f64, 3>>, k: usize, viewpoint: [f64; 3], values: Vec<std::sync::OnceLock<Option<[f64; 3]>>> },
+}
+
+impl From<Vec<Option<[f64; 3]>>> for Normals {
+    fn from(v: Vec<Option<[f64; 3]>>) -> Self {
+        Normals(NormalsOf::Given(v))
+    }
+}
+
+impl Normals {
+    /// The normals of `points` ([`estimate_normals`]), each computed when first asked for.
+    pub fn lazy(points: &[[f64; 3]], k: usize, viewpoint: [f64; 3]) -> Normals {
+        if points.len() < 3 {
+            return Normals(NormalsOf::Given(vec![None; points.len()]));
+        }
+        let tree = Box::new(kiddo::ImmutableKdTree::new_from_slice(points).expect("non-empty"));
+        Normals(NormalsOf::Lazy { tree, k, viewpoint, values: (0..points.len()).map(|_| std::sync::OnceLock::new()).collect() })
+    }
+
+    /// The normal of point `i` of `points` (the points these normals are of).
+    pub fn get(&self, points: &[[f64; 3]], i: usize) -> Option<[f64; 3]> {
+        match &self.0 {
+            NormalsOf::Given(v) => v[i],
+            NormalsOf::Lazy { tree, k, viewpoint, values } => *values[i].get_or_init(|| normal_at(tree, points, i, *k, *viewpoint)),
+        }
+    }
 }
 
 /// A scan's points and their normals (None where not planar), in its LiDAR frame.
-pub type ScanSurface = (Vec<[f64; 3]>, Vec<Option<[f64; 3]>>);
+pub type ScanSurface = (Vec<[f64; 3]>, Normals);
 
 /// Head geometry (DESIGN §3): yaw axis, a point on it, pitch axis, a point on it (LiDAR frame
 /// at the reference pose, metres).
@@ -277,8 +319,9 @@ pub(crate) fn pair_scans(
                 Some(a) => a[i].clone(),
                 None => (0..scans.len()).filter(|&j| j != i).collect(),
             };
-            scans[i].0.iter().zip(&scans[i].1).step_by(step).filter_map(move |(m, mn)| {
-                let mn = (*mn)?;
+            let (points, normals) = &scans[i];
+            (0..points.len()).step_by(step).filter_map(move |k| {
+                let (m, mn) = (&points[k], normals.get(points, k)?);
                 let w = apply_pose(&poses[i], *m);
                 let wn = rotate(&poses[i], mn);
                 let mut best: Option<(f64, usize, u32)> = None;
@@ -293,7 +336,7 @@ pub(crate) fn pair_scans(
                     }
                 }
                 let (_, j, item) = best?;
-                let n = scans[j].1[item as usize]?;
+                let n = scans[j].1.get(&scans[j].0, item as usize)?;
                 (rotate(&poses[j], n).dot(&wn) > 0.866).then_some((i, *m, j, scans[j].0[item as usize], n))
             })
         })
@@ -617,6 +660,37 @@ mod tests {
         [q[0] + t[0], q[1] + t[1], q[2] + t[2]]
     }
 
+    /// Normals computed where first asked for, in any order and on many threads at once, are
+    /// the bits of all of them computed together.
+    #[test]
+    fn lazy_normals_are_the_estimated_ones() {
+        use rayon::prelude::*;
+        let mut rng = crate::rng::XorShift::new(0x6a09_e667_f3bc_c909);
+        // A corner of two walls and a floor, with noise, and a few points off every plane.
+        let points: Vec<[f64; 3]> = (0..4000)
+            .map(|i| {
+                let (a, b, e) = (rng.unit() * 2.0, rng.unit() * 2.0, (rng.unit() - 0.5) * 0.004);
+                match i % 4 {
+                    0 => [a, b, e],
+                    1 => [a, e, b],
+                    2 => [e, a, b],
+                    _ => [a, b, rng.unit()],
+                }
+            })
+            .collect();
+        let all = estimate_normals(&points, 12, [1.0, 1.0, 1.0]);
+        assert!(all.iter().filter(|n| n.is_some()).count() > 2000);
+        let lazy = Normals::lazy(&points, 12, [1.0, 1.0, 1.0]);
+        let order: Vec<usize> = (0..points.len()).rev().step_by(3).chain((0..points.len()).step_by(2)).collect();
+        let got: Vec<(usize, Option<[f64; 3]>)> = order.par_iter().map(|&i| (i, lazy.get(&points, i))).collect();
+        for (i, n) in got {
+            assert_eq!(n.map(|v| v.map(f64::to_bits)), all[i].map(|v| v.map(f64::to_bits)), "point {i}");
+        }
+        for (i, n) in all.iter().enumerate() {
+            assert_eq!(lazy.get(&points, i), *n);
+        }
+    }
+
     #[test]
     fn recovers_a_similarity_exactly_and_rejects_collinear_points() {
         let r = Rotation3::from_euler_angles(0.3, -1.1, 2.0);
@@ -742,7 +816,7 @@ mod tests {
                 }
             }
             truth.push(pose_from(r.matrix(), &o));
-            scans.push((pts, nrm));
+            scans.push((pts, nrm.into()));
         }
         let init: Vec<RigidPose> = truth
             .iter()

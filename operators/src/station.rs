@@ -190,9 +190,9 @@ fn probes(scans: &[ScanSurface], samples: &dyn Fn(usize) -> usize, among: &[Vec<
     for (i, (points, normals)) in scans.iter().enumerate() {
         let step = points.len().div_ceil(samples(i).max(1)).max(1);
         let partners: Vec<u16> = among[i].iter().map(|&j| j as u16).collect();
-        for (m, n) in points.iter().zip(normals).step_by(step) {
-            if let Some(n) = n {
-                out.push(Probe { scan: i, point: *m, normal: *n, partners: partners.clone() });
+        for k in (0..points.len()).step_by(step) {
+            if let Some(n) = normals.get(points, k) {
+                out.push(Probe { scan: i, point: points[k], normal: n, partners: partners.clone() });
             }
         }
     }
@@ -232,7 +232,7 @@ fn pair_probes(
                     true
                 });
                 let Some((_, j, item)) = best else { continue };
-                if let Some(n) = scans[j].1[item as usize] {
+                if let Some(n) = scans[j].1.get(&scans[j].0, item as usize) {
                     if rotate(&poses[j], n).dot(&wn) > 0.866 {
                         pairs.push((i, pr.point, j, scans[j].0[item as usize], n));
                     }

@@ -71,7 +71,7 @@ pub struct Station {
 /// the errors of those that could not.
 pub fn load_station(room: &crate::config::campaign::RoomInfo) -> (Station, Vec<Error>) {
     use rayon::prelude::*;
-    use thermoflow_operators::registration::estimate_normals;
+    use thermoflow_operators::registration::Normals;
     let mut st = Station { scans: Vec::new(), surfaces: Vec::new(), angles: Vec::new() };
     let mut errors = Vec::new();
     // Each scan read and its normals estimated on its own (in parallel), kept in room order.
@@ -94,7 +94,7 @@ pub fn load_station(room: &crate::config::campaign::RoomInfo) -> (Station, Vec<E
         }
         let step = lidar.xyz.len().div_ceil(30_000).max(1);
         let pts: Vec<[f64; 3]> = lidar.xyz.iter().step_by(step).copied().collect();
-        let normals = estimate_normals(&pts, 12, [0.0; 3]);
+        let normals = Normals::lazy(&pts, 12, [0.0; 3]);
         Ok(Some((pose, pts, normals)))
     };
     let loaded: Vec<Result<_>> = room.scans.par_iter().map(read).collect();
