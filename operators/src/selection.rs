@@ -157,9 +157,9 @@ where
     let side = radius_m / CELLS_PER_RADIUS;
     let cell_of = |p: &[f64; 3]| p.map(|c| crate::floor_i64(c / side));
     // Each point's cell looked up once; the temperatures grouped by cell in one array (a
-    // counting sort), not one growing vector per cell.
-    // Points come in scan order, and neighbours in a scan mostly share a cell: the last
-    // point's cell is checked before the map (the ids are those of the map alone).
+    // counting sort), not one growing vector per cell. Points come in scan order, and
+    // neighbours in a scan mostly share a cell: the last point's cell is checked before the
+    // map (the ids are those of the map alone).
     let mut index: HashMap<[i64; 3], u32> = HashMap::default();
     let mut keys: Vec<[i64; 3]> = Vec::new();
     let mut last: Option<([i64; 3], u32)> = None;
@@ -237,8 +237,8 @@ impl CellMedians {
         let mut high = [i64::MIN; 3];
         for k in keys {
             for a in 0..3 {
-                low[a] = low[a].min(k[a] - reach);
-                high[a] = high[a].max(k[a] + reach);
+                low[a] = low[a].min(k[a].saturating_sub(reach));
+                high[a] = high[a].max(k[a].saturating_add(reach));
             }
         }
         let size = [0, 1, 2].map(|a| high[a].saturating_sub(low[a]).saturating_add(1).max(0));
