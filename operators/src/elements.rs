@@ -105,7 +105,9 @@ pub fn surface_weights_at(samples: &[Sample], at: &[usize]) -> Vec<SurfaceWeight
         return vec![SurfaceWeight { weight: 1.0, reach_m2: f64::INFINITY }; at.len()];
     }
     let points: Vec<[f64; 3]> = samples.iter().map(|s| s.position).collect();
-    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&points).expect("non-empty");
+    // The tree only for the queries the cells do not answer (built once, when first needed).
+    let kd = std::sync::OnceLock::new();
+    let tree = || -> &ImmutableKdTree<f64, 3> { kd.get_or_init(|| ImmutableKdTree::new_from_slice(&points).expect("non-empty")) };
     let k = NonZeroUsize::new(NORMAL_NEIGHBOURS).expect("non-zero");
     let footprints: Vec<_> = at.iter().map(|&i| footprint(&samples[i])).collect();
     // The scans' reach (1.5 footprints) of a typical sample as the cells' side.
@@ -126,7 +128,7 @@ pub fn surface_weights_at(samples: &[Sample], at: &[usize]) -> Vec<SurfaceWeight
                 around.clear();
                 if !cells.as_ref().is_some_and(|c| c.within(p, reach, around)) {
                     around.extend(
-                        tree.query(&p).within::<SquaredEuclidean<f64>>(reach).unsorted().execute().iter().map(|n| (n.distance, n.item)),
+                        tree().query(&p).within::<SquaredEuclidean<f64>>(reach).unsorted().execute().iter().map(|n| (n.distance, n.item)),
                     );
                 }
                 scans.clear();
@@ -156,7 +158,8 @@ pub fn surface_weights_at(samples: &[Sample], at: &[usize]) -> Vec<SurfaceWeight
                     if !found {
                         around.clear();
                         let n = NonZeroUsize::new(k + 1).expect("non-zero");
-                        around.extend(tree.query(&p).nearest_n::<SquaredEuclidean<f64>>(n).execute().iter().map(|n| (n.distance, n.item)));
+                        around
+                            .extend(tree().query(&p).nearest_n::<SquaredEuclidean<f64>>(n).execute().iter().map(|n| (n.distance, n.item)));
                     }
                     // Those are all within the farthest of them (and the scans' reach is nearer).
                     let tie = !found && around.windows(2).any(|w| w[0].0 == w[1].0);

@@ -165,6 +165,14 @@ impl Normals {
         Normals(NormalsOf::Lazy { tree, k, viewpoint, values: (0..points.len()).map(|_| std::sync::OnceLock::new()).collect() })
     }
 
+    /// The k-d tree of the points, when the normals are computed from one.
+    fn tree(&self) -> Option<&kiddo::ImmutableKdTree<f64, 3>> {
+        match &self.0 {
+            NormalsOf::Given(_) => None,
+            NormalsOf::Lazy { tree, .. } => Some(tree),
+        }
+    }
+
     /// The normal of point `i` of `points` (the points these normals are of).
     pub fn get(&self, points: &[[f64; 3]], i: usize) -> Option<[f64; 3]> {
         match &self.0 {
@@ -294,8 +302,31 @@ pub(crate) fn round_distance(max: f64, min: f64, round: usize, rounds: usize) ->
 /// normal), each in its own scan's LiDAR frame.
 pub(crate) type Pair = (usize, [f64; 3], usize, [f64; 3], [f64; 3]);
 
-pub(crate) fn scan_trees(scans: &[ScanSurface]) -> Vec<kiddo::ImmutableKdTree<f64, 3>> {
-    scans.iter().map(|s| kiddo::ImmutableKdTree::new_from_slice(&s.0).expect("scans have points")).collect()
+/// A scan's k-d tree: the one its lazy normals hold (of the same points), else built.
+pub(crate) enum ScanTree<'a> {
+    Borrowed(&'a kiddo::ImmutableKdTree<f64, 3>),
+    Owned(kiddo::ImmutableKdTree<f64, 3>),
+}
+
+impl std::ops::Deref for ScanTree<'_> {
+    type Target = kiddo::ImmutableKdTree<f64, 3>;
+
+    fn deref(&self) -> &Self::Target {
+        match self {
+            ScanTree::Borrowed(t) => t,
+            ScanTree::Owned(t) => t,
+        }
+    }
+}
+
+pub(crate) fn scan_trees(scans: &[ScanSurface]) -> Vec<ScanTree<'_>> {
+    scans
+        .iter()
+        .map(|s| match s.1.tree() {
+            Some(t) => ScanTree::Borrowed(t),
+            None => ScanTree::Owned(kiddo::ImmutableKdTree::new_from_slice(&s.0).expect("scans have points")),
+        })
+        .collect()
 }
 
 /// Pairs about `samples(i)` points of every scan i (those with a normal) with the nearest point of
@@ -303,7 +334,7 @@ pub(crate) fn scan_trees(scans: &[ScanSurface]) -> Vec<kiddo::ImmutableKdTree<f6
 /// where the two normals agree within 30° (a wall point never pairs with the ceiling).
 pub(crate) fn pair_scans(
     scans: &[ScanSurface],
-    trees: &[kiddo::ImmutableKdTree<f64, 3>],
+    trees: &[ScanTree],
     poses: &[RigidPose],
     samples: &(dyn Fn(usize) -> usize + Sync),
     dmax: f64,

@@ -247,7 +247,7 @@ impl CellMedians {
             Some(n) if !keys.is_empty() && n <= Self::DENSE_CELLS => {
                 let mut dense = vec![f32::NAN; n as usize];
                 for (k, m) in keys.iter().zip(medians) {
-                    dense[((k[0] - low[0]) * size[1] + (k[1] - low[1])) as usize * size[2] as usize + (k[2] - low[2]) as usize] = *m;
+                    dense[Self::flat(low, size, *k)] = *m;
                 }
                 CellMedians::Dense { low, size, medians: dense }
             }
@@ -255,13 +255,15 @@ impl CellMedians {
         }
     }
 
+    /// Cell `c`'s place in a dense box from `low` of `size` cells (`c` inside it).
+    fn flat(low: [i64; 3], size: [i64; 3], c: [i64; 3]) -> usize {
+        ((c[0] - low[0]) * size[1] + (c[1] - low[1])) as usize * size[2] as usize + (c[2] - low[2]) as usize
+    }
+
     /// The median of cell `c`, if it has one (`c` within the keys' cells widened by the reach).
     fn get(&self, c: [i64; 3]) -> Option<&f32> {
         match self {
-            CellMedians::Dense { low, size, medians } => {
-                let at = ((c[0] - low[0]) * size[1] + (c[1] - low[1])) as usize * size[2] as usize + (c[2] - low[2]) as usize;
-                medians.get(at).filter(|m| !m.is_nan())
-            }
+            CellMedians::Dense { low, size, medians } => medians.get(Self::flat(*low, *size, c)).filter(|m| !m.is_nan()),
             CellMedians::Sparse(map) => map.get(&c),
         }
     }

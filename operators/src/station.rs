@@ -22,7 +22,7 @@
 //! parameters at once. A pair's derivatives follow from its two scans' world twists per
 //! parameter (each pose differentiated numerically once per step, not each pair's residual).
 use crate::registration::{
-    apply_pose, feet_from_design, head_from, poses_of, rotate, round_distance, scan_trees, HeadAxes, Pair, RigidPose, ScanSurface,
+    apply_pose, feet_from_design, head_from, poses_of, rotate, round_distance, scan_trees, HeadAxes, Pair, RigidPose, ScanSurface, ScanTree,
 };
 use nalgebra::{DMatrix, DVector, Vector3};
 use rayon::prelude::*;
@@ -139,14 +139,7 @@ fn nearest_within(tree: &kiddo::ImmutableKdTree<f64, 3>, p: &[f64; 3], dmax: f64
 /// of the most of about 200 of its points (of at least 2 % of them, and 3), at `poses`. A
 /// point is paired with the nearest point of these only: the nearest-point queries are the
 /// registration's cost, and a 360° station's scans all touch each other somewhere.
-fn overlaps(
-    scans: &[ScanSurface],
-    trees: &[kiddo::ImmutableKdTree<f64, 3>],
-    poses: &[RigidPose],
-    dmax: f64,
-    partners: usize,
-    of: &[usize],
-) -> Vec<Vec<usize>> {
+fn overlaps(scans: &[ScanSurface], trees: &[ScanTree], poses: &[RigidPose], dmax: f64, partners: usize, of: &[usize]) -> Vec<Vec<usize>> {
     of.par_iter()
         .map(|&i| {
             let step = scans[i].0.len().div_ceil(200).max(1);
@@ -203,13 +196,7 @@ fn probes(scans: &[ScanSurface], samples: &dyn Fn(usize) -> usize, among: &[Vec<
 /// normals agree within 30°; partners with no point within `dmax` are dropped from the probe
 /// (a probe asks about 1.5 scans a round instead of 7: the nearest-point queries are the
 /// registration's cost).
-fn pair_probes(
-    scans: &[ScanSurface],
-    trees: &[kiddo::ImmutableKdTree<f64, 3>],
-    poses: &[RigidPose],
-    probes: &mut [Probe],
-    dmax: f64,
-) -> Vec<Pair> {
+fn pair_probes(scans: &[ScanSurface], trees: &[ScanTree], poses: &[RigidPose], probes: &mut [Probe], dmax: f64) -> Vec<Pair> {
     let chunks: Vec<Vec<Pair>> = probes
         .par_chunks_mut(1024)
         .map(|chunk| {
