@@ -363,12 +363,13 @@ pub fn mesh_from_triangulation(
 /// test's tolerance.
 const TRIANGLE_MARGIN: f64 = 1e-6;
 
-/// One depth-buffer pixel: the nearest surface's depth there, its slack, and its depth change
-/// per buffer pixel along x and y (0 for splats), so depth is evaluated at a point's exact
-/// position, not the pixel centre. Together, as every write and read takes all four.
+/// What a depth-buffer pixel holds besides the nearest surface's depth: its slack, and its
+/// depth change per buffer pixel along x and y (0 for splats), so depth is evaluated at a
+/// point's exact position, not the pixel centre. Kept apart from the depths, which every
+/// write compares first: a buffer's depths alone fit in a core's cache where the whole
+/// pixels did not (a 464 × 348 buffer: 0.65 against 2.6 MB).
 #[derive(Debug, Clone, Copy)]
 struct Texel {
-    depth: f32,
     slack: f32,
     gradient: [f32; 2],
 }
@@ -421,6 +422,9 @@ struct DepthBuffer {
     width: i64,
     height: i64,
     scale: f64,
+    /// Per pixel, row-major: the nearest surface's depth (infinite where none), and the rest
+    /// of what that surface wrote.
+    depth: Vec<f32>,
     texels: Vec<Texel>,
 }
 
@@ -429,13 +433,13 @@ impl DepthBuffer {
         let width = ((camera.intrinsics.width as f64) / scale).ceil() as i64;
         let height = ((camera.intrinsics.height as f64) / scale).ceil() as i64;
         let n = (width * height) as usize;
-        DepthBuffer { width, height, scale, texels: vec![Texel { depth: f32::INFINITY, slack: 0.0, gradient: [0.0; 2] }; n] }
+        DepthBuffer { width, height, scale, depth: vec![f32::INFINITY; n], texels: vec![Texel { slack: 0.0, gradient: [0.0; 2] }; n] }
     }
 
     /// The buffer of a projection without the occlusion test, which reads none (the RGB
     /// camera of an image-based room allocated and filled a 4.9 MB buffer per view for it).
     fn unread() -> Self {
-        DepthBuffer { width: 0, height: 0, scale: 1.0, texels: Vec::new() }
+        DepthBuffer { width: 0, height: 0, scale: 1.0, depth: Vec::new(), texels: Vec::new() }
     }
 
     /// Buffer coordinates (pixel centres at +0.5) of an image pixel.
@@ -446,9 +450,10 @@ impl DepthBuffer {
 
     #[inline]
     fn write(&mut self, x: i64, y: i64, z: f32, slack: f32, gradient: [f32; 2]) {
-        let t = &mut self.texels[(y * self.width + x) as usize];
-        if z < t.depth {
-            *t = Texel { depth: z, slack, gradient };
+        let i = (y * self.width + x) as usize;
+        if z < self.depth[i] {
+            self.depth[i] = z;
+            self.texels[i] = Texel { slack, gradient };
         }
     }
 
@@ -462,21 +467,23 @@ impl DepthBuffer {
             return;
         }
         let r2 = radius * radius;
-        let texel = Texel { depth: z as f32, slack: slack as f32, gradient: [0.0; 2] };
+        let (depth, texel) = (z as f32, Texel { slack: slack as f32, gradient: [0.0; 2] });
         let (x0, x1) = (u0.max(0), u1.min(self.width - 1));
         for y in v0.max(0)..=v1.min(self.height - 1) {
             let dy = y as f64 + 0.5 - bv;
-            let row = &mut self.texels[(y * self.width + x0) as usize..=(y * self.width + x1) as usize];
-            for (x, t) in (x0..=x1).zip(row) {
+            let row = (y * self.width + x0) as usize..=(y * self.width + x1) as usize;
+            let (depths, texels) = (&mut self.depth[row.clone()], &mut self.texels[row]);
+            for ((x, d), t) in (x0..=x1).zip(depths).zip(texels) {
                 let dx = x as f64 + 0.5 - bu;
                 if dx * dx + dy * dy <= r2 {
                     if let Some(j) = behind {
-                        let current = t.depth as f64;
+                        let current = *d as f64;
                         if current.is_finite() && current <= z + j {
                             continue;
                         }
                     }
-                    if texel.depth < t.depth {
+                    if depth < *d {
+                        *d = depth;
                         *t = texel;
                     }
                 }
@@ -570,9 +577,10 @@ impl DepthBuffer {
     fn at(&self, px: Pixel) -> (f64, f64) {
         let (bu, bv) = self.to_buf(px);
         let (x, y) = self.texel_of(px);
-        let t = self.texels[(y * self.width + x) as usize];
+        let i = (y * self.width + x) as usize;
+        let t = self.texels[i];
         let [gx, gy] = t.gradient;
-        let z = t.depth as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
+        let z = self.depth[i] as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
         (z, t.slack as f64)
     }
 }
