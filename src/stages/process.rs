@@ -79,12 +79,60 @@ struct HeldTest<T> {
     seen: Vec<std::sync::Mutex<Seen<T>>>,
 }
 
-/// What a view sees of another member's points: index among them, sample.
-type Seen<T> = Vec<(u32, T)>;
+/// What a view sees of another member's points: their indices among that member's points,
+/// and the samples it offers them. Samples that are whole raw counts (a nearest-pixel thermal
+/// sample) are kept as counts, 2 bytes each instead of 8: what a room's views see of each
+/// other is most of what the room holds until its views are fused.
+#[derive(Debug)]
+struct Seen<T> {
+    index: Vec<u32>,
+    samples: Samples<T>,
+}
 
-impl<T> HeldTest<T> {
-    fn of(test: RoomViewTest<T>) -> Self {
-        HeldTest { own: std::sync::Mutex::new(test.own), seen: test.seen.into_iter().map(std::sync::Mutex::new).collect() }
+impl<T> Default for Seen<T> {
+    fn default() -> Self {
+        Seen { index: Vec::new(), samples: Samples::default() }
+    }
+}
+
+/// A part's samples, in the order of its indices.
+#[derive(Debug)]
+enum Samples<T> {
+    /// Each one a whole count, given back bit for bit by [`CameraImage::of_count`].
+    Counts(Vec<u16>),
+    Values(Vec<T>),
+}
+
+impl<T> Default for Samples<T> {
+    fn default() -> Self {
+        Samples::Counts(Vec::new())
+    }
+}
+
+impl<T: Copy> Seen<T> {
+    /// A part as the test gives it; `count`: the sample as a whole count, where it is one.
+    fn of(part: Vec<(u32, T)>, count: impl Fn(&T) -> Option<u16>) -> Self {
+        let index = part.iter().map(|(i, _)| *i).collect();
+        let samples = match part.iter().map(|(_, s)| count(s)).collect::<Option<Vec<u16>>>() {
+            Some(counts) => Samples::Counts(counts),
+            None => Samples::Values(part.into_iter().map(|(_, s)| s).collect()),
+        };
+        Seen { index, samples }
+    }
+
+    /// The part's (index, sample) pairs, in order.
+    fn pairs(&self, of_count: impl Fn(u16) -> T) -> Vec<(u32, T)> {
+        match &self.samples {
+            Samples::Counts(c) => self.index.iter().zip(c).map(|(i, c)| (*i, of_count(*c))).collect(),
+            Samples::Values(v) => self.index.iter().copied().zip(v.iter().copied()).collect(),
+        }
+    }
+}
+
+impl<T: Copy> HeldTest<T> {
+    fn of(test: RoomViewTest<T>, count: impl Fn(&T) -> Option<u16> + Copy) -> Self {
+        let seen = test.seen.into_iter().map(|part| std::sync::Mutex::new(Seen::of(part, count))).collect();
+        HeldTest { own: std::sync::Mutex::new(test.own), seen }
     }
 
     /// The view's own points (empty once taken).
@@ -194,7 +242,7 @@ impl RoomMember {
         params: &VisibilityParams,
         sampling: Sampling,
     ) -> &HeldTest<I::Value> {
-        I::seen(self).get_or_init(|| HeldTest::of(self.test_room::<I>(room, setup, params, sampling)))
+        I::seen(self).get_or_init(|| HeldTest::of(self.test_room::<I>(room, setup, params, sampling), I::count))
     }
 
     /// That test, made.
@@ -671,6 +719,11 @@ trait CameraImage: Sync + Sized {
     fn seen(m: &RoomMember) -> &OnceLock<HeldTest<Self::Value>>;
     /// What ranks a sample for the median.
     fn key(s: &Self::Value) -> f64;
+    /// The sample as a whole raw count, where it is one and [`CameraImage::of_count`] gives
+    /// it back bit for bit.
+    fn count(s: &Self::Value) -> Option<u16>;
+    /// The sample a count stands for.
+    fn of_count(c: u16) -> Self::Value;
 }
 
 impl CameraImage for RgbImage {
@@ -691,6 +744,12 @@ impl CameraImage for RgbImage {
         // Luminance.
         0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64
     }
+    fn count(_: &[u8; 3]) -> Option<u16> {
+        None
+    }
+    fn of_count(_: u16) -> [u8; 3] {
+        unreachable!("no colour is kept as a count")
+    }
 }
 
 impl CameraImage for RawImage {
@@ -709,6 +768,13 @@ impl CameraImage for RawImage {
     }
     fn key(r: &f64) -> f64 {
         *r
+    }
+    fn count(r: &f64) -> Option<u16> {
+        let c = *r as u16;
+        (f64::from(c).to_bits() == r.to_bits()).then_some(c)
+    }
+    fn of_count(c: u16) -> f64 {
+        f64::from(c)
     }
 }
 
@@ -965,7 +1031,7 @@ fn other_views<I: CameraImage>(
         let place_of = |i: u32| place.get(i as usize).copied().filter(|k| *k != u32::MAX);
         let mut start = vec![0u32; visible.len() + 1];
         for (_, seen) in &parts {
-            for (i, _) in seen {
+            for i in &seen.index {
                 if let Some(k) = place_of(*i) {
                     start[k as usize + 1] += 1;
                 }
@@ -979,7 +1045,7 @@ fn other_views<I: CameraImage>(
         let mut views = vec![unset; start[visible.len()] as usize];
         for (m, seen) in parts {
             let (centre, (r, t)) = frames(m);
-            for (i, s) in seen {
+            for (i, s) in seen.pairs(I::of_count) {
                 let Some(k) = place_of(i) else { continue };
                 let i = i as usize;
                 let q = thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i]);
@@ -1449,6 +1515,29 @@ pub fn write_points(ctx: &RunContext, mut w: ProjectedScan, committer: Option<&c
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A view's part keeps whole raw counts as counts and anything else as it is, and gives
+    /// back every sample bit for bit, in order.
+    #[test]
+    fn seen_parts_give_back_their_samples() {
+        let bits = |v: &[(u32, f64)]| v.iter().map(|(i, s)| (*i, s.to_bits())).collect::<Vec<_>>();
+        let whole: Vec<(u32, f64)> = vec![(7, 0.0), (3, 65535.0), (9, 1200.0), (0, 1.0)];
+        let seen = Seen::of(whole.clone(), <RawImage as CameraImage>::count);
+        assert!(matches!(seen.samples, Samples::Counts(_)));
+        assert_eq!(bits(&seen.pairs(<RawImage as CameraImage>::of_count)), bits(&whole));
+        // One sample that is not a whole count (a fraction, beyond u16, a negative zero, NaN)
+        // keeps the part's values.
+        for odd in [1200.5, 65536.0, -0.0, -1.0, f64::NAN] {
+            let mut part = whole.clone();
+            part.insert(2, (4, odd));
+            let seen = Seen::of(part.clone(), <RawImage as CameraImage>::count);
+            assert!(matches!(seen.samples, Samples::Values(_)), "{odd}");
+            assert_eq!(bits(&seen.pairs(<RawImage as CameraImage>::of_count)), bits(&part), "{odd}");
+        }
+        let colours = Seen::of(vec![(1, [1u8, 2, 3])], <RgbImage as CameraImage>::count);
+        assert!(matches!(colours.samples, Samples::Values(_)));
+        assert_eq!(colours.pairs(<RgbImage as CameraImage>::of_count), vec![(1, [1, 2, 3])]);
+    }
 
     /// A room member that keeps its points only in its splat cloud gives back its scan's
     /// points and spacings bit for bit, in scan order.
