@@ -363,17 +363,6 @@ pub fn mesh_from_triangulation(
 /// test's tolerance.
 const TRIANGLE_MARGIN: f64 = 1e-6;
 
-/// What a depth-buffer pixel holds besides the nearest surface's depth: its slack, and its
-/// depth change per buffer pixel along x and y (0 for splats), so depth is evaluated at a
-/// point's exact position, not the pixel centre. Kept apart from the depths, which every
-/// write compares first: a buffer's depths alone fit in a core's cache where the whole
-/// pixels did not (a 464 × 348 buffer: 0.65 against 2.6 MB).
-#[derive(Debug, Clone, Copy)]
-struct Texel {
-    slack: f32,
-    gradient: [f32; 2],
-}
-
 /// A mesh vertex in depth-buffer coordinates with what it alone sets up of the triangles
 /// that share it (about two each): its inverse depth, the pixel centres it bounds, and the
 /// sides of the buffer it lies beyond.
@@ -422,10 +411,16 @@ struct DepthBuffer {
     width: i64,
     height: i64,
     scale: f64,
-    /// Per pixel, row-major: the nearest surface's depth (infinite where none), and the rest
-    /// of what that surface wrote.
+    /// Per pixel, row-major: the nearest surface's depth (infinite where none), its slack,
+    /// and its depth change per buffer pixel along x and y, so that depth is evaluated at a
+    /// point's exact position, not the pixel centre. Each in an array of its own: every
+    /// write compares the depth first, and a buffer's depths and slacks alone fit in a core's
+    /// cache where whole 16-byte pixels did not (a 464 × 348 buffer: 1.3 against 2.6 MB).
     depth: Vec<f32>,
-    texels: Vec<Texel>,
+    slack: Vec<f32>,
+    /// Empty while every gradient is zero (splats draw none): allocated by the first
+    /// triangle drawn with one.
+    gradient: Vec<[f32; 2]>,
 }
 
 impl DepthBuffer {
@@ -433,13 +428,13 @@ impl DepthBuffer {
         let width = ((camera.intrinsics.width as f64) / scale).ceil() as i64;
         let height = ((camera.intrinsics.height as f64) / scale).ceil() as i64;
         let n = (width * height) as usize;
-        DepthBuffer { width, height, scale, depth: vec![f32::INFINITY; n], texels: vec![Texel { slack: 0.0, gradient: [0.0; 2] }; n] }
+        DepthBuffer { width, height, scale, depth: vec![f32::INFINITY; n], slack: vec![0.0; n], gradient: Vec::new() }
     }
 
     /// The buffer of a projection without the occlusion test, which reads none (the RGB
     /// camera of an image-based room allocated and filled a 4.9 MB buffer per view for it).
     fn unread() -> Self {
-        DepthBuffer { width: 0, height: 0, scale: 1.0, depth: Vec::new(), texels: Vec::new() }
+        DepthBuffer { width: 0, height: 0, scale: 1.0, depth: Vec::new(), slack: Vec::new(), gradient: Vec::new() }
     }
 
     /// Buffer coordinates (pixel centres at +0.5) of an image pixel.
@@ -453,7 +448,13 @@ impl DepthBuffer {
         let i = (y * self.width + x) as usize;
         if z < self.depth[i] {
             self.depth[i] = z;
-            self.texels[i] = Texel { slack, gradient };
+            self.slack[i] = slack;
+            if self.gradient.is_empty() && gradient != [0.0; 2] {
+                self.gradient = vec![[0.0; 2]; self.depth.len()];
+            }
+            if let Some(g) = self.gradient.get_mut(i) {
+                *g = gradient;
+            }
         }
     }
 
@@ -467,13 +468,15 @@ impl DepthBuffer {
             return;
         }
         let r2 = radius * radius;
-        let (depth, texel) = (z as f32, Texel { slack: slack as f32, gradient: [0.0; 2] });
+        let (depth, slack) = (z as f32, slack as f32);
         let (x0, x1) = (u0.max(0), u1.min(self.width - 1));
+        let gradients = !self.gradient.is_empty();
         for y in v0.max(0)..=v1.min(self.height - 1) {
             let dy = y as f64 + 0.5 - bv;
             let row = (y * self.width + x0) as usize..=(y * self.width + x1) as usize;
-            let (depths, texels) = (&mut self.depth[row.clone()], &mut self.texels[row]);
-            for ((x, d), t) in (x0..=x1).zip(depths).zip(texels) {
+            let start = *row.start();
+            let (depths, slacks) = (&mut self.depth[row.clone()], &mut self.slack[row]);
+            for (k, ((x, d), t)) in (x0..=x1).zip(depths).zip(slacks).enumerate() {
                 let dx = x as f64 + 0.5 - bu;
                 if dx * dx + dy * dy <= r2 {
                     if let Some(j) = behind {
@@ -484,7 +487,10 @@ impl DepthBuffer {
                     }
                     if depth < *d {
                         *d = depth;
-                        *t = texel;
+                        *t = slack;
+                        if gradients {
+                            self.gradient[start + k] = [0.0; 2];
+                        }
                     }
                 }
             }
@@ -578,10 +584,13 @@ impl DepthBuffer {
         let (bu, bv) = self.to_buf(px);
         let (x, y) = self.texel_of(px);
         let i = (y * self.width + x) as usize;
-        let t = self.texels[i];
-        let [gx, gy] = t.gradient;
-        let z = self.depth[i] as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
-        (z, t.slack as f64)
+        let depth = self.depth[i] as f64;
+        // Without gradients the sum below adds zeros: the depth itself, bit for bit.
+        let z = match self.gradient.get(i) {
+            Some(&[gx, gy]) => depth + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5)),
+            None => depth,
+        };
+        (z, self.slack[i] as f64)
     }
 }
 
