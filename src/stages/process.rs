@@ -121,11 +121,11 @@ impl<T: Copy> Seen<T> {
     }
 
     /// The part's (index, sample) pairs, in order.
-    fn pairs(&self, of_count: impl Fn(u16) -> T) -> Vec<(u32, T)> {
-        match &self.samples {
-            Samples::Counts(c) => self.index.iter().zip(c).map(|(i, c)| (*i, of_count(*c))).collect(),
-            Samples::Values(v) => self.index.iter().copied().zip(v.iter().copied()).collect(),
-        }
+    fn pairs(&self, of_count: fn(u16) -> T) -> impl Iterator<Item = (u32, T)> + '_ {
+        self.index.iter().enumerate().map(move |(k, &i)| match &self.samples {
+            Samples::Counts(c) => (i, of_count(c[k])),
+            Samples::Values(v) => (i, v[k]),
+        })
     }
 }
 
@@ -1524,7 +1524,7 @@ mod tests {
         let whole: Vec<(u32, f64)> = vec![(7, 0.0), (3, 65535.0), (9, 1200.0), (0, 1.0)];
         let seen = Seen::of(whole.clone(), <RawImage as CameraImage>::count);
         assert!(matches!(seen.samples, Samples::Counts(_)));
-        assert_eq!(bits(&seen.pairs(<RawImage as CameraImage>::of_count)), bits(&whole));
+        assert_eq!(bits(&seen.pairs(<RawImage as CameraImage>::of_count).collect::<Vec<_>>()), bits(&whole));
         // One sample that is not a whole count (a fraction, beyond u16, a negative zero, NaN)
         // keeps the part's values.
         for odd in [1200.5, 65536.0, -0.0, -1.0, f64::NAN] {
@@ -1532,11 +1532,11 @@ mod tests {
             part.insert(2, (4, odd));
             let seen = Seen::of(part.clone(), <RawImage as CameraImage>::count);
             assert!(matches!(seen.samples, Samples::Values(_)), "{odd}");
-            assert_eq!(bits(&seen.pairs(<RawImage as CameraImage>::of_count)), bits(&part), "{odd}");
+            assert_eq!(bits(&seen.pairs(<RawImage as CameraImage>::of_count).collect::<Vec<_>>()), bits(&part), "{odd}");
         }
         let colours = Seen::of(vec![(1, [1u8, 2, 3])], <RgbImage as CameraImage>::count);
         assert!(matches!(colours.samples, Samples::Values(_)));
-        assert_eq!(colours.pairs(<RgbImage as CameraImage>::of_count), vec![(1, [1, 2, 3])]);
+        assert_eq!(colours.pairs(<RgbImage as CameraImage>::of_count).collect::<Vec<_>>(), vec![(1, [1, 2, 3])]);
     }
 
     /// A room member that keeps its points only in its splat cloud gives back its scan's
