@@ -363,6 +363,16 @@ pub fn mesh_from_triangulation(
 /// test's tolerance.
 const TRIANGLE_MARGIN: f64 = 1e-6;
 
+/// One depth-buffer pixel: the nearest surface's depth there, its slack, and its depth change
+/// per buffer pixel along x and y (0 for splats), so depth is evaluated at a point's exact
+/// position, not the pixel centre. Together, as every write and read takes all four.
+#[derive(Debug, Clone, Copy)]
+struct Texel {
+    depth: f32,
+    slack: f32,
+    gradient: [f32; 2],
+}
+
 /// A mesh vertex in depth-buffer coordinates with what it alone sets up of the triangles
 /// that share it (about two each): its inverse depth, the pixel centres it bounds, and the
 /// sides of the buffer it lies beyond.
@@ -411,16 +421,7 @@ struct DepthBuffer {
     width: i64,
     height: i64,
     scale: f64,
-    /// Per pixel, row-major: the nearest surface's depth (infinite where none), its slack,
-    /// and its depth change per buffer pixel along x and y, so that depth is evaluated at a
-    /// point's exact position, not the pixel centre. Each in an array of its own: every
-    /// write compares the depth first, and a buffer's depths and slacks alone fit in a core's
-    /// cache where whole 16-byte pixels did not (a 464 × 348 buffer: 1.3 against 2.6 MB).
-    depth: Vec<f32>,
-    slack: Vec<f32>,
-    /// Empty while every gradient is zero (splats draw none): allocated by the first
-    /// triangle drawn with one.
-    gradient: Vec<[f32; 2]>,
+    texels: Vec<Texel>,
 }
 
 impl DepthBuffer {
@@ -428,13 +429,13 @@ impl DepthBuffer {
         let width = ((camera.intrinsics.width as f64) / scale).ceil() as i64;
         let height = ((camera.intrinsics.height as f64) / scale).ceil() as i64;
         let n = (width * height) as usize;
-        DepthBuffer { width, height, scale, depth: vec![f32::INFINITY; n], slack: vec![0.0; n], gradient: Vec::new() }
+        DepthBuffer { width, height, scale, texels: vec![Texel { depth: f32::INFINITY, slack: 0.0, gradient: [0.0; 2] }; n] }
     }
 
     /// The buffer of a projection without the occlusion test, which reads none (the RGB
     /// camera of an image-based room allocated and filled a 4.9 MB buffer per view for it).
     fn unread() -> Self {
-        DepthBuffer { width: 0, height: 0, scale: 1.0, depth: Vec::new(), slack: Vec::new(), gradient: Vec::new() }
+        DepthBuffer { width: 0, height: 0, scale: 1.0, texels: Vec::new() }
     }
 
     /// Buffer coordinates (pixel centres at +0.5) of an image pixel.
@@ -445,16 +446,9 @@ impl DepthBuffer {
 
     #[inline]
     fn write(&mut self, x: i64, y: i64, z: f32, slack: f32, gradient: [f32; 2]) {
-        let i = (y * self.width + x) as usize;
-        if z < self.depth[i] {
-            self.depth[i] = z;
-            self.slack[i] = slack;
-            if self.gradient.is_empty() && gradient != [0.0; 2] {
-                self.gradient = vec![[0.0; 2]; self.depth.len()];
-            }
-            if let Some(g) = self.gradient.get_mut(i) {
-                *g = gradient;
-            }
+        let t = &mut self.texels[(y * self.width + x) as usize];
+        if z < t.depth {
+            *t = Texel { depth: z, slack, gradient };
         }
     }
 
@@ -468,29 +462,22 @@ impl DepthBuffer {
             return;
         }
         let r2 = radius * radius;
-        let (depth, slack) = (z as f32, slack as f32);
+        let texel = Texel { depth: z as f32, slack: slack as f32, gradient: [0.0; 2] };
         let (x0, x1) = (u0.max(0), u1.min(self.width - 1));
-        let gradients = !self.gradient.is_empty();
         for y in v0.max(0)..=v1.min(self.height - 1) {
             let dy = y as f64 + 0.5 - bv;
-            let row = (y * self.width + x0) as usize..=(y * self.width + x1) as usize;
-            let start = *row.start();
-            let (depths, slacks) = (&mut self.depth[row.clone()], &mut self.slack[row]);
-            for (k, ((x, d), t)) in (x0..=x1).zip(depths).zip(slacks).enumerate() {
+            let row = &mut self.texels[(y * self.width + x0) as usize..=(y * self.width + x1) as usize];
+            for (x, t) in (x0..=x1).zip(row) {
                 let dx = x as f64 + 0.5 - bu;
                 if dx * dx + dy * dy <= r2 {
                     if let Some(j) = behind {
-                        let current = *d as f64;
+                        let current = t.depth as f64;
                         if current.is_finite() && current <= z + j {
                             continue;
                         }
                     }
-                    if depth < *d {
-                        *d = depth;
-                        *t = slack;
-                        if gradients {
-                            self.gradient[start + k] = [0.0; 2];
-                        }
+                    if texel.depth < t.depth {
+                        *t = texel;
                     }
                 }
             }
@@ -583,14 +570,10 @@ impl DepthBuffer {
     fn at(&self, px: Pixel) -> (f64, f64) {
         let (bu, bv) = self.to_buf(px);
         let (x, y) = self.texel_of(px);
-        let i = (y * self.width + x) as usize;
-        let depth = self.depth[i] as f64;
-        // Without gradients the sum below adds zeros: the depth itself, bit for bit.
-        let z = match self.gradient.get(i) {
-            Some(&[gx, gy]) => depth + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5)),
-            None => depth,
-        };
-        (z, self.slack[i] as f64)
+        let t = self.texels[(y * self.width + x) as usize];
+        let [gx, gy] = t.gradient;
+        let z = t.depth as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
+        (z, t.slack as f64)
     }
 }
 
