@@ -141,31 +141,37 @@ pub fn surface_weights_at(samples: &[Sample], at: &[usize]) -> Vec<SurfaceWeight
                 // lie at the same distance, which is taken, and the order of the sums, follow the
                 // samples' order: such a weight has no reach.
                 let k = k.get();
-                let (nb, reach_m2): ([[f64; 3]; NORMAL_NEIGHBOURS], f64) = if around.len() >= k {
+                let ties = |a: &[(f64, u32)]| a.windows(2).any(|w| w[0].0 == w[1].0);
+                let reach_m2 = if around.len() >= k {
                     let nearest = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
                     around.select_nth_unstable_by(k - 1, nearest);
                     let last = around[k - 1].0;
                     let tie = around[k..].iter().any(|(d, _)| *d == last);
                     around[..k].sort_unstable_by(nearest);
-                    let tie = tie || around[..k].windows(2).any(|w| w[0].0 == w[1].0);
-                    let reach_m2 = if tie { f64::INFINITY } else { reach };
-                    (std::array::from_fn(|j| points[around[j].1 as usize]), reach_m2)
+                    if tie || ties(&around[..k]) {
+                        f64::INFINITY
+                    } else {
+                        reach
+                    }
                 } else {
                     // The k + 1 nearest from the cells; where two of them tie, which the tree
                     // takes decides, so the tree is asked.
                     around.clear();
-                    let found = cells.as_ref().is_some_and(|c| c.nearest(p, k + 1, around)) && !around.windows(2).any(|w| w[0].0 == w[1].0);
-                    if !found {
+                    if !cells.as_ref().is_some_and(|c| c.nearest(p, k + 1, around)) || ties(around) {
                         around.clear();
                         let n = NonZeroUsize::new(k + 1).expect("non-zero");
                         around
                             .extend(tree().query(&p).nearest_n::<SquaredEuclidean<f64>>(n).execute().iter().map(|n| (n.distance, n.item)));
                     }
                     // Those are all within the farthest of them (and the scans' reach is nearer).
-                    let tie = !found && around.windows(2).any(|w| w[0].0 == w[1].0);
-                    let reach_m2 = if tie { f64::INFINITY } else { around[..k].iter().map(|n| n.0).fold(reach, f64::max) };
-                    (std::array::from_fn(|j| points[around[j].1 as usize]), reach_m2)
+                    if ties(around) {
+                        f64::INFINITY
+                    } else {
+                        around[..k].iter().map(|n| n.0).fold(reach, f64::max)
+                    }
                 };
+                // Either way the k nearest lead `around`, nearest first.
+                let nb: [[f64; 3]; NORMAL_NEIGHBOURS] = std::array::from_fn(|j| points[around[j].1 as usize]);
                 SurfaceWeight { weight: side * side / incidence_cos(&nb, v, range) / scans.len().max(1) as f64, reach_m2 }
             },
         )
