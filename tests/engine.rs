@@ -266,10 +266,14 @@ fn watch_mode_replaces_only_what_a_settings_edit_affects() {
     assert_same_tables(&batch, &out);
 }
 
-/// Kills one process of a 2-process run at 10 moments spread over the run (seeded), either
+/// Kills one process of a 2-process run at moments spread over the run (seeded), either
 /// process in turn: the other ends within 10 s with one line naming the lost process (exit 6),
 /// or had finished (exit 0); never a panic's text. The same command run again then finishes
 /// the work, and its tables equal a fresh run's byte for byte, with no temporary file left.
+///
+/// The tests of this file run side by side, so a run's length here varies several-fold. A
+/// kill that comes after the run ended shrinks the window the next kills are drawn from,
+/// and the kills go on (at most 20) until 5 of them caught a run before its end.
 #[test]
 fn a_lost_process_ends_the_run_in_one_line_and_the_rerun_finishes_it() {
     use std::time::Instant;
@@ -296,10 +300,14 @@ fn a_lost_process_ends_the_run_in_one_line_and_the_rerun_finishes_it() {
         run_cluster(&campaign, &out, &hosts, &["--join-timeout", "3"]);
         start.elapsed()
     };
-    let mut lost = 0;
+    let (mut lost, mut kills, mut window) = (0, 0, whole);
     let mut rng = common::Rng(0x9e37_79b9_7f4a_7c15);
-    for k in 0..10 {
-        let at = whole.mul_f64(rng.unit());
+    for k in 0..20 {
+        if lost >= 5 && k >= 10 {
+            break;
+        }
+        kills += 1;
+        let at = window.mul_f64(rng.unit());
         let out = t.path().join(format!("killed{k}"));
         std::fs::write(&hosts, format!("127.0.0.1:{}\n127.0.0.1:{}\n", free_port(), free_port())).unwrap();
         let mut procs = [spawn(&out, 0), spawn(&out, 1)];
@@ -320,7 +328,7 @@ fn a_lost_process_ends_the_run_in_one_line_and_the_rerun_finishes_it() {
         std::io::Read::read_to_string(survivor.stderr.as_mut().unwrap(), &mut err).unwrap();
         assert!(!err.contains("panicked") && !err.contains("MergeQueue"), "kill {k}: {err}");
         match status.code() {
-            Some(0) => {}
+            Some(0) => window = window.mul_f64(0.7),
             Some(6) => {
                 lost += 1;
                 let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -337,7 +345,7 @@ fn a_lost_process_ends_the_run_in_one_line_and_the_rerun_finishes_it() {
         let temps: Vec<_> = common::files(&out).into_iter().filter(|f| f.to_string_lossy().ends_with(".tmp")).collect();
         assert!(temps.is_empty(), "kill {k}: {temps:?}");
     }
-    eprintln!("{lost} of 10 kills caught the run before it ended (a whole run takes {whole:?})");
+    eprintln!("{lost} of {kills} kills caught the run before it ended (a whole run took {whole:?}; last window {window:?})");
     assert!(lost >= 5, "{lost}");
 }
 
