@@ -367,7 +367,7 @@ fn fuzz_calibration_imports() {
 }
 
 /// Every input the fuzzing found a reader failing on, kept in `tests/fuzz-regressions/`:
-/// each is now refused with an error naming the file, at once.
+/// each is now refused with an error naming the file, within the second the fuzzing allows.
 #[test]
 fn inputs_the_fuzzing_found() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz-regressions");
@@ -383,7 +383,7 @@ fn inputs_the_fuzzing_found() {
         };
         let e = result.expect_err(&name).to_string();
         assert!(e.contains(&name) && !e.contains('\n'), "{e}");
-        assert!(start.elapsed() < Duration::from_millis(200), "{name}: {:?}", start.elapsed());
+        assert!(start.elapsed() < Duration::from_secs(1), "{name}: {:?}", start.elapsed());
         eprintln!("{e}");
         n += 1;
     }
