@@ -2,6 +2,12 @@
 //! *cold* (a valley) by absolute thresholds and by its difference to the median temperature
 //! of its neighbourhood, optionally only inside a height band of the room frame.
 //!
+//! A hot point must also be warmer than the room's typical surface (the median of all its
+//! cells' medians, below) by `room_delta_k`, and a cold one colder: an element stands out
+//! from the room, not only from its neighbourhood. Without that test a stretch of ceiling
+//! beside a large cooling panel is "hot": the panel fills most of the ceiling's neighbourhood
+//! and pulls its median down by several kelvin.
+//!
 //! The neighbourhood median is taken over cells, not raw points, so that the dense patch
 //! in front of the rig does not outvote the rest of the neighbourhood: the points are binned
 //! into cubes of side `radius / 4`, each cube contributes the median of its points, and the
@@ -39,6 +45,9 @@ pub const DEFAULT_COLD_DELTA_K: f64 = 2.5;
 /// Default neighbourhood radius, metres: larger than the elements (0.6–1.2 m panels), so the
 /// median is the background's.
 pub const DEFAULT_NEIGHBOURHOOD_RADIUS_M: f64 = 1.0;
+/// Default threshold against the room's typical surface temperature, kelvin (the same
+/// margin as the neighbourhood's).
+pub const DEFAULT_ROOM_DELTA_K: f64 = 2.5;
 /// Cells per neighbourhood radius.
 const CELLS_PER_RADIUS: f64 = 4.0;
 
@@ -69,6 +78,9 @@ pub struct SelectionParams {
     pub hot_delta_k: Option<f64>,
     /// Cold when median − T ≥ this (K); None: no relative test.
     pub cold_delta_k: Option<f64>,
+    /// And a kind only when T is this far (K) from the room's median (hotter for hot, colder
+    /// for cold); None: no room test.
+    pub room_delta_k: Option<f64>,
     /// Hot only when T ≥ this (°C); None: no absolute test.
     pub hot_min_c: Option<f64>,
     /// Cold only when T ≤ this (°C); None: no absolute test.
@@ -86,6 +98,7 @@ impl Default for SelectionParams {
         SelectionParams {
             hot_delta_k: Some(DEFAULT_HOT_DELTA_K),
             cold_delta_k: Some(DEFAULT_COLD_DELTA_K),
+            room_delta_k: Some(DEFAULT_ROOM_DELTA_K),
             hot_min_c: None,
             cold_max_c: None,
             neighbourhood_radius_m: DEFAULT_NEIGHBOURHOOD_RADIUS_M,
@@ -96,17 +109,25 @@ impl Default for SelectionParams {
 }
 
 impl SelectionParams {
-    /// Whether the relative tests need the neighbourhood median.
+    /// Whether the relative tests need the cells' medians.
     fn relative(&self) -> bool {
-        self.hot_delta_k.is_some() || self.cold_delta_k.is_some()
+        self.hot_delta_k.is_some() || self.cold_delta_k.is_some() || self.room_delta_k.is_some()
     }
 
-    /// The kind of a point of temperature `t` (°C) whose neighbourhood median is `median`.
-    pub fn classify(&self, t: f64, median: f64) -> Option<Kind> {
+    /// The kind of a point of temperature `t` (°C) whose neighbourhood median is `median`, in
+    /// a room whose median is `room` (°C).
+    pub fn classify(&self, t: f64, median: f64, room: f64) -> Option<Kind> {
         let hot_enabled = self.hot_delta_k.is_some() || self.hot_min_c.is_some();
         let cold_enabled = self.cold_delta_k.is_some() || self.cold_max_c.is_some();
-        let hot = hot_enabled && self.hot_delta_k.is_none_or(|d| t - median >= d) && self.hot_min_c.is_none_or(|m| t >= m);
-        let cold = cold_enabled && self.cold_delta_k.is_none_or(|d| median - t >= d) && self.cold_max_c.is_none_or(|m| t <= m);
+        let beyond_room = |d: f64| self.room_delta_k.is_none_or(|r| d >= r);
+        let hot = hot_enabled
+            && self.hot_delta_k.is_none_or(|d| t - median >= d)
+            && beyond_room(t - room)
+            && self.hot_min_c.is_none_or(|m| t >= m);
+        let cold = cold_enabled
+            && self.cold_delta_k.is_none_or(|d| median - t >= d)
+            && beyond_room(room - t)
+            && self.cold_max_c.is_none_or(|m| t <= m);
         match (hot, cold) {
             (true, false) => Some(Kind::Hot),
             (false, true) => Some(Kind::Cold),
@@ -139,18 +160,18 @@ pub fn median(v: &mut [f32]) -> Option<f64> {
 
 /// The neighbourhood median (module doc) of every point with a temperature, °C.
 pub fn neighbourhood_median(points: &[[f64; 3]], temps: &[Option<f32>], radius_m: f64) -> Vec<Option<f64>> {
-    let (cell_ids, reference) = cell_references(points.iter().copied().zip(temps.iter().copied()), radius_m);
+    let (cell_ids, reference, _) = cell_references(points.iter().copied().zip(temps.iter().copied()), radius_m);
     cell_ids.iter().map(|&c| if c == NO_CELL { None } else { reference[c as usize] }).collect()
 }
 
 /// Cell id of a point without a temperature.
 const NO_CELL: u32 = u32::MAX;
 
-/// Each point's cell id ([`NO_CELL`] without a temperature) and each cell's reference: the
-/// median of the cell medians around it (module doc). `points` is walked twice and never
-/// collected, so a room's points are read where they are held: 4 bytes per point and a few
-/// per cell on top of them.
-fn cell_references<I>(points: I, radius_m: f64) -> (Vec<u32>, Vec<Option<f64>>)
+/// Each point's cell id ([`NO_CELL`] without a temperature), each cell's reference (the
+/// median of the cell medians around it, module doc) and the room's: the median of all the
+/// cell medians. `points` is walked twice and never collected, so a room's points are read
+/// where they are held: 4 bytes per point and a few per cell on top of them.
+fn cell_references<I>(points: I, radius_m: f64) -> (Vec<u32>, Vec<Option<f64>>, Option<f64>)
 where
     I: Iterator<Item = ([f64; 3], Option<f32>)> + Clone,
 {
@@ -202,6 +223,7 @@ where
     drop(next);
     let medians: Vec<f32> = (0..keys.len()).map(|c| median(&mut grouped[start[c]..start[c + 1]]).map_or(f32::NAN, |m| m as f32)).collect();
     drop(grouped);
+    let room = median(&mut medians.iter().copied().filter(|m| !m.is_nan()).collect::<Vec<f32>>());
     let reach = CELLS_PER_RADIUS as i64;
     let cell_median = CellMedians::new(&keys, &medians, reach);
     let offsets: Vec<[i64; 3]> = (-reach..=reach)
@@ -217,7 +239,7 @@ where
             median(&mut around)
         })
         .collect();
-    (cell_ids, reference)
+    (cell_ids, reference, room)
 }
 
 /// The cells' medians by cell: a dense box of cells where the cells (widened by the
@@ -282,15 +304,15 @@ pub fn select_points<I>(points: I, params: &SelectionParams) -> Vec<Option<Kind>
 where
     I: Iterator<Item = ([f64; 3], Option<f32>)> + Clone,
 {
-    let classify = |(p, t): ([f64; 3], Option<f32>), median: Option<f64>| match (t, median) {
-        (Some(t), Some(m)) if params.in_band(p[2]) => params.classify(t as f64, m),
+    let classify = |(p, t): ([f64; 3], Option<f32>), median: Option<f64>, room: Option<f64>| match (t, median, room) {
+        (Some(t), Some(m), Some(r)) if params.in_band(p[2]) => params.classify(t as f64, m, r),
         _ => None,
     };
     if !params.relative() {
-        return points.map(|pt| classify(pt, Some(0.0))).collect();
+        return points.map(|pt| classify(pt, Some(0.0), Some(0.0))).collect();
     }
-    let (cell_ids, reference) = cell_references(points.clone(), params.neighbourhood_radius_m);
-    points.zip(cell_ids).map(|(pt, c)| classify(pt, if c == NO_CELL { None } else { reference[c as usize] })).collect()
+    let (cell_ids, reference, room) = cell_references(points.clone(), params.neighbourhood_radius_m);
+    points.zip(cell_ids).map(|(pt, c)| classify(pt, if c == NO_CELL { None } else { reference[c as usize] }, room)).collect()
 }
 
 #[cfg(test)]
@@ -330,6 +352,39 @@ mod tests {
         assert_eq!(hot, 30 * 15);
         let absolute_only = SelectionParams { hot_delta_k: None, cold_delta_k: None, hot_min_c: Some(30.0), ..Default::default() };
         assert_eq!(select(&p, &t, &absolute_only).iter().filter(|k| k.is_some()).count(), 900);
+    }
+
+    /// A stretch of ceiling beside a large cooling panel, seen by little else: the panel fills
+    /// the stretch's neighbourhood, whose median is the panel's. Only the room test tells that
+    /// the stretch is as warm as the room's other surfaces (a far wall), not hot.
+    #[test]
+    fn ceiling_beside_a_cooling_panel_is_not_hot() {
+        let (mut p, mut t) = (Vec::new(), Vec::new());
+        let grid = |x0: f64, y0: f64, nx: usize, ny: usize| {
+            (0..nx).flat_map(move |i| (0..ny).map(move |j| (x0 + i as f64 * 0.02, y0 + j as f64 * 0.02)))
+        };
+        // The panel, 1.2 m × 0.8 m at 14.7 °C, and the stretch beside it, 0.2 m × 0.6 m at 21.8 °C.
+        for (x, y) in grid(0.0, 0.0, 60, 40) {
+            p.push([x, y, 3.0]);
+            t.push(Some(14.7));
+        }
+        for (x, y) in grid(1.22, 0.1, 10, 30) {
+            p.push([x, y, 3.0]);
+            t.push(Some(21.8));
+        }
+        // A wall 4 m × 3 m at 20 °C, 5 m away.
+        for (y, z) in grid(-1.0, 0.0, 200, 150) {
+            p.push([6.0, y, z]);
+            t.push(Some(20.0));
+        }
+        let hot = |t: &[Option<f32>], params: &SelectionParams| select(&p, t, params).iter().filter(|k| **k == Some(Kind::Hot)).count();
+        assert_eq!(hot(&t, &SelectionParams { room_delta_k: None, ..Default::default() }), 300);
+        assert_eq!(hot(&t, &SelectionParams::default()), 0);
+        // A light there (35 °C) stays hot.
+        for v in t.iter_mut().filter(|v| **v == Some(21.8)) {
+            *v = Some(35.0);
+        }
+        assert_eq!(hot(&t, &SelectionParams::default()), 300);
     }
 
     #[test]

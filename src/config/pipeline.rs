@@ -226,6 +226,12 @@ pub fn params_of(kind: OperatorKind) -> Vec<Param> {
             vec![
                 p("hot_delta_k", Threshold(0.01, 1000.0), threshold(s.hot_delta_k), "hot when T − median of the neighbourhood ≥ this (K)"),
                 p("cold_delta_k", Threshold(0.01, 1000.0), threshold(s.cold_delta_k), "cold when median − T ≥ this (K)"),
+                p(
+                    "room_delta_k",
+                    Threshold(0.01, 1000.0),
+                    threshold(s.room_delta_k),
+                    "and hot only when T − the room's median ≥ this (K), cold only when the room's median − T ≥ this (the median of all the room's cells)",
+                ),
                 p("hot_min_c", Threshold(-273.15, 2000.0), threshold(s.hot_min_c), "and, if set, hot only when T ≥ this (°C)"),
                 p("cold_max_c", Threshold(-273.15, 2000.0), threshold(s.cold_max_c), "and, if set, cold only when T ≤ this (°C)"),
                 p(
@@ -662,6 +668,7 @@ fn stage_params(nodes: &[Node]) -> StageParams {
                 sp.selection = SelectionParams {
                     hot_delta_k: opt(n, "hot_delta_k"),
                     cold_delta_k: opt(n, "cold_delta_k"),
+                    room_delta_k: opt(n, "room_delta_k"),
                     hot_min_c: opt(n, "hot_min_c"),
                     cold_max_c: opt(n, "cold_max_c"),
                     neighbourhood_radius_m: num(n, "neighbourhood_radius_m"),

@@ -795,7 +795,8 @@ atm_x = 1.9
     /// deliberate change of what a key covers (the thermal key took in the planck operator's
     /// edge_k, later its occluder_k, so that an output made before recomputes its temperatures
     /// and elements; the room key the elements' line_gap_m, on by default, later their
-    /// `unmeasured`, so that an output made before recomputes its elements and nothing else).
+    /// `unmeasured`, then the selection's `room_delta_k`, so that an output made before
+    /// recomputes its elements and nothing else).
     #[test]
     fn golden_keys_of_a_fixed_campaign() {
         let t = tempfile::tempdir().unwrap();
@@ -809,7 +810,7 @@ atm_x = 1.9
             "772417c488a6537ef92189ac28221199",
             "1101d0734321fb57a56f3769311f0adb",
             "ef198e14b804bb5c04f238d40fdaff3f",
-            "5bbedf885417d4eb122ad5d3c2b9f1f4",
+            "8b93986e045ed5639e08d219eda28826",
         ];
         assert_eq!(got, want, "parts: {:#?}", s);
     }
