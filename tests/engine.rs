@@ -302,10 +302,8 @@ fn a_lost_process_ends_the_run_in_one_line_and_the_rerun_finishes_it() {
     };
     let (mut lost, mut kills, mut window) = (0, 0, whole);
     let mut rng = common::Rng(0x9e37_79b9_7f4a_7c15);
-    for k in 0..20 {
-        if lost >= 5 && k >= 10 {
-            break;
-        }
+    while kills < 20 && (kills < 10 || lost < 5) {
+        let k = kills;
         kills += 1;
         let at = window.mul_f64(rng.unit());
         let out = t.path().join(format!("killed{k}"));

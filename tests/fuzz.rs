@@ -15,6 +15,10 @@ use common::Rng;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+/// The longest a reader may take over one input, accepted or refused: a hang or a runaway
+/// allocation shows as far more, a loaded machine as less.
+const MAX_READ: Duration = Duration::from_secs(1);
+
 const WORDS: [u64; 12] = [0, 1, 2, 0x7f, 0x80, 0xff, 0x7fff, 0xffff, 0x7fff_ffff, 0xffff_ffff, 0x8000_0000, u64::MAX];
 const NUMBERS: [&str; 12] = ["0", "-1", "1", "-0", "nan", "inf", "-inf", "1e309", "4294967296", "99999999999999999999", "0.5", "1e-320"];
 
@@ -141,7 +145,7 @@ fn fuzz(reader: &str, name: &str, seeds: Vec<Vec<u8>>, text: bool, read: impl Fn
         slowest = slowest.max(took);
         let problem = match outcome {
             Err(_) => Some("panicked"),
-            Ok(_) if took > Duration::from_secs(1) => Some("took over a second"),
+            Ok(_) if took > MAX_READ => Some("took over a second"),
             Ok(false) if k < seeds.len() => Some("refused a seed"),
             Ok(ok) => {
                 refused += usize::from(!ok);
@@ -367,7 +371,7 @@ fn fuzz_calibration_imports() {
 }
 
 /// Every input the fuzzing found a reader failing on, kept in `tests/fuzz-regressions/`:
-/// each is now refused with an error naming the file, within the second the fuzzing allows.
+/// each is now refused with an error naming the file, within [`MAX_READ`] as in the fuzzing.
 #[test]
 fn inputs_the_fuzzing_found() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz-regressions");
@@ -383,7 +387,7 @@ fn inputs_the_fuzzing_found() {
         };
         let e = result.expect_err(&name).to_string();
         assert!(e.contains(&name) && !e.contains('\n'), "{e}");
-        assert!(start.elapsed() < Duration::from_secs(1), "{name}: {:?}", start.elapsed());
+        assert!(start.elapsed() < MAX_READ, "{name}: {:?}", start.elapsed());
         eprintln!("{e}");
         n += 1;
     }
