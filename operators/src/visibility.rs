@@ -363,14 +363,13 @@ pub fn mesh_from_triangulation(
 /// test's tolerance.
 const TRIANGLE_MARGIN: f64 = 1e-6;
 
-/// One depth-buffer pixel: the nearest surface's depth there, its slack, and its depth change
-/// per buffer pixel along x and y (0 for splats), so depth is evaluated at a point's exact
-/// position, not the pixel centre. Together, as every write and read takes all four.
+/// One depth-buffer pixel: the nearest surface's depth there and its slack, together, as
+/// every write and read takes both. Its depth change per buffer pixel is kept beside it
+/// ([`DepthBuffer`]).
 #[derive(Debug, Clone, Copy)]
 struct Texel {
     depth: f32,
     slack: f32,
-    gradient: [f32; 2],
 }
 
 /// A mesh vertex in depth-buffer coordinates with what it alone sets up of the triangles
@@ -415,13 +414,17 @@ impl Corner {
 }
 
 /// Nearest surface depth per depth-buffer pixel, with the depth change per pixel of the
-/// surface that wrote it.
+/// surface that wrote it (along x and y), so depth is evaluated at a point's exact position,
+/// not the pixel centre. A disc's is 0, so a buffer only discs write holds none: half the
+/// memory, and a TIR camera's buffer of discs (320×240: 600 kB) stays in the core's cache.
 #[derive(Debug, Clone)]
 struct DepthBuffer {
     width: i64,
     height: i64,
     scale: f64,
     texels: Vec<Texel>,
+    /// Per pixel, once a triangle has written one (else empty: all 0).
+    gradients: Vec<[f32; 2]>,
 }
 
 impl DepthBuffer {
@@ -429,13 +432,13 @@ impl DepthBuffer {
         let width = ((camera.intrinsics.width as f64) / scale).ceil() as i64;
         let height = ((camera.intrinsics.height as f64) / scale).ceil() as i64;
         let n = (width * height) as usize;
-        DepthBuffer { width, height, scale, texels: vec![Texel { depth: f32::INFINITY, slack: 0.0, gradient: [0.0; 2] }; n] }
+        DepthBuffer { width, height, scale, texels: vec![Texel { depth: f32::INFINITY, slack: 0.0 }; n], gradients: Vec::new() }
     }
 
     /// The buffer of a projection without the occlusion test, which reads none (the RGB
     /// camera of an image-based room allocated and filled a 4.9 MB buffer per view for it).
     fn unread() -> Self {
-        DepthBuffer { width: 0, height: 0, scale: 1.0, texels: Vec::new() }
+        DepthBuffer { width: 0, height: 0, scale: 1.0, texels: Vec::new(), gradients: Vec::new() }
     }
 
     /// Buffer coordinates (pixel centres at +0.5) of an image pixel.
@@ -446,9 +449,13 @@ impl DepthBuffer {
 
     #[inline]
     fn write(&mut self, x: i64, y: i64, z: f32, slack: f32, gradient: [f32; 2]) {
-        let t = &mut self.texels[(y * self.width + x) as usize];
-        if z < t.depth {
-            *t = Texel { depth: z, slack, gradient };
+        let i = (y * self.width + x) as usize;
+        if z < self.texels[i].depth {
+            self.texels[i] = Texel { depth: z, slack };
+            if self.gradients.is_empty() {
+                self.gradients = vec![[0.0; 2]; self.texels.len()];
+            }
+            self.gradients[i] = gradient;
         }
     }
 
@@ -462,7 +469,9 @@ impl DepthBuffer {
             return;
         }
         let r2 = radius * radius;
-        let texel = Texel { depth: z as f32, slack: slack as f32, gradient: [0.0; 2] };
+        let texel = Texel { depth: z as f32, slack: slack as f32 };
+        // Over a triangle's pixel, a disc's plane is flat.
+        let flat = !self.gradients.is_empty();
         let (x0, x1) = (u0.max(0), u1.min(self.width - 1));
         for y in v0.max(0)..=v1.min(self.height - 1) {
             let dy = y as f64 + 0.5 - bv;
@@ -478,6 +487,9 @@ impl DepthBuffer {
                     }
                     if texel.depth < t.depth {
                         *t = texel;
+                        if flat {
+                            self.gradients[(y * self.width + x) as usize] = [0.0; 2];
+                        }
                     }
                 }
             }
@@ -570,9 +582,13 @@ impl DepthBuffer {
     fn at(&self, px: Pixel) -> (f64, f64) {
         let (bu, bv) = self.to_buf(px);
         let (x, y) = self.texel_of(px);
-        let t = self.texels[(y * self.width + x) as usize];
-        let [gx, gy] = t.gradient;
-        let z = t.depth as f64 + gx as f64 * (bu - (x as f64 + 0.5)) + gy as f64 * (bv - (y as f64 + 0.5));
+        let i = (y * self.width + x) as usize;
+        let t = self.texels[i];
+        let z = match self.gradients.get(i) {
+            // A disc's plane is flat: its depth everywhere (what the gradient of 0 gives).
+            None => t.depth as f64,
+            Some([gx, gy]) => t.depth as f64 + *gx as f64 * (bu - (x as f64 + 0.5)) + *gy as f64 * (bv - (y as f64 + 0.5)),
+        };
         (z, t.slack as f64)
     }
 }
