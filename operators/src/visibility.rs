@@ -1576,18 +1576,18 @@ pub struct SplatMember<'a> {
     pub lidar_from_member: Transform<Lidar, Lidar>,
 }
 
-/// One member's point that can reach into the view: index, pixel, camera-frame position,
-/// spacing.
-type Splat = (u32, Pixel, [f64; 3], f64);
+/// One member's point that reaches into the view: index, pixel, camera-frame position.
+type Splat = (u32, Pixel, [f64; 3]);
 
 /// [`test_room_view`] with splat occluders ([`Occluders::Splat`]): the room's surface is a
 /// disc around each of its points, so no mesh, no runs of triangles and no loose points are
 /// needed. A member's runs of points that the view's frustum (widened by the largest disc)
 /// cannot hold are passed over whole; each other point goes through one transform into the
 /// camera and a test of its direction against the widened frustum before the lens model, and
-/// is kept when its disc reaches into the image. The view's own points and those are splatted,
-/// then tested against that buffer: the own points as [`project_visible`] tests them with
-/// splats (every point, with its projection), the members' in `seen`, in `members`' order.
+/// is kept when its disc reaches into the image. The view's own points and those are splatted
+/// (each as it is found, so the members' points are read once before the test), then tested
+/// against that buffer: the own points as [`project_visible`] tests them with splats (every
+/// point, with its projection), the members' in `seen`, in `members`' order.
 #[allow(clippy::too_many_arguments)]
 pub fn splat_room_view<T: Send>(
     camera: &Camera,
@@ -1614,8 +1614,21 @@ pub fn splat_room_view<T: Send>(
     let fmin = camera.intrinsics.fx.abs().min(camera.intrinsics.fy.abs()).max(1e-9);
     let widen = if params.occlusion { 2.0 * params.max_splat_px * scale / fmin } else { 0.0 };
     let frustum = Frustum::of(camera, (rot, trans)).map(|f| f.widened(widen));
+    let mut buffer = DepthBuffer::new(camera, scale);
+    let mut draw = |px: &Pixel, pc: &[f64; 3], s: f64| {
+        if params.occlusion {
+            buffer.splat(*px, pc[2], disc(pc, s), params.spacing_tolerance * s, None);
+        }
+    };
+    for (px, pc, s) in &stage {
+        if let Ok(px) = px {
+            draw(px, pc, *s);
+        }
+    }
+    // One member after another, as the discs are drawn in that order (the views of a room are
+    // tested side by side: there is no core to spare inside one).
     let staged: Vec<Vec<Splat>> = members
-        .par_iter()
+        .iter()
         .map(|m| {
             let (r, t) = (camera_from_lidar * m.lidar_from_member).matrix_parts();
             let (lr, lt) = m.lidar_from_member.matrix_parts();
@@ -1637,7 +1650,8 @@ pub fn splat_room_view<T: Send>(
                     }
                     if let Ok(px) = camera.project_unbounded(c) {
                         if reaches(&px, &c, s) {
-                            out.push((i, px, c, s));
+                            draw(&px, &c, s);
+                            out.push((i, px, c));
                         }
                     }
                 }
@@ -1645,13 +1659,6 @@ pub fn splat_room_view<T: Send>(
             out
         })
         .collect();
-    let mut buffer = DepthBuffer::new(camera, scale);
-    if params.occlusion {
-        let own = stage.iter().filter_map(|(px, pc, s)| px.as_ref().ok().map(|px| (px, pc, s)));
-        for (px, pc, s) in own.chain(staged.iter().flatten().map(|(_, px, pc, s)| (px, pc, s))) {
-            buffer.splat(*px, pc[2], disc(pc, *s), params.spacing_tolerance * s, None);
-        }
-    }
     let own = classify(camera, &buffer, &stage, &|_| None, params);
     let seen = staged
         .par_iter()
@@ -1659,7 +1666,7 @@ pub fn splat_room_view<T: Send>(
             // Room for all (most are seen) rather than growing by copies; kept until the room
             // is done, so no spare room after.
             let mut seen: Vec<(u32, T)> = Vec::with_capacity(part.len());
-            seen.extend(part.iter().filter_map(|(i, px, pc, _)| {
+            seen.extend(part.iter().filter_map(|(i, px, pc)| {
                 let p = classify_one(camera, &buffer, &Ok(*px), pc, None, params);
                 if p.visibility != Visibility::Visible {
                     return None;
