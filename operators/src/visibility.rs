@@ -473,12 +473,37 @@ impl DepthBuffer {
         // Over a triangle's pixel, a disc's plane is flat.
         let flat = !self.gradients.is_empty();
         let (x0, x1) = (u0.max(0), u1.min(self.width - 1));
+        // Pixel centres stepped by whole pixels, which is exact (x + 0.5 for any column), so
+        // dx and dy are those of each pixel's own centre without an integer conversion per
+        // pixel (each one waits on the last).
+        let mut row_centre = v0.max(0) as f64 + 0.5;
         for y in v0.max(0)..=v1.min(self.height - 1) {
-            let dy = y as f64 + 0.5 - bv;
-            let row = &mut self.texels[(y * self.width + x0) as usize..=(y * self.width + x1) as usize];
-            for (x, t) in (x0..=x1).zip(row) {
-                let dx = x as f64 + 0.5 - bu;
-                if dx * dx + dy * dy <= r2 {
+            let dy = row_centre - bv;
+            row_centre += 1.0;
+            let dy2 = dy * dy;
+            let start = (y * self.width + x0) as usize;
+            let row = &mut self.texels[start..=(y * self.width + x1) as usize];
+            let mut centre = x0 as f64 + 0.5;
+            if behind.is_none() && !flat {
+                // No branch per pixel either: which pixels a disc covers and where it is nearer
+                // follow no pattern a predictor learns (in the image-based rooms' views, half
+                // the time per disc). The same texels as the branches below.
+                let (depth, slack) = (texel.depth.to_bits(), texel.slack.to_bits());
+                for t in row {
+                    let dx = centre - bu;
+                    centre += 1.0;
+                    let take = (dx * dx + dy2 <= r2) & (texel.depth < t.depth);
+                    // A mask, not a branch (the compiler makes one of a select here).
+                    let m = u32::from(take).wrapping_neg();
+                    t.depth = f32::from_bits((t.depth.to_bits() & !m) | (depth & m));
+                    t.slack = f32::from_bits((t.slack.to_bits() & !m) | (slack & m));
+                }
+                continue;
+            }
+            for (k, t) in row.iter_mut().enumerate() {
+                let dx = centre - bu;
+                centre += 1.0;
+                if dx * dx + dy2 <= r2 {
                     if let Some(j) = behind {
                         let current = t.depth as f64;
                         if current.is_finite() && current <= z + j {
@@ -488,7 +513,7 @@ impl DepthBuffer {
                     if texel.depth < t.depth {
                         *t = texel;
                         if flat {
-                            self.gradients[(y * self.width + x) as usize] = [0.0; 2];
+                            self.gradients[start + k] = [0.0; 2];
                         }
                     }
                 }
@@ -1683,6 +1708,69 @@ pub fn splat_room_view<T: Send>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_splat_covers_the_pixels_whose_centre_is_in_its_disc() {
+        // Against the test of every pixel of the buffer (dx = x + 0.5 − u, as written): the
+        // same texels and planes, bit for bit, over random discs (tiny to large, on and off
+        // the buffer's edges, on pixel centres), with and without the `behind` rule, in a
+        // buffer of discs alone and in one a triangle wrote first.
+        let cam = Camera::new(
+            crate::camera::Intrinsics { width: 64, height: 48, fx: 60.0, fy: 60.0, cx: 31.5, cy: 23.5 },
+            crate::camera::LensModel::Pinhole,
+        )
+        .unwrap();
+        let mut rng = crate::rng::XorShift::new(29);
+        for with_plane in [false, true] {
+            let fresh = || {
+                let mut b = DepthBuffer::new(&cam, 1.0);
+                if with_plane {
+                    b.write(5, 5, 3.0, 0.1, [0.2, -0.1]);
+                }
+                b
+            };
+            let (mut fast, mut slow) = (fresh(), fresh());
+            for k in 0..20_000 {
+                let px = if k % 7 == 0 {
+                    Pixel { u: rng.below(70) as f64 - 3.0, v: rng.below(54) as f64 - 3.0 }
+                } else {
+                    Pixel { u: rng.unit() * 76.0 - 6.0, v: rng.unit() * 60.0 - 6.0 }
+                };
+                let radius = match k % 5 {
+                    0 => 0.5,
+                    1 => rng.unit() * 0.7 + 0.5,
+                    2 => (rng.below(6) + 1) as f64,
+                    _ => rng.unit() * 6.0 + 0.5,
+                };
+                let z = 1.0 + rng.unit() * 10.0;
+                let behind = (k % 3 == 0).then_some(rng.unit());
+                fast.splat(px, z, radius, 0.01, behind);
+                let (bu, bv) = slow.to_buf(px);
+                for y in 0..slow.height {
+                    for x in 0..slow.width {
+                        let (dx, dy) = (x as f64 + 0.5 - bu, y as f64 + 0.5 - bv);
+                        let i = (y * slow.width + x) as usize;
+                        let t = slow.texels[i];
+                        let hidden = behind.is_some_and(|j| t.depth.is_finite() && t.depth as f64 <= z + j);
+                        if dx * dx + dy * dy <= radius * radius && !hidden && (z as f32) < t.depth {
+                            slow.texels[i] = Texel { depth: z as f32, slack: 0.01 };
+                            if let Some(g) = slow.gradients.get_mut(i) {
+                                *g = [0.0; 2];
+                            }
+                        }
+                    }
+                }
+                if k % 1000 == 999 {
+                    let bits = |b: &DepthBuffer| {
+                        let t: Vec<_> = b.texels.iter().map(|t| (t.depth.to_bits(), t.slack.to_bits())).collect();
+                        (t, b.gradients.iter().map(|g| g.map(f32::to_bits)).collect::<Vec<_>>())
+                    };
+                    assert_eq!(bits(&fast), bits(&slow), "after {k} discs");
+                    (fast, slow) = (fresh(), fresh());
+                }
+            }
+        }
+    }
 
     #[test]
     fn the_grazing_cosine_has_its_digits() {
