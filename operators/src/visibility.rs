@@ -1630,9 +1630,9 @@ pub fn splat_room_view<T: Send>(
     let disc = |pc: &[f64; 3], s: f64| (params.splat_scale * fx * s / pc[2] / scale).clamp(0.5, params.max_splat_px);
     let (w, h) = (camera.intrinsics.width as f64, camera.intrinsics.height as f64);
     // Without occlusion only the points inside the image matter; with it, those whose disc
-    // reaches a buffer pixel.
-    let reaches = |px: &Pixel, pc: &[f64; 3], s: f64| {
-        let r = if params.occlusion { disc(pc, s) * scale } else { 0.0 };
+    // (`r` buffer pixels) reaches a buffer pixel.
+    let reaches = |px: &Pixel, r: f64| {
+        let r = if params.occlusion { r * scale } else { 0.0 };
         px.u >= -0.5 - r && px.u <= w - 0.5 + r && px.v >= -0.5 - r && px.v <= h - 0.5 + r
     };
     // The widest disc as a share of the depth, twice over for the lens's local stretch.
@@ -1640,14 +1640,14 @@ pub fn splat_room_view<T: Send>(
     let widen = if params.occlusion { 2.0 * params.max_splat_px * scale / fmin } else { 0.0 };
     let frustum = Frustum::of(camera, (rot, trans)).map(|f| f.widened(widen));
     let mut buffer = DepthBuffer::new(camera, scale);
-    let mut draw = |px: &Pixel, pc: &[f64; 3], s: f64| {
+    let mut draw = |px: &Pixel, pc: &[f64; 3], r: f64, s: f64| {
         if params.occlusion {
-            buffer.splat(*px, pc[2], disc(pc, s), params.spacing_tolerance * s, None);
+            buffer.splat(*px, pc[2], r, params.spacing_tolerance * s, None);
         }
     };
     for (px, pc, s) in &stage {
         if let Ok(px) = px {
-            draw(px, pc, *s);
+            draw(px, pc, disc(pc, *s), *s);
         }
     }
     // One member after another, as the discs are drawn in that order (the views of a room are
@@ -1674,8 +1674,9 @@ pub fn splat_room_view<T: Send>(
                         continue;
                     }
                     if let Ok(px) = camera.project_unbounded(c) {
-                        if reaches(&px, &c, s) {
-                            draw(&px, &c, s);
+                        let r = disc(&c, s);
+                        if reaches(&px, r) {
+                            draw(&px, &c, r, s);
                             out.push((i, px, c));
                         }
                     }
