@@ -35,6 +35,10 @@ fn an_image_based_campaign_against_its_truth() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let summary = String::from_utf8_lossy(&o.stdout);
     assert!(summary.contains("image-based (16 views), in metres from control points"), "{summary}");
+    // The views' rate beside the points' (16 views in well under 16 s).
+    let time = summary.lines().find(|l| l.trim_start().starts_with("time")).expect("a time line");
+    let views_per_s: f64 = time.split(", ").find_map(|f| f.strip_suffix(" views/s")).and_then(|v| v.parse().ok()).expect(time);
+    assert!(views_per_s >= 1.0, "{time}");
     let e = thermoflow::tools::eval::evaluate(&out, &c).unwrap();
     eprintln!("{}", e.text());
     let cov = e.thermal_coverage.clone().expect("an image-based truth has tir_views");

@@ -699,8 +699,11 @@ impl RunReport {
                 ),
             };
         }
+        // An image-based room's scans are its views: their rate too, where the run has any.
+        let views: u64 = self.image_based.iter().map(|r| r.sfm.views).sum();
+        let views = if views > 0 { format!(", {:.0} views/s", views as f64 / self.wall_seconds.max(1e-9)) } else { String::new() };
         s += &format!(
-            "  time         {:.2} s, {:.0} points/s, {} worker{}{}",
+            "  time         {:.2} s, {:.0} points/s{views}, {} worker{}{}",
             self.wall_seconds,
             c.points as f64 / self.wall_seconds.max(1e-9),
             self.workers,
