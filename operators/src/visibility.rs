@@ -470,6 +470,7 @@ impl DepthBuffer {
         }
         let r2 = radius * radius;
         let texel = Texel { depth: z as f32, slack: slack as f32 };
+        let (depth_bits, slack_bits) = (texel.depth.to_bits(), texel.slack.to_bits());
         // Over a triangle's pixel, a disc's plane is flat.
         let flat = !self.gradients.is_empty();
         let (x0, x1) = (u0.max(0), u1.min(self.width - 1));
@@ -484,38 +485,23 @@ impl DepthBuffer {
             let start = (y * self.width + x0) as usize;
             let row = &mut self.texels[start..=(y * self.width + x1) as usize];
             let mut centre = x0 as f64 + 0.5;
-            if behind.is_none() && !flat {
-                // No branch per pixel either: which pixels a disc covers and where it is nearer
-                // follow no pattern a predictor learns (in the image-based rooms' views, half
-                // the time per disc). The same texels as the branches below.
-                let (depth, slack) = (texel.depth.to_bits(), texel.slack.to_bits());
-                for t in row {
-                    let dx = centre - bu;
-                    centre += 1.0;
-                    let take = (dx * dx + dy2 <= r2) & (texel.depth < t.depth);
-                    // A mask, not a branch (the compiler makes one of a select here).
-                    let m = u32::from(take).wrapping_neg();
-                    t.depth = f32::from_bits((t.depth.to_bits() & !m) | (depth & m));
-                    t.slack = f32::from_bits((t.slack.to_bits() & !m) | (slack & m));
-                }
-                continue;
-            }
+            // No branch per pixel on the disc's edge or the depth: which pixels a disc covers
+            // and where it is nearer follow no pattern a predictor learns (in the image-based
+            // rooms' views, half the time per disc). A mask, not a select, which the compiler
+            // makes a branch of here.
             for (k, t) in row.iter_mut().enumerate() {
                 let dx = centre - bu;
                 centre += 1.0;
-                if dx * dx + dy2 <= r2 {
-                    if let Some(j) = behind {
-                        let current = t.depth as f64;
-                        if current.is_finite() && current <= z + j {
-                            continue;
-                        }
-                    }
-                    if texel.depth < t.depth {
-                        *t = texel;
-                        if flat {
-                            self.gradients[start + k] = [0.0; 2];
-                        }
-                    }
+                let hidden = behind.is_some_and(|j| {
+                    let current = t.depth as f64;
+                    current.is_finite() & (current <= z + j)
+                });
+                let take = (dx * dx + dy2 <= r2) & !hidden & (texel.depth < t.depth);
+                let m = u32::from(take).wrapping_neg();
+                t.depth = f32::from_bits((t.depth.to_bits() & !m) | (depth_bits & m));
+                t.slack = f32::from_bits((t.slack.to_bits() & !m) | (slack_bits & m));
+                if flat && take {
+                    self.gradients[start + k] = [0.0; 2];
                 }
             }
         }
