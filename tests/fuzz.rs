@@ -145,7 +145,7 @@ fn fuzz(reader: &str, name: &str, seeds: Vec<Vec<u8>>, text: bool, read: impl Fn
         slowest = slowest.max(took);
         let problem = match outcome {
             Err(_) => Some("panicked"),
-            Ok(_) if took > MAX_READ => Some("took over a second"),
+            Ok(_) if took > MAX_READ => Some("took longer than MAX_READ"),
             Ok(false) if k < seeds.len() => Some("refused a seed"),
             Ok(ok) => {
                 refused += usize::from(!ok);
