@@ -41,6 +41,9 @@ pub struct View {
 /// Views ranked without an allocation.
 const SMALL: usize = 64;
 
+/// Views ranked by insertion (a few compares each) rather than by selection.
+const FEW: usize = 12;
+
 /// Index of the chosen view in `views` (None when empty or fusion is off and there is no
 /// first view).
 pub fn choose(views: &[View], mode: Fusion) -> Option<usize> {
@@ -59,6 +62,20 @@ pub fn choose(views: &[View], mode: Fusion) -> Option<usize> {
             // decides. Few views (the usual case) are ranked on the stack.
             let by = |a: usize, b: usize| views[a].key.total_cmp(&views[b].key).then(a.cmp(&b));
             let rank = (views.len() - 1) / 2;
+            if views.len() <= FEW {
+                // Insertion in index order, past only the strictly greater keys: the order is
+                // by (key, index) without comparing indices.
+                let mut order = [(0.0f64, 0u8); FEW];
+                for (k, v) in views.iter().enumerate() {
+                    let mut at = k;
+                    while at > 0 && order[at - 1].0.total_cmp(&v.key) == std::cmp::Ordering::Greater {
+                        order[at] = order[at - 1];
+                        at -= 1;
+                    }
+                    order[at] = (v.key, k as u8);
+                }
+                return Some(order[rank].1 as usize);
+            }
             if views.len() <= SMALL {
                 let mut order = [0u8; SMALL];
                 for (k, o) in order.iter_mut().enumerate().take(views.len()) {
@@ -93,6 +110,15 @@ mod tests {
         /// (few views ranked on the stack, many in a vector).
         #[test]
         fn median_is_the_middle_of_the_stable_order(keys in proptest::collection::vec(prop_oneof![0.0f64..4.0, Just(1.0), Just(f64::NAN)], 1..150)) {
+            let views: Vec<View> = keys.iter().map(|&k| View { cos_incidence: None, distance_m: 1.0, key: k }).collect();
+            let mut order: Vec<usize> = (0..views.len()).collect();
+            order.sort_by(|&a, &b| views[a].key.total_cmp(&views[b].key));
+            prop_assert_eq!(choose(&views, Fusion::Median), Some(order[(views.len() - 1) / 2]));
+        }
+
+        /// The same for the few views ranked by insertion, where ties are likelier.
+        #[test]
+        fn median_of_few_is_the_middle_of_the_stable_order(keys in proptest::collection::vec(prop_oneof![0.0f64..4.0, Just(1.0), Just(2.0), Just(f64::NAN), Just(-0.0), Just(0.0)], 1..16)) {
             let views: Vec<View> = keys.iter().map(|&k| View { cos_incidence: None, distance_m: 1.0, key: k }).collect();
             let mut order: Vec<usize> = (0..views.len()).collect();
             order.sort_by(|&a, &b| views[a].key.total_cmp(&views[b].key));

@@ -941,7 +941,21 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
 struct OtherViews<S> {
     start: Vec<u32>,
     views: Vec<(View, S)>,
+    /// Where the views' distances are left out (0 in `views`), what gives them.
+    deferred: Option<Deferred>,
 }
+
+/// The distances of a point's other views, left to be computed for the one chosen: the median
+/// ranks by key alone, so only the chosen view's distance is needed.
+struct Deferred {
+    /// Per entry of the flat array, the member (of `to_camera`) whose camera saw it.
+    origin: Vec<u32>,
+    /// Per member, this scan's LiDAR frame into that member's camera frame, as two transforms.
+    to_camera: Vec<TwoTransforms>,
+}
+
+/// A frame into another and that one into a third, as (rotation, translation) pairs.
+type TwoTransforms = (([[f64; 3]; 3], [f64; 3]), ([[f64; 3]; 3], [f64; 3]));
 
 impl<S: Copy> OtherViews<S> {
     /// From (place in the list, view, sample) triples in member order: a counting sort by place,
@@ -961,7 +975,22 @@ impl<S: Copy> OtherViews<S> {
             from[next[*k as usize] as usize] = j as u32;
             next[*k as usize] += 1;
         }
-        OtherViews { start, views: from.iter().map(|&j| (found[j as usize].1, found[j as usize].2)).collect() }
+        OtherViews { start, views: from.iter().map(|&j| (found[j as usize].1, found[j as usize].2)).collect(), deferred: None }
+    }
+
+    /// The distance of the `j`-th view of the list's point `k`, a point at `xyz` (its LiDAR
+    /// frame).
+    fn distance(&self, k: usize, j: usize, xyz: [f64; 3]) -> f64 {
+        let entry = self.start[k] as usize + j;
+        match &self.deferred {
+            None => self.views[entry].0.distance_m,
+            Some(d) => {
+                let ((r, t), (cam_rot, cam_trans)) = &d.to_camera[d.origin[entry] as usize];
+                let q = thermoflow_operators::frames::apply_parts(r, t, xyz);
+                let c = thermoflow_operators::frames::apply_parts(cam_rot, cam_trans, q);
+                (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
+            }
+        }
     }
 
     /// The views of the list's point `k`.
@@ -973,12 +1002,15 @@ impl<S: Copy> OtherViews<S> {
 /// The views of a scan's points that other scans' cameras of the room add: per point of
 /// `visible`, the candidates (view, sample) besides its own camera's. With `room_occluders`,
 /// each of those cameras tests the whole room against the whole room's surface (once, for
-/// every scan of the room); without, against its own scan's surface.
+/// every scan of the room); without, against its own scan's surface. `geometry`: the views'
+/// distances and incidence angles are wanted for every view (else, with room occluders, only
+/// their keys are, and [`OtherViews::distance`] computes a chosen one's distance).
 fn other_views<I: CameraImage>(
     setup: &CameraSetup,
     params: &VisibilityParams,
     sampling: Sampling,
     room_occluders: bool,
+    geometry: bool,
     w: &RegisteredScan,
     visible: &[usize],
 ) -> OtherViews<I::Value> {
@@ -1043,6 +1075,23 @@ fn other_views<I: CameraImage>(
         let mut next: Vec<u32> = start[..visible.len()].to_vec();
         let unset = (View { cos_incidence: None, distance_m: 0.0, key: 0.0 }, I::Value::default());
         let mut views = vec![unset; start[visible.len()] as usize];
+        if !geometry {
+            // Keys alone: no point's position is read here (those reads, in the seen lists'
+            // order, missed the cache), and the chosen view's distance comes later.
+            let mut origin = vec![0u32; views.len()];
+            let mut to_camera = Vec::with_capacity(parts.len());
+            for (n, (m, seen)) in parts.into_iter().enumerate() {
+                to_camera.push((frames(m).1, pose));
+                for (i, s) in seen.pairs(I::of_count) {
+                    let Some(k) = place_of(i) else { continue };
+                    let at = next[k as usize] as usize;
+                    views[at] = (View { cos_incidence: None, distance_m: 0.0, key: I::key(&s) }, s);
+                    origin[at] = n as u32;
+                    next[k as usize] += 1;
+                }
+            }
+            return OtherViews { start, views, deferred: Some(Deferred { origin, to_camera }) };
+        }
         for (m, seen) in parts {
             let (centre, (r, t)) = frames(m);
             for (i, s) in seen.pairs(I::of_count) {
@@ -1054,7 +1103,7 @@ fn other_views<I: CameraImage>(
                 next[k as usize] += 1;
             }
         }
-        return OtherViews { start, views };
+        return OtherViews { start, views, deferred: None };
     }
     for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
         let (centre, (r, t)) = frames(m);
@@ -1086,7 +1135,7 @@ fn fuse_camera<I: CameraImage>(
     // The points this camera sees (with `any_view`, every point: the other views may see
     // what this one does not).
     let visible: Vec<usize> = (0..cols.visible.len()).filter(|&i| any_view || (cols.visible[i] && cols.sample[i].is_some())).collect();
-    let others = other_views::<I>(setup, params, sampling, room_occluders, w, &visible);
+    let all = other_views::<I>(setup, params, sampling, room_occluders, mode != Fusion::Median, w, &visible);
     let (rot, trans) = setup.camera_from_lidar.matrix_parts();
     let centre = setup.camera_from_lidar.inverse().apply([0.0; 3]);
     let normals = w.mesh.as_ref().map(|m| &m.normals);
@@ -1094,7 +1143,7 @@ fn fuse_camera<I: CameraImage>(
     // One list of a point's views, reused.
     let mut views: Vec<View> = Vec::new();
     for (k, &i) in visible.iter().enumerate() {
-        let others = others.at(k);
+        let others = all.at(k);
         if others.is_empty() {
             continue;
         }
@@ -1105,7 +1154,7 @@ fn fuse_camera<I: CameraImage>(
             if let Some(j) = choose(&views, mode) {
                 cols.sample[i] = Some(others[j].1);
                 cols.visible[i] = true;
-                replaced.push((i, views[j].distance_m));
+                replaced.push((i, all.distance(k, j, w.lidar.xyz[i])));
             }
             continue;
         };
@@ -1121,7 +1170,7 @@ fn fuse_camera<I: CameraImage>(
         match choose(&views, mode) {
             Some(j) if j > 0 => {
                 cols.sample[i] = Some(others[j - 1].1);
-                replaced.push((i, views[j].distance_m));
+                replaced.push((i, all.distance(k, j - 1, w.lidar.xyz[i])));
             }
             _ => {}
         }
