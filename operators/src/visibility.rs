@@ -703,6 +703,10 @@ pub struct Frustum {
 /// Slack of [`Frustum::near`] beyond the image border's rays, in `x / z` and `y / z`.
 const FRUSTUM_MARGIN: f64 = 0.05;
 
+/// Slack of [`Frustum::reaches_in_camera`]: what the border's rays, one every 4 pixels, can
+/// miss of its extremes (far less than a pixel's share of `x / z`), with room to spare.
+const BORDER_MARGIN: f64 = 0.005;
+
 impl Frustum {
     /// The frustum of `camera` placed by `camera_from_lidar`; `None` when a border ray does not
     /// point forward by at least 3° (a lens near 180°: every occluder may matter).
@@ -753,11 +757,13 @@ impl Frustum {
         Frustum { x: [self.x[0] - by, self.x[1] + by], y: [self.y[0] - by, self.y[1] + by], ..*self }
     }
 
-    /// [`Frustum::near`] with no reach of a point in the camera frame, without a division
-    /// (`x ≥ k·z` for `x / z ≥ k` where `z > 0`).
+    /// Whether a camera-frame point whose disc reaches `by` (a share of its depth) beyond it can
+    /// reach the image, without a division (`x ≥ k·z` for `x / z ≥ k` where `z > 0`): the
+    /// border's own slack ([`BORDER_MARGIN`]) rather than the wide one of [`Frustum::near`]
+    /// and the culls of whole runs.
     #[inline]
-    fn holds_in_camera(&self, c: &[f64; 3]) -> bool {
-        let m = FRUSTUM_MARGIN;
+    fn reaches_in_camera(&self, c: &[f64; 3], by: f64) -> bool {
+        let m = BORDER_MARGIN + by;
         c[2] > 0.0
             && c[0] >= (self.x[0] - m) * c[2]
             && c[0] <= (self.x[1] + m) * c[2]
@@ -1587,6 +1593,12 @@ pub struct SplatMember<'a> {
     pub lidar_from_member: Transform<Lidar, Lidar>,
 }
 
+/// A disc of `radius` buffer pixels (of `scale` image pixels each) as a share of the depth
+/// (`x / z`), twice over for the lens's local stretch; `fmin` the smaller focal length.
+fn disc_share(radius: f64, scale: f64, fmin: f64) -> f64 {
+    2.0 * radius * scale / fmin
+}
+
 /// One member's point that reaches into the view: index, pixel, camera-frame position.
 type Splat = (u32, Pixel, [f64; 3]);
 
@@ -1621,10 +1633,12 @@ pub fn splat_room_view<T: Send>(
         let r = if params.occlusion { r * scale } else { 0.0 };
         px.u >= -0.5 - r && px.u <= w - 0.5 + r && px.v >= -0.5 - r && px.v <= h - 0.5 + r
     };
-    // The widest disc as a share of the depth, twice over for the lens's local stretch.
+    // The widest disc widens the frustum the runs are culled by, each point's own disc the
+    // test of that point.
     let fmin = camera.intrinsics.fx.abs().min(camera.intrinsics.fy.abs()).max(1e-9);
-    let widen = if params.occlusion { 2.0 * params.max_splat_px * scale / fmin } else { 0.0 };
-    let frustum = Frustum::of(camera, (rot, trans)).map(|f| f.widened(widen));
+    let share = |r: f64| if params.occlusion { disc_share(r, scale, fmin) } else { 0.0 };
+    let base = Frustum::of(camera, (rot, trans));
+    let frustum = base.map(|f| f.widened(share(params.max_splat_px)));
     let mut buffer = DepthBuffer::new(camera, scale);
     let mut draw = |px: &Pixel, pc: &[f64; 3], r: f64, s: f64| {
         if params.occlusion {
@@ -1656,11 +1670,14 @@ pub fn splat_room_view<T: Send>(
             for range in runs {
                 for ((p, &s), &i) in cloud.points[range.clone()].iter().zip(&cloud.spacing_m[range.clone()]).zip(&cloud.source[range]) {
                     let c = apply_parts(&r, &t, *p);
-                    if !frustum.as_ref().map_or(c[2] > 0.0, |f| f.holds_in_camera(&c)) {
+                    if !(c[2] > 0.0) {
+                        continue;
+                    }
+                    let r = disc(&c, s);
+                    if !base.as_ref().is_none_or(|f| f.reaches_in_camera(&c, share(r))) {
                         continue;
                     }
                     if let Ok(px) = camera.project_unbounded(c) {
-                        let r = disc(&c, s);
                         if reaches(&px, r) {
                             draw(&px, &c, r, s);
                             out.push((i, px, c));
@@ -2264,6 +2281,39 @@ mod unseen_tests {
         }
         // Both outcomes occur (the test is not vacuous).
         assert!(passed > 1000 && held < 20_000, "{passed} {held}");
+    }
+
+    /// Every point whose disc reaches the image (its pixel within the disc's radius of the
+    /// border) passes the per-point cull of `splat_room_view`, for a pinhole and for a thermal
+    /// lens with strong barrel distortion, discs of 0.5–6 pixels.
+    #[test]
+    fn reaches_in_camera_never_drops_a_disc_that_reaches_the_image() {
+        let lenses = [LensModel::Pinhole, LensModel::from_name("brown-conrady", &[-0.19, 0.09, 0.001, 0.0007, -0.015]).unwrap()];
+        for lens in lenses {
+            let cam = Camera::new(Intrinsics { width: 320, height: 240, fx: 386.3, fy: 386.8, cx: 160.3, cy: 119.4 }, lens).unwrap();
+            let r = nalgebra::Rotation3::from_euler_angles(0.1, -0.35, 0.15);
+            let rot = [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[(i, j)]));
+            let f = Frustum::of(&cam, (rot, [0.2, -0.1, 0.05])).unwrap();
+            let fmin = 386.3;
+            let mut rng = XorShift::new(31);
+            let (mut reached, mut dropped) = (0, 0);
+            for _ in 0..200_000 {
+                // Directions around the image's border, at depths of 0.5-10 m.
+                let (a, b) = (rng.unit() * 1.3 - 0.65, rng.unit() * 1.0 - 0.5);
+                let z = 0.5 + rng.unit() * 9.5;
+                let c = [a * z, b * z, z];
+                let (radius, scale) = (0.5 + rng.unit() * 5.5, 1.0 + rng.unit() * 2.0);
+                let Ok(px) = cam.project_unbounded(c) else { continue };
+                let e = radius * scale;
+                let reaches = px.u >= -0.5 - e && px.u <= 319.5 + e && px.v >= -0.5 - e && px.v <= 239.5 + e;
+                let kept = f.reaches_in_camera(&c, disc_share(radius, scale, fmin));
+                reached += usize::from(reaches);
+                dropped += usize::from(!kept);
+                assert!(kept || !reaches, "{lens:?}: {c:?} at {px:?} (disc {e} px) reaches the image but is culled");
+            }
+            // Both outcomes occur (the test is not vacuous).
+            assert!(reached > 10_000 && dropped > 10_000, "{reached} {dropped}");
+        }
     }
 
     /// First hit of `o + t·d` in a room of a wall at z = 5 and a small box near the rig to the
