@@ -1651,22 +1651,31 @@ pub fn splat_room_view<T: Send>(
         }
     }
     // One member after another, as the discs are drawn in that order (the views of a room are
-    // tested side by side: there is no core to spare inside one).
-    let staged: Vec<Vec<Splat>> = members
+    // tested side by side: there is no core to spare inside one). The runs the frustum may
+    // hold, per member, and room for all their points in one array (no growing, and one
+    // allocation per view rather than one per member).
+    let runs: Vec<Vec<std::ops::Range<usize>>> = members
         .iter()
         .map(|m| {
-            let (r, t) = (camera_from_lidar * m.lidar_from_member).matrix_parts();
             let (lr, lt) = m.lidar_from_member.matrix_parts();
             let cloud = m.cloud;
-            // The runs the frustum may hold, and room for all their points (no growing).
-            let runs: Vec<std::ops::Range<usize>> = cloud
+            cloud
                 .runs
                 .iter()
                 .filter(|run| frustum.as_ref().is_none_or(|f| f.may_hold(&apply_parts(&lr, &lt, run.centre), run.radius_m, 0.0)))
                 .map(|run| run.start as usize..(run.end as usize).min(cloud.points.len()))
                 .filter(|r| r.start < r.end)
-                .collect();
-            let mut out = Vec::with_capacity(runs.iter().map(|r| r.len()).sum());
+                .collect()
+        })
+        .collect();
+    let mut out: Vec<Splat> = Vec::with_capacity(runs.iter().flatten().map(|r| r.len()).sum());
+    // Where each member's points begin in `out`, and one past the last's.
+    let mut bounds = Vec::with_capacity(members.len() + 1);
+    for (m, runs) in members.iter().zip(runs) {
+        bounds.push(out.len());
+        {
+            let (r, t) = (camera_from_lidar * m.lidar_from_member).matrix_parts();
+            let cloud = m.cloud;
             for range in runs {
                 for ((p, &s), &i) in cloud.points[range.clone()].iter().zip(&cloud.spacing_m[range.clone()]).zip(&cloud.source[range]) {
                     let c = apply_parts(&r, &t, *p);
@@ -1685,15 +1694,15 @@ pub fn splat_room_view<T: Send>(
                     }
                 }
             }
-            out
-        })
-        .collect();
+        }
+    }
+    bounds.push(out.len());
     let own = classify(camera, &buffer, &stage, &|_| None, params);
-    let seen = staged
-        .par_iter()
-        .map(|part| {
-            // Room for all (most are seen) rather than growing by copies; kept until the room
-            // is done, so no spare room after.
+    let seen = bounds
+        .par_windows(2)
+        .map(|b| {
+            let part = &out[b[0]..b[1]];
+            // Room for all (most are seen) rather than growing by copies.
             let mut seen: Vec<(u32, T)> = Vec::with_capacity(part.len());
             seen.extend(part.iter().filter_map(|(i, px, pc)| {
                 let p = classify_one(camera, &buffer, &Ok(*px), pc, None, params);
@@ -1702,7 +1711,6 @@ pub fn splat_room_view<T: Send>(
                 }
                 keep(&p).map(|t| (*i, t))
             }));
-            seen.shrink_to_fit();
             seen
         })
         .collect();

@@ -115,7 +115,12 @@ impl<T: Copy> Seen<T> {
         let index = part.iter().map(|(i, _)| *i).collect();
         let samples = match part.iter().map(|(_, s)| count(s)).collect::<Option<Vec<u16>>>() {
             Some(counts) => Samples::Counts(counts),
-            None => Samples::Values(part.into_iter().map(|(_, s)| s).collect()),
+            None => {
+                // Collected in place, the values would keep the pairs' room.
+                let mut values: Vec<T> = part.into_iter().map(|(_, s)| s).collect();
+                values.shrink_to_fit();
+                Samples::Values(values)
+            }
         };
         Seen { index, samples }
     }
@@ -234,15 +239,17 @@ impl RoomMember {
     /// What this scan's camera (`setup`, its image `I`) sees of the whole room, against the
     /// whole room's surface: its own points, and each other member's points it sees with the
     /// sample it offers them. Made once, each part handed out once ([`HeldTest`]); `params`
-    /// as [`sampled_params`] gives them.
+    /// as [`sampled_params`] gives them. `own`: its points in scan order where the caller holds
+    /// them (its scan's record), so that they are not put back from its splat cloud.
     fn room_view<I: CameraImage>(
         &self,
         room: &RoomSurface,
         setup: &CameraSetup,
         params: &VisibilityParams,
         sampling: Sampling,
+        own: Option<&[[f64; 3]]>,
     ) -> &HeldTest<I::Value> {
-        I::seen(self).get_or_init(|| HeldTest::of(self.test_room::<I>(room, setup, params, sampling), I::count))
+        I::seen(self).get_or_init(|| HeldTest::of(self.test_room::<I>(room, setup, params, sampling, own), I::count))
     }
 
     /// That test, made.
@@ -252,7 +259,9 @@ impl RoomMember {
         setup: &CameraSetup,
         params: &VisibilityParams,
         sampling: Sampling,
+        own: Option<&[[f64; 3]]>,
     ) -> RoomViewTest<I::Value> {
+        let own = own.map(std::borrow::Cow::Borrowed).unwrap_or_else(|| self.points());
         let members = room.others(self);
         let image = I::of(self);
         let pose = setup.camera_from_lidar.matrix_parts();
@@ -261,12 +270,11 @@ impl RoomMember {
             let lidar_from_room = self.room_from_lidar.inverse();
             let splats: Vec<SplatMember> =
                 members.iter().map(|o| SplatMember { cloud: o.cloud(), lidar_from_member: lidar_from_room * o.room_from_lidar }).collect();
-            return splat_room_view(&setup.camera, setup.camera_from_lidar, &self.points(), self.spacing_rad, &splats, params, |p| {
+            return splat_room_view(&setup.camera, setup.camera_from_lidar, &own, self.spacing_rad, &splats, params, |p| {
                 image.at(sampling, p)
             });
         }
         let parts = room.parts_near(&members, self.room_from_lidar, setup, params, None);
-        let own = self.points();
         let lidar_from_room = self.room_from_lidar.inverse();
         let frustum = Frustum::of(&setup.camera, pose);
         let parts: Vec<RoomPart> = parts
@@ -812,7 +820,7 @@ fn project<I: CameraImage>(
     let surfaces: Vec<Surface> = parts.iter().filter(|p| !p.points_in_lidar.is_empty()).map(SurfacePart::surface).collect();
     let pose = setup.camera_from_lidar.matrix_parts();
     let proj = match own {
-        Some((m, room)) => m.room_view::<I>(room, setup, params, sampling).take_own(),
+        Some((m, room)) => m.room_view::<I>(room, setup, params, sampling, Some(&w.lidar.xyz)).take_own(),
         None => project_visible(&setup.camera, pose, &w.lidar.xyz, w.spacing_rad, w.mesh.as_ref(), &surfaces, params),
     };
     let sample = proj.par_iter().map(|p| if p.visibility == Visibility::Visible { image.at(sampling, p) } else { None }).collect();
@@ -1030,7 +1038,7 @@ fn other_views<I: CameraImage>(
         // The other views' tests of the room, made side by side where the pool has threads
         // (each is the same made alone).
         room.members.par_iter().filter(|m| m.scan != w.scan.scan).for_each(|m| {
-            m.room_view::<I>(room, setup, &sampled, sampling);
+            m.room_view::<I>(room, setup, &sampled, sampling, None);
         });
     }
     let (cam_rot, cam_trans) = pose;
@@ -1055,7 +1063,7 @@ fn other_views<I: CameraImage>(
             .iter()
             .filter(|m| m.scan != w.scan.scan)
             .map(|m| {
-                let test = m.room_view::<I>(room, setup, &sampled, sampling);
+                let test = m.room_view::<I>(room, setup, &sampled, sampling, None);
                 let part = room.others(m).iter().position(|o| o.scan == w.scan.scan);
                 (m, part.map(|j| test.take_seen(j)).unwrap_or_default())
             })
