@@ -41,7 +41,7 @@ pub struct View {
 /// Views ranked without an allocation.
 const SMALL: usize = 64;
 
-/// Views ranked by insertion (a few compares each) rather than by selection.
+/// Views ranked by counting (every pair compared, without a branch) rather than by selection.
 const FEW: usize = 12;
 
 /// Index of the chosen view in `views` (None when empty or fusion is off and there is no
@@ -63,18 +63,21 @@ pub fn choose(views: &[View], mode: Fusion) -> Option<usize> {
             let by = |a: usize, b: usize| views[a].key.total_cmp(&views[b].key).then(a.cmp(&b));
             let rank = (views.len() - 1) / 2;
             if views.len() <= FEW {
-                // Insertion in index order, past only the strictly greater keys: the order is
-                // by (key, index) without comparing indices.
-                let mut order = [(0.0f64, 0u8); FEW];
+                // Each view's rank by (key, index), counted without a branch on the keys
+                // (which follow no pattern a predictor learns): the view of rank `rank`. The
+                // keys as integers in `total_cmp`'s order.
+                let n = views.len();
+                let mut keys = [0i64; FEW];
                 for (k, v) in views.iter().enumerate() {
-                    let mut at = k;
-                    while at > 0 && order[at - 1].0.total_cmp(&v.key) == std::cmp::Ordering::Greater {
-                        order[at] = order[at - 1];
-                        at -= 1;
-                    }
-                    order[at] = (v.key, k as u8);
+                    let bits = v.key.to_bits() as i64;
+                    keys[k] = bits ^ ((((bits >> 63) as u64) >> 1) as i64);
                 }
-                return Some(order[rank].1 as usize);
+                let keys = &keys[..n];
+                return (0..n).find(|&k| {
+                    let below: usize =
+                        keys.iter().enumerate().map(|(j, &kj)| usize::from((kj < keys[k]) | ((kj == keys[k]) & (j < k)))).sum();
+                    below == rank
+                });
             }
             if views.len() <= SMALL {
                 let mut order = [0u8; SMALL];
@@ -116,7 +119,7 @@ mod tests {
             prop_assert_eq!(choose(&views, Fusion::Median), Some(order[(views.len() - 1) / 2]));
         }
 
-        /// The same for the few views ranked by insertion, where ties are likelier.
+        /// The same for the few views ranked by counting, where ties are likelier.
         #[test]
         fn median_of_few_is_the_middle_of_the_stable_order(keys in proptest::collection::vec(prop_oneof![0.0f64..4.0, Just(1.0), Just(2.0), Just(f64::NAN), Just(-0.0), Just(0.0)], 1..16)) {
             let views: Vec<View> = keys.iter().map(|&k| View { cos_incidence: None, distance_m: 1.0, key: k }).collect();

@@ -948,15 +948,20 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
 /// point order (each point's views in the room's member order), and where each point's begin.
 struct OtherViews<S> {
     start: Vec<u32>,
+    /// Per entry, the view and its sample (empty where the views' geometry is `deferred`).
     views: Vec<(View, S)>,
-    /// Where the views' distances are left out (0 in `views`), what gives them.
-    deferred: Option<Deferred>,
+    /// Where only the views' samples are kept, those and what gives a chosen one's distance.
+    deferred: Option<Deferred<S>>,
 }
 
-/// The distances of a point's other views, left to be computed for the one chosen: the median
-/// ranks by key alone, so only the chosen view's distance is needed.
-struct Deferred {
-    /// Per entry of the flat array, the member (of `to_camera`) whose camera saw it.
+/// The samples of a point's other views alone: the median ranks by key (which the sample
+/// gives), so only the chosen view's distance is needed, and no view's incidence angle.
+struct Deferred<S> {
+    /// Per entry of the flat array, the sample.
+    samples: Vec<S>,
+    /// The key a sample is ranked by.
+    key: fn(&S) -> f64,
+    /// Per entry, the member (of `to_camera`) whose camera saw it.
     origin: Vec<u32>,
     /// Per member, this scan's LiDAR frame into that member's camera frame, as two transforms.
     to_camera: Vec<TwoTransforms>,
@@ -986,8 +991,30 @@ impl<S: Copy> OtherViews<S> {
         OtherViews { start, views: from.iter().map(|&j| (found[j as usize].1, found[j as usize].2)).collect(), deferred: None }
     }
 
-    /// The distance of the `j`-th view of the list's point `k`, a point at `xyz` (its LiDAR
-    /// frame).
+    /// How many views the list's point `k` has.
+    fn count(&self, k: usize) -> usize {
+        (self.start[k + 1] - self.start[k]) as usize
+    }
+
+    /// The `j`-th view of the list's point `k` (with `deferred`, its key alone).
+    fn view(&self, k: usize, j: usize) -> View {
+        let entry = self.start[k] as usize + j;
+        match &self.deferred {
+            None => self.views[entry].0,
+            Some(d) => View { cos_incidence: None, distance_m: 0.0, key: (d.key)(&d.samples[entry]) },
+        }
+    }
+
+    /// The sample of that view.
+    fn sample(&self, k: usize, j: usize) -> S {
+        let entry = self.start[k] as usize + j;
+        match &self.deferred {
+            None => self.views[entry].1,
+            Some(d) => d.samples[entry],
+        }
+    }
+
+    /// The distance of that view, for a point at `xyz` (its LiDAR frame).
     fn distance(&self, k: usize, j: usize, xyz: [f64; 3]) -> f64 {
         let entry = self.start[k] as usize + j;
         match &self.deferred {
@@ -999,11 +1026,6 @@ impl<S: Copy> OtherViews<S> {
                 (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
             }
         }
-    }
-
-    /// The views of the list's point `k`.
-    fn at(&self, k: usize) -> &[(View, S)] {
-        &self.views[self.start[k] as usize..self.start[k + 1] as usize]
     }
 }
 
@@ -1081,25 +1103,27 @@ fn other_views<I: CameraImage>(
             start[k + 1] += start[k];
         }
         let mut next: Vec<u32> = start[..visible.len()].to_vec();
-        let unset = (View { cos_incidence: None, distance_m: 0.0, key: 0.0 }, I::Value::default());
-        let mut views = vec![unset; start[visible.len()] as usize];
+        let total = start[visible.len()] as usize;
         if !geometry {
-            // Keys alone: no point's position is read here (those reads, in the seen lists'
+            // Samples alone: no point's position is read here (those reads, in the seen lists'
             // order, missed the cache), and the chosen view's distance comes later.
-            let mut origin = vec![0u32; views.len()];
+            let (mut samples, mut origin) = (vec![I::Value::default(); total], vec![0u32; total]);
             let mut to_camera = Vec::with_capacity(parts.len());
             for (n, (m, seen)) in parts.into_iter().enumerate() {
                 to_camera.push((frames(m).1, pose));
                 for (i, s) in seen.pairs(I::of_count) {
                     let Some(k) = place_of(i) else { continue };
                     let at = next[k as usize] as usize;
-                    views[at] = (View { cos_incidence: None, distance_m: 0.0, key: I::key(&s) }, s);
+                    samples[at] = s;
                     origin[at] = n as u32;
                     next[k as usize] += 1;
                 }
             }
-            return OtherViews { start, views, deferred: Some(Deferred { origin, to_camera }) };
+            let deferred = Deferred { samples, key: I::key, origin, to_camera };
+            return OtherViews { start, views: Vec::new(), deferred: Some(deferred) };
         }
+        let unset = (View { cos_incidence: None, distance_m: 0.0, key: 0.0 }, I::Value::default());
+        let mut views = vec![unset; total];
         for (m, seen) in parts {
             let (centre, (r, t)) = frames(m);
             for (i, s) in seen.pairs(I::of_count) {
@@ -1151,16 +1175,16 @@ fn fuse_camera<I: CameraImage>(
     // One list of a point's views, reused.
     let mut views: Vec<View> = Vec::new();
     for (k, &i) in visible.iter().enumerate() {
-        let others = all.at(k);
-        if others.is_empty() {
+        let n = all.count(k);
+        if n == 0 {
             continue;
         }
         let Some(own) = cols.sample[i].filter(|_| cols.visible[i]) else {
             // Seen by other views only: their choice.
             views.clear();
-            views.extend(others.iter().map(|(v, _)| *v));
+            views.extend((0..n).map(|j| all.view(k, j)));
             if let Some(j) = choose(&views, mode) {
-                cols.sample[i] = Some(others[j].1);
+                cols.sample[i] = Some(all.sample(k, j));
                 cols.visible[i] = true;
                 replaced.push((i, all.distance(k, j, w.lidar.xyz[i])));
             }
@@ -1174,10 +1198,10 @@ fn fuse_camera<I: CameraImage>(
         };
         views.clear();
         views.push(own_view);
-        views.extend(others.iter().map(|(v, _)| *v));
+        views.extend((0..n).map(|j| all.view(k, j)));
         match choose(&views, mode) {
             Some(j) if j > 0 => {
-                cols.sample[i] = Some(others[j - 1].1);
+                cols.sample[i] = Some(all.sample(k, j - 1));
                 replaced.push((i, all.distance(k, j - 1, w.lidar.xyz[i])));
             }
             _ => {}
