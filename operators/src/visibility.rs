@@ -1673,24 +1673,22 @@ pub fn splat_room_view<T: Send>(
     let mut bounds = Vec::with_capacity(members.len() + 1);
     for (m, runs) in members.iter().zip(runs) {
         bounds.push(out.len());
-        {
-            let (r, t) = (camera_from_lidar * m.lidar_from_member).matrix_parts();
-            let cloud = m.cloud;
-            for range in runs {
-                for ((p, &s), &i) in cloud.points[range.clone()].iter().zip(&cloud.spacing_m[range.clone()]).zip(&cloud.source[range]) {
-                    let c = apply_parts(&r, &t, *p);
-                    if !(c[2] > 0.0) {
-                        continue;
-                    }
-                    let r = disc(&c, s);
-                    if !base.as_ref().is_none_or(|f| f.reaches_in_camera(&c, share(r))) {
-                        continue;
-                    }
-                    if let Ok(px) = camera.project_unbounded(c) {
-                        if reaches(&px, r) {
-                            draw(&px, &c, r, s);
-                            out.push((i, px, c));
-                        }
+        let (r, t) = (camera_from_lidar * m.lidar_from_member).matrix_parts();
+        let cloud = m.cloud;
+        for range in runs {
+            for ((p, &s), &i) in cloud.points[range.clone()].iter().zip(&cloud.spacing_m[range.clone()]).zip(&cloud.source[range]) {
+                let c = apply_parts(&r, &t, *p);
+                if !(c[2] > 0.0) {
+                    continue;
+                }
+                let r = disc(&c, s);
+                if !base.as_ref().is_none_or(|f| f.reaches_in_camera(&c, share(r))) {
+                    continue;
+                }
+                if let Ok(px) = camera.project_unbounded(c) {
+                    if reaches(&px, r) {
+                        draw(&px, &c, r, s);
+                        out.push((i, px, c));
                     }
                 }
             }
