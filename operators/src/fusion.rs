@@ -63,21 +63,10 @@ pub fn choose(views: &[View], mode: Fusion) -> Option<usize> {
             let by = |a: usize, b: usize| views[a].key.total_cmp(&views[b].key).then(a.cmp(&b));
             let rank = (views.len() - 1) / 2;
             if views.len() <= FEW {
-                // Each view's rank by (key, index), counted without a branch on the keys
-                // (which follow no pattern a predictor learns): the view of rank `rank`. The
-                // keys as integers in `total_cmp`'s order.
+                // Each view's rank counted against all the others, without a branch on the keys
+                // (which follow no pattern a predictor learns): the view of rank `rank`.
                 let n = views.len();
-                let mut keys = [0i64; FEW];
-                for (k, v) in views.iter().enumerate() {
-                    let bits = v.key.to_bits() as i64;
-                    keys[k] = bits ^ ((((bits >> 63) as u64) >> 1) as i64);
-                }
-                let keys = &keys[..n];
-                return (0..n).find(|&k| {
-                    let below: usize =
-                        keys.iter().enumerate().map(|(j, &kj)| usize::from((kj < keys[k]) | ((kj == keys[k]) & (j < k)))).sum();
-                    below == rank
-                });
+                return (0..n).find(|&k| (0..n).map(|j| usize::from(by(j, k) == std::cmp::Ordering::Less)).sum::<usize>() == rank);
             }
             if views.len() <= SMALL {
                 let mut order = [0u8; SMALL];
