@@ -1599,6 +1599,12 @@ fn disc_share(radius: f64, scale: f64, fmin: f64) -> f64 {
     2.0 * radius * scale / fmin
 }
 
+/// Whether a disc of `reach_px` image pixels around `px` reaches a `width` × `height` image
+/// (a pixel's square, not only its centre).
+fn reaches_image(px: &Pixel, reach_px: f64, width: f64, height: f64) -> bool {
+    px.u >= -0.5 - reach_px && px.u <= width - 0.5 + reach_px && px.v >= -0.5 - reach_px && px.v <= height - 0.5 + reach_px
+}
+
 /// One member's point that reaches into the view: index, pixel, camera-frame position.
 type Splat = (u32, Pixel, [f64; 3]);
 
@@ -1629,10 +1635,7 @@ pub fn splat_room_view<T: Send>(
     let (w, h) = (camera.intrinsics.width as f64, camera.intrinsics.height as f64);
     // Without occlusion only the points inside the image matter; with it, those whose disc
     // (`r` buffer pixels) reaches a buffer pixel.
-    let reaches = |px: &Pixel, r: f64| {
-        let r = if params.occlusion { r * scale } else { 0.0 };
-        px.u >= -0.5 - r && px.u <= w - 0.5 + r && px.v >= -0.5 - r && px.v <= h - 0.5 + r
-    };
+    let reaches = |px: &Pixel, r: f64| reaches_image(px, if params.occlusion { r * scale } else { 0.0 }, w, h);
     // The widest disc widens the frustum the runs are culled by, each point's own disc the
     // test of that point.
     let fmin = camera.intrinsics.fx.abs().min(camera.intrinsics.fy.abs()).max(1e-9);
@@ -2311,7 +2314,7 @@ mod unseen_tests {
                 let (radius, scale) = (0.5 + rng.unit() * 5.5, 1.0 + rng.unit() * 2.0);
                 let Ok(px) = cam.project_unbounded(c) else { continue };
                 let e = radius * scale;
-                let reaches = px.u >= -0.5 - e && px.u <= 319.5 + e && px.v >= -0.5 - e && px.v <= 239.5 + e;
+                let reaches = reaches_image(&px, e, 320.0, 240.0);
                 let kept = f.reaches_in_camera(&c, disc_share(radius, scale, fmin));
                 reached += usize::from(reaches);
                 dropped += usize::from(!kept);
