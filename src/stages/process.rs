@@ -948,17 +948,17 @@ pub fn project_tir(ctx: &RunContext, mut w: RgbScan) -> ProjectedScan {
 /// point order (each point's views in the room's member order), and where each point's begin.
 struct OtherViews<S> {
     start: Vec<u32>,
-    /// Per entry, the view and its sample (empty where the views' geometry is `deferred`).
-    views: Vec<(View, S)>,
-    /// Where only the views' samples are kept, those and what gives a chosen one's distance.
+    /// Per entry, the sample.
+    samples: Vec<S>,
+    /// Per entry, the view (empty where the views' geometry is `deferred`).
+    views: Vec<View>,
+    /// Where the views' geometry is left out, what gives their keys and a chosen one's distance.
     deferred: Option<Deferred<S>>,
 }
 
-/// The samples of a point's other views alone: the median ranks by key (which the sample
-/// gives), so only the chosen view's distance is needed, and no view's incidence angle.
+/// Without the views' geometry: the median ranks by key (which the sample gives), so only the
+/// chosen view's distance is needed, and no view's incidence angle.
 struct Deferred<S> {
-    /// Per entry of the flat array, the sample.
-    samples: Vec<S>,
     /// The key a sample is ranked by.
     key: fn(&S) -> f64,
     /// Per entry, the member (of `to_camera`) whose camera saw it.
@@ -988,7 +988,8 @@ impl<S: Copy> OtherViews<S> {
             from[next[*k as usize] as usize] = j as u32;
             next[*k as usize] += 1;
         }
-        OtherViews { start, views: from.iter().map(|&j| (found[j as usize].1, found[j as usize].2)).collect(), deferred: None }
+        let samples = from.iter().map(|&j| found[j as usize].2).collect();
+        OtherViews { start, samples, views: from.iter().map(|&j| found[j as usize].1).collect(), deferred: None }
     }
 
     /// How many views the list's point `k` has.
@@ -1000,25 +1001,21 @@ impl<S: Copy> OtherViews<S> {
     fn view(&self, k: usize, j: usize) -> View {
         let entry = self.start[k] as usize + j;
         match &self.deferred {
-            None => self.views[entry].0,
-            Some(d) => View { cos_incidence: None, distance_m: 0.0, key: (d.key)(&d.samples[entry]) },
+            None => self.views[entry],
+            Some(d) => View { cos_incidence: None, distance_m: 0.0, key: (d.key)(&self.samples[entry]) },
         }
     }
 
     /// The sample of that view.
     fn sample(&self, k: usize, j: usize) -> S {
-        let entry = self.start[k] as usize + j;
-        match &self.deferred {
-            None => self.views[entry].1,
-            Some(d) => d.samples[entry],
-        }
+        self.samples[self.start[k] as usize + j]
     }
 
     /// The distance of that view, for a point at `xyz` (its LiDAR frame).
     fn distance(&self, k: usize, j: usize, xyz: [f64; 3]) -> f64 {
         let entry = self.start[k] as usize + j;
         match &self.deferred {
-            None => self.views[entry].0.distance_m,
+            None => self.views[entry].distance_m,
             Some(d) => {
                 let ((r, t), (cam_rot, cam_trans)) = &d.to_camera[d.origin[entry] as usize];
                 let q = thermoflow_operators::frames::apply_parts(r, t, xyz);
@@ -1104,38 +1101,33 @@ fn other_views<I: CameraImage>(
         }
         let mut next: Vec<u32> = start[..visible.len()].to_vec();
         let total = start[visible.len()] as usize;
-        if !geometry {
-            // Samples alone: no point's position is read here (those reads, in the seen lists'
-            // order, missed the cache), and the chosen view's distance comes later.
-            let (mut samples, mut origin) = (vec![I::Value::default(); total], vec![0u32; total]);
-            let mut to_camera = Vec::with_capacity(parts.len());
-            for (n, (m, seen)) in parts.into_iter().enumerate() {
-                to_camera.push((frames(m).1, pose));
-                for (i, s) in seen.pairs(I::of_count) {
-                    let Some(k) = place_of(i) else { continue };
-                    let at = next[k as usize] as usize;
-                    samples[at] = s;
-                    origin[at] = n as u32;
-                    next[k as usize] += 1;
-                }
-            }
-            let deferred = Deferred { samples, key: I::key, origin, to_camera };
-            return OtherViews { start, views: Vec::new(), deferred: Some(deferred) };
-        }
-        let unset = (View { cos_incidence: None, distance_m: 0.0, key: 0.0 }, I::Value::default());
-        let mut views = vec![unset; total];
-        for (m, seen) in parts {
+        // Without the geometry no point's position is read here (those reads, in the seen
+        // lists' order, missed the cache): each entry keeps the member that saw it instead.
+        let mut samples = vec![I::Value::default(); total];
+        let unset = View { cos_incidence: None, distance_m: 0.0, key: 0.0 };
+        let mut views = if geometry { vec![unset; total] } else { Vec::new() };
+        let mut origin = if geometry { Vec::new() } else { vec![0u32; total] };
+        let mut to_camera = Vec::with_capacity(parts.len());
+        for (n, (m, seen)) in parts.into_iter().enumerate() {
             let (centre, (r, t)) = frames(m);
+            to_camera.push(((r, t), pose));
             for (i, s) in seen.pairs(I::of_count) {
                 let Some(k) = place_of(i) else { continue };
-                let i = i as usize;
-                let q = thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i]);
-                let c = thermoflow_operators::frames::apply_parts(&cam_rot, &cam_trans, q);
-                views[next[k as usize] as usize] = (view(i, c, &s, centre), s);
+                let at = next[k as usize] as usize;
                 next[k as usize] += 1;
+                samples[at] = s;
+                if geometry {
+                    let i = i as usize;
+                    let q = thermoflow_operators::frames::apply_parts(&r, &t, w.lidar.xyz[i]);
+                    let c = thermoflow_operators::frames::apply_parts(&cam_rot, &cam_trans, q);
+                    views[at] = view(i, c, &s, centre);
+                } else {
+                    origin[at] = n as u32;
+                }
             }
         }
-        return OtherViews { start, views, deferred: None };
+        let deferred = (!geometry).then_some(Deferred { key: I::key, origin, to_camera });
+        return OtherViews { start, samples, views, deferred };
     }
     for m in room.members.iter().filter(|m| m.scan != w.scan.scan) {
         let (centre, (r, t)) = frames(m);
